@@ -1,0 +1,37 @@
+"""robustcheck: adversarial robustness tests for goal-conditioned RL agents.
+
+``import robustcheck as rc`` is light: torch and MuJoCo load on first use of
+``rc.evaluate``, ``rc.load_agent``, ``rc.attacks`` and friends.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    "evaluate": ("robustcheck.evaluate", "evaluate"),
+    "Result": ("robustcheck.evaluate", "Result"),
+    "MAX_RETURN": ("robustcheck.evaluate", "MAX_RETURN"),
+    "load_agent": ("robustcheck.zoo", "load_agent"),
+    "assert_robust": ("robustcheck.assertions", "assert_robust"),
+    "UsageError": ("robustcheck.errors", "UsageError"),
+    "attacks": ("robustcheck.attacks", None),
+    "envs": ("robustcheck.envs", None),
+    "zoo": ("robustcheck.zoo", None),
+    "agents": ("robustcheck.adapters", None),
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module 'robustcheck' has no attribute {name!r}")
+    module, attr = _LAZY[name]
+    mod = importlib.import_module(module)
+    value = mod if attr is None else getattr(mod, attr)
+    globals()[name] = value
+    return value

@@ -1,0 +1,145 @@
+"""The agent model of the paper and the protocol every attacked agent satisfies.
+
+``o0 = concat(norm(s), norm(g))``; encoder ψ = ``ReLU(W1 o0)`` (256 units, the paper's
+representation layer); actor φ = two 256-unit ReLU layers and a tanh output; critic
+ϱ(s, g, a) = a 3×256 ReLU MLP on ``concat(norm(s), norm(g), a)``. The normaliser
+(mean/std of the training data, clipped to ±5 as in GoFAR) lives inside the agent, so
+gradients flow from the raw observation through it.
+
+All methods are differentiable: attacks take gradients through them.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import torch
+from torch import nn
+
+HIDDEN = 256
+CLIP_RANGE = 5.0
+STD_EPS = 1e-2  # GoFAR's normaliser floors the std at 0.01
+
+
+@runtime_checkable
+class Agent(Protocol):
+    """What robustcheck needs of a goal-conditioned agent.
+
+    ``encode``/``act``/``q`` take raw (unnormalised) batches ``s: (n, obs_dim)``,
+    ``g: (n, goal_dim)`` and must not run under ``torch.no_grad``. ``q`` may be ``None``
+    for agents without a critic (they cannot be SA-attacked). ``input_stats`` gives the
+    per-dimension centre and scale of the agent's own input normalisation (zeros and ones
+    for an agent that has none); attacks use it to measure ε in the normalised space.
+    """
+
+    obs_dim: int
+    goal_dim: int
+    action_dim: int
+
+    def encode(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor: ...
+
+    def act(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor: ...
+
+    @property
+    def q(self) -> QFunction | None: ...
+
+    def input_stats(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]: ...
+
+
+class QFunction(Protocol):
+    """``q(s, g, a) -> (n, 1)``: a critic on raw observations."""
+
+    def __call__(self, s: torch.Tensor, g: torch.Tensor, a: torch.Tensor) -> torch.Tensor: ...
+
+
+def mlp(sizes: list[int], out_act: nn.Module | None = None) -> nn.Sequential:
+    """Linear layers with ReLU between them (and ``out_act`` after the last, if given)."""
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    if out_act is not None:
+        layers.append(out_act)
+    return nn.Sequential(*layers)
+
+
+class Normalizer(nn.Module):
+    """``clip((x − mean) / max(std, 0.01), ±5)``, stats held as buffers (saved with the agent)."""
+
+    def __init__(self, dim: int, clip: float = CLIP_RANGE):
+        super().__init__()
+        self.clip = clip
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+
+    def fit(self, x: torch.Tensor) -> None:
+        """Set the stats from data ``x: (n, dim)``."""
+        x = x.double()
+        self.mean.copy_(x.mean(0).float())
+        self.std.copy_(x.std(0, unbiased=False).clamp_min(STD_EPS).float())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return ((x - self.mean) / self.std).clamp(-self.clip, self.clip)
+
+
+class Critic(nn.Module):
+    """ϱ(s, g, a): a 3×256 ReLU MLP on the agent's normalised input and the action."""
+
+    def __init__(self, in_dim: int, action_dim: int, norm: nn.Module):
+        super().__init__()
+        self.net = mlp([in_dim + action_dim, HIDDEN, HIDDEN, HIDDEN, 1])
+        self._norm = [norm]  # shared with the agent; a list keeps it out of state_dict twice
+
+    def forward(self, s: torch.Tensor, g: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([self._norm[0](s, g), a], -1))
+
+
+class GCAgent(nn.Module):
+    """The paper's goal-conditioned agent: normaliser → encoder ψ → actor φ (+ critic ϱ).
+
+    Example:
+        >>> agent = GCAgent(obs_dim=10, goal_dim=3, action_dim=4)
+        >>> s, g = torch.zeros(5, 10), torch.zeros(5, 3)
+        >>> agent.encode(s, g).shape, agent.act(s, g).shape, agent.q(s, g, agent.act(s, g)).shape
+        (torch.Size([5, 256]), torch.Size([5, 4]), torch.Size([5, 1]))
+    """
+
+    def __init__(self, obs_dim: int, goal_dim: int, action_dim: int, critic: bool = True):
+        super().__init__()
+        self.obs_dim, self.goal_dim, self.action_dim = obs_dim, goal_dim, action_dim
+        self.s_norm = Normalizer(obs_dim)
+        self.g_norm = Normalizer(goal_dim)
+        self.encoder = nn.Sequential(nn.Linear(obs_dim + goal_dim, HIDDEN), nn.ReLU())
+        self.actor = mlp([HIDDEN, HIDDEN, HIDDEN, action_dim], nn.Tanh())
+        self.critic = Critic(obs_dim + goal_dim, action_dim, self.normalize) if critic else None
+
+    # -- the Agent protocol -------------------------------------------------------------
+    def normalize(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """``o0 = concat(norm(s), norm(g))``."""
+        return torch.cat([self.s_norm(s), self.g_norm(g)], -1)
+
+    def encode(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """ψ(s, g): the 256-unit first-layer representation."""
+        return self.encoder(self.normalize(s, g))
+
+    def act(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """π(s, g) = φ(ψ(s, g)) ∈ [−1, 1]^action_dim."""
+        return self.actor(self.encode(s, g))
+
+    @property
+    def q(self) -> Critic | None:
+        """The critic ϱ(s, g, a), or ``None`` if this agent was built without one."""
+        return self.critic
+
+    def input_stats(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(s_mean, s_std, g_mean, g_std)`` of the normaliser."""
+        return self.s_norm.mean, self.s_norm.std, self.g_norm.mean, self.g_norm.std
+
+    def forward(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        return self.act(s, g)
+
+    def fit_normalizer(self, s: torch.Tensor, g: torch.Tensor) -> None:
+        """Set the normaliser's stats from training observations and goals."""
+        self.s_norm.fit(s)
+        self.g_norm.fit(g)

@@ -1,0 +1,247 @@
+"""The one offline training loop every algorithm shares.
+
+``epochs × cycles × batches`` minibatch updates (GoFAR's schedule: 100 × 20 × 20, batch
+512), a target-network soft update per cycle, a clean evaluation after each epoch, a
+CSV/JSON log, and an atomic checkpoint + resume state after each epoch. Algorithms only
+say how one minibatch updates the networks (:class:`Algorithm`).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+from torch import nn
+
+from robustcheck import seeding
+from robustcheck.agent import GCAgent
+from robustcheck.checkpoint import load_tensors, save_agent, save_tensors
+from robustcheck.data.dataset import Transitions
+from robustcheck.data.her import Batch, HERSampler
+from robustcheck.errors import UsageError
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters of offline training (defaults: the paper's table and GoFAR's)."""
+
+    epochs: int = 100
+    """Training epochs (each ends with a clean evaluation and a checkpoint)."""
+    cycles: int = 20
+    """Cycles per epoch; each ends with a soft update of the target networks."""
+    batches: int = 20
+    """Minibatch updates per cycle."""
+    batch_size: int = 512
+    """Transitions per minibatch."""
+    lr_actor: float = 1e-3
+    """Adam learning rate of the actor (and encoder)."""
+    lr_critic: float = 1e-3
+    """Adam learning rate of the critic."""
+    gamma: float = 0.98
+    """Discount factor."""
+    polyak: float = 0.95
+    """Target networks: ``θ' ← polyak·θ' + (1 − polyak)·θ`` once per cycle."""
+    relabel: float | None = None
+    """HER relabelling probability; ``None`` takes the algorithm's default."""
+    action_l2: float = 1.0
+    """Weight of the actor's action-magnitude penalty (DDPG)."""
+    eval_episodes: int = 10
+    """Clean evaluation episodes after each epoch."""
+    seed: int = 0
+    """Seed of weights, minibatch sampling and evaluation."""
+    extra: dict[str, Any] = field(default_factory=dict)
+    """Algorithm-specific settings (e.g. SimSR weight)."""
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "cycles", "batches", "batch_size"):
+            if int(getattr(self, name)) < 1:
+                raise UsageError(f"--{name.replace('_', '-')} must be at least 1")
+        if self.relabel is not None and not 0.0 <= self.relabel <= 1.0:
+            raise UsageError(f"--relabel must be in [0, 1], got {self.relabel}")
+
+
+class Algorithm(Protocol):
+    """One offline GCRL algorithm, as the training loop sees it."""
+
+    name: str
+    default_relabel: float
+
+    def update(self, batch: Batch) -> dict[str, float]:
+        """One gradient step on a minibatch; returns scalar losses for the log."""
+        ...
+
+    def end_cycle(self) -> None:
+        """Called after each cycle (soft target updates)."""
+        ...
+
+    def modules(self) -> dict[str, nn.Module]:
+        """Every module with state to save for resuming (agent, targets, …)."""
+        ...
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        """Every optimiser, for resuming."""
+        ...
+
+
+def soft_update(target: nn.Module, source: nn.Module, polyak: float) -> None:
+    """``θ' ← polyak·θ' + (1 − polyak)·θ``."""
+    with torch.no_grad():
+        for tp, p in zip(target.parameters(), source.parameters()):
+            tp.mul_(polyak).add_(p, alpha=1 - polyak)
+
+
+def fit_normalizer(agent: GCAgent, data: Transitions, sampler: HERSampler, seed: int) -> None:
+    """Normaliser stats: states from every dataset observation, goals from HER-relabelled
+    minibatches (the distribution the agent is trained on, as GoFAR's running stats)."""
+    s = torch.as_tensor(data.obs.reshape(-1, data.obs.shape[-1]), dtype=torch.float32)
+    probe = HERSampler(data, sampler.relabel, seed=seeding.derive(seeding.TRAIN, seed, 1))
+    g = torch.cat([probe.sample(4096).g for _ in range(25)])
+    agent.fit_normalizer(s, g)
+
+
+def _flatten_state(algo: Algorithm) -> dict[str, torch.Tensor]:
+    out: dict[str, torch.Tensor] = {}
+    for name, mod in algo.modules().items():
+        for k, v in mod.state_dict().items():
+            out[f"module.{name}.{k}"] = v
+    for name, opt in algo.optimizers().items():
+        st = opt.state_dict()
+        for pid, pstate in st["state"].items():
+            for k, v in pstate.items():
+                out[f"optim.{name}.{pid}.{k}"] = torch.as_tensor(v)
+    out["rng.torch"] = torch.get_rng_state()
+    return out
+
+
+def _restore_state(algo: Algorithm, tensors: dict[str, torch.Tensor]) -> None:
+    for name, mod in algo.modules().items():
+        prefix = f"module.{name}."
+        mod.load_state_dict({k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)})
+    for name, opt in algo.optimizers().items():
+        st = opt.state_dict()
+        prefix = f"optim.{name}."
+        for key, v in tensors.items():
+            if key.startswith(prefix):
+                pid, k = key[len(prefix):].split(".", 1)
+                st["state"].setdefault(int(pid), {})[k] = v.clone()
+        opt.load_state_dict(st)
+    torch.set_rng_state(tensors["rng.torch"])
+
+
+@dataclass
+class TrainOutcome:
+    """What :func:`train` returns: the agent and its per-epoch log."""
+
+    agent: GCAgent
+    log: list[dict[str, float]]
+    out: Path | None
+
+
+def train(
+    algo_factory: Callable[[GCAgent, TrainConfig], Algorithm],
+    data: Transitions,
+    env_id: str,
+    cfg: TrainConfig,
+    *,
+    out: str | Path | None = None,
+    meta: dict[str, Any] | None = None,
+    resume: bool = False,
+    progress: Callable[[int, int, dict[str, float]], None] | None = None,
+    evaluate_fn: Callable[[GCAgent], dict[str, float]] | None = None,
+) -> TrainOutcome:
+    """Train an agent offline on ``data`` with the algorithm ``algo_factory`` builds.
+
+    After every epoch: a clean evaluation (``evaluate_fn``, default
+    :func:`robustcheck.evaluate.evaluate` with ``cfg.eval_episodes`` episodes), a log row
+    in ``<out>.log.csv``/``.json``, the checkpoint at ``out`` and the resume state at
+    ``<out>.state`` — all written atomically. ``resume`` continues from that state and
+    gives the same weights as an uninterrupted run.
+    """
+    torch.manual_seed(seeding.derive(seeding.TRAIN, cfg.seed, 0))
+    obs_dim, goal_dim, action_dim = data.obs.shape[-1], data.g.shape[-1], data.actions.shape[-1]
+    agent = GCAgent(obs_dim, goal_dim, action_dim, critic=True)
+    algo = algo_factory(agent, cfg)
+    relabel = algo.default_relabel if cfg.relabel is None else cfg.relabel
+    sampler = HERSampler(data, relabel, seed=seeding.derive(seeding.TRAIN, cfg.seed, 2))
+    fit_normalizer(agent, data, sampler, cfg.seed)
+    out_path = Path(out) if out is not None else None
+    state_path = out_path.with_name(out_path.name + ".state") if out_path else None
+    log: list[dict[str, float]] = []
+    start_epoch = 0
+    if resume:
+        if state_path is None or not state_path.exists():
+            raise UsageError(f"nothing to resume: {state_path} does not exist (train without --resume)")
+        tensors, st = load_tensors(state_path)
+        _restore_state(algo, tensors)
+        sampler.set_state(st["sampler"])
+        start_epoch, log = int(st["epoch"]) + 1, st["log"]
+    if evaluate_fn is None:
+        evaluate_fn = _default_eval(env_id, cfg)
+    meta = {"env_id": env_id, "algo": algo.name, "train": asdict(cfg), **(meta or {})}
+    for epoch in range(start_epoch, cfg.epochs):
+        t0 = time.perf_counter()
+        sums: dict[str, float] = {}
+        for _ in range(cfg.cycles):
+            for _ in range(cfg.batches):
+                for k, v in algo.update(sampler.sample(cfg.batch_size)).items():
+                    sums[k] = sums.get(k, 0.0) + v
+            algo.end_cycle()
+        n_updates = cfg.cycles * cfg.batches
+        row: dict[str, float] = {"epoch": epoch, **{k: v / n_updates for k, v in sums.items()}}
+        row["train_s"] = time.perf_counter() - t0
+        agent.eval()
+        row.update(evaluate_fn(agent))
+        agent.train()
+        log.append(row)
+        if out_path is not None and state_path is not None:
+            _write_log(out_path, log)
+            save_agent(out_path, agent, {**meta, "epochs_done": epoch + 1, "final": row})
+            save_tensors(
+                state_path,
+                _flatten_state(algo),
+                {"epoch": epoch, "log": log, "sampler": sampler.state(), "config": asdict(cfg)},
+            )
+        if progress is not None:
+            progress(epoch + 1, cfg.epochs, row)
+    agent.eval()
+    return TrainOutcome(agent, log, out_path)
+
+
+def _default_eval(env_id: str, cfg: TrainConfig) -> Callable[[GCAgent], dict[str, float]]:
+    from robustcheck.evaluate import evaluate
+
+    def run(agent: GCAgent) -> dict[str, float]:
+        r = evaluate(agent, env_id, None, episodes=cfg.eval_episodes, seeds=[10_000 + cfg.seed])
+        return {
+            "eval_return": r.mean,
+            "eval_success": r.success_rate,
+            "eval_distance": float(r.final_distance.mean()),
+        }
+
+    return run
+
+
+def _write_log(out: Path, log: list[dict[str, float]]) -> None:
+    from robustcheck.checkpoint import atomic_write_bytes
+
+    atomic_write_bytes(out.with_name(out.name + ".log.json"), json.dumps(log, indent=1).encode())
+    keys = list(dict.fromkeys(k for row in log for k in row))
+    import io
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys)
+    w.writeheader()
+    w.writerows(log)
+    atomic_write_bytes(out.with_name(out.name + ".log.csv"), buf.getvalue().encode())
+
+
+def np_to_float(x: Any) -> float:
+    """A python float from a tensor/array scalar (for logs)."""
+    return float(np.asarray(x.detach() if isinstance(x, torch.Tensor) else x))

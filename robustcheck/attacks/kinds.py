@@ -1,0 +1,174 @@
+"""The paper's attacks: Uniform, SA-FGSM/PGD (critic), SCR-FGSM/PGD (encoder only)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
+
+import torch
+
+from robustcheck.attacks.base import Attack, GradientAttack
+from robustcheck.errors import UsageError
+
+if TYPE_CHECKING:
+    from robustcheck.agent import Agent
+
+NEGATIVES = ("-s+g", "s-g", "-s-g")
+"""Negative tuples of Def. 4: ``<−s, g>``, ``<s, −g>``, ``<−s, −g>``."""
+
+NEG_ALIASES = {
+    "-s+g": "-s+g", "-s": "-s+g", "-sg": "-s+g", "state": "-s+g",
+    "s-g": "s-g", "-g": "s-g", "goal": "s-g",
+    "-s-g": "-s-g", "both": "-s-g", "state+goal": "-s-g", "-sg-": "-s-g",
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class NoAttack(Attack):
+    """The clean evaluation ("Nature" in the paper's tables)."""
+
+    kind: ClassVar[str] = "none"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        object.__setattr__(self, "eps", 0.0)
+
+    def __str__(self) -> str:
+        return "none"
+
+    def perturb(self, agent, s, g, noise=None):  # type: ignore[no-untyped-def]
+        return s, g
+
+
+@dataclass(frozen=True)
+class Uniform(Attack):
+    """``x + U(−ε, ε)`` on the target dims, from each episode's own noise stream."""
+
+    kind: ClassVar[str] = "uniform"
+    needs_noise: ClassVar[bool] = True
+
+    def perturb(self, agent, s, g, noise=None):  # type: ignore[no-untyped-def]
+        x = torch.cat([s, g], -1)
+        if noise is None:
+            noise = torch.rand_like(x) * 2 - 1
+        adv = x + noise * self.radius(agent)
+        return adv[..., : s.shape[-1]], adv[..., s.shape[-1] :]
+
+
+@dataclass(frozen=True)
+class _SA(GradientAttack):
+    """Zhang et al. (2020): minimise ``Q(s, g, π(V(s), V(g)))``, Q at the clean input."""
+
+    needs_critic: ClassVar[bool] = True
+
+    def loss(self, agent: Agent, s, g, s_adv, g_adv):  # type: ignore[no-untyped-def]
+        q = agent.q
+        if q is None:
+            raise UsageError(
+                f"{self.kind} needs a critic Q(s, g, a) and this agent has none: "
+                "use an scr-* or uniform attack, or an agent with a critic"
+            )
+        return q(s, g, agent.act(s_adv, g_adv)).squeeze(-1)
+
+
+@dataclass(frozen=True)
+class SAFGSM(_SA):
+    """One sign-gradient step of size ε on the SA loss."""
+
+    kind: ClassVar[str] = "sa-fgsm"
+    steps: int = 1
+
+    def spec_items(self):  # type: ignore[no-untyped-def]
+        return [(k, v) for k, v in super().spec_items() if k != "steps" or v != 1]
+
+
+@dataclass(frozen=True)
+class SAPGD(_SA):
+    """``steps`` projected sign-gradient steps on the SA loss."""
+
+    kind: ClassVar[str] = "sa-pgd"
+
+
+@dataclass(frozen=True)
+class _SCR(GradientAttack):
+    """Semi-contrastive representation attack (Def. 3–4): minimise
+    ``L_sim = −ψ(V(s), V(g)) · ψ(neg)``, dragging ψ toward the negated input's."""
+
+    neg: str = "-s-g"
+    """Negative tuple: ``-s+g`` = <−s, g>, ``s-g`` = <s, −g>, ``-s-g`` = <−s, −g>."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        neg = NEG_ALIASES.get(str(self.neg))
+        if neg is None:
+            raise UsageError(
+                f"neg must be one of {', '.join(NEGATIVES)} (<−s,g>, <s,−g>, <−s,−g>), "
+                f"got {self.neg!r}"
+            )
+        object.__setattr__(self, "neg", neg)
+
+    def spec_items(self):  # type: ignore[no-untyped-def]
+        items = [(k, v) for k, v in super().spec_items() if k != "neg"]
+        return items[:2] + [("neg", self.neg)] + items[2:]
+
+    def negative(self, agent: Agent, s: torch.Tensor, g: torch.Tensor):  # type: ignore[no-untyped-def]
+        """The negated tuple, negated in ε's space (about the normaliser's mean in ``norm``)."""
+        s_mean, _, g_mean, _ = agent.input_stats()
+        if self.space == "raw":
+            s_mean, g_mean = torch.zeros_like(s_mean), torch.zeros_like(g_mean)
+        neg_s = 2 * s_mean - s if self.neg in ("-s+g", "-s-g") else s
+        neg_g = 2 * g_mean - g if self.neg in ("s-g", "-s-g") else g
+        return neg_s, neg_g
+
+    def loss(self, agent: Agent, s, g, s_adv, g_adv):  # type: ignore[no-untyped-def]
+        with torch.no_grad():
+            z_neg = agent.encode(*self.negative(agent, s, g))
+        return -(agent.encode(s_adv, g_adv) * z_neg).sum(-1)
+
+
+@dataclass(frozen=True)
+class SCRFGSM(_SCR):
+    """One sign-gradient step of size ε on ``L_sim``."""
+
+    kind: ClassVar[str] = "scr-fgsm"
+    steps: int = 1
+
+    def spec_items(self):  # type: ignore[no-untyped-def]
+        return [(k, v) for k, v in super().spec_items() if k != "steps" or v != 1]
+
+
+@dataclass(frozen=True)
+class SCRPGD(_SCR):
+    """``steps`` projected sign-gradient steps on ``L_sim`` (the paper: 10 × 0.01)."""
+
+    kind: ClassVar[str] = "scr-pgd"
+
+
+@dataclass(frozen=True)
+class WorstOf(Attack):
+    """The paper's "worst of": every attack at this setting, the lowest return wins.
+
+    Evaluating it evaluates each member and reports the member with the lowest mean
+    return (SA members are left out for agents without a critic).
+    """
+
+    kind: ClassVar[str] = "worst"
+
+    def members(self, has_critic: bool = True) -> list[Attack]:
+        """The member attacks at this ε, target and space."""
+        common = dict(eps=self.eps, target=self.target, space=self.space, eps_goal=self.eps_goal)
+        out: list[Attack] = [Uniform(**common)]  # type: ignore[arg-type]
+        if has_critic:
+            out += [SAFGSM(**common), SAPGD(**common)]  # type: ignore[arg-type]
+        for cls in (SCRFGSM, SCRPGD):
+            out += [cls(neg=n, **common) for n in NEGATIVES]  # type: ignore[arg-type]
+        return out
+
+    def perturb(self, agent, s, g, noise=None):  # type: ignore[no-untyped-def]
+        raise UsageError("worst(...) is an ensemble: evaluate it with robustcheck.evaluate")
+
+
+KINDS: dict[str, type[Attack]] = {
+    c.kind: c for c in (NoAttack, Uniform, SAFGSM, SAPGD, SCRFGSM, SCRPGD, WorstOf)
+}
+"""Attack classes by spec name."""

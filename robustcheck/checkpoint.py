@@ -1,0 +1,173 @@
+"""Checkpoints: safetensors weights + JSON metadata, validated on load.
+
+A checkpoint is one ``.safetensors`` file. Its header metadata holds a single JSON
+document (key ``robustcheck``) with the env id, dims, algorithm, training and dataset
+recipes, the robustcheck version, and the sha256 of the tensor payload, so a truncated
+or edited file is refused. Nothing is ever unpickled: a pickle (or a torch ``.pt``)
+handed in as a checkpoint is recognised and refused with a clear message.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import struct
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from robustcheck.errors import CheckpointError
+
+FORMAT = "robustcheck-agent/1"
+
+
+def _tensor_digest(tensors: dict[str, torch.Tensor]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(tensors):
+        t = tensors[name].detach().contiguous().cpu()
+        h.update(name.encode())
+        h.update(str(t.dtype).encode())
+        h.update(str(tuple(t.shape)).encode())
+        h.update(t.numpy().tobytes())
+    return h.hexdigest()
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """sha256 of a whole file (what reports record to identify an agent)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temp file + rename: readers never see a partial file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_tensors(path: str | os.PathLike[str], tensors: dict[str, torch.Tensor], meta: dict) -> None:
+    """Atomically write ``tensors`` and JSON ``meta`` (sha256 of the tensors added)."""
+    from safetensors.torch import save
+
+    tensors = {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
+    meta = {**meta, "format": FORMAT, "tensor_sha256": _tensor_digest(tensors)}
+    atomic_write_bytes(path, save(tensors, metadata={"robustcheck": json.dumps(meta)}))
+
+
+def _sniff(path: Path, head: bytes) -> None:
+    if head[:1] == b"\x80" or head[:2] == b"PK":
+        kind = "a pickle" if head[:1] == b"\x80" else "a zip archive (torch.save / SB3 .zip)"
+        hint = (
+            " For a stable-baselines3 policy use `robustcheck.agents.from_sb3(...)`."
+            if head[:2] == b"PK"
+            else ""
+        )
+        raise CheckpointError(
+            f"{path} is {kind}, not a robustcheck checkpoint: robustcheck never unpickles "
+            f"files. Save agents with robustcheck (safetensors).{hint}"
+        )
+
+
+def load_tensors(path: str | os.PathLike[str]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """Read and validate a checkpoint written by :func:`save_tensors`."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load
+
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist (give a zoo name or a path)")
+    data = path.read_bytes()
+    _sniff(path, data[:8])
+    if len(data) < 8:
+        raise CheckpointError(f"{path} is truncated ({len(data)} bytes): re-save or re-download it")
+    (header_len,) = struct.unpack("<Q", data[:8])
+    if header_len > len(data) - 8:
+        raise CheckpointError(
+            f"{path} is truncated or not a safetensors file (header says {header_len} bytes, "
+            f"file has {len(data) - 8}): re-save or re-download it"
+        )
+    try:
+        header = json.loads(data[8 : 8 + header_len])
+        tensors = load(data)
+    except (SafetensorError, ValueError, UnicodeDecodeError) as e:
+        raise CheckpointError(f"{path} is not a valid safetensors file ({e}): re-save it") from None
+    raw_meta = (header.get("__metadata__") or {}).get("robustcheck")
+    if raw_meta is None:
+        raise CheckpointError(
+            f"{path} is a safetensors file without robustcheck metadata: save agents with "
+            "robustcheck.checkpoint.save_agent"
+        )
+    try:
+        meta = json.loads(raw_meta)
+    except ValueError:
+        raise CheckpointError(f"{path} has malformed robustcheck metadata: re-save it") from None
+    if meta.get("format") != FORMAT:
+        raise CheckpointError(f"{path} has format {meta.get('format')!r}, expected {FORMAT!r}")
+    if _tensor_digest(tensors) != meta.get("tensor_sha256"):
+        raise CheckpointError(
+            f"{path} failed its integrity check (weights do not match the recorded sha256): "
+            "the file was modified or corrupted; re-train or re-download it"
+        )
+    return tensors, meta
+
+
+def save_agent(path: str | os.PathLike[str], agent: Any, meta: dict) -> None:
+    """Save a :class:`~robustcheck.agent.GCAgent` with its metadata."""
+    from robustcheck import __version__
+
+    meta = {
+        "obs_dim": agent.obs_dim,
+        "goal_dim": agent.goal_dim,
+        "action_dim": agent.action_dim,
+        "has_critic": agent.critic is not None,
+        "robustcheck_version": __version__,
+        **meta,
+    }
+    save_tensors(path, agent.state_dict(), meta)
+
+
+REQUIRED_META = ("env_id", "obs_dim", "goal_dim", "action_dim", "algo")
+
+
+def load_agent_file(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
+    """Load a checkpoint into a :class:`~robustcheck.agent.GCAgent`; returns (agent, meta)."""
+    from robustcheck.agent import GCAgent
+    from robustcheck.envs import check_env_id
+
+    tensors, meta = load_tensors(path)
+    missing = [k for k in REQUIRED_META if k not in meta]
+    if missing:
+        raise CheckpointError(f"{path} metadata lacks {', '.join(missing)}: re-save it")
+    check_env_id(meta["env_id"])
+    agent = GCAgent(
+        int(meta["obs_dim"]),
+        int(meta["goal_dim"]),
+        int(meta["action_dim"]),
+        critic=bool(meta.get("has_critic", True)),
+    )
+    try:
+        agent.load_state_dict(tensors, strict=True)
+    except RuntimeError as e:
+        first = str(e).splitlines()[0] if str(e) else "shape mismatch"
+        raise CheckpointError(
+            f"{path}: weights do not fit the agent its metadata describes ({first})"
+        ) from None
+    agent.eval()
+    meta["path"] = str(path)
+    meta["sha256"] = file_sha256(path)
+    return agent, meta

@@ -1,0 +1,236 @@
+"""``robustcheck`` command line: scan | collect | train | zoo.
+
+User mistakes print one line naming the problem and the fix and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from robustcheck.errors import UsageError
+from robustcheck.options import EVAL_OPTIONS
+
+
+def _command_line(argv: Sequence[str]) -> str:
+    return "robustcheck " + " ".join(shlex.quote(a) for a in argv)
+
+
+def _console() -> Any:
+    from rich.console import Console
+
+    return Console(stderr=True)
+
+
+def _progress() -> Any:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("{task.fields[info]}"),
+        console=_console(),
+        transient=False,
+    )
+
+
+# -- collect ----------------------------------------------------------------------------------
+def cmd_collect(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from robustcheck.data.collect import collect
+    from robustcheck.data.dataset import save_dataset
+    from robustcheck.envs import check_env_id
+
+    check_env_id(args.env)
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise UsageError(f"{out} already exists: choose another --out or pass --overwrite")
+    with _progress() as bar:
+        task = bar.add_task(f"collect {args.env}", total=args.episodes, info="")
+        eps = collect(
+            args.env,
+            args.episodes,
+            expert_fraction=args.expert_fraction,
+            seed=args.seed,
+            workers=args.workers or None,
+            progress=lambda k: bar.advance(task, k),
+        )
+    recipe = {
+        "env_id": args.env,
+        "episodes": args.episodes,
+        "expert_fraction": args.expert_fraction,
+        "seed": args.seed,
+        "policy": "random" if args.expert_fraction == 0 else f"mixed{args.expert_fraction:g}",
+        "command": _command_line(argv),
+    }
+    save_dataset(out, eps, args.env, recipe=recipe, overwrite=args.overwrite)
+    succ = float(eps.final_success.mean())
+    _console().print(
+        f"wrote {out}: {args.episodes} episodes × 50 steps, final success of the data {succ:.3f}"
+    )
+    return 0
+
+
+# -- train ------------------------------------------------------------------------------------
+def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from robustcheck.algos import get_algorithm
+    from robustcheck.algos.common import TrainConfig, train
+    from robustcheck.data.dataset import dataset_info, load_dataset
+    from robustcheck.envs import check_env_id
+
+    check_env_id(args.env)
+    algo = get_algorithm(args.algo)
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    if out.exists() and not (args.resume or args.overwrite):
+        raise UsageError(f"{out} already exists: choose another --out, --resume or --overwrite")
+    data = load_dataset(args.dataset, args.env)
+    cfg = TrainConfig(
+        epochs=args.epochs,
+        cycles=args.cycles,
+        batches=args.batches,
+        batch_size=args.batch_size,
+        seed=args.seed,
+        relabel=args.relabel,
+        eval_episodes=args.eval_episodes,
+    )
+    meta = {
+        "dataset": {"path": str(args.dataset), "recipe": dataset_info(args.dataset)["robustcheck_recipe"]},
+        "command": _command_line(argv),
+        "critic": f"{args.algo} critic",
+    }
+    with _progress() as bar:
+        task = bar.add_task(f"train {args.algo} on {args.env}", total=cfg.epochs, info="")
+
+        def tick(done: int, total: int, row: dict[str, float]) -> None:
+            info = f"return {row['eval_return']:.2f}  success {row['eval_success']:.2f}"
+            bar.update(task, completed=done, info=info)
+
+        outcome = train(algo, data, args.env, cfg, out=out, meta=meta, resume=args.resume, progress=tick)
+    last = outcome.log[-1]
+    _console().print(
+        f"wrote {out}: clean return {last['eval_return']:.2f}, success {last['eval_success']:.2f} "
+        f"({cfg.eval_episodes} episodes); log in {out.name}.log.csv"
+    )
+    return 0
+
+
+# -- scan -------------------------------------------------------------------------------------
+def cmd_scan(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from robustcheck.scan import run_scan
+
+    return run_scan(args, _console(), _progress)
+
+
+# -- zoo --------------------------------------------------------------------------------------
+def cmd_zoo(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from robustcheck.zoo import manifest
+
+    entries = manifest()
+    table = Table(title="robustcheck agent zoo")
+    for col in ("name", "algo", "clean return", "success", "file"):
+        table.add_column(col)
+    for name, e in entries.items():
+        clean = e.get("clean", {})
+        table.add_row(
+            name,
+            e.get("algo", ""),
+            f"{clean.get('mean', float('nan')):.2f} ± {clean.get('std', float('nan')):.2f}",
+            f"{clean.get('success_rate', float('nan')):.2f}",
+            e.get("file", ""),
+        )
+    Console().print(table)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``robustcheck`` command."""
+    from robustcheck.attacks.base import DEFAULT_SPACE, SPACES, TARGETS
+    from robustcheck.zoo import DEFAULT_AGENT
+
+    p = argparse.ArgumentParser(
+        prog="robustcheck",
+        description="Adversarial robustness tests for goal-conditioned RL agents (Fetch tasks).",
+    )
+    sub = p.add_subparsers(dest="command")
+
+    def add_eval_options(sp: argparse.ArgumentParser) -> None:
+        for opt in EVAL_OPTIONS:
+            sp.add_argument(f"--{opt.name}", type=opt.type, default=opt.default, help=opt.help)
+
+    sc = sub.add_parser("scan", help="attack an agent with every attack and print the paper's table")
+    sc.add_argument("agent", nargs="?", default=DEFAULT_AGENT, help=f"zoo name or checkpoint (default {DEFAULT_AGENT})")
+    sc.add_argument("--env", default=None, help="env id (default: the agent's)")
+    sc.add_argument("--eps", default="0.1", help="ε values, comma-separated (default 0.1)")
+    sc.add_argument("--space", choices=SPACES, default=DEFAULT_SPACE, help="ε space (default %(default)s)")
+    sc.add_argument("--target", choices=TARGETS, default="state", help="perturbed input (default state)")
+    sc.add_argument("--attack", action="append", default=None, help="attack spec(s) instead of the paper's set (repeatable)")
+    sc.add_argument("--json", dest="json_path", default=None, help="write every number to this JSON file")
+    sc.add_argument("--plot", dest="plot_path", default=None, help="PNG of return against ε per attack")
+    add_eval_options(sc)
+
+    co = sub.add_parser("collect", help="collect an offline dataset (Minari format)")
+    co.add_argument("--env", required=True)
+    co.add_argument("--episodes", type=int, default=2000)
+    co.add_argument("--expert-fraction", type=float, default=0.0)
+    co.add_argument("--seed", type=int, default=0)
+    co.add_argument("--workers", type=int, default=0)
+    co.add_argument("--out", required=True, help="dataset directory to create")
+    co.add_argument("--overwrite", action="store_true")
+
+    tr = sub.add_parser("train", help="train an agent offline on a dataset")
+    tr.add_argument("--env", required=True)
+    tr.add_argument("--algo", default="ddpg")
+    tr.add_argument("--dataset", required=True, help="a Minari dataset directory")
+    tr.add_argument("--out", required=True, help="checkpoint to write (.safetensors)")
+    tr.add_argument("--epochs", type=int, default=100)
+    tr.add_argument("--cycles", type=int, default=20)
+    tr.add_argument("--batches", type=int, default=20)
+    tr.add_argument("--batch-size", type=int, default=512)
+    tr.add_argument("--relabel", type=float, default=None)
+    tr.add_argument("--eval-episodes", type=int, default=10)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
+    tr.add_argument("--overwrite", action="store_true")
+
+    z = sub.add_parser("zoo", help="list the agent zoo")
+    z.add_argument("action", nargs="?", default="list", choices=["list"])
+    return p
+
+
+COMMANDS = {"scan": cmd_scan, "collect": cmd_collect, "train": cmd_train, "zoo": cmd_zoo}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``robustcheck`` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    if not argv:
+        argv = ["scan"]
+    args = parser.parse_args(argv)
+    if args.command is None:
+        args = parser.parse_args(["scan", *argv])
+    try:
+        return COMMANDS[args.command](args, argv)
+    except UsageError as e:
+        print(f"robustcheck: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("robustcheck: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Offline data: collection, Minari datasets, and the HER relabelling sampler."""

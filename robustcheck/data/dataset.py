@@ -1,0 +1,192 @@
+"""Offline datasets in Minari's format.
+
+robustcheck writes its datasets with ``minari.create_dataset_from_buffers`` (no jax
+needed) and reads any Minari dataset whose observations are Fetch-shaped dicts
+(``observation`` / ``achieved_goal`` / ``desired_goal``). In memory a dataset is a
+:class:`Transitions` of equal-length episodes, what the HER sampler draws from.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import warnings
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from robustcheck.envs import Episodes
+from robustcheck.errors import UsageError
+
+KEYS = ("observation", "achieved_goal", "desired_goal")
+
+
+class Transitions(NamedTuple):
+    """``N`` episodes of ``T`` steps: obs/ag have ``T + 1`` entries, g and actions ``T``."""
+
+    obs: np.ndarray  # (N, T + 1, obs_dim)
+    ag: np.ndarray  # (N, T + 1, goal_dim)
+    g: np.ndarray  # (N, T, goal_dim)
+    actions: np.ndarray  # (N, T, action_dim)
+
+    @property
+    def n_episodes(self) -> int:
+        return int(self.obs.shape[0])
+
+    @property
+    def horizon(self) -> int:
+        return int(self.actions.shape[1])
+
+    @classmethod
+    def from_episodes(cls, ep: Episodes) -> Transitions:
+        T = ep.actions.shape[1]
+        g = np.repeat(ep.goal[:, None], T, axis=1)
+        return cls(ep.obs, ep.achieved_goal, g, ep.actions)
+
+
+@contextmanager
+def _datasets_root(root: Path):
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def save_dataset(
+    path: str | os.PathLike[str],
+    episodes: Episodes,
+    env_id: str,
+    *,
+    recipe: dict[str, Any],
+    overwrite: bool = False,
+) -> Path:
+    """Write ``episodes`` as a Minari dataset in directory ``path``.
+
+    The dataset is built in a sibling temp dir and renamed into place, so an interrupted
+    collection leaves nothing half-written. ``recipe`` (the collect command's arguments)
+    is stored in the description as JSON, to regenerate the data exactly.
+    """
+    import minari
+    from minari.data_collector import EpisodeBuffer
+
+    path = Path(path).resolve()  # minari mis-joins relative roots
+    if path.exists() and not overwrite:
+        raise UsageError(f"{path} already exists: choose another --out or pass --overwrite")
+    from robustcheck.envs import import_gym
+
+    gym = import_gym()
+    tmp_root = path.parent / f".{path.name}.tmp"
+    shutil.rmtree(tmp_root, ignore_errors=True)
+    N, T = episodes.actions.shape[:2]
+    buffers = []
+    for i in range(N):
+        obs = {
+            "observation": episodes.obs[i],
+            "achieved_goal": episodes.achieved_goal[i],
+            "desired_goal": np.repeat(episodes.goal[i][None], T + 1, axis=0),
+        }
+        buffers.append(
+            EpisodeBuffer(
+                id=i,
+                seed=int(episodes.seeds[i]),
+                observations=obs,
+                actions=episodes.actions[i],
+                rewards=list(episodes.rewards[i] - 1.0),  # the env's sparse reward
+                terminations=[False] * T,
+                truncations=[False] * (T - 1) + [True],
+            )
+        )
+    dataset_id = f"robustcheck/{env_id.split('-')[0]}-{recipe.get('policy', 'data')}-v0"
+    with _datasets_root(tmp_root), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        minari.create_dataset_from_buffers(
+            dataset_id,
+            buffers,
+            env=gym.make(env_id),
+            algorithm_name=str(recipe.get("policy", "unknown")),
+            author="robustcheck",
+            author_email="robustcheck@localhost",
+            code_permalink="robustcheck collect",
+            description=json.dumps({"robustcheck_recipe": recipe}),
+        )
+    built = tmp_root / dataset_id
+    if path.exists():
+        shutil.rmtree(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(built, path)
+    shutil.rmtree(tmp_root, ignore_errors=True)
+    return path
+
+
+def _data_dir(path: Path) -> Path:
+    if (path / "data" / "metadata.json").is_file():
+        return path / "data"
+    if (path / "metadata.json").is_file():
+        return path
+    raise UsageError(
+        f"{path} is not a Minari dataset (no data/metadata.json): pass the directory "
+        "`robustcheck collect --out` wrote, or a Minari dataset directory"
+    )
+
+
+def dataset_info(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Minari metadata of a dataset, plus the robustcheck recipe if it has one."""
+    meta = json.loads((_data_dir(Path(path)) / "metadata.json").read_text())
+    try:
+        meta["robustcheck_recipe"] = json.loads(meta.get("description") or "")["robustcheck_recipe"]
+    except (ValueError, KeyError, TypeError):
+        meta["robustcheck_recipe"] = None
+    return meta
+
+
+def load_dataset(path: str | os.PathLike[str], env_id: str | None = None) -> Transitions:
+    """Load a Minari dataset with Fetch-shaped dict observations into :class:`Transitions`.
+
+    Raises :class:`UsageError` if the directory is not a Minari dataset, if its
+    observations lack the Fetch keys, if episodes differ in length, or if its env does
+    not match ``env_id``.
+    """
+    import minari
+
+    path = Path(path)
+    data_dir = _data_dir(path)
+    info = dataset_info(path)
+    spec_env = None
+    if info.get("env_spec"):
+        try:
+            spec_env = json.loads(info["env_spec"]).get("id")
+        except (ValueError, AttributeError):
+            spec_env = None
+    if env_id is not None and spec_env is not None and spec_env != env_id:
+        raise UsageError(
+            f"dataset {path} was collected on {spec_env}, not {env_id}: pass a dataset of "
+            f"{env_id} (robustcheck collect --env {env_id})"
+        )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = minari.MinariDataset(data_dir)
+        episodes = list(ds.iterate_episodes())
+    if not episodes:
+        raise UsageError(f"dataset {path} has no episodes")
+    first = episodes[0].observations
+    if not isinstance(first, dict) or any(k not in first for k in KEYS):
+        raise UsageError(
+            f"dataset {path} does not have Fetch-shaped dict observations "
+            f"(needs keys {', '.join(KEYS)})"
+        )
+    lengths = {len(ep.actions) for ep in episodes}
+    if len(lengths) != 1:
+        raise UsageError(f"dataset {path} has episodes of different lengths {sorted(lengths)}")
+    obs = np.stack([ep.observations["observation"] for ep in episodes]).astype(np.float64)
+    ag = np.stack([ep.observations["achieved_goal"] for ep in episodes]).astype(np.float64)
+    g = np.stack([ep.observations["desired_goal"][:-1] for ep in episodes]).astype(np.float64)
+    actions = np.stack([ep.actions for ep in episodes]).astype(np.float32)
+    return Transitions(obs, ag, g, actions)

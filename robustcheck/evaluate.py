@@ -1,0 +1,224 @@
+"""Batched attacked evaluation: the paper's metric over seeded episodes.
+
+All live episodes advance in lockstep; at each step one batched attack call perturbs
+every episode's ``(s, g)`` and one batched forward pass picks the actions. Every episode
+has its own reset seed and noise stream, so results are identical whatever the batch
+(``wave``) size or thread count.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from robustcheck import seeding
+from robustcheck.agent import Agent
+from robustcheck.attacks import Attack, NoAttack, WorstOf, parse
+from robustcheck.envs import EPISODE_STEPS, GAMMA, check_env_id, rollout
+from robustcheck.errors import UsageError
+
+MAX_RETURN = float((GAMMA ** np.arange(EPISODE_STEPS)).sum())
+"""The largest attainable discounted return (reward 1 at every one of the 50 steps): ≈ 31.8."""
+
+
+@dataclass
+class Result:
+    """One evaluation: an agent on an env under one attack, over seeds × episodes.
+
+    ``returns``, ``final_success`` and ``final_distance`` are ``(n_seeds, episodes)``.
+    """
+
+    env_id: str
+    attack: str
+    agent: str
+    seeds: list[int]
+    episodes: int
+    returns: np.ndarray
+    final_success: np.ndarray
+    final_distance: np.ndarray
+    wall_s: float
+    space: str = "norm"
+    agent_sha256: str | None = None
+    critic: str | None = None
+    members: list[Result] = field(default_factory=list)
+    ensemble: str | None = None
+
+    @property
+    def per_seed_mean(self) -> np.ndarray:
+        """Mean discounted return of each evaluation seed."""
+        return self.returns.mean(axis=1)
+
+    @property
+    def mean(self) -> float:
+        """Mean discounted return over all episodes."""
+        return float(self.returns.mean())
+
+    @property
+    def std(self) -> float:
+        """Std of the per-seed means (the paper's ±) with ≥ 2 seeds, else over episodes."""
+        if len(self.seeds) >= 2:
+            return float(self.per_seed_mean.std())
+        return float(self.returns.std())
+
+    @property
+    def success_rate(self) -> float:
+        """Fraction of episodes whose goal is reached at the final step."""
+        return float(self.final_success.mean())
+
+    def ci(self, level: float = 0.95, resamples: int = 2000) -> tuple[float, float]:
+        """Percentile bootstrap CI of the mean return (seeded: the same every time)."""
+        flat = self.returns.reshape(-1)
+        if flat.size < 2:
+            return (float(flat.mean()), float(flat.mean()))
+        rng = np.random.default_rng(0)
+        means = flat[rng.integers(0, flat.size, (resamples, flat.size))].mean(1)
+        lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+        return float(lo), float(hi)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict with every per-episode number and the summary statistics."""
+        d = asdict(self)
+        d["members"] = [m.to_dict() for m in self.members]
+        for k in ("returns", "final_success", "final_distance"):
+            d[k] = np.asarray(d[k]).tolist()
+        lo, hi = self.ci()
+        d.update(
+            mean=self.mean,
+            std=self.std,
+            ci95=[lo, hi],
+            per_seed_mean=self.per_seed_mean.tolist(),
+            success_rate=self.success_rate,
+            final_distance_mean=float(self.final_distance.mean()),
+        )
+        return d
+
+    def __str__(self) -> str:
+        lo, hi = self.ci()
+        return (
+            f"{self.agent} on {self.env_id} under {self.attack}: return {self.mean:.2f} ± "
+            f"{self.std:.2f} (95% CI {lo:.2f}–{hi:.2f}), success {self.success_rate:.2f}, "
+            f"{len(self.seeds)} seed(s) × {self.episodes} episodes"
+        )
+
+
+def check_compatible(agent: Agent, env_id: str) -> None:
+    """Raise a :class:`UsageError` if the agent's dims do not fit the env's."""
+    from robustcheck.envs import vec_env
+
+    vec = vec_env(env_id, 1)
+    want = (vec.obs_dim, vec.goal_dim, vec.action_dim)
+    have = (agent.obs_dim, agent.goal_dim, agent.action_dim)
+    if want != have:
+        raise UsageError(
+            f"agent does not fit {env_id}: agent (obs, goal, action) dims are {have}, the env's "
+            f"are {want}; evaluate it on the env it was trained for"
+        )
+
+
+def _resolve(agent: Agent | str) -> tuple[Agent, str, str | None, dict]:
+    if isinstance(agent, str):
+        from robustcheck.zoo import load_agent_with_meta
+
+        a, meta = load_agent_with_meta(agent)
+        return a, meta.get("name", agent), meta.get("sha256"), meta
+    meta = getattr(agent, "meta", {}) or {}
+    return agent, meta.get("name", type(agent).__name__), meta.get("sha256"), meta
+
+
+def evaluate(
+    agent: Agent | str,
+    env_id: str,
+    attack: Attack | str | None = None,
+    *,
+    episodes: int = 10,
+    seeds: Sequence[int] = (0,),
+    wave: int = 64,
+    workers: int | None = None,
+    progress: Callable[[int], None] | None = None,
+    torch_threads: int = 1,
+) -> Result:
+    """Evaluate ``agent`` on ``env_id`` under ``attack`` (``None``: clean).
+
+    ``seeds`` are evaluation seeds; each gives ``episodes`` episodes with derived reset
+    seeds (:func:`robustcheck.seeding.episode_seeds`). Returns a :class:`Result` with
+    every per-episode number. A ``worst(...)`` attack evaluates each member attack and
+    returns the member result with the lowest mean return (all members in ``.members``).
+
+    Example:
+        >>> import robustcheck as rc
+        >>> r = rc.evaluate("FetchReach-v4/ddpg", "FetchReach-v4", "scr-pgd(eps=0.1)",
+        ...                 episodes=2)  # doctest: +SKIP
+    """
+    check_env_id(env_id)
+    agent_obj, name, sha, meta = _resolve(agent)
+    attack = NoAttack() if attack is None else parse(attack)
+    if episodes < 1:
+        raise UsageError(f"episodes must be at least 1, got {episodes}")
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise UsageError("give at least one evaluation seed")
+    check_compatible(agent_obj, env_id)
+    critic_note = meta.get("critic")
+    if isinstance(attack, WorstOf):
+        has_critic = agent_obj.q is not None
+        members = [
+            evaluate(agent_obj, env_id, a, episodes=episodes, seeds=seeds, wave=wave,
+                     workers=workers, progress=progress)
+            for a in attack.members(has_critic)
+        ]
+        for m in members:
+            m.agent, m.agent_sha256 = name, sha
+        worst = min(members, key=lambda r: r.mean)
+        return Result(**{**worst.__dict__, "members": members, "ensemble": str(attack)})
+    if attack.needs_critic and agent_obj.q is None:
+        raise UsageError(
+            f"{attack} needs a critic Q(s, g, a) and agent {name} has none: use an scr-* or "
+            "uniform attack, or an agent with a critic"
+        )
+    ep_seeds = np.concatenate([seeding.episode_seeds(s, episodes) for s in seeds])
+    in_dim = agent_obj.obs_dim + agent_obj.goal_dim
+    noise = (
+        seeding.uniform_table(ep_seeds, seeding.NOISE, (EPISODE_STEPS, in_dim))
+        if attack.needs_noise
+        else None
+    )
+
+    def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        st = torch.as_tensor(s, dtype=torch.float32)
+        gt = torch.as_tensor(g, dtype=torch.float32)
+        u = None if noise is None else torch.from_numpy(noise[slots, t])
+        sa, ga = attack.perturb(agent_obj, st, gt, u)
+        with torch.no_grad():
+            return agent_obj.act(sa, ga).numpy()
+
+    t0 = time.perf_counter()
+    threads = torch.get_num_threads()
+    # One torch thread: intra-op worker threads spin-wait after each small op and steal
+    # the cores the env-stepping threads need (measured: 2 torch threads made a clean
+    # evaluation 3.8x slower on 2 cores).
+    torch.set_num_threads(torch_threads)
+    try:
+        eps = rollout(env_id, ep_seeds, act, wave=wave, workers=workers, progress=progress)
+    finally:
+        torch.set_num_threads(threads)
+    wall = time.perf_counter() - t0
+    shape = (len(seeds), episodes)
+    return Result(
+        env_id=env_id,
+        attack=str(attack),
+        agent=name,
+        seeds=seeds,
+        episodes=episodes,
+        returns=eps.returns.reshape(shape),
+        final_success=eps.final_success.reshape(shape),
+        final_distance=eps.final_distance.reshape(shape),
+        wall_s=wall,
+        space=attack.space,
+        agent_sha256=sha,
+        critic=critic_note if attack.needs_critic else None,
+    )

@@ -1,0 +1,51 @@
+"""Evaluation options shared by the CLI and the pytest plugin: one definition per option.
+
+This module imports nothing heavy; the pytest plugin reads it at collection time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+
+def int_list(text: str) -> list[int]:
+    """``"0,1,2"`` or ``"0-4"`` → a list of ints."""
+    out: list[int] = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if not part:
+            continue
+        if "-" in part[1:]:
+            lo, hi = part.split("-", 1) if not part.startswith("-") else (part, part)
+            out.extend(range(int(lo), int(hi) + 1))
+        else:
+            out.append(int(part))
+    return out
+
+
+@dataclass(frozen=True)
+class Option:
+    """One evaluation option: ``--<name>`` on the CLI, ``--robustcheck-<name>`` in pytest."""
+
+    name: str
+    """Option name (kebab-case)."""
+    type: Callable[[str], Any]
+    """Parser from the command-line string."""
+    default: Any
+    """Value when nothing sets it."""
+    help: str
+    """One-line help text."""
+
+    @property
+    def dest(self) -> str:
+        return self.name.replace("-", "_")
+
+
+EVAL_OPTIONS: tuple[Option, ...] = (
+    Option("episodes", int, 10, "test episodes per evaluation seed (the paper: 10)"),
+    Option("seeds", int_list, [0], "evaluation seeds, e.g. 0,1,2 or 0-4 (each gives its episodes)"),
+    Option("workers", int, 0, "threads stepping the envs (0: one per core)"),
+    Option("zoo", str, "", "agent zoo directory (default: the repository's agents/)"),
+)

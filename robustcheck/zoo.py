@@ -1,0 +1,76 @@
+"""The agent zoo: trained checkpoints in ``agents/`` and their manifest.
+
+``agents/manifest.json`` lists every agent by name (``<env id>/<algo>``, e.g.
+``FetchReach-v4/ddpg``) with its file, the exact ``robustcheck collect`` /
+``robustcheck train`` commands that made it, and its measured clean return.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from robustcheck.errors import UsageError
+
+DEFAULT_AGENT = "FetchReach-v4/ddpg"
+"""The embedded default: what ``robustcheck scan`` attacks with no arguments."""
+
+
+def zoo_dir() -> Path:
+    """``$ROBUSTCHECK_ZOO`` if set, else the repository's ``agents/``."""
+    env = os.environ.get("ROBUSTCHECK_ZOO")
+    return Path(env) if env else Path(__file__).resolve().parents[1] / "agents"
+
+
+def manifest(root: Path | None = None) -> dict[str, dict[str, Any]]:
+    """The zoo manifest: ``{name: entry}``."""
+    path = (root or zoo_dir()) / "manifest.json"
+    if not path.exists():
+        return {}
+    return json.loads(path.read_text())["agents"]
+
+
+def write_manifest_entry(name: str, entry: dict[str, Any], root: Path | None = None) -> None:
+    """Add or replace one manifest entry (atomically)."""
+    from robustcheck.checkpoint import atomic_write_bytes
+
+    root = root or zoo_dir()
+    entries = manifest(root)
+    entries[name] = entry
+    doc = {"agents": dict(sorted(entries.items()))}
+    atomic_write_bytes(root / "manifest.json", (json.dumps(doc, indent=2) + "\n").encode())
+
+
+def resolve(name_or_path: str) -> tuple[Path, str]:
+    """A zoo name or a checkpoint path → (file, display name)."""
+    entries = manifest()
+    if name_or_path in entries:
+        return zoo_dir() / entries[name_or_path]["file"], name_or_path
+    path = Path(name_or_path)
+    if path.suffix == ".safetensors" or path.exists():
+        return path, path.stem if path.exists() else name_or_path
+    known = ", ".join(entries) or "(the zoo is empty)"
+    raise UsageError(f"{name_or_path!r} is neither a zoo agent nor a file: zoo agents are {known}")
+
+
+def load_agent_with_meta(name_or_path: str) -> tuple[Any, dict[str, Any]]:
+    """Load a zoo agent or checkpoint file; returns ``(agent, metadata)``."""
+    from robustcheck.checkpoint import load_agent_file
+
+    path, name = resolve(name_or_path)
+    agent, meta = load_agent_file(path)
+    meta["name"] = name
+    agent.meta = meta
+    return agent, meta
+
+
+def load_agent(name_or_path: str) -> Any:
+    """Load a zoo agent (``"FetchReach-v4/ddpg"``) or a checkpoint path.
+
+    Example:
+        >>> import robustcheck as rc
+        >>> agent = rc.load_agent("FetchReach-v4/ddpg")  # doctest: +SKIP
+    """
+    return load_agent_with_meta(name_or_path)[0]
