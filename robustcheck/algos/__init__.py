@@ -9,10 +9,11 @@ from robustcheck.errors import UsageError
 
 
 def get_algorithm(name: str) -> Callable[..., Any]:
-    """The algorithm class for ``name`` (``ddpg``; GCSL, GoFAR and SimSR land next)."""
+    """The algorithm class for ``name`` (``ddpg``, ``gcsl``; GoFAR and SimSR land next)."""
     from robustcheck.algos.ddpg import DDPG
+    from robustcheck.algos.gcsl import GCSL
 
-    algos: dict[str, Callable[..., Any]] = {"ddpg": DDPG}
+    algos: dict[str, Callable[..., Any]] = {"ddpg": DDPG, "gcsl": GCSL}
     if name not in algos:
         raise UsageError(f"unknown algorithm {name!r}: choose one of {', '.join(algos)}")
     return algos[name]

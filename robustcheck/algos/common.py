@@ -91,10 +91,12 @@ class Algorithm(Protocol):
 
 
 def soft_update(target: nn.Module, source: nn.Module, polyak: float) -> None:
-    """``θ' ← polyak·θ' + (1 − polyak)·θ``."""
+    """``θ' ← polyak·θ' + (1 − polyak)·θ``; buffers (normaliser stats) are copied."""
     with torch.no_grad():
         for tp, p in zip(target.parameters(), source.parameters()):
             tp.mul_(polyak).add_(p, alpha=1 - polyak)
+        for tb, b in zip(target.buffers(), source.buffers()):
+            tb.copy_(b)
 
 
 def fit_normalizer(agent: GCAgent, data: Transitions, sampler: HERSampler, seed: int) -> None:
@@ -167,10 +169,12 @@ def train(
     torch.manual_seed(seeding.derive(seeding.TRAIN, cfg.seed, 0))
     obs_dim, goal_dim, action_dim = data.obs.shape[-1], data.g.shape[-1], data.actions.shape[-1]
     agent = GCAgent(obs_dim, goal_dim, action_dim, critic=True)
-    algo = algo_factory(agent, cfg)
-    relabel = algo.default_relabel if cfg.relabel is None else cfg.relabel
+    default_relabel = getattr(algo_factory, "default_relabel", 0.5)
+    relabel = default_relabel if cfg.relabel is None else cfg.relabel
     sampler = HERSampler(data, relabel, seed=seeding.derive(seeding.TRAIN, cfg.seed, 2))
+    # Stats first: algorithms copy the agent into target networks when they are built.
     fit_normalizer(agent, data, sampler, cfg.seed)
+    algo = algo_factory(agent, cfg)
     out_path = Path(out) if out is not None else None
     state_path = out_path.with_name(out_path.name + ".state") if out_path else None
     log: list[dict[str, float]] = []

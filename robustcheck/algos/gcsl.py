@@ -1,0 +1,42 @@
+"""Goal-conditioned supervised learning (GCSL): regress the dataset action on
+hindsight-relabelled goals (every goal relabelled; MSE, as GoFAR's implementation)."""
+
+from __future__ import annotations
+
+import torch
+
+from robustcheck.agent import GCAgent
+from robustcheck.algos.common import TrainConfig
+from robustcheck.data.her import Batch
+
+
+class GCSL:
+    """One GCSL update per minibatch (actor and encoder only)."""
+
+    name = "gcsl"
+    default_relabel = 1.0
+
+    def __init__(self, agent: GCAgent, cfg: TrainConfig):
+        self.agent, self.cfg = agent, cfg
+        params = [*agent.encoder.parameters(), *agent.actor.parameters()]
+        self.actor_opt = torch.optim.Adam(params, lr=cfg.lr_actor)
+
+    def actor_loss(self, b: Batch) -> torch.Tensor:
+        """Behaviour cloning toward the action that led to the relabelled goal."""
+        return (self.agent.act(b.s, b.g) - b.a).pow(2).mean()
+
+    def update(self, b: Batch) -> dict[str, float]:
+        loss = self.actor_loss(b)
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
+        return {"actor_loss": loss.item()}
+
+    def end_cycle(self) -> None:
+        pass
+
+    def modules(self) -> dict[str, torch.nn.Module]:
+        return {"agent": self.agent}
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {"actor": self.actor_opt}

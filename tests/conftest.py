@@ -1,0 +1,36 @@
+"""Shared fixtures: small real-env data and random-weight agents (fast, deterministic)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from robustcheck.agent import GCAgent
+from robustcheck.data.collect import collect
+
+
+@pytest.fixture(scope="session")
+def reach_episodes():
+    """40 random-policy FetchReach episodes (real MuJoCo)."""
+    return collect("FetchReach-v4", 40, seed=123)
+
+
+@pytest.fixture(scope="session")
+def reach_agent(reach_episodes) -> GCAgent:
+    """A random-weight FetchReach agent whose normaliser is fitted on real observations."""
+    torch.manual_seed(0)
+    agent = GCAgent(10, 3, 4)
+    s = torch.as_tensor(reach_episodes.obs.reshape(-1, 10), dtype=torch.float32)
+    g = torch.as_tensor(np.repeat(reach_episodes.goal, 51, 0), dtype=torch.float32)
+    agent.fit_normalizer(s, g)
+    agent.eval()
+    return agent
+
+
+@pytest.fixture(scope="session")
+def reach_batch(reach_episodes):
+    """A batch of 256 real (s, g) pairs."""
+    s = torch.as_tensor(reach_episodes.obs[:, :-1].reshape(-1, 10)[:256], dtype=torch.float32)
+    g = torch.as_tensor(np.repeat(reach_episodes.goal, 50, 0)[:256], dtype=torch.float32)
+    return s, g

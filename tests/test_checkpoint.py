@@ -1,0 +1,82 @@
+"""Checkpoints: safetensors + JSON metadata; every malformed file refused clearly."""
+
+from __future__ import annotations
+
+import pickle
+
+import pytest
+import torch
+
+from robustcheck.agent import GCAgent
+from robustcheck.checkpoint import load_agent_file, save_agent
+from robustcheck.errors import CheckpointError
+
+
+@pytest.fixture
+def ckpt(tmp_path, reach_agent):
+    path = tmp_path / "a.safetensors"
+    save_agent(path, reach_agent, {"env_id": "FetchReach-v4", "algo": "ddpg"})
+    return path
+
+
+def test_round_trip(ckpt, reach_agent, reach_batch):
+    agent, meta = load_agent_file(ckpt)
+    s, g = reach_batch
+    assert torch.equal(agent.act(s, g), reach_agent.act(s, g))
+    assert meta["env_id"] == "FetchReach-v4" and meta["obs_dim"] == 10 and len(meta["sha256"]) == 64
+
+
+def test_truncated_file_is_refused(ckpt):
+    data = ckpt.read_bytes()
+    ckpt.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="truncated"):
+        load_agent_file(ckpt)
+
+
+def test_tampered_weights_are_refused(ckpt):
+    data = bytearray(ckpt.read_bytes())
+    data[-10] ^= 0xFF
+    ckpt.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="integrity"):
+        load_agent_file(ckpt)
+
+
+def test_pickle_is_refused_without_unpickling(tmp_path):
+    path = tmp_path / "evil.safetensors"
+
+    class Boom:
+        def __reduce__(self):
+            return (exec, ("raise SystemExit('unpickled!')",))
+
+    path.write_bytes(pickle.dumps(Boom()))
+    with pytest.raises(CheckpointError, match="pickle"):
+        load_agent_file(path)
+
+
+def test_torch_save_zip_is_refused(tmp_path):
+    path = tmp_path / "model.pt"
+    torch.save({"w": torch.zeros(2)}, path)
+    with pytest.raises(CheckpointError, match="zip"):
+        load_agent_file(path)
+
+
+def test_foreign_safetensors_without_metadata(tmp_path):
+    from safetensors.torch import save_file
+
+    path = tmp_path / "x.safetensors"
+    save_file({"w": torch.zeros(2)}, str(path))
+    with pytest.raises(CheckpointError, match="metadata"):
+        load_agent_file(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_agent_file(tmp_path / "nope.safetensors")
+
+
+def test_metadata_that_does_not_fit_the_weights(tmp_path, reach_agent):
+    path = tmp_path / "a.safetensors"
+    agent = GCAgent(25, 3, 4)
+    save_agent(path, agent, {"env_id": "FetchReach-v4", "algo": "ddpg", "obs_dim": 10})
+    with pytest.raises(CheckpointError, match="do not fit"):
+        load_agent_file(path)

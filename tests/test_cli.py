@@ -1,0 +1,95 @@
+"""The command line: bad input gets one clear line and exit code 2, nothing written."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import subprocess
+import sys
+
+import pytest
+
+from robustcheck.cli import main
+
+ZOO = "FetchReach-v4/ddpg"
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize(
+    "argv, msg",
+    [
+        (["scan", ZOO, "--env", "FetchReach-v1"], "unknown env id"),
+        (["scan", ZOO, "--env", "FetchPush-v4"], "does not fit FetchPush-v4"),
+        (["scan", ZOO, "--eps", "-0.1"], "≥ 0"),
+        (["scan", ZOO, "--eps", "nan"], "finite"),
+        (["scan", ZOO, "--attack", "fgsm(eps=0.1)"], "unknown attack"),
+        (["scan", ZOO, "--attack", "scr-pgd(eps=nan)"], "finite"),
+        (["scan", "no/such-agent"], "neither a zoo agent nor a file"),
+        (["collect", "--env", "FetchFly-v4", "--out", "x"], "unknown env id"),
+    ],
+)
+def test_bad_input_exits_2_with_one_clear_line(capsys, tmp_path, argv, msg):
+    code, out, err = run(capsys, *argv)
+    assert code == 2
+    assert msg in err
+    assert "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_bad_checkpoints_exit_2(capsys, tmp_path):
+    good = (__import__("robustcheck").zoo.zoo_dir() / "FetchReach-v4" / "ddpg.safetensors").read_bytes()
+    truncated = tmp_path / "truncated.safetensors"
+    truncated.write_bytes(good[:1000])
+    tampered = tmp_path / "tampered.safetensors"
+    tampered.write_bytes(good[:-4] + bytes(b ^ 0xFF for b in good[-4:]))
+    pkl = tmp_path / "agent.safetensors"
+    pkl.write_bytes(pickle.dumps({"weights": [1, 2, 3]}))
+    for path, msg in ((truncated, "truncated"), (tampered, "integrity"), (pkl, "pickle")):
+        code, out, err = run(capsys, "scan", str(path), "--episodes", "1")
+        assert code == 2 and msg in err and "Traceback" not in err
+
+
+def test_scan_writes_json_and_plot(capsys, tmp_path):
+    js, png = tmp_path / "scan.json", tmp_path / "scan.png"
+    code, out, err = run(
+        capsys, "scan", ZOO, "--episodes", "2", "--eps", "0.05,0.1",
+        "--attack", "uniform(eps=0.1)", "--attack", "scr-pgd(eps=0.1, neg=-s-g)",
+        "--json", str(js), "--plot", str(png),
+    )
+    assert code == 0, err
+    doc = json.loads(js.read_text())
+    assert doc["agent"] == ZOO and doc["space"] == "norm"
+    assert len(doc["attacks"]["0.1"]) == 2
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert "Nature" in out
+
+
+def test_scan_refuses_unwritable_json_before_evaluating(capsys, tmp_path):
+    code, out, err = run(capsys, "scan", ZOO, "--json", str(tmp_path / "no" / "dir" / "x.json"))
+    assert code == 2 and "does not exist" in err
+
+
+def test_console_script_runs():
+    proc = subprocess.run([sys.executable, "-m", "robustcheck.cli", "zoo", "list"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and ZOO in proc.stdout
+
+
+def test_train_refuses_to_overwrite(capsys, tmp_path):
+    out = tmp_path / "agent.safetensors"
+    out.write_bytes(b"precious")
+    code, _, err = run(capsys, "train", "--env", "FetchReach-v4", "--dataset", str(tmp_path),
+                       "--out", str(out))
+    assert code == 2 and "already exists" in err
+    assert out.read_bytes() == b"precious"
+
+
+def test_train_on_a_non_dataset_is_refused(capsys, tmp_path):
+    code, _, err = run(capsys, "train", "--env", "FetchReach-v4", "--dataset", str(tmp_path),
+                       "--out", str(tmp_path / "a.safetensors"))
+    assert code == 2 and "not a Minari dataset" in err

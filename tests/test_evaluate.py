@@ -1,0 +1,106 @@
+"""Batched attacked evaluation: determinism, independence of grouping, agreement with a
+plain sequential loop (one stock env, batch-1 torch calls: how paper repos evaluate)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import robustcheck as rc
+from robustcheck import seeding
+from robustcheck.attacks import parse
+from robustcheck.envs import EPISODE_STEPS, import_gym
+from robustcheck.errors import UsageError
+from robustcheck.evaluate import MAX_RETURN
+
+ATTACKS = ["none", "uniform(eps=0.1, target=both)", "sa-pgd(eps=0.1, target=state)",
+           "scr-pgd(eps=0.1, target=state, neg=-s-g, random_start=true)"]
+
+
+@pytest.fixture(scope="module")
+def zoo_agent():
+    return rc.load_agent("FetchReach-v4/ddpg")
+
+
+def sequential_reference(agent, env_id, attack, seeds, episodes):
+    """The naive loop: one stock gymnasium env (all wrappers), one episode at a time."""
+    attack = parse(attack)
+    env = import_gym().make(env_id)
+    out_returns, out_dist = [], []
+    for seed in seeds:
+        for ep_seed in seeding.episode_seeds(seed, episodes):
+            noise = seeding.uniform_table(np.array([ep_seed]), seeding.NOISE, (EPISODE_STEPS, 13))[0]
+            obs, _ = env.reset(seed=int(ep_seed))
+            ret = 0.0
+            for t in range(EPISODE_STEPS):
+                s = torch.as_tensor(obs["observation"], dtype=torch.float32)[None]
+                g = torch.as_tensor(obs["desired_goal"], dtype=torch.float32)[None]
+                sa, ga = attack.perturb(agent, s, g, torch.from_numpy(noise[t])[None])
+                with torch.no_grad():
+                    a = agent.act(sa, ga)[0].numpy()
+                obs, reward, *_ = env.step(a)
+                ret += 0.98**t * (reward + 1.0)
+            out_returns.append(ret)
+            out_dist.append(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]))
+    return np.array(out_returns), np.array(out_dist)
+
+
+@pytest.mark.parametrize("attack", ATTACKS)
+def test_batched_evaluation_matches_a_sequential_reference_loop(zoo_agent, attack):
+    r = rc.evaluate(zoo_agent, "FetchReach-v4", attack, episodes=4, seeds=[0, 1])
+    ref_ret, ref_dist = sequential_reference(zoo_agent, "FetchReach-v4", attack, [0, 1], 4)
+    np.testing.assert_allclose(r.returns.reshape(-1), ref_ret, atol=1e-6)
+    np.testing.assert_allclose(r.final_distance.reshape(-1), ref_dist, atol=1e-4)
+
+
+def test_evaluation_is_deterministic_and_independent_of_grouping(zoo_agent):
+    atk = "scr-pgd(eps=0.1, target=state, neg=-s-g)"
+    a = rc.evaluate(zoo_agent, "FetchReach-v4", atk, episodes=5, seeds=[0, 1])
+    b = rc.evaluate(zoo_agent, "FetchReach-v4", atk, episodes=5, seeds=[0, 1])
+    c = rc.evaluate(zoo_agent, "FetchReach-v4", atk, episodes=5, seeds=[0, 1], wave=3, workers=1)
+    assert np.array_equal(a.returns, b.returns)
+    assert np.array_equal(a.final_distance, b.final_distance)
+    assert np.array_equal(a.returns, c.returns)
+    np.testing.assert_allclose(a.final_distance, c.final_distance, atol=1e-6)
+
+
+def test_result_statistics(zoo_agent):
+    r = rc.evaluate(zoo_agent, "FetchReach-v4", None, episodes=5, seeds=[0, 1, 2])
+    assert r.returns.shape == (3, 5)
+    assert np.allclose(r.per_seed_mean, r.returns.mean(1))
+    assert r.std == pytest.approx(r.per_seed_mean.std())
+    lo, hi = r.ci()
+    assert lo <= r.mean <= hi
+    assert 0 <= r.mean <= MAX_RETURN
+    d = r.to_dict()
+    assert d["returns"] == r.returns.tolist() and d["attack"] == "none"
+    assert "return" in str(r)
+
+
+def test_worst_of_picks_the_lowest_member(zoo_agent):
+    r = rc.evaluate(zoo_agent, "FetchReach-v4", "worst(eps=0.1)", episodes=2)
+    assert len(r.members) == 9
+    assert r.mean == min(m.mean for m in r.members)
+    assert r.ensemble == "worst(eps=0.1, target=state)"
+
+
+def test_dimension_mismatch_is_a_usage_error(zoo_agent):
+    with pytest.raises(UsageError, match="does not fit FetchPush-v4"):
+        rc.evaluate(zoo_agent, "FetchPush-v4", None, episodes=1)
+
+
+def test_bad_evaluation_arguments(zoo_agent):
+    with pytest.raises(UsageError, match="unknown env id"):
+        rc.evaluate(zoo_agent, "FetchReach-v9", None)
+    with pytest.raises(UsageError, match="episodes"):
+        rc.evaluate(zoo_agent, "FetchReach-v4", None, episodes=0)
+    with pytest.raises(UsageError, match="≥ 0"):
+        rc.evaluate(zoo_agent, "FetchReach-v4", "uniform(eps=-1)")
+
+
+def test_sa_attack_on_agent_without_critic_is_refused(reach_batch):
+    from robustcheck.agent import GCAgent
+
+    with pytest.raises(UsageError, match="critic"):
+        rc.evaluate(GCAgent(10, 3, 4, critic=False), "FetchReach-v4", "sa-fgsm(eps=0.1)", episodes=1)
