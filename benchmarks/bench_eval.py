@@ -61,7 +61,9 @@ def batched(agent: GCAgent, episodes: int, attack: str | None) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--episodes", type=int, default=64)
     p.add_argument("--naive-episodes", type=int, default=8)
     p.add_argument("--repeats", type=int, default=3)
@@ -85,8 +87,12 @@ def main() -> None:
         "all_runs": runs,
         "ratio_attacked_over_clean": med["scr_pgd"] / med["clean"],
         "ratio_attacked_over_naive": med["scr_pgd"] / med["naive"],
-        "machine": {"cpus": __import__("os").cpu_count(), "python": platform.python_version(),
-                    "torch": torch.__version__, "processor": platform.processor() or platform.machine()},
+        "machine": {
+            "cpus": __import__("os").cpu_count(),
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "processor": platform.processor() or platform.machine(),
+        },
     }
     for k, v in med.items():
         print(f"{k:>8}: {v:8.0f} env-steps/s  (runs: {', '.join(f'{x:.0f}' for x in runs[k])})")

@@ -12,9 +12,9 @@ from typing import Any
 __version__ = "0.1.0"
 
 _LAZY = {
-    "evaluate": ("robustcheck.evaluate", "evaluate"),
-    "Result": ("robustcheck.evaluate", "Result"),
-    "MAX_RETURN": ("robustcheck.evaluate", "MAX_RETURN"),
+    "evaluate": ("robustcheck.evaluation", "evaluate"),
+    "Result": ("robustcheck.evaluation", "Result"),
+    "MAX_RETURN": ("robustcheck.evaluation", "MAX_RETURN"),
     "load_agent": ("robustcheck.zoo", "load_agent"),
     "assert_robust": ("robustcheck.assertions", "assert_robust"),
     "UsageError": ("robustcheck.errors", "UsageError"),

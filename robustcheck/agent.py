@@ -11,6 +11,7 @@ All methods are differentiable: attacks take gradients through them.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 import torch
@@ -67,6 +68,9 @@ def mlp(sizes: list[int], out_act: nn.Module | None = None) -> nn.Sequential:
 class Normalizer(nn.Module):
     """``clip((x − mean) / max(std, 0.01), ±5)``, stats held as buffers (saved with the agent)."""
 
+    mean: torch.Tensor
+    std: torch.Tensor
+
     def __init__(self, dim: int, clip: float = CLIP_RANGE):
         super().__init__()
         self.clip = clip
@@ -86,7 +90,12 @@ class Normalizer(nn.Module):
 class Critic(nn.Module):
     """ϱ(s, g, a): a 3×256 ReLU MLP on the agent's normalised input and the action."""
 
-    def __init__(self, in_dim: int, action_dim: int, norm: nn.Module):
+    def __init__(
+        self,
+        in_dim: int,
+        action_dim: int,
+        norm: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    ):
         super().__init__()
         self.net = mlp([in_dim + action_dim, HIDDEN, HIDDEN, HIDDEN, 1])
         self._norm = [norm]  # shared with the agent; a list keeps it out of state_dict twice
@@ -131,6 +140,9 @@ class GCAgent(nn.Module):
     def q(self) -> Critic | None:
         """The critic ϱ(s, g, a), or ``None`` if this agent was built without one."""
         return self.critic
+
+    s_norm: Normalizer
+    g_norm: Normalizer
 
     def input_stats(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """``(s_mean, s_std, g_mean, g_std)`` of the normaliser."""

@@ -60,7 +60,9 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
         raise
 
 
-def save_tensors(path: str | os.PathLike[str], tensors: dict[str, torch.Tensor], meta: dict) -> None:
+def save_tensors(
+    path: str | os.PathLike[str], tensors: dict[str, torch.Tensor], meta: dict
+) -> None:
     """Atomically write ``tensors`` and JSON ``meta`` (sha256 of the tensors added)."""
     from safetensors.torch import save
 

@@ -103,9 +103,11 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         eval_episodes=args.eval_episodes,
     )
     meta = {
-        "dataset": {"path": str(args.dataset), "recipe": dataset_info(args.dataset)["robustcheck_recipe"]},
+        "dataset": {
+            "path": str(args.dataset),
+            "recipe": dataset_info(args.dataset)["robustcheck_recipe"],
+        },
         "command": _command_line(argv),
-        "critic": f"{args.algo} critic",
     }
     with _progress() as bar:
         task = bar.add_task(f"train {args.algo} on {args.env}", total=cfg.epochs, info="")
@@ -114,7 +116,9 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
             info = f"return {row['eval_return']:.2f}  success {row['eval_success']:.2f}"
             bar.update(task, completed=done, info=info)
 
-        outcome = train(algo, data, args.env, cfg, out=out, meta=meta, resume=args.resume, progress=tick)
+        outcome = train(
+            algo, data, args.env, cfg, out=out, meta=meta, resume=args.resume, progress=tick
+        )
     last = outcome.log[-1]
     _console().print(
         f"wrote {out}: clean return {last['eval_return']:.2f}, success {last['eval_success']:.2f} "
@@ -135,8 +139,18 @@ def cmd_zoo(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from robustcheck.zoo import manifest
+    from robustcheck.zoo import add_to_zoo, manifest
 
+    if args.action == "add":
+        if not args.name or not args.checkpoint:
+            raise UsageError("usage: robustcheck zoo add NAME CHECKPOINT")
+        entry = add_to_zoo(args.name, args.checkpoint, seeds=args.seeds, episodes=args.episodes)
+        c = entry["clean"]
+        _console().print(
+            f"added {args.name}: clean return {c['mean']:.2f} ± {c['std']:.2f}, "
+            f"success {c['success_rate']:.2f} ({len(args.seeds)} seeds × {args.episodes} episodes)"
+        )
+        return 0
     entries = manifest()
     table = Table(title="robustcheck agent zoo")
     for col in ("name", "algo", "clean return", "success", "file"):
@@ -169,15 +183,35 @@ def build_parser() -> argparse.ArgumentParser:
         for opt in EVAL_OPTIONS:
             sp.add_argument(f"--{opt.name}", type=opt.type, default=opt.default, help=opt.help)
 
-    sc = sub.add_parser("scan", help="attack an agent with every attack and print the paper's table")
-    sc.add_argument("agent", nargs="?", default=DEFAULT_AGENT, help=f"zoo name or checkpoint (default {DEFAULT_AGENT})")
+    sc = sub.add_parser(
+        "scan", help="attack an agent with every attack and print the paper's table"
+    )
+    sc.add_argument(
+        "agent",
+        nargs="?",
+        default=DEFAULT_AGENT,
+        help=f"zoo name or checkpoint (default {DEFAULT_AGENT})",
+    )
     sc.add_argument("--env", default=None, help="env id (default: the agent's)")
     sc.add_argument("--eps", default="0.1", help="ε values, comma-separated (default 0.1)")
-    sc.add_argument("--space", choices=SPACES, default=DEFAULT_SPACE, help="ε space (default %(default)s)")
-    sc.add_argument("--target", choices=TARGETS, default="state", help="perturbed input (default state)")
-    sc.add_argument("--attack", action="append", default=None, help="attack spec(s) instead of the paper's set (repeatable)")
-    sc.add_argument("--json", dest="json_path", default=None, help="write every number to this JSON file")
-    sc.add_argument("--plot", dest="plot_path", default=None, help="PNG of return against ε per attack")
+    sc.add_argument(
+        "--space", choices=SPACES, default=DEFAULT_SPACE, help="ε space (default %(default)s)"
+    )
+    sc.add_argument(
+        "--target", choices=TARGETS, default="state", help="perturbed input (default state)"
+    )
+    sc.add_argument(
+        "--attack",
+        action="append",
+        default=None,
+        help="attack spec(s) instead of the paper's set (repeatable)",
+    )
+    sc.add_argument(
+        "--json", dest="json_path", default=None, help="write every number to this JSON file"
+    )
+    sc.add_argument(
+        "--plot", dest="plot_path", default=None, help="PNG of return against ε per attack"
+    )
     add_eval_options(sc)
 
     co = sub.add_parser("collect", help="collect an offline dataset (Minari format)")
@@ -205,8 +239,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
     tr.add_argument("--overwrite", action="store_true")
 
-    z = sub.add_parser("zoo", help="list the agent zoo")
-    z.add_argument("action", nargs="?", default="list", choices=["list"])
+    z = sub.add_parser("zoo", help="list the agent zoo, or add a trained agent to it")
+    z.add_argument("action", nargs="?", default="list", choices=["list", "add"])
+    z.add_argument("name", nargs="?", help="(add) zoo name, e.g. FetchReach-v4/ddpg")
+    z.add_argument("checkpoint", nargs="?", help="(add) checkpoint inside the zoo directory")
+    z.add_argument("--seeds", type=EVAL_OPTIONS[1].type, default=[0, 1, 2, 3, 4])
+    z.add_argument("--episodes", type=int, default=10)
     return p
 
 

@@ -267,7 +267,7 @@ class VecFetch:
             np.stack([o["desired_goal"] for o in obs]),
         )
 
-    def reset(self, seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def reset(self, seeds: Sequence[int] | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Reset the first ``len(seeds)`` envs, env ``i`` with ``seeds[i]``."""
         if len(seeds) > len(self.envs):
             raise ValueError(f"{len(seeds)} seeds for {len(self.envs)} envs")
@@ -304,7 +304,7 @@ def vec_env(env_id: str, n: int, workers: int | None = None) -> VecFetch:
 
 def rollout(
     env_id: str,
-    seeds: Sequence[int],
+    seeds: Sequence[int] | np.ndarray,
     act: ActFn,
     *,
     wave: int = 64,
@@ -316,8 +316,8 @@ def rollout(
     ``act`` is called once per step with the whole wave (one batched policy/attack call);
     ``progress(k)`` is told after each wave how many episodes finished.
     """
-    seeds = np.asarray(list(seeds), dtype=np.int64)
-    n = len(seeds)
+    seed_arr = np.asarray(list(seeds), dtype=np.int64)
+    n = len(seed_arr)
     vec = vec_env(env_id, min(wave, max(n, 1)), workers)
     T = EPISODE_STEPS
     obs = np.zeros((n, T + 1, vec.obs_dim))
@@ -326,7 +326,7 @@ def rollout(
     actions = np.zeros((n, T, vec.action_dim), dtype=np.float32)
     for start in range(0, n, wave):
         slots = np.arange(start, min(start + wave, n))
-        s, a_g, g = vec.reset(seeds[slots])
+        s, a_g, g = vec.reset(seed_arr[slots])
         obs[slots, 0], ag[slots, 0], goal[slots] = s, a_g, g
         for t in range(T):
             a = np.asarray(act(t, s, g, slots), dtype=np.float32)
@@ -335,4 +335,4 @@ def rollout(
             obs[slots, t + 1], ag[slots, t + 1] = s, a_g
         if progress is not None:
             progress(len(slots))
-    return Episodes(obs, ag, goal, actions, seeds)
+    return Episodes(obs, ag, goal, actions, seed_arr)

@@ -10,10 +10,12 @@ from typing import Any
 
 from robustcheck.attacks import NEGATIVES, SAFGSM, SAPGD, SCRFGSM, SCRPGD, Attack, NoAttack, Uniform
 from robustcheck.errors import UsageError
-from robustcheck.evaluate import Result, evaluate
+from robustcheck.evaluation import Result, evaluate
 
 
-def paper_attacks(eps: float, target: str, space: str, has_critic: bool) -> list[tuple[str, Attack]]:
+def paper_attacks(
+    eps: float, target: str, space: str, has_critic: bool
+) -> list[tuple[str, Attack]]:
     """The columns of the paper's Table 1 at one ε: (column label, attack)."""
     common: dict[str, Any] = dict(eps=eps, target=target, space=space)
     cols: list[tuple[str, Attack]] = [("Uniform", Uniform(**common))]
@@ -105,6 +107,7 @@ def run_scan(args: argparse.Namespace, console: Any, progress: Callable[[], Any]
         task = bar.add_task(f"scan {meta['name']}", total=total, info="")
 
         def done(r: Result) -> None:
+            bar.advance(task, r.returns.size)
             bar.update(task, info=f"{r.attack}: {r.mean:.2f}")
 
         clean, table = scan(
@@ -117,9 +120,11 @@ def run_scan(args: argparse.Namespace, console: Any, progress: Callable[[], Any]
             episodes=args.episodes,
             seeds=args.seeds,
             workers=args.workers or None,
-            on_result=lambda r: (bar.advance(task, r.returns.size), done(r)),
+            on_result=done,
         )
-    space_note = f"ε in the {'normalised input' if args.space == 'norm' else 'raw observation'} space"
+    space_note = (
+        f"ε in the {'normalised input' if args.space == 'norm' else 'raw observation'} space"
+    )
     t = Table(
         title=f"{meta['name']} on {env_id}: discounted return (γ=0.98, max 31.8), "
         f"target={args.target}, {space_note}, {len(args.seeds)} seed(s) × {args.episodes} episodes"

@@ -74,3 +74,44 @@ def load_agent(name_or_path: str) -> Any:
         >>> agent = rc.load_agent("FetchReach-v4/ddpg")  # doctest: +SKIP
     """
     return load_agent_with_meta(name_or_path)[0]
+
+
+def add_to_zoo(
+    name: str, checkpoint: str | Path, *, seeds: list[int] | None = None, episodes: int = 10
+) -> dict[str, Any]:
+    """Measure a checkpoint's clean return (the paper's protocol: 5 seeds × 10 episodes)
+    and record it in the manifest with the commands that made it."""
+    from robustcheck.checkpoint import load_agent_file
+    from robustcheck.evaluation import evaluate
+
+    root = zoo_dir()
+    path = Path(checkpoint).resolve()
+    try:
+        rel = path.relative_to(root.resolve())
+    except ValueError:
+        raise UsageError(f"{checkpoint} is not inside the zoo directory {root}") from None
+    agent, meta = load_agent_file(path)
+    seeds = seeds or [0, 1, 2, 3, 4]
+    clean = evaluate(agent, meta["env_id"], None, episodes=episodes, seeds=seeds)
+    recipe = (meta.get("dataset") or {}).get("recipe") or {}
+    entry = {
+        "file": str(rel),
+        "env_id": meta["env_id"],
+        "algo": meta["algo"],
+        "seed": meta.get("train", {}).get("seed"),
+        "sha256": meta["sha256"],
+        "collect_command": recipe.get("command"),
+        "train_command": meta.get("command"),
+        "epochs": meta.get("epochs_done"),
+        "critic": meta.get("critic"),
+        "clean": {
+            "mean": clean.mean,
+            "std": clean.std,
+            "success_rate": clean.success_rate,
+            "seeds": seeds,
+            "episodes": episodes,
+            "command": f"robustcheck zoo add {name} {rel} --seeds {','.join(map(str, seeds))}",
+        },
+    }
+    write_manifest_entry(name, entry, root)
+    return entry

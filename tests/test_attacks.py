@@ -84,8 +84,13 @@ def test_pgd_lowers_sa_loss_more_than_fgsm(reach_agent, reach_batch):
 def test_scr_loss_falls_over_pgd_iterations(reach_agent, reach_batch):
     s, g = reach_batch
     losses = [
-        _scr_loss(SCRPGD(eps=0.1, neg="-s-g"), reach_agent, s, g,
-                  *SCRPGD(eps=0.1, neg="-s-g", steps=k, step=0.01).perturb(reach_agent, s, g))
+        _scr_loss(
+            SCRPGD(eps=0.1, neg="-s-g"),
+            reach_agent,
+            s,
+            g,
+            *SCRPGD(eps=0.1, neg="-s-g", steps=k, step=0.01).perturb(reach_agent, s, g),
+        )
         for k in (1, 3, 6, 10)
     ]
     assert losses == sorted(losses, reverse=True) and losses[-1] < losses[0]
@@ -112,7 +117,7 @@ def test_pgd_descends_l_sim_so_similarity_rises(reach_agent, reach_batch):
 
 def test_negation_is_taken_in_eps_space(reach_agent, reach_batch):
     s, g = reach_batch
-    ns, ng = SCRPGD(neg="-s-g", space="norm").negative(reach_agent, s, g)
+    ns, _ = SCRPGD(neg="-s-g", space="norm").negative(reach_agent, s, g)
     # in the normalised space: norm(neg) = −norm(x) (before clipping)
     z = (s - reach_agent.s_norm.mean) / reach_agent.s_norm.std
     zn = (ns - reach_agent.s_norm.mean) / reach_agent.s_norm.std

@@ -34,7 +34,7 @@ def run(capsys, *argv):
     ],
 )
 def test_bad_input_exits_2_with_one_clear_line(capsys, tmp_path, argv, msg):
-    code, out, err = run(capsys, *argv)
+    code, _, err = run(capsys, *argv)
     assert code == 2
     assert msg in err
     assert "Traceback" not in err
@@ -42,7 +42,9 @@ def test_bad_input_exits_2_with_one_clear_line(capsys, tmp_path, argv, msg):
 
 
 def test_bad_checkpoints_exit_2(capsys, tmp_path):
-    good = (__import__("robustcheck").zoo.zoo_dir() / "FetchReach-v4" / "ddpg.safetensors").read_bytes()
+    good = (
+        __import__("robustcheck").zoo.zoo_dir() / "FetchReach-v4" / "ddpg.safetensors"
+    ).read_bytes()
     truncated = tmp_path / "truncated.safetensors"
     truncated.write_bytes(good[:1000])
     tampered = tmp_path / "tampered.safetensors"
@@ -50,16 +52,28 @@ def test_bad_checkpoints_exit_2(capsys, tmp_path):
     pkl = tmp_path / "agent.safetensors"
     pkl.write_bytes(pickle.dumps({"weights": [1, 2, 3]}))
     for path, msg in ((truncated, "truncated"), (tampered, "integrity"), (pkl, "pickle")):
-        code, out, err = run(capsys, "scan", str(path), "--episodes", "1")
+        code, _, err = run(capsys, "scan", str(path), "--episodes", "1")
         assert code == 2 and msg in err and "Traceback" not in err
 
 
 def test_scan_writes_json_and_plot(capsys, tmp_path):
     js, png = tmp_path / "scan.json", tmp_path / "scan.png"
     code, out, err = run(
-        capsys, "scan", ZOO, "--episodes", "2", "--eps", "0.05,0.1",
-        "--attack", "uniform(eps=0.1)", "--attack", "scr-pgd(eps=0.1, neg=-s-g)",
-        "--json", str(js), "--plot", str(png),
+        capsys,
+        "scan",
+        ZOO,
+        "--episodes",
+        "2",
+        "--eps",
+        "0.05,0.1",
+        "--attack",
+        "uniform(eps=0.1)",
+        "--attack",
+        "scr-pgd(eps=0.1, neg=-s-g)",
+        "--json",
+        str(js),
+        "--plot",
+        str(png),
     )
     assert code == 0, err
     doc = json.loads(js.read_text())
@@ -70,26 +84,39 @@ def test_scan_writes_json_and_plot(capsys, tmp_path):
 
 
 def test_scan_refuses_unwritable_json_before_evaluating(capsys, tmp_path):
-    code, out, err = run(capsys, "scan", ZOO, "--json", str(tmp_path / "no" / "dir" / "x.json"))
+    code, _, err = run(capsys, "scan", ZOO, "--json", str(tmp_path / "no" / "dir" / "x.json"))
     assert code == 2 and "does not exist" in err
 
 
 def test_console_script_runs():
-    proc = subprocess.run([sys.executable, "-m", "robustcheck.cli", "zoo", "list"],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "robustcheck.cli", "zoo", "list"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0 and ZOO in proc.stdout
 
 
 def test_train_refuses_to_overwrite(capsys, tmp_path):
     out = tmp_path / "agent.safetensors"
     out.write_bytes(b"precious")
-    code, _, err = run(capsys, "train", "--env", "FetchReach-v4", "--dataset", str(tmp_path),
-                       "--out", str(out))
+    code, _, err = run(
+        capsys, "train", "--env", "FetchReach-v4", "--dataset", str(tmp_path), "--out", str(out)
+    )
     assert code == 2 and "already exists" in err
     assert out.read_bytes() == b"precious"
 
 
 def test_train_on_a_non_dataset_is_refused(capsys, tmp_path):
-    code, _, err = run(capsys, "train", "--env", "FetchReach-v4", "--dataset", str(tmp_path),
-                       "--out", str(tmp_path / "a.safetensors"))
+    code, _, err = run(
+        capsys,
+        "train",
+        "--env",
+        "FetchReach-v4",
+        "--dataset",
+        str(tmp_path),
+        "--out",
+        str(tmp_path / "a.safetensors"),
+    )
     assert code == 2 and "not a Minari dataset" in err

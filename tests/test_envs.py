@@ -36,12 +36,12 @@ def test_fast_observations_are_bit_identical_to_the_stock_env(env_id):
 
 def test_vec_env_matches_single_envs():
     vec = VecFetch("FetchPush-v4", 3, workers=2)
-    s, ag, g = vec.reset([5, 6, 7])
+    s, _, _ = vec.reset([5, 6, 7])
     singles = [make_env("FetchPush-v4", fast=False) for _ in range(3)]
     obs = [e.reset(seed=k)[0] for e, k in zip(singles, [5, 6, 7])]
     assert np.array_equal(s, np.stack([o["observation"] for o in obs]))
     acts = np.random.default_rng(1).uniform(-1, 1, (3, 4)).astype(np.float32)
-    s, ag, g = vec.step(acts)
+    s, ag, _ = vec.step(acts)
     obs = [e.step(a)[0] for e, a in zip(singles, acts)]
     assert np.array_equal(s, np.stack([o["observation"] for o in obs]))
     assert np.array_equal(ag, np.stack([o["achieved_goal"] for o in obs]))

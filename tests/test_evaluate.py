@@ -12,10 +12,14 @@ from robustcheck import seeding
 from robustcheck.attacks import parse
 from robustcheck.envs import EPISODE_STEPS, import_gym
 from robustcheck.errors import UsageError
-from robustcheck.evaluate import MAX_RETURN
+from robustcheck.evaluation import MAX_RETURN
 
-ATTACKS = ["none", "uniform(eps=0.1, target=both)", "sa-pgd(eps=0.1, target=state)",
-           "scr-pgd(eps=0.1, target=state, neg=-s-g, random_start=true)"]
+ATTACKS = [
+    "none",
+    "uniform(eps=0.1, target=both)",
+    "sa-pgd(eps=0.1, target=state)",
+    "scr-pgd(eps=0.1, target=state, neg=-s-g, random_start=true)",
+]
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +34,9 @@ def sequential_reference(agent, env_id, attack, seeds, episodes):
     out_returns, out_dist = [], []
     for seed in seeds:
         for ep_seed in seeding.episode_seeds(seed, episodes):
-            noise = seeding.uniform_table(np.array([ep_seed]), seeding.NOISE, (EPISODE_STEPS, 13))[0]
+            noise = seeding.uniform_table(np.array([ep_seed]), seeding.NOISE, (EPISODE_STEPS, 13))[
+                0
+            ]
             obs, _ = env.reset(seed=int(ep_seed))
             ret = 0.0
             for t in range(EPISODE_STEPS):
@@ -103,4 +109,12 @@ def test_sa_attack_on_agent_without_critic_is_refused(reach_batch):
     from robustcheck.agent import GCAgent
 
     with pytest.raises(UsageError, match="critic"):
-        rc.evaluate(GCAgent(10, 3, 4, critic=False), "FetchReach-v4", "sa-fgsm(eps=0.1)", episodes=1)
+        rc.evaluate(
+            GCAgent(10, 3, 4, critic=False), "FetchReach-v4", "sa-fgsm(eps=0.1)", episodes=1
+        )
+
+
+def test_rc_evaluate_stays_the_function_after_the_module_is_imported():
+    import robustcheck.evaluation  # noqa: F401
+
+    assert callable(rc.evaluate) and rc.evaluate.__name__ == "evaluate"

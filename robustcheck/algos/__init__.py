@@ -9,11 +9,12 @@ from robustcheck.errors import UsageError
 
 
 def get_algorithm(name: str) -> Callable[..., Any]:
-    """The algorithm class for ``name`` (``ddpg``, ``gcsl``; GoFAR and SimSR land next)."""
+    """The algorithm class for ``name`` (``ddpg``, ``gcsl``, ``gofar``)."""
     from robustcheck.algos.ddpg import DDPG
     from robustcheck.algos.gcsl import GCSL
+    from robustcheck.algos.gofar import GoFAR
 
-    algos: dict[str, Callable[..., Any]] = {"ddpg": DDPG, "gcsl": GCSL}
+    algos: dict[str, Callable[..., Any]] = {"ddpg": DDPG, "gcsl": GCSL, "gofar": GoFAR}
     if name not in algos:
         raise UsageError(f"unknown algorithm {name!r}: choose one of {', '.join(algos)}")
     return algos[name]

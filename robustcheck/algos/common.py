@@ -56,6 +56,9 @@ class TrainConfig:
     """Clean evaluation episodes after each epoch."""
     seed: int = 0
     """Seed of weights, minibatch sampling and evaluation."""
+    eval_critic_updates: int = 8000
+    """For algorithms without a Q critic (GCSL, GoFAR): TD updates of the evaluation
+    critic Q^π fitted after training, so SA attacks can be run on the agent."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Algorithm-specific settings (e.g. SimSR weight)."""
 
@@ -125,13 +128,15 @@ def _flatten_state(algo: Algorithm) -> dict[str, torch.Tensor]:
 def _restore_state(algo: Algorithm, tensors: dict[str, torch.Tensor]) -> None:
     for name, mod in algo.modules().items():
         prefix = f"module.{name}."
-        mod.load_state_dict({k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)})
+        mod.load_state_dict(
+            {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
+        )
     for name, opt in algo.optimizers().items():
         st = opt.state_dict()
         prefix = f"optim.{name}."
         for key, v in tensors.items():
             if key.startswith(prefix):
-                pid, k = key[len(prefix):].split(".", 1)
+                pid, k = key[len(prefix) :].split(".", 1)
                 st["state"].setdefault(int(pid), {})[k] = v.clone()
         opt.load_state_dict(st)
     torch.set_rng_state(tensors["rng.torch"])
@@ -161,14 +166,15 @@ def train(
     """Train an agent offline on ``data`` with the algorithm ``algo_factory`` builds.
 
     After every epoch: a clean evaluation (``evaluate_fn``, default
-    :func:`robustcheck.evaluate.evaluate` with ``cfg.eval_episodes`` episodes), a log row
+    :func:`robustcheck.evaluation.evaluate` with ``cfg.eval_episodes`` episodes), a log row
     in ``<out>.log.csv``/``.json``, the checkpoint at ``out`` and the resume state at
     ``<out>.state`` — all written atomically. ``resume`` continues from that state and
     gives the same weights as an uninterrupted run.
     """
     torch.manual_seed(seeding.derive(seeding.TRAIN, cfg.seed, 0))
     obs_dim, goal_dim, action_dim = data.obs.shape[-1], data.g.shape[-1], data.actions.shape[-1]
-    agent = GCAgent(obs_dim, goal_dim, action_dim, critic=True)
+    trains_critic = bool(getattr(algo_factory, "trains_critic", True))
+    agent = GCAgent(obs_dim, goal_dim, action_dim, critic=trains_critic)
     default_relabel = getattr(algo_factory, "default_relabel", 0.5)
     relabel = default_relabel if cfg.relabel is None else cfg.relabel
     sampler = HERSampler(data, relabel, seed=seeding.derive(seeding.TRAIN, cfg.seed, 2))
@@ -181,14 +187,22 @@ def train(
     start_epoch = 0
     if resume:
         if state_path is None or not state_path.exists():
-            raise UsageError(f"nothing to resume: {state_path} does not exist (train without --resume)")
+            raise UsageError(
+                f"nothing to resume: {state_path} does not exist (train without --resume)"
+            )
         tensors, st = load_tensors(state_path)
         _restore_state(algo, tensors)
         sampler.set_state(st["sampler"])
         start_epoch, log = int(st["epoch"]) + 1, st["log"]
     if evaluate_fn is None:
         evaluate_fn = _default_eval(env_id, cfg)
-    meta = {"env_id": env_id, "algo": algo.name, "train": asdict(cfg), **(meta or {})}
+    meta = {
+        "env_id": env_id,
+        "algo": algo.name,
+        "train": asdict(cfg),
+        "critic": f"{algo.name} critic" if trains_critic else None,
+        **(meta or {}),
+    }
     for epoch in range(start_epoch, cfg.epochs):
         t0 = time.perf_counter()
         sums: dict[str, float] = {}
@@ -214,12 +228,18 @@ def train(
             )
         if progress is not None:
             progress(epoch + 1, cfg.epochs, row)
+    if not trains_critic and cfg.eval_critic_updates > 0:
+        from robustcheck.algos.eval_critic import fit_eval_critic
+
+        meta["critic"] = fit_eval_critic(agent, data, cfg, cfg.eval_critic_updates)
+        if out_path is not None:
+            save_agent(out_path, agent, {**meta, "epochs_done": cfg.epochs, "final": log[-1]})
     agent.eval()
     return TrainOutcome(agent, log, out_path)
 
 
 def _default_eval(env_id: str, cfg: TrainConfig) -> Callable[[GCAgent], dict[str, float]]:
-    from robustcheck.evaluate import evaluate
+    from robustcheck.evaluation import evaluate
 
     def run(agent: GCAgent) -> dict[str, float]:
         r = evaluate(agent, env_id, None, episodes=cfg.eval_episodes, seeds=[10_000 + cfg.seed])

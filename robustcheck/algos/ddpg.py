@@ -21,6 +21,7 @@ class DDPG:
 
     name = "ddpg"
     default_relabel = 0.5
+    trains_critic = True
 
     def __init__(self, agent: GCAgent, cfg: TrainConfig):
         assert agent.critic is not None, "DDPG needs an agent with a critic"
@@ -46,16 +47,21 @@ class DDPG:
         pi = self.agent.act(b.s, b.g)
         return -self.agent.critic(b.s, b.g, pi).mean() + self.cfg.action_l2 * pi.pow(2).mean()
 
-    def update(self, b: Batch) -> dict[str, float]:
-        critic_loss = self.critic_loss(b)
+    def critic_step(self, b: Batch) -> float:
+        """One Adam step on the critic's TD loss."""
+        loss = self.critic_loss(b)
         self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
+        loss.backward()
         self.critic_opt.step()
+        return loss.item()
+
+    def update(self, b: Batch) -> dict[str, float]:
+        critic_loss = self.critic_step(b)
         actor_loss = self.actor_loss(b)
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_opt.step()
-        return {"critic_loss": critic_loss.item(), "actor_loss": actor_loss.item()}
+        return {"critic_loss": critic_loss, "actor_loss": actor_loss.item()}
 
     def end_cycle(self) -> None:
         soft_update(self.target, self.agent, self.cfg.polyak)

@@ -15,6 +15,7 @@ class GCSL:
 
     name = "gcsl"
     default_relabel = 1.0
+    trains_critic = False
 
     def __init__(self, agent: GCAgent, cfg: TrainConfig):
         self.agent, self.cfg = agent, cfg

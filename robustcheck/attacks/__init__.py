@@ -2,8 +2,9 @@
 
 Example:
     >>> import robustcheck as rc
-    >>> rc.attacks.parse("scr-pgd(eps=0.1, target=state, neg=-s-g)")
-    SCRPGD(eps=0.1, target='state', space='norm', eps_goal=None, steps=10, step=None, random_start=False, neg='-s-g')
+    >>> atk = rc.attacks.parse("scr-pgd(eps=0.1, target=state, neg=-s-g)")
+    >>> atk.steps, atk.neg, str(atk)
+    (10, '-s-g', 'scr-pgd(eps=0.1, target=state, neg=-s-g)')
 """
 
 from robustcheck.attacks.base import DEFAULT_SPACE, SPACES, TARGETS, Attack, GradientAttack

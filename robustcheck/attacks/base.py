@@ -73,7 +73,7 @@ class Attack:
     # -- geometry ------------------------------------------------------------------------
     def scales(self, agent: Agent) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-dimension size of one unit of ε on ``s`` and ``g`` (std in ``norm`` space)."""
-        s_mean, s_std, g_mean, g_std = agent.input_stats()
+        _, s_std, _, g_std = agent.input_stats()
         if self.space == "raw":
             return torch.ones_like(s_std), torch.ones_like(g_std)
         return s_std.detach(), g_std.detach()
@@ -82,10 +82,15 @@ class Attack:
         """Per-dimension ℓ∞ half-width of the ball on ``concat(s, g)`` in raw units."""
         s_scale, g_scale = self.scales(agent)
         eps_s = self.eps if self.target in ("state", "both") else 0.0
-        eps_g = (self.eps if self.eps_goal is None else self.eps_goal) if self.target in (
-            "goal",
-            "both",
-        ) else 0.0
+        eps_g = (
+            (self.eps if self.eps_goal is None else self.eps_goal)
+            if self.target
+            in (
+                "goal",
+                "both",
+            )
+            else 0.0
+        )
         return torch.cat([s_scale * eps_s, g_scale * eps_g])
 
     def perturb(
@@ -156,7 +161,12 @@ class GradientAttack(Attack):
         return self.random_start
 
     def loss(
-        self, agent: Agent, s: torch.Tensor, g: torch.Tensor, s_adv: torch.Tensor, g_adv: torch.Tensor
+        self,
+        agent: Agent,
+        s: torch.Tensor,
+        g: torch.Tensor,
+        s_adv: torch.Tensor,
+        g_adv: torch.Tensor,
     ) -> torch.Tensor:
         """Per-sample loss the attack descends (``(n,)``)."""
         raise NotImplementedError

@@ -109,7 +109,7 @@ class _SCR(GradientAttack):
 
     def spec_items(self):  # type: ignore[no-untyped-def]
         items = [(k, v) for k, v in super().spec_items() if k != "neg"]
-        return items[:2] + [("neg", self.neg)] + items[2:]
+        return [*items[:2], ("neg", self.neg), *items[2:]]
 
     def negative(self, agent: Agent, s: torch.Tensor, g: torch.Tensor):  # type: ignore[no-untyped-def]
         """The negated tuple, negated in ε's space (about the normaliser's mean in ``norm``)."""

@@ -27,7 +27,7 @@ def collect(
         raise UsageError(f"--episodes must be at least 1, got {episodes}")
     if not 0.0 <= expert_fraction <= 1.0 or expert_fraction != expert_fraction:
         raise UsageError(f"--expert-fraction must be in [0, 1], got {expert_fraction}")
-    n_expert = int(round(expert_fraction * episodes))
+    n_expert = round(expert_fraction * episodes)
     expert = None
     if n_expert:
         from robustcheck.data.experts import get_expert

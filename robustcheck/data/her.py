@@ -79,8 +79,12 @@ class HERSampler:
     def state(self) -> dict:
         """The Generator state (JSON-serialisable), for resuming."""
         st = self.rng.bit_generator.state
-        return {"bit_generator": st["bit_generator"], "state": {k: str(v) for k, v in st["state"].items()},
-                "has_uint32": st["has_uint32"], "uinteger": st["uinteger"]}
+        return {
+            "bit_generator": st["bit_generator"],
+            "state": {k: str(v) for k, v in st["state"].items()},
+            "has_uint32": st["has_uint32"],
+            "uinteger": st["uinteger"],
+        }
 
     def set_state(self, st: dict) -> None:
         """Restore a state from :meth:`state`."""

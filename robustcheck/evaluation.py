@@ -167,8 +167,16 @@ def evaluate(
     if isinstance(attack, WorstOf):
         has_critic = agent_obj.q is not None
         members = [
-            evaluate(agent_obj, env_id, a, episodes=episodes, seeds=seeds, wave=wave,
-                     workers=workers, progress=progress)
+            evaluate(
+                agent_obj,
+                env_id,
+                a,
+                episodes=episodes,
+                seeds=seeds,
+                wave=wave,
+                workers=workers,
+                progress=progress,
+            )
             for a in attack.members(has_critic)
         ]
         for m in members:

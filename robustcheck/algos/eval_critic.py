@@ -1,0 +1,39 @@
+"""Evaluation critic: ``Q^π(s, g, a)`` of a trained policy, for SA attacks on agents
+whose algorithm has no action-value critic (GCSL: none; GoFAR: a state value V(s, g)).
+
+It is DDPG's critic update with the actor frozen: TD on the dataset with HER-relabelled
+goals, ``y = clip(r + γ Q'(s', g, π(s', g)), −1/(1−γ), 0)``. Reports name it, so a reader
+knows which critic an SA attack used.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from robustcheck import seeding
+from robustcheck.agent import Critic, GCAgent
+from robustcheck.algos.common import TrainConfig
+from robustcheck.algos.ddpg import DDPG
+from robustcheck.data.dataset import Transitions
+from robustcheck.data.her import HERSampler
+
+
+def fit_eval_critic(
+    agent: GCAgent,
+    data: Transitions,
+    cfg: TrainConfig,
+    updates: int,
+    progress: Callable[[int], None] | None = None,
+) -> str:
+    """Give ``agent`` a critic fitted to its own policy; returns a one-line description."""
+    agent.critic = Critic(agent.obs_dim + agent.goal_dim, agent.action_dim, agent.normalize)
+    td = DDPG(agent, cfg)
+    sampler = HERSampler(data, relabel=0.5, seed=seeding.derive(seeding.TRAIN, cfg.seed, 3))
+    per_cycle = max(1, cfg.batches)
+    for i in range(updates):
+        td.critic_step(sampler.sample(cfg.batch_size))
+        if (i + 1) % per_cycle == 0:
+            td.end_cycle()
+            if progress is not None:
+                progress(i + 1)
+    return f"evaluation critic Q^π (TD on the dataset, {updates} updates, HER 0.5)"

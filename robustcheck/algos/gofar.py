@@ -1,0 +1,134 @@
+"""GoFAR (Ma et al. 2022): goal-conditioned f-advantage regression, χ² divergence.
+
+* Discriminator ``c(ag, g)`` separates goal-reaching pairs ``(g, g)`` from dataset pairs
+  ``(ag, g)`` (BCE + gradient penalty); its logit ``log c − log(1 − c)`` is the reward.
+* Value ``V(s, g)``: ``(1 − γ)·V(s0, g) + mean((e + 1)²)`` with the TD error
+  ``e = r + γ V'(s', g) − V(s, g)`` (target ``V'`` soft-updated per cycle).
+* Policy: weighted regression ``mean(relu(e + 1) · ||π(s, g) − a||²)``.
+
+No hindsight relabelling (GoFAR's default). The value network stays with the trainer;
+the agent keeps only its actor. SA attacks on GoFAR agents use an evaluation critic
+fitted after training (:mod:`robustcheck.algos.eval_critic`).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from robustcheck.agent import HIDDEN, GCAgent, mlp
+from robustcheck.algos.common import TrainConfig, soft_update
+from robustcheck.data.her import Batch
+
+
+class Discriminator(nn.Module):
+    """``c(ag, g)`` on normalised goals: 3×256 tanh MLP → logit."""
+
+    def __init__(self, goal_dim: int):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(2 * goal_dim, HIDDEN),
+            nn.Tanh(),
+            nn.Linear(HIDDEN, HIDDEN),
+            nn.Tanh(),
+            nn.Linear(HIDDEN, HIDDEN),
+            nn.Tanh(),
+            nn.Linear(HIDDEN, 1),
+        )
+
+    def forward(self, ag_norm: torch.Tensor, g_norm: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([ag_norm, g_norm], -1))
+
+    def reward(self, ag_norm: torch.Tensor, g_norm: torch.Tensor) -> torch.Tensor:
+        """``log c − log(1 − c)`` = the logit itself."""
+        with torch.no_grad():
+            return self(ag_norm, g_norm)
+
+
+class GoFAR:
+    """One discriminator, value and policy update per minibatch."""
+
+    name = "gofar"
+    default_relabel = 0.0
+    trains_critic = False
+    disc_lr = 5e-4
+    disc_grad_penalty = 0.01
+
+    def __init__(self, agent: GCAgent, cfg: TrainConfig):
+        self.agent, self.cfg = agent, cfg
+        in_dim = agent.obs_dim + agent.goal_dim
+        self.value = mlp([in_dim, HIDDEN, HIDDEN, HIDDEN, 1])
+        self.value_target = copy.deepcopy(self.value).requires_grad_(False)
+        self.disc = Discriminator(agent.goal_dim)
+        params = [*agent.encoder.parameters(), *agent.actor.parameters()]
+        self.actor_opt = torch.optim.Adam(params, lr=cfg.lr_actor)
+        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.lr_critic)
+        self.disc_opt = torch.optim.Adam(self.disc.parameters(), lr=self.disc_lr)
+
+    def v(self, net: nn.Module, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        return net(self.agent.normalize(s, g))
+
+    def disc_loss(self, b: Batch) -> torch.Tensor:
+        """BCE of (g, g) vs (ag, g) with a gradient penalty on mixed pairs."""
+        gn, agn = self.agent.g_norm(b.g), self.agent.g_norm(b.ag)
+        pos, neg = self.disc(gn, gn), self.disc(agn, gn)
+        bce = F.binary_cross_entropy_with_logits(
+            pos, torch.ones_like(pos)
+        ) + F.binary_cross_entropy_with_logits(neg, torch.zeros_like(neg))
+        alpha = torch.rand(len(gn), 1)
+        mix = (alpha * torch.cat([gn, gn], -1) + (1 - alpha) * torch.cat([agn, gn], -1)).detach()
+        mix.requires_grad_(True)
+        (grad,) = torch.autograd.grad(self.disc.net(mix).sum(), mix, create_graph=True)
+        return bce + self.disc_grad_penalty * (grad.norm(dim=-1) - 1).pow(2).mean()
+
+    def td_error(self, b: Batch) -> torch.Tensor:
+        """``e = r + γ V'(s', g) − V(s, g)`` with the discriminator reward."""
+        r = self.disc.reward(self.agent.g_norm(b.ag), self.agent.g_norm(b.g))
+        with torch.no_grad():
+            target = r + self.cfg.gamma * self.v(self.value_target, b.s2, b.g)
+        return target - self.v(self.value, b.s, b.g)
+
+    def actor_loss(self, b: Batch, e: torch.Tensor | None = None) -> torch.Tensor:
+        """χ²-weighted regression toward the dataset action."""
+        if e is None:
+            e = self.td_error(b)
+        w = torch.relu(e.detach() + 1)
+        return (w * (self.agent.act(b.s, b.g) - b.a).pow(2)).mean()
+
+    def update(self, b: Batch) -> dict[str, float]:
+        d_loss = self.disc_loss(b)
+        self.disc_opt.zero_grad(set_to_none=True)
+        d_loss.backward()
+        self.disc_opt.step()
+
+        e = self.td_error(b)
+        v_loss = (1 - self.cfg.gamma) * self.v(self.value, b.s0, b.g).mean() + (e + 1).pow(2).mean()
+        a_loss = self.actor_loss(b, e)
+        self.actor_opt.zero_grad(set_to_none=True)
+        a_loss.backward()
+        self.actor_opt.step()
+        self.value_opt.zero_grad(set_to_none=True)
+        v_loss.backward()
+        self.value_opt.step()
+        return {
+            "disc_loss": d_loss.item(),
+            "value_loss": v_loss.item(),
+            "actor_loss": a_loss.item(),
+        }
+
+    def end_cycle(self) -> None:
+        soft_update(self.value_target, self.value, self.cfg.polyak)
+
+    def modules(self) -> dict[str, nn.Module]:
+        return {
+            "agent": self.agent,
+            "value": self.value,
+            "value_target": self.value_target,
+            "disc": self.disc,
+        }
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {"actor": self.actor_opt, "value": self.value_opt, "disc": self.disc_opt}

@@ -1,0 +1,108 @@
+"""The training loop, DDPG/GCSL and the HER sampler."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from robustcheck.algos.common import TrainConfig, train
+from robustcheck.algos.ddpg import DDPG
+from robustcheck.algos.gcsl import GCSL
+from robustcheck.data.dataset import Transitions
+from robustcheck.data.her import HERSampler
+
+TINY = TrainConfig(epochs=2, cycles=2, batches=3, batch_size=64, eval_episodes=1)
+
+
+@pytest.fixture(scope="module")
+def reach_data(reach_episodes):
+    return Transitions.from_episodes(reach_episodes)
+
+
+def no_eval(agent):
+    return {"eval_return": 0.0, "eval_success": 0.0}
+
+
+def test_her_relabels_with_future_achieved_goals(reach_data):
+    b = HERSampler(reach_data, relabel=0.5, seed=0).sample(4000)
+    frac = b.relabelled.float().mean().item()
+    assert 0.45 < frac < 0.55
+    off = b.offset[b.relabelled]
+    assert (off >= 1).all() and (b.offset[~b.relabelled] == 0).all()
+    # reward is the sparse reward of the next achieved goal
+    d = (b.ag2 - b.g).norm(dim=-1)
+    assert torch.equal(b.r.squeeze(-1), -(d > 0.05).float())
+    # a goal relabelled to the very next achieved goal is reached
+    assert (b.r.squeeze(-1)[b.relabelled & (b.offset == 1)] == 0).all()
+
+
+def test_her_samples_every_future_offset(reach_data):
+    b = HERSampler(reach_data, relabel=1.0, seed=1).sample(20000)
+    assert b.relabelled.all()
+    assert b.offset.min() == 1 and b.offset.max() == 50
+
+
+def test_target_networks_share_the_fitted_normaliser(reach_data):
+    """Regression: targets were copied before the stats were fitted and saw raw inputs."""
+    captured = {}
+
+    def factory(agent, cfg):
+        algo = DDPG(agent, cfg)
+        captured["algo"] = algo
+        return algo
+
+    train(factory, reach_data, "FetchReach-v4", TINY, evaluate_fn=no_eval)
+    algo = captured["algo"]
+    assert torch.equal(algo.target.s_norm.std, algo.agent.s_norm.std)
+    assert not torch.equal(algo.agent.s_norm.std, torch.ones_like(algo.agent.s_norm.std))
+
+
+@pytest.mark.parametrize("algo", [DDPG, GCSL])
+def test_resumed_training_equals_uninterrupted(tmp_path, reach_data, algo):
+    full = train(
+        algo,
+        reach_data,
+        "FetchReach-v4",
+        TINY,
+        out=tmp_path / "full.safetensors",
+        evaluate_fn=no_eval,
+    )
+    half_cfg = TrainConfig(**{**TINY.__dict__, "epochs": 1})
+    train(
+        algo,
+        reach_data,
+        "FetchReach-v4",
+        half_cfg,
+        out=tmp_path / "part.safetensors",
+        evaluate_fn=no_eval,
+    )
+    resumed = train(
+        algo,
+        reach_data,
+        "FetchReach-v4",
+        TINY,
+        out=tmp_path / "part.safetensors",
+        resume=True,
+        evaluate_fn=no_eval,
+    )
+    for (k, a), (_, b) in zip(full.agent.state_dict().items(), resumed.agent.state_dict().items()):
+        assert torch.equal(a, b), k
+    assert [r["epoch"] for r in resumed.log] == [0, 1]
+
+
+def test_training_is_deterministic(reach_data):
+    a = train(GCSL, reach_data, "FetchReach-v4", TINY, evaluate_fn=no_eval).agent
+    b = train(GCSL, reach_data, "FetchReach-v4", TINY, evaluate_fn=no_eval).agent
+    s = torch.as_tensor(np.asarray(reach_data.obs[:5, 0]), dtype=torch.float32)
+    g = torch.as_tensor(np.asarray(reach_data.g[:5, 0]), dtype=torch.float32)
+    assert torch.equal(a.act(s, g), b.act(s, g))
+
+
+def test_bad_config_is_refused():
+    from robustcheck.errors import UsageError
+
+    with pytest.raises(UsageError, match="epochs"):
+        TrainConfig(epochs=0)
+    with pytest.raises(UsageError, match="relabel"):
+        TrainConfig(relabel=1.5)
