@@ -20,7 +20,6 @@ from torch import nn
 from robustcheck.adapters import ACHIEVED_GOAL_START, SB3_KEYS, from_sb3, from_torch
 from robustcheck.envs import FETCH_ENV_IDS, import_gym
 from robustcheck.errors import CheckpointError, UsageError
-
 from robustcheck.evaluation import Result, evaluate
 
 SCR = "scr-pgd(eps=0.1, target=state, neg=-s-g)"
