@@ -72,7 +72,10 @@ def save_tensors(
 
 
 def _sniff(path: Path, head: bytes) -> None:
-    if head[:1] == b"\x80" or head[:2] == b"PK":
+    """Name what a non-safetensors file is (never by unpickling it)."""
+    if (head[:1] == b"\x80" and head[1:2] in (b"\x02", b"\x03", b"\x04", b"\x05")) or head[
+        :2
+    ] == b"PK":
         kind = "a pickle" if head[:1] == b"\x80" else "a zip archive (torch.save / SB3 .zip)"
         hint = (
             " For a stable-baselines3 policy use `robustcheck.agents.from_sb3(...)`."
@@ -94,7 +97,9 @@ def load_tensors(path: str | os.PathLike[str]) -> tuple[dict[str, torch.Tensor],
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist (give a zoo name or a path)")
     data = path.read_bytes()
-    _sniff(path, data[:8])
+    # A safetensors file is an 8-byte header length and then a JSON header ("{").
+    if data[8:9] != b"{":
+        _sniff(path, data[:8])
     if len(data) < 8:
         raise CheckpointError(f"{path} is truncated ({len(data)} bytes): re-save or re-download it")
     (header_len,) = struct.unpack("<Q", data[:8])

@@ -12,7 +12,9 @@ from robustcheck.algos.gcsl import GCSL
 from robustcheck.data.dataset import Transitions
 from robustcheck.data.her import HERSampler
 
-TINY = TrainConfig(epochs=2, cycles=2, batches=3, batch_size=64, eval_episodes=1)
+TINY = TrainConfig(
+    epochs=2, cycles=2, batches=3, batch_size=64, eval_episodes=1, eval_critic_updates=12
+)
 
 
 @pytest.fixture(scope="module")
@@ -106,3 +108,52 @@ def test_bad_config_is_refused():
         TrainConfig(epochs=0)
     with pytest.raises(UsageError, match="relabel"):
         TrainConfig(relabel=1.5)
+
+
+def test_gofar_discriminator_separates_goal_reaching_pairs(reach_data):
+    from robustcheck.agent import GCAgent
+    from robustcheck.algos.common import fit_normalizer
+    from robustcheck.algos.gofar import GoFAR
+
+    torch.manual_seed(0)
+    agent = GCAgent(10, 3, 4, critic=False)
+    sampler = HERSampler(reach_data, relabel=0.0, seed=0)
+    fit_normalizer(agent, reach_data, sampler, 0)
+    algo = GoFAR(agent, TINY)
+    for _ in range(150):
+        b = sampler.sample(256)
+        loss = algo.disc_loss(b)
+        algo.disc_opt.zero_grad()
+        loss.backward()
+        algo.disc_opt.step()
+    b = sampler.sample(1000)
+    gn, agn = agent.g_norm(b.g), agent.g_norm(b.ag)
+    at_goal = algo.disc.reward(gn, gn).mean().item()
+    elsewhere = algo.disc.reward(agn, gn)
+    far = (b.ag - b.g).norm(dim=-1) > 0.1
+    assert at_goal > 0 > elsewhere[far].mean().item()
+
+
+def test_simsr_loss_is_zero_for_a_fixed_point_and_trains_down(reach_data):
+    from robustcheck.algos.simsr import cosine_distance, simsr_loss, with_simsr
+
+    z = torch.rand(4, 8)
+    assert torch.allclose(cosine_distance(z, z), torch.zeros(4), atol=1e-6)
+    factory = with_simsr(GCSL, 1.0)
+    assert factory.default_relabel == 1.0 and not factory.trains_critic
+    cfg = TrainConfig(epochs=3, cycles=5, batches=10, batch_size=128, eval_episodes=1)
+    out = train(factory, reach_data, "FetchReach-v4", cfg, evaluate_fn=no_eval)
+    losses = [row["simsr_loss"] for row in out.log]
+    assert losses[-1] < losses[0]
+    assert simsr_loss  # exported
+
+
+def test_gcsl_and_gofar_get_an_evaluation_critic(reach_data):
+    from robustcheck.algos.gofar import GoFAR
+
+    cfg = TrainConfig(epochs=1, cycles=1, batches=2, batch_size=64, eval_critic_updates=40)
+    out = train(GoFAR, reach_data, "FetchReach-v4", cfg, evaluate_fn=no_eval)
+    assert out.agent.q is not None
+    s = torch.as_tensor(np.asarray(reach_data.obs[:4, 0]), dtype=torch.float32)
+    g = torch.as_tensor(np.asarray(reach_data.g[:4, 0]), dtype=torch.float32)
+    assert out.agent.q(s, g, out.agent.act(s, g)).shape == (4, 1)

@@ -80,3 +80,14 @@ def test_metadata_that_does_not_fit_the_weights(tmp_path, reach_agent):
     save_agent(path, agent, {"env_id": "FetchReach-v4", "algo": "ddpg", "obs_dim": 10})
     with pytest.raises(CheckpointError, match="do not fit"):
         load_agent_file(path)
+
+
+def test_header_length_with_a_pickle_like_first_byte_still_loads(tmp_path, reach_agent):
+    """Regression: a valid file whose header length starts with byte 0x80 is not a pickle."""
+    for pad in range(0, 300, 7):
+        path = tmp_path / f"a{pad}.safetensors"
+        save_agent(path, reach_agent, {"env_id": "FetchReach-v4", "algo": "ddpg", "pad": "x" * pad})
+        if path.read_bytes()[:1] == b"\x80":
+            load_agent_file(path)
+            return
+    pytest.fail("no padding produced a 0x80 first byte")

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import torch
 
@@ -160,6 +160,10 @@ class GradientAttack(Attack):
     def needs_noise(self) -> bool:  # type: ignore[override]
         return self.random_start
 
+    def prepare(self, agent: Agent, s: torch.Tensor, g: torch.Tensor) -> Any:
+        """What the loss needs of the clean input, computed once per call (e.g. ψ(neg))."""
+        return None
+
     def loss(
         self,
         agent: Agent,
@@ -167,8 +171,9 @@ class GradientAttack(Attack):
         g: torch.Tensor,
         s_adv: torch.Tensor,
         g_adv: torch.Tensor,
+        ctx: Any = None,
     ) -> torch.Tensor:
-        """Per-sample loss the attack descends (``(n,)``)."""
+        """Per-sample loss the attack descends (``(n,)``); ``ctx`` from :meth:`prepare`."""
         raise NotImplementedError
 
     def perturb(
@@ -189,12 +194,12 @@ class GradientAttack(Attack):
             if noise is None:
                 noise = torch.rand_like(x) * 2 - 1
             adv = x + noise * r
+        ctx = self.prepare(agent, s, g)
         with torch.enable_grad():
             for _ in range(self.steps):
                 adv.requires_grad_(True)
                 s_adv, g_adv = split(adv, obs_dim)
-                loss = self.loss(agent, s, g, s_adv, g_adv).sum()
+                loss = self.loss(agent, s, g, s_adv, g_adv, ctx).sum()
                 (grad,) = torch.autograd.grad(loss, adv)
-                adv = adv.detach() - a_vec * grad.sign()
-                adv = x + torch.maximum(torch.minimum(adv - x, r), -r)
+                adv = x + torch.clamp(adv.detach() - a_vec * grad.sign() - x, -r, r)
         return split(adv.detach(), obs_dim)

@@ -61,7 +61,7 @@ class _SA(GradientAttack):
 
     needs_critic: ClassVar[bool] = True
 
-    def loss(self, agent: Agent, s, g, s_adv, g_adv):  # type: ignore[no-untyped-def]
+    def loss(self, agent: Agent, s, g, s_adv, g_adv, ctx=None):  # type: ignore[no-untyped-def]
         q = agent.q
         if q is None:
             raise UsageError(
@@ -120,9 +120,13 @@ class _SCR(GradientAttack):
         neg_g = 2 * g_mean - g if self.neg in ("s-g", "-s-g") else g
         return neg_s, neg_g
 
-    def loss(self, agent: Agent, s, g, s_adv, g_adv):  # type: ignore[no-untyped-def]
+    def prepare(self, agent: Agent, s, g):  # type: ignore[no-untyped-def]
+        """ψ of the negative tuple (fixed over the iterations)."""
         with torch.no_grad():
-            z_neg = agent.encode(*self.negative(agent, s, g))
+            return agent.encode(*self.negative(agent, s, g))
+
+    def loss(self, agent: Agent, s, g, s_adv, g_adv, ctx=None):  # type: ignore[no-untyped-def]
+        z_neg = self.prepare(agent, s, g) if ctx is None else ctx
         return -(agent.encode(s_adv, g_adv) * z_neg).sum(-1)
 
 

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Rebuild the agent zoo: collect each task's dataset, train every missing agent with the
+# paper's schedule (100 epochs × 20 cycles × 20 batches, batch 512), measure it and add it
+# to agents/manifest.json. Resumable: finished agents are skipped, an interrupted training
+# continues from its .state file. Hours of CPU: run it in the background.
+#
+#   bash agents/make_zoo.sh [ENV_ID ...]        (default: all four tasks)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+DATA=${ROBUSTCHECK_DATA:-.data}
+ALGOS=${ALGOS:-"ddpg gcsl gofar ddpg-simsr gcsl-simsr gofar-simsr"}
+ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
+for env in $ENVS; do
+  frac=0.1; data="$DATA/$env-mixed0.1-s0"
+  if [ "$env" = "FetchReach-v4" ]; then frac=0; data="$DATA/$env-random-s0"; fi  # as GoFAR
+  [ -d "$data" ] || robustcheck collect --env "$env" --episodes 2000 --expert-fraction "$frac" \
+      --seed 0 --out "$data"
+  for algo in $ALGOS; do
+    name="$env/$algo"
+    out="agents/$env/$algo.safetensors"
+    if python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$name' in z.manifest() else 1)"; then
+      continue
+    fi
+    resume=""; [ -f "$out.state" ] && resume="--resume"
+    robustcheck train --env "$env" --algo "$algo" --dataset "$data" --out "$out" --seed 0 \
+        --threads 1 $resume
+    robustcheck zoo add "$name" "$out"
+  done
+done

@@ -1,0 +1,114 @@
+"""SimSR (Zang et al. 2022) on the policy encoder ψ, composed onto any algorithm.
+
+The metric is the cosine distance ``M(x, y) = 1 − ψ(x)·ψ(y) / (|ψ(x)| |ψ(y)|)`` and ψ is
+regressed onto the SimSR operator (the paper's Thm. 1), on pairs ``(i, π(i))`` of the
+minibatch (``π`` a fixed rotation of the batch):
+
+    M(⟨s_i, g_i⟩, ⟨s_j, g_j⟩) ← |r_i − r_j| + γ·M'(⟨s'_i, g_i⟩, ⟨s'_j, g_j⟩)
+
+with ``M'`` taken through a target encoder (soft-updated per cycle). The first term is a
+pluggable ``pair_term`` so SAR (the paper's Def. 5) replaces the reward difference without
+a second copy of this loss.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from robustcheck.agent import GCAgent
+from robustcheck.algos.common import Algorithm, TrainConfig, soft_update
+from robustcheck.data.her import Batch
+
+PairTerm = Callable[[GCAgent, Batch, torch.Tensor], torch.Tensor]
+"""``term(agent, batch, perm) -> (B,)``: the immediate difference between pairs."""
+
+
+def cosine_distance(za: torch.Tensor, zb: torch.Tensor) -> torch.Tensor:
+    """``1 − cos(za, zb)`` per row."""
+    return 1.0 - (F.normalize(za, dim=-1, eps=1e-8) * F.normalize(zb, dim=-1, eps=1e-8)).sum(-1)
+
+
+def reward_difference(agent: GCAgent, b: Batch, perm: torch.Tensor) -> torch.Tensor:
+    """SimSR's immediate term ``|r_i − r_j|`` (0/1 rewards)."""
+    r = b.r.squeeze(-1) + 1.0
+    return (r - r[perm]).abs()
+
+
+def simsr_loss(
+    agent: GCAgent,
+    target_encoder: nn.Module,
+    b: Batch,
+    gamma: float,
+    pair_term: PairTerm = reward_difference,
+) -> torch.Tensor:
+    """Mean squared SimSR residual on the minibatch's pairs."""
+    perm = torch.roll(torch.arange(len(b.s)), 1)
+    z = agent.encode(b.s, b.g)
+    m = cosine_distance(z, z[perm])
+    with torch.no_grad():
+        z_next = target_encoder(agent.normalize(b.s2, b.g))
+        target = pair_term(agent, b, perm) + gamma * cosine_distance(z_next, z_next[perm])
+    return (m - target).pow(2).mean()
+
+
+class WithSimSR:
+    """Any :class:`~robustcheck.algos.common.Algorithm` plus a SimSR step on ψ per update.
+
+    The base algorithm updates as usual; then one extra Adam step moves the encoder along
+    ``weight · L_SimSR``.
+    """
+
+    def __init__(
+        self,
+        base: Algorithm,
+        agent: GCAgent,
+        cfg: TrainConfig,
+        weight: float = 1.0,
+        pair_term: PairTerm = reward_difference,
+        label: str = "simsr",
+    ):
+        self.base, self.agent, self.cfg = base, agent, cfg
+        self.weight, self.pair_term = weight, pair_term
+        self.name = f"{base.name}-{label}"
+        self.default_relabel = base.default_relabel
+        self.target_encoder = copy.deepcopy(agent.encoder).requires_grad_(False)
+        self.encoder_opt = torch.optim.Adam(agent.encoder.parameters(), lr=cfg.lr_actor)
+
+    def update(self, b: Batch) -> dict[str, float]:
+        out = self.base.update(b)
+        loss = self.weight * simsr_loss(
+            self.agent, self.target_encoder, b, self.cfg.gamma, self.pair_term
+        )
+        self.encoder_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.encoder_opt.step()
+        return {**out, "simsr_loss": loss.item()}
+
+    def end_cycle(self) -> None:
+        self.base.end_cycle()
+        soft_update(self.target_encoder, self.agent.encoder, self.cfg.polyak)
+
+    def modules(self) -> dict[str, nn.Module]:
+        return {**self.base.modules(), "simsr_target_encoder": self.target_encoder}
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {**self.base.optimizers(), "simsr_encoder": self.encoder_opt}
+
+
+def with_simsr(base_factory: Any, weight: float = 1.0) -> Any:
+    """A factory ``(agent, cfg) -> WithSimSR(base_factory(agent, cfg))`` carrying the base
+    algorithm's class attributes (``default_relabel``, ``trains_critic``)."""
+
+    def factory(agent: GCAgent, cfg: TrainConfig) -> WithSimSR:
+        return WithSimSR(base_factory(agent, cfg), agent, cfg, weight=weight)
+
+    factory.default_relabel = base_factory.default_relabel  # type: ignore[attr-defined]
+    factory.trains_critic = base_factory.trains_critic  # type: ignore[attr-defined]
+    factory.name = f"{base_factory.name}-simsr"  # type: ignore[attr-defined]
+    return factory
