@@ -70,7 +70,9 @@ def async_processes(n: int, steps: int, workers: int = 2) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--envs", type=int, default=32)
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--repeats", type=int, default=3)
@@ -90,11 +92,16 @@ def main() -> None:
     med = {k: statistics.median(v) for k, v in runs.items()}
     base = med["stock_sequential"]
     for k, v in med.items():
-        print(f"{k:>20}: {v:7.0f} env-steps/s  ×{v / base:4.2f} of stock  (runs: "
-              f"{', '.join(f'{x:.0f}' for x in runs[k])})")
+        print(
+            f"{k:>20}: {v:7.0f} env-steps/s  ×{v / base:4.2f} of stock  (runs: "
+            f"{', '.join(f'{x:.0f}' for x in runs[k])})"
+        )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({"env": ENV, "envs": n, "steps": steps,
-                                          "steps_per_s": med, "all_runs": runs}, indent=1))
+    Path(args.out).write_text(
+        json.dumps(
+            {"env": ENV, "envs": n, "steps": steps, "steps_per_s": med, "all_runs": runs}, indent=1
+        )
+    )
 
 
 if __name__ == "__main__":

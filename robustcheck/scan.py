@@ -172,7 +172,8 @@ def run_scan(args: argparse.Namespace, console: Any, progress: Callable[[], Any]
 def plot_scan(
     path: str, clean: Result, table: dict[float, list[tuple[str, Result]]], title: str
 ) -> None:
-    """PNG: return against ε for each attack (shaded: ±std), clean return as a dashed line."""
+    """PNG: return against ε for each attack (shaded: ±std), clean return as a dashed line;
+    with a single ε, a bar per attack instead."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -181,6 +182,22 @@ def plot_scan(
     eps = sorted(table)
     labels = [label for label, _ in table[eps[0]]]
     fig, ax = plt.subplots(figsize=(8, 5))
+    if len(eps) == 1:
+        row = table[eps[0]]
+        names = ["Nature (clean)", *labels]
+        means = [clean.mean, *(r.mean for _, r in row)]
+        stds = [clean.std, *(r.std for _, r in row)]
+        worst = min(means[1:])
+        colors = ["0.6"] + ["tab:red" if m == worst else "tab:blue" for m in means[1:]]
+        ax.barh(names[::-1], means[::-1], xerr=stds[::-1], color=colors[::-1], capsize=3)
+        for y, (m, sd) in enumerate(zip(means[::-1], stds[::-1])):
+            ax.text(m + sd + 0.3, y, f"{m:.2f}", va="center", fontsize=8)
+        ax.set_xlabel(f"discounted return at ε = {eps[0]:g} (max 31.8)")
+        ax.set_xlim(0, 33)
+        ax.set_title(title, fontsize=10)
+        fig.tight_layout()
+        _save_png(fig, path)
+        return
     for i, label in enumerate(labels):
         means = [table[e][i][1].mean for e in eps]
         stds = [table[e][i][1].std for e in eps]
@@ -195,7 +212,13 @@ def plot_scan(
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
+    _save_png(fig, path)
+
+
+def _save_png(fig: Any, path: str) -> None:
     from io import BytesIO
+
+    import matplotlib.pyplot as plt
 
     from robustcheck.checkpoint import atomic_write_bytes
 
