@@ -22,6 +22,8 @@ _LAZY = {
     "envs": ("robustcheck.envs", None),
     "zoo": ("robustcheck.zoo", None),
     "agents": ("robustcheck.adapters", None),
+    "robustness_radius": ("robustcheck.radius", "robustness_radius"),
+    "strategies": ("robustcheck.strategies", None),
 }
 
 __all__ = sorted(_LAZY)

@@ -10,7 +10,7 @@ from typing import Any
 
 from robustcheck.attacks import NEGATIVES, SAFGSM, SAPGD, SCRFGSM, SCRPGD, Attack, NoAttack, Uniform
 from robustcheck.errors import UsageError
-from robustcheck.evaluation import Result, evaluate
+from robustcheck.evaluation import Result, check_compatible, evaluate
 
 
 def paper_attacks(
@@ -100,6 +100,7 @@ def run_scan(args: argparse.Namespace, console: Any, progress: Callable[[], Any]
             raise UsageError(f"cannot write {path}: directory {Path(path).parent} does not exist")
     agent, meta = load_agent_with_meta(args.agent)
     env_id = check_env_id(args.env or meta["env_id"])
+    check_compatible(agent, env_id)  # before the progress bar: an error is one clean line
     has_critic = agent.q is not None
     n_cols = len(attacks) if attacks else len(paper_attacks(0.1, "state", "norm", has_critic))
     total = (1 + n_cols * len(eps_values)) * args.episodes * len(args.seeds)

@@ -46,7 +46,7 @@ def sequential_reference(agent, env_id, attack, seeds, episodes):
                 with torch.no_grad():
                     a = agent.act(sa, ga)[0].numpy()
                 obs, reward, *_ = env.step(a)
-                ret += 0.98**t * (reward + 1.0)
+                ret += 0.98**t * (float(reward) + 1.0)
             out_returns.append(ret)
             out_dist.append(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]))
     return np.array(out_returns), np.array(out_dist)

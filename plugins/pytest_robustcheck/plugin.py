@@ -1,27 +1,320 @@
-"""robustcheck's pytest plugin. Light at import: torch and MuJoCo load only when a
-fixture needs them. (Fixtures, assertions and reports land with the plugin issue.)"""
+"""robustcheck's pytest plugin (entry point ``pytest11: robustcheck``).
+
+Light at import: only :mod:`robustcheck.options` (no torch, no MuJoCo) is imported here;
+the fixtures import the heavy parts when a test first uses them.
+
+* options ``--robustcheck-*`` and ini keys ``robustcheck_*`` from the one option list the
+  CLI shares; precedence: command line > ``ROBUSTCHECK_*`` env var > ini > marker > default;
+* fixtures ``fetch_env``, ``gcrl_agent``, ``robustness``;
+* marker ``@pytest.mark.robustness(episodes=..., seeds=..., min_return=...)``;
+* every evaluation travels with its test report (``user_properties``), so the terminal
+  summary, the ``--robustcheck-report`` JSON and junit-xml are the same under xdist.
+"""
 
 from __future__ import annotations
 
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
-from robustcheck.options import EVAL_OPTIONS
+import pytest
+
+from robustcheck.options import EVAL_OPTIONS, Option
+
+PROPERTY = "robustcheck"
+FAST_PROFILE = {"episodes": 2, "seeds": [0]}
+"""``--robustcheck-profile fast``: quick local runs (a smoke test, not a measurement)."""
 
 
-def pytest_addoption(parser: Any) -> None:
+@dataclass
+class _State:
+    records: list[dict[str, Any]] = field(default_factory=list)
+    agents: dict[str, Any] = field(default_factory=dict)
+    clean: dict[tuple, Any] = field(default_factory=dict)
+
+
+STATE = pytest.StashKey[_State]()
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
     group = parser.getgroup("robustcheck", "adversarial robustness of goal-conditioned agents")
     for opt in EVAL_OPTIONS:
         group.addoption(
             f"--robustcheck-{opt.name}",
             dest=f"robustcheck_{opt.dest}",
             default=None,
-            type=opt.type,
-            help=f"{opt.help} (default {opt.default})",
+            help=f"{opt.help} (env ROBUSTCHECK_{opt.dest.upper()}, ini robustcheck_{opt.dest}; "
+            f"default {opt.default})",
         )
         parser.addini(f"robustcheck_{opt.dest}", opt.help, default=None)
-
-
-def pytest_configure(config: Any) -> None:
-    config.addinivalue_line(
-        "markers", "robustness(**defaults): per-test defaults for robustcheck evaluations"
+    group.addoption(
+        "--robustcheck-report",
+        dest="robustcheck_report",
+        default=None,
+        metavar="PATH",
+        help="write every robustness evaluation of the run to this JSON file",
     )
+    parser.addini("robustcheck_report", "JSON report path", default=None)
+    group.addoption(
+        "--robustcheck-profile",
+        dest="robustcheck_profile",
+        default=None,
+        choices=["default", "fast"],
+        help="'fast': 2 episodes, seed 0 — quick local runs",
+    )
+    parser.addini("robustcheck_profile", "'fast' for quick local runs", default=None)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers",
+        "robustness(episodes=None, seeds=None, min_return=None, workers=None): per-test "
+        "defaults for robustcheck evaluations (command line, env vars and ini win)",
+    )
+    config.stash[STATE] = _State()
+    config.pluginmanager.register(_Collector(config), "robustcheck-collector")
+
+
+def _setting(config: pytest.Config, opt: Option, marker: pytest.Mark | None) -> Any:
+    """CLI > env var > ini > marker > profile > default, parsed with the option's type."""
+    raw = config.getoption(f"robustcheck_{opt.dest}")
+    if raw is None:
+        raw = os.environ.get(f"ROBUSTCHECK_{opt.dest.upper()}") or None
+    if raw is None:
+        raw = config.getini(f"robustcheck_{opt.dest}") or None
+    if raw is None and marker is not None and opt.dest in marker.kwargs:
+        return marker.kwargs[opt.dest]
+    if raw is None:
+        profile = config.getoption("robustcheck_profile") or config.getini("robustcheck_profile")
+        if profile == "fast" and opt.dest in FAST_PROFILE:
+            return FAST_PROFILE[opt.dest]
+        return opt.default
+    try:
+        return opt.type(raw) if isinstance(raw, str) else raw
+    except (TypeError, ValueError):
+        raise pytest.UsageError(
+            f"robustcheck: bad value {raw!r} for {opt.name}: {opt.help}"
+        ) from None
+
+
+class Robustness:
+    """The ``robustness`` fixture: evaluate, assert, and record for the report."""
+
+    def __init__(self, request: pytest.FixtureRequest):
+        self._request = request
+        self._config = request.config
+        self._marker = request.node.get_closest_marker("robustness")
+        self.settings = {o.dest: _setting(self._config, o, self._marker) for o in EVAL_OPTIONS}
+        if self.settings["zoo"]:
+            os.environ["ROBUSTCHECK_ZOO"] = str(self.settings["zoo"])
+
+    @property
+    def episodes(self) -> int:
+        return int(self.settings["episodes"])
+
+    @property
+    def seeds(self) -> list[int]:
+        return list(self.settings["seeds"])
+
+    def evaluate(
+        self,
+        agent: Any,
+        env_id: str | None = None,
+        attack: Any = None,
+        *,
+        min_return: float | None = None,
+        episodes: int | None = None,
+        seeds: list[int] | None = None,
+    ) -> Any:
+        """Evaluate (and with ``min_return``, assert); every call lands in the report."""
+        __tracebackhide__ = True
+        from robustcheck.assertions import RobustnessError, assert_robust, check_threshold
+        from robustcheck.evaluation import evaluate
+
+        if isinstance(agent, str):
+            agent = _load(self._config, agent)
+        env_id = env_id or getattr(agent, "meta", {}).get("env_id")
+        if env_id is None:
+            raise pytest.UsageError("robustness.evaluate: pass env_id for agents without metadata")
+        if min_return is None and self._marker is not None:
+            min_return = self._marker.kwargs.get("min_return")
+        if min_return is not None:
+            min_return = check_threshold(min_return)
+        kw: dict[str, Any] = dict(
+            episodes=episodes or self.episodes,
+            seeds=seeds or self.seeds,
+            workers=int(self.settings["workers"]) or None,
+        )
+        t0 = time.perf_counter()
+        result = evaluate(agent, env_id, attack, **kw)
+        passed: bool | None = None
+        error: RobustnessError | None = None
+        if min_return is not None:
+            try:
+                assert_robust(result, min_return)
+                passed = True
+            except RobustnessError as e:
+                passed, error = False, e
+        self._record(agent, result, min_return, passed, time.perf_counter() - t0)
+        if error is not None:
+            clean = self.clean(agent, env_id, **kw)
+            from robustcheck.assertions import format_table
+
+            raise RobustnessError(
+                str(error).split("\n", 1)[0] + "\n" + format_table(result, min_return, clean),
+                result,
+                float(min_return or 0),
+            )
+        return result
+
+    def assert_robust(self, agent: Any, env_id: str | None, attack: Any, min_return: float) -> Any:
+        """``evaluate`` with a threshold: fails the test with the table if not met."""
+        __tracebackhide__ = True
+        return self.evaluate(agent, env_id, attack, min_return=min_return)
+
+    def clean(self, agent: Any, env_id: str, **kw: Any) -> Any:
+        """The clean result for contrast (cached per agent, env and protocol)."""
+        from robustcheck.evaluation import evaluate
+
+        state = self._config.stash[STATE]
+        key = (id(agent), env_id, kw["episodes"], tuple(kw["seeds"]))
+        if key not in state.clean:
+            state.clean[key] = evaluate(agent, env_id, None, **kw)
+        return state.clean[key]
+
+    def _record(
+        self, agent: Any, result: Any, min_return: float | None, passed: bool | None, secs: float
+    ) -> None:
+        meta = getattr(agent, "meta", {}) or {}
+        record = {
+            "test": self._request.node.nodeid,
+            "agent": result.agent,
+            "agent_path": meta.get("path"),
+            "agent_sha256": result.agent_sha256,
+            "env_id": result.env_id,
+            "attack": result.attack,
+            "space": result.space,
+            "seeds": result.seeds,
+            "episodes": result.episodes,
+            "returns": result.returns.tolist(),
+            "final_success": result.final_success.tolist(),
+            "mean": result.mean,
+            "std": result.std,
+            "ci95": list(result.ci()),
+            "min_return": min_return,
+            "passed": passed,
+            "seconds": round(secs, 3),
+            "critic": result.critic,
+        }
+        self._request.node.user_properties.append((PROPERTY, json.dumps(record)))
+
+
+def _load(config: pytest.Config, name: str) -> Any:
+    """Load an agent once per process; a file lock keeps xdist workers from racing."""
+    state = config.stash[STATE]
+    if name not in state.agents:
+        import tempfile
+
+        from filelock import FileLock
+
+        from robustcheck.zoo import load_agent
+
+        lock = Path(tempfile.gettempdir()) / "robustcheck-agent-load.lock"
+        with FileLock(str(lock)):
+            state.agents[name] = load_agent(name)
+    return state.agents[name]
+
+
+@pytest.fixture
+def robustness(request: pytest.FixtureRequest) -> Robustness:
+    """Evaluate agents under attack; every evaluation is recorded for the run's report.
+
+    Example::
+
+        def test_reach_resists_scr(robustness):
+            robustness.assert_robust("FetchReach-v4/ddpg", "FetchReach-v4",
+                                     "scr-pgd(eps=0.05, target=state, neg=-s-g)", min_return=25)
+    """
+    return Robustness(request)
+
+
+@pytest.fixture
+def gcrl_agent(request: pytest.FixtureRequest) -> Any:
+    """Factory: ``gcrl_agent("FetchReach-v4/ddpg")`` or ``gcrl_agent("path.safetensors")``,
+    loaded once per session (and per xdist worker)."""
+    zoo = _setting(request.config, EVAL_OPTIONS[3], request.node.get_closest_marker("robustness"))
+    if zoo:
+        os.environ["ROBUSTCHECK_ZOO"] = str(zoo)
+    return lambda name: _load(request.config, name)
+
+
+@pytest.fixture
+def fetch_env() -> Any:
+    """Factory: ``fetch_env("FetchPush-v4", seed=0)`` → a reset, seeded bare Fetch env."""
+    made: list[Any] = []
+
+    def make(env_id: str, seed: int = 0) -> Any:
+        from robustcheck.envs import make_env
+
+        env = make_env(env_id)
+        env.reset(seed=seed)
+        made.append(env)
+        return env
+
+    yield make
+    for env in made:
+        env.close()
+
+
+def _records(terminalreporter: Any) -> list[dict[str, Any]]:
+    return terminalreporter.config.stash[STATE].records
+
+
+class _Collector:
+    """Gathers evaluation records from test reports — on the xdist controller the reports
+    arrive from the workers with their ``user_properties``, so serial and parallel runs
+    see the same records."""
+
+    def __init__(self, config: pytest.Config):
+        self.config = config
+
+    def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
+        if report.when != "call":
+            return
+        for name, value in report.user_properties:
+            if name == PROPERTY:
+                self.config.stash[STATE].records.append(json.loads(str(value)))
+
+
+def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pytest.Config) -> None:
+    if hasattr(config, "workerinput"):
+        return
+    records = sorted(_records(terminalreporter), key=lambda r: (r["test"], r["attack"]))
+    if not records:
+        return
+    tr = terminalreporter
+    tr.section("robustcheck")
+    head = f"{'test':<44} {'agent':<22} {'attack':<46} {'return':>13} {'min':>6} {'':>4} {'s':>6}"
+    tr.write_line(head)
+    for r in records:
+        verdict = {True: "ok", False: "FAIL", None: "-"}[r["passed"]]
+        thr = "" if r["min_return"] is None else f"{r['min_return']:g}"
+        tr.write_line(
+            f"{_cut(r['test'], 44):<44} {_cut(r['agent'], 22):<22} {_cut(r['attack'], 46):<46} "
+            f"{r['mean']:6.2f} ± {r['std']:4.2f} {thr:>6} {verdict:>4} {r['seconds']:6.1f}",
+            red=r["passed"] is False,
+            green=r["passed"] is True,
+        )
+    path = config.getoption("robustcheck_report") or config.getini("robustcheck_report")
+    if path:
+        doc = {"version": 1, "evaluations": records}
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(doc, indent=1))
+        tr.write_line(f"robustcheck report: {path}")
+
+
+def _cut(text: str, n: int) -> str:
+    return text if len(text) <= n else text[: n - 1] + "…"

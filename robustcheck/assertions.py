@@ -1,0 +1,99 @@
+"""Robustness assertions whose failure message is a small table a reviewer can act on."""
+
+from __future__ import annotations
+
+import math
+
+from robustcheck.errors import UsageError
+from robustcheck.evaluation import MAX_RETURN, Result
+
+
+class RobustnessError(AssertionError):
+    """An agent's return under attack fell below its threshold."""
+
+    def __init__(self, message: str, result: Result, min_return: float):
+        super().__init__(message)
+        self.result, self.min_return = result, min_return
+
+
+def check_threshold(min_return: float) -> float:
+    """A valid ``min_return``: a number in ``[0, MAX_RETURN]`` (else :class:`UsageError`)."""
+    try:
+        value = float(min_return)
+    except (TypeError, ValueError):
+        raise UsageError(f"min_return must be a number, got {min_return!r}") from None
+    if math.isnan(value) or value < 0:
+        raise UsageError(f"min_return must be ≥ 0, got {min_return}")
+    if value > MAX_RETURN:
+        raise UsageError(
+            f"min_return={value:g} can never be met: the largest attainable discounted return "
+            f"over 50 steps with γ=0.98 is {MAX_RETURN:.1f} (reward 1 at every step)"
+        )
+    return value
+
+
+def format_table(
+    result: Result, min_return: float | None = None, clean: Result | None = None
+) -> str:
+    """The failure table: agent, env, attack, per-seed returns, mean ± std, CI, threshold."""
+    lo, hi = result.ci()
+    rows = [
+        (
+            "agent",
+            f"{result.agent}"
+            + (f"  (sha256 {result.agent_sha256[:12]})" if result.agent_sha256 else ""),
+        ),
+        ("env", result.env_id),
+        ("attack", f"{result.attack}  [ε space: {result.space}]"),
+        ("seeds × episodes", f"{result.seeds} × {result.episodes}"),
+        ("per-seed returns", ", ".join(f"{m:.2f}" for m in result.per_seed_mean)),
+        ("return", f"{result.mean:.2f} ± {result.std:.2f}  (95% CI {lo:.2f}–{hi:.2f})"),
+        ("success rate", f"{result.success_rate:.2f}"),
+    ]
+    if min_return is not None:
+        rows.append(("threshold", f"min_return = {min_return:g}"))
+    if clean is not None:
+        rows.append(("clean return", f"{clean.mean:.2f} ± {clean.std:.2f}"))
+    if result.critic:
+        rows.append(("critic", result.critic))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}} │ {v}" for k, v in rows)
+
+
+def assert_robust(
+    result: Result,
+    min_return: float,
+    *,
+    clean: Result | None = None,
+    max_drop: float | None = None,
+) -> Result:
+    """Fail unless ``result``'s mean discounted return is at least ``min_return``.
+
+    ``max_drop`` (with ``clean``) also bounds the fractional drop from the clean return.
+    Returns the result, so assertions chain. A threshold above the attainable maximum
+    (≈ 31.8) is a :class:`UsageError`, not a failure.
+
+    Example:
+        >>> import robustcheck as rc
+        >>> r = rc.evaluate("FetchReach-v4/ddpg", "FetchReach-v4", "uniform")  # doctest: +SKIP
+        >>> rc.assert_robust(r, min_return=25)  # doctest: +SKIP
+    """
+    __tracebackhide__ = True
+    min_return = check_threshold(min_return)
+    problems = []
+    if result.mean < min_return:
+        problems.append(f"mean return {result.mean:.2f} < min_return {min_return:g}")
+    if max_drop is not None:
+        if clean is None:
+            raise UsageError("max_drop needs the clean result: pass clean=...")
+        if clean.mean > 0 and (clean.mean - result.mean) / clean.mean > max_drop:
+            drop = (clean.mean - result.mean) / clean.mean
+            problems.append(
+                f"return dropped {drop:.0%} from clean, more than max_drop {max_drop:.0%}"
+            )
+    if problems:
+        message = (
+            "not robust: " + "; ".join(problems) + "\n" + format_table(result, min_return, clean)
+        )
+        raise RobustnessError(message, result, min_return)
+    return result

@@ -1,0 +1,139 @@
+"""The pytest plugin, tested with pytester on the real zoo agent and real FetchReach."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytest_plugins = ["pytester"]
+
+ZOO = "FetchReach-v4/ddpg"
+TESTS = f'''
+import pytest
+
+def test_uniform_is_harmless(robustness):
+    robustness.assert_robust("{ZOO}", "FetchReach-v4", "uniform(eps=0.05, target=state)",
+                             min_return=25)
+
+@pytest.mark.robustness(episodes=3, min_return=28)
+def test_scr_breaks_it(robustness):
+    robustness.evaluate("{ZOO}", "FetchReach-v4", "scr-pgd(eps=0.2, target=state, neg=s-g)")
+
+def test_fixtures(gcrl_agent, fetch_env):
+    agent = gcrl_agent("{ZOO}")
+    assert gcrl_agent("{ZOO}") is agent  # loaded once
+    env = fetch_env("FetchReach-v4", seed=3)
+    assert env.observation_space["observation"].shape == (10,)
+'''
+
+
+def test_help_lists_the_option_group(pytester):
+    result = pytester.runpytest("--help")
+    result.stdout.fnmatch_lines(
+        [
+            "*adversarial robustness of goal-conditioned agents*",
+            "*--robustcheck-episodes*",
+            "*--robustcheck-report*",
+        ]
+    )
+
+
+def test_marker_is_registered(pytester):
+    pytester.makepyfile(
+        "import pytest\n@pytest.mark.robustness(episodes=1)\ndef test_x():\n    pass\n"
+    )
+    result = pytester.runpytest("--strict-markers", "-W", "error::pytest.PytestUnknownMarkWarning")
+    result.assert_outcomes(passed=1)
+
+
+def test_plugin_import_is_light():
+    code = (
+        "import sys, pytest_robustcheck.plugin\n"
+        "heavy = [m for m in ('torch', 'mujoco', 'gymnasium') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+@pytest.fixture
+def run_suite(pytester):
+    pytester.makepyfile(test_robust=TESTS)
+
+    def run(*args):
+        report = pytester.path / "report.json"
+        result = pytester.runpytest_subprocess(
+            "--robustcheck-episodes", "2", "--robustcheck-report", str(report), *args
+        )
+        return result, json.loads(report.read_text())
+
+    return run
+
+
+def test_report_summary_and_failure_table(run_suite):
+    result, doc = run_suite()
+    result.assert_outcomes(passed=2, failed=1)
+    out = result.stdout.str()
+    # the failure message is a table with the numbers a reviewer needs
+    for needle in (
+        "not robust",
+        "scr-pgd(eps=0.2, target=state, neg=s-g)",
+        "per-seed returns",
+        "threshold",
+        "min_return = 28",
+        "clean return",
+        "95% CI",
+    ):
+        assert needle in out, needle
+    # the terminal summary lists every evaluation
+    assert "robustcheck" in out and "FAIL" in out and " ok " in out
+    evals = {e["attack"]: e for e in doc["evaluations"]}
+    scr = evals["scr-pgd(eps=0.2, target=state, neg=s-g)"]
+    # the command line (2 episodes) wins over the marker (3)
+    assert scr["passed"] is False and scr["episodes"] == 2 and scr["min_return"] == 28
+    assert len(scr["returns"][0]) == 2 and len(scr["agent_sha256"]) == 64
+    assert scr["agent_path"].endswith("ddpg.safetensors")
+    assert evals["uniform(eps=0.05, target=state)"]["passed"] is True
+
+
+def test_xdist_gives_the_same_report(run_suite):
+    serial, doc1 = run_suite()
+    parallel, doc2 = run_suite("-n", "2")
+    parallel.assert_outcomes(passed=2, failed=1)
+
+    def key(doc):
+        return sorted(
+            (e["test"], e["attack"], e["returns"], e["passed"]) for e in doc["evaluations"]
+        )
+
+    assert key(doc1) == key(doc2)
+
+
+def test_precedence_cli_over_env_over_ini_over_marker(pytester, monkeypatch):
+    pytester.makeini("[pytest]\nrobustcheck_episodes = 4\n")
+    pytester.makepyfile(
+        "import pytest\n"
+        "@pytest.mark.robustness(episodes=5)\n"
+        "def test_x(robustness):\n"
+        "    print('EPISODES', robustness.episodes)\n"
+    )
+    assert "EPISODES 4" in pytester.runpytest("-s").stdout.str()
+    monkeypatch.setenv("ROBUSTCHECK_EPISODES", "3")
+    assert "EPISODES 3" in pytester.runpytest("-s").stdout.str()
+    assert "EPISODES 2" in pytester.runpytest("-s", "--robustcheck-episodes", "2").stdout.str()
+    monkeypatch.delenv("ROBUSTCHECK_EPISODES")
+    pytester.makeini("[pytest]\n")
+    assert "EPISODES 5" in pytester.runpytest("-s").stdout.str()
+    assert "EPISODES 5" in pytester.runpytest("-s", "--robustcheck-profile", "fast").stdout.str()
+
+
+def test_impossible_threshold_is_a_clear_error(pytester):
+    pytester.makepyfile(
+        f"def test_x(robustness):\n"
+        f"    robustness.assert_robust('{ZOO}', 'FetchReach-v4', 'none', min_return=40)\n"
+    )
+    result = pytester.runpytest("--robustcheck-episodes", "1")
+    result.assert_outcomes(failed=1)
+    assert "can never be met" in result.stdout.str() and "31.8" in result.stdout.str()
