@@ -100,6 +100,7 @@ def test_report_summary_and_failure_table(run_suite):
 
 def test_xdist_gives_the_same_report(run_suite):
     serial, doc1 = run_suite()
+    serial.assert_outcomes(passed=2, failed=1)
     parallel, doc2 = run_suite("-n", "2")
     parallel.assert_outcomes(passed=2, failed=1)
 
