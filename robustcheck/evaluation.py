@@ -97,6 +97,13 @@ class Result:
         )
         return d
 
+    def __repr__(self) -> str:
+        return (
+            f"Result(agent={self.agent!r}, env_id={self.env_id!r}, attack={self.attack!r}, "
+            f"mean={self.mean:.2f}, std={self.std:.2f}, seeds={self.seeds}, "
+            f"episodes={self.episodes})"
+        )
+
     def __str__(self) -> str:
         lo, hi = self.ci()
         return (

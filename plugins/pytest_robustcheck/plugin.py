@@ -297,13 +297,20 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
         return
     tr = terminalreporter
     tr.section("robustcheck")
-    head = f"{'test':<44} {'agent':<22} {'attack':<46} {'return':>13} {'min':>6} {'':>4} {'s':>6}"
+    w_test = min(max(len(r["test"]) for r in records), 64)
+    w_agent = min(max(len(r["agent"]) for r in records), 28)
+    w_attack = min(max(len(r["attack"]) for r in records), 52)
+    head = (
+        f"{'test':<{w_test}} {'agent':<{w_agent}} {'attack':<{w_attack}} {'return':>13} "
+        f"{'min':>6} {'':>4} {'s':>6}"
+    )
     tr.write_line(head)
     for r in records:
         verdict = {True: "ok", False: "FAIL", None: "-"}[r["passed"]]
         thr = "" if r["min_return"] is None else f"{r['min_return']:g}"
         tr.write_line(
-            f"{_cut(r['test'], 44):<44} {_cut(r['agent'], 22):<22} {_cut(r['attack'], 46):<46} "
+            f"{_cut(r['test'], w_test):<{w_test}} {_cut(r['agent'], w_agent):<{w_agent}} "
+            f"{_cut(r['attack'], w_attack):<{w_attack}} "
             f"{r['mean']:6.2f} ± {r['std']:4.2f} {thr:>6} {verdict:>4} {r['seconds']:6.1f}",
             red=r["passed"] is False,
             green=r["passed"] is True,
@@ -317,4 +324,5 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
 
 
 def _cut(text: str, n: int) -> str:
-    return text if len(text) <= n else text[: n - 1] + "…"
+    """Shorten from the left: the end of a test id (the test's name) matters most."""
+    return text if len(text) <= n else "…" + text[len(text) - n + 1 :]
