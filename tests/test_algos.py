@@ -141,7 +141,9 @@ def test_simsr_loss_is_zero_for_a_fixed_point_and_trains_down(reach_data):
     assert torch.allclose(cosine_distance(z, z), torch.zeros(4), atol=1e-6)
     factory = with_simsr(GCSL, 1.0)
     assert factory.default_relabel == 1.0 and not factory.trains_critic
-    cfg = TrainConfig(epochs=3, cycles=5, batches=10, batch_size=128, eval_episodes=1)
+    cfg = TrainConfig(
+        epochs=3, cycles=5, batches=10, batch_size=128, eval_episodes=1, eval_critic_updates=0
+    )
     out = train(factory, reach_data, "FetchReach-v4", cfg, evaluate_fn=no_eval)
     losses = [row["simsr_loss"] for row in out.log]
     assert losses[-1] < losses[0]
