@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from robustcheck.errors import UsageError
-from robustcheck.options import EVAL_OPTIONS
+from robustcheck.options import EVAL_OPTIONS, option
 
 
 def _command_line(argv: Sequence[str]) -> str:
@@ -243,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     z.add_argument("action", nargs="?", default="list", choices=["list", "add"])
     z.add_argument("name", nargs="?", help="(add) zoo name, e.g. FetchReach-v4/ddpg")
     z.add_argument("checkpoint", nargs="?", help="(add) checkpoint inside the zoo directory")
-    z.add_argument("--seeds", type=EVAL_OPTIONS[1].type, default=[0, 1, 2, 3, 4])
+    z.add_argument("--seeds", type=option("seeds").type, default=[0, 1, 2, 3, 4])
     z.add_argument("--episodes", type=int, default=10)
     return p
 

@@ -148,6 +148,7 @@ def evaluate(
     workers: int | None = None,
     progress: Callable[[int], None] | None = None,
     torch_threads: int = 1,
+    device: str = "cpu",
 ) -> Result:
     """Evaluate ``agent`` on ``env_id`` under ``attack`` (``None``: clean).
 
@@ -162,6 +163,10 @@ def evaluate(
         ...                 episodes=2)  # doctest: +SKIP
     """
     check_env_id(env_id)
+    try:
+        torch.device(device)
+    except (RuntimeError, TypeError):
+        raise UsageError(f"unknown torch device {device!r}: use cpu, cuda or cuda:N") from None
     agent_obj, name, sha, meta = _resolve(agent)
     attack = NoAttack() if attack is None else parse(attack)
     if episodes < 1:
@@ -183,6 +188,7 @@ def evaluate(
                 wave=wave,
                 workers=workers,
                 progress=progress,
+                device=device,
             )
             for a in attack.members(has_critic)
         ]
@@ -203,13 +209,17 @@ def evaluate(
         else None
     )
 
+    dev = torch.device(device)
+    if dev.type != "cpu" and isinstance(agent_obj, torch.nn.Module):
+        agent_obj.to(dev)  # moves the caller's agent: evaluation on an accelerator
+
     def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
-        st = torch.as_tensor(s, dtype=torch.float32)
-        gt = torch.as_tensor(g, dtype=torch.float32)
-        u = None if noise is None else torch.from_numpy(noise[slots, t])
+        st = torch.as_tensor(s, dtype=torch.float32, device=dev)
+        gt = torch.as_tensor(g, dtype=torch.float32, device=dev)
+        u = None if noise is None else torch.from_numpy(noise[slots, t]).to(dev)
         sa, ga = attack.perturb(agent_obj, st, gt, u)
         with torch.no_grad():
-            return agent_obj.act(sa, ga).numpy()
+            return agent_obj.act(sa, ga).cpu().numpy()
 
     t0 = time.perf_counter()
     threads = torch.get_num_threads()

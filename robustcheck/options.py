@@ -47,5 +47,11 @@ EVAL_OPTIONS: tuple[Option, ...] = (
     Option("episodes", int, 10, "test episodes per evaluation seed (the paper: 10)"),
     Option("seeds", int_list, [0], "evaluation seeds, e.g. 0,1,2 or 0-4 (each gives its episodes)"),
     Option("workers", int, 0, "threads stepping the envs (0: one per core)"),
+    Option("device", str, "cpu", "torch device for the agent and the attacks (cpu, cuda, cuda:N)"),
     Option("zoo", str, "", "agent zoo directory (default: the repository's agents/)"),
 )
+
+
+def option(name: str) -> Option:
+    """The shared option called ``name``."""
+    return next(o for o in EVAL_OPTIONS if o.name == name)

@@ -55,11 +55,12 @@ def scan(
     episodes: int = 10,
     seeds: list[int] | None = None,
     workers: int | None = None,
+    device: str = "cpu",
     on_result: Callable[[Result], None] | None = None,
 ) -> tuple[Result, dict[float, list[tuple[str, Result]]]]:
     """Clean result and, per ε, ``(column, result)`` for each attack."""
     seeds = seeds or [0]
-    kw: dict[str, Any] = dict(episodes=episodes, seeds=seeds, workers=workers)
+    kw: dict[str, Any] = dict(episodes=episodes, seeds=seeds, workers=workers, device=device)
     clean = evaluate(agent, env_id, NoAttack(), **kw)
     if on_result:
         on_result(clean)
@@ -121,6 +122,7 @@ def run_scan(args: argparse.Namespace, console: Any, progress: Callable[[], Any]
             episodes=args.episodes,
             seeds=args.seeds,
             workers=args.workers or None,
+            device=args.device,
             on_result=done,
         )
     space_note = (

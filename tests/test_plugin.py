@@ -138,3 +138,32 @@ def test_impossible_threshold_is_a_clear_error(pytester):
     result = pytester.runpytest("--robustcheck-episodes", "1")
     result.assert_outcomes(failed=1)
     assert "can never be met" in result.stdout.str() and "31.8" in result.stdout.str()
+
+
+def test_hypothesis_shrink_reports_the_minimal_breaking_attack(pytester):
+    pytester.makepyfile(
+        f"""
+from hypothesis import given, settings
+import robustcheck as rc
+from robustcheck.strategies import attacks
+
+@settings(settings.get_profile("robustcheck"), database=None, derandomize=True)
+@given(attack=attacks(kinds=("scr-pgd",), targets=("state",), negatives=("s-g",),
+                      eps=(0.0, 0.3), step=0.01))
+def test_scr(attack):
+    assert rc.evaluate("{ZOO}", "FetchReach-v4", attack, episodes=2).mean >= 20, str(attack)
+"""
+    )
+    result = pytester.runpytest_subprocess()
+    result.assert_outcomes(failed=1)
+    result.stdout.fnmatch_lines(["*AssertionError: scr-pgd(eps=0.08, target=state, neg=s-g)*"])
+
+
+def test_device_option_is_shared_with_the_cli(pytester):
+    from robustcheck.cli import build_parser
+
+    assert build_parser().parse_args(["scan", "--device", "cpu"]).device == "cpu"
+    pytester.makepyfile(
+        "def test_x(robustness):\n    assert robustness.settings['device'] == 'cpu'\n"
+    )
+    pytester.runpytest("--robustcheck-device", "cpu").assert_outcomes(passed=1)

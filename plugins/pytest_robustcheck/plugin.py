@@ -22,7 +22,10 @@ from typing import Any
 
 import pytest
 
-from robustcheck.options import EVAL_OPTIONS, Option
+from robustcheck.options import EVAL_OPTIONS, Option, option
+
+# Plain `assert`s inside robustcheck's assertion helpers get pytest's detailed messages.
+pytest.register_assert_rewrite("robustcheck.assertions")
 
 PROPERTY = "robustcheck"
 FAST_PROFILE = {"episodes": 2, "seeds": [0]}
@@ -147,6 +150,7 @@ class Robustness:
             episodes=episodes or self.episodes,
             seeds=seeds or self.seeds,
             workers=int(self.settings["workers"]) or None,
+            device=str(self.settings["device"]),
         )
         t0 = time.perf_counter()
         result = evaluate(agent, env_id, attack, **kw)
@@ -180,7 +184,7 @@ class Robustness:
         from robustcheck.evaluation import evaluate
 
         state = self._config.stash[STATE]
-        key = (id(agent), env_id, kw["episodes"], tuple(kw["seeds"]))
+        key = (id(agent), env_id, kw["episodes"], tuple(kw["seeds"]), kw["device"])
         if key not in state.clean:
             state.clean[key] = evaluate(agent, env_id, None, **kw)
         return state.clean[key]
@@ -245,7 +249,7 @@ def robustness(request: pytest.FixtureRequest) -> Robustness:
 def gcrl_agent(request: pytest.FixtureRequest) -> Any:
     """Factory: ``gcrl_agent("FetchReach-v4/ddpg")`` or ``gcrl_agent("path.safetensors")``,
     loaded once per session (and per xdist worker)."""
-    zoo = _setting(request.config, EVAL_OPTIONS[3], request.node.get_closest_marker("robustness"))
+    zoo = _setting(request.config, option("zoo"), request.node.get_closest_marker("robustness"))
     if zoo:
         os.environ["ROBUSTCHECK_ZOO"] = str(zoo)
     return lambda name: _load(request.config, name)
