@@ -1,0 +1,80 @@
+"""Training speed: minibatch updates per second of each algorithm (batch 512), on
+FetchPush-v4-shaped random data, measured side by side in one run.
+
+Run:  python benchmarks/bench_train.py [--updates 100] [--threads 1]
+Writes benchmarks/results/bench_train.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from robustcheck.agent import GCAgent
+from robustcheck.algos import ALGOS, get_algorithm
+from robustcheck.algos.common import TrainConfig, fit_normalizer
+from robustcheck.data.dataset import Transitions
+from robustcheck.data.her import HERSampler
+
+
+def fake_push_data(n: int = 200, T: int = 50) -> Transitions:
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(n, T + 1, 25))
+    ag = rng.normal(size=(n, T + 1, 3)) * 0.1
+    g = np.repeat(rng.normal(size=(n, 1, 3)) * 0.1, T, axis=1)
+    return Transitions(obs, ag, g, rng.uniform(-1, 1, (n, T, 4)).astype(np.float32))
+
+
+def updates_per_s(name: str, data: Transitions, updates: int, cfg: TrainConfig) -> float:
+    factory = get_algorithm(name)
+    torch.manual_seed(0)
+    agent = GCAgent(25, 3, 4, critic=bool(getattr(factory, "trains_critic", True)))
+    sampler = HERSampler(data, getattr(factory, "default_relabel", 0.5), seed=0)
+    fit_normalizer(agent, data, sampler, 0)
+    algo = factory(agent, cfg)
+    batches = [sampler.sample(cfg.batch_size) for _ in range(updates)]
+    for b in batches[:5]:
+        algo.update(b)
+    t0 = time.perf_counter()
+    for b in batches:
+        algo.update(b)
+    return updates / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--updates", type=int, default=100)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_train.json"))
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    data, cfg = fake_push_data(), TrainConfig()
+    rates = {name: updates_per_s(name, data, args.updates, cfg) for name in ALGOS}
+    for name, r in rates.items():
+        print(
+            f"{name:>12}: {r:6.1f} updates/s "
+            f"(batch {cfg.batch_size}, {args.threads} torch thread(s))"
+        )
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(
+        json.dumps(
+            {
+                "threads": args.threads,
+                "batch_size": cfg.batch_size,
+                "updates": args.updates,
+                "updates_per_s": rates,
+            },
+            indent=1,
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
