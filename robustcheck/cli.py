@@ -134,6 +134,18 @@ def cmd_scan(args: argparse.Namespace, argv: Sequence[str]) -> int:
     return run_scan(args, _console(), _progress)
 
 
+# -- results --------------------------------------------------------------------------------
+def cmd_results(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from robustcheck.results import write_results
+
+    out = Path(args.out) if args.out else None
+    path = write_results(
+        out, refresh=args.refresh, on_agent=lambda n: _console().print(f"scan {n}")
+    )
+    _console().print(f"wrote {path}")
+    return 0
+
+
 # -- zoo --------------------------------------------------------------------------------------
 def cmd_zoo(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from rich.console import Console
@@ -239,6 +251,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
     tr.add_argument("--overwrite", action="store_true")
 
+    rs = sub.add_parser("results", help="scan the whole zoo and write agents/RESULTS.md")
+    rs.add_argument("--out", default=None, help="page to write (default agents/RESULTS.md)")
+    rs.add_argument("--refresh", action="store_true", help="re-scan even if cached")
+
     z = sub.add_parser("zoo", help="list the agent zoo, or add a trained agent to it")
     z.add_argument("action", nargs="?", default="list", choices=["list", "add"])
     z.add_argument("name", nargs="?", help="(add) zoo name, e.g. FetchReach-v4/ddpg")
@@ -248,7 +264,13 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-COMMANDS = {"scan": cmd_scan, "collect": cmd_collect, "train": cmd_train, "zoo": cmd_zoo}
+COMMANDS = {
+    "scan": cmd_scan,
+    "collect": cmd_collect,
+    "train": cmd_train,
+    "zoo": cmd_zoo,
+    "results": cmd_results,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
