@@ -146,6 +146,13 @@ def cmd_results(args: argparse.Namespace, argv: Sequence[str]) -> int:
     return 0
 
 
+# -- reproduce ------------------------------------------------------------------------------
+def cmd_reproduce(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from robustcheck.reproduce import reproduce
+
+    return reproduce(args, _console(), _progress)
+
+
 # -- zoo --------------------------------------------------------------------------------------
 def cmd_zoo(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from rich.console import Console
@@ -255,6 +262,20 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--out", default=None, help="page to write (default agents/RESULTS.md)")
     rs.add_argument("--refresh", action="store_true", help="re-scan even if cached")
 
+    rp = sub.add_parser("reproduce", help="train and scan several seeds (the paper's protocol)")
+    rp.add_argument("--env", required=True)
+    rp.add_argument("--algo", default="ddpg")
+    rp.add_argument("--seeds", type=option("seeds").type, default=[0, 1, 2, 3, 4])
+    rp.add_argument("--out-dir", required=True, help="datasets, checkpoints and reproduce.json")
+    rp.add_argument("--eps", type=float, default=0.1)
+    rp.add_argument("--episodes", type=int, default=10, help="test episodes per trained seed")
+    rp.add_argument("--data-episodes", type=int, default=2000)
+    rp.add_argument("--data-seed", type=int, default=0)
+    rp.add_argument("--epochs", type=int, default=100)
+    rp.add_argument("--cycles", type=int, default=20)
+    rp.add_argument("--batches", type=int, default=20)
+    rp.add_argument("--eval-critic-updates", type=int, default=8000)
+
     z = sub.add_parser("zoo", help="list the agent zoo, or add a trained agent to it")
     z.add_argument("action", nargs="?", default="list", choices=["list", "add"])
     z.add_argument("name", nargs="?", help="(add) zoo name, e.g. FetchReach-v4/ddpg")
@@ -270,6 +291,7 @@ COMMANDS = {
     "train": cmd_train,
     "zoo": cmd_zoo,
     "results": cmd_results,
+    "reproduce": cmd_reproduce,
 }
 
 

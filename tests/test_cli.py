@@ -120,3 +120,37 @@ def test_train_on_a_non_dataset_is_refused(capsys, tmp_path):
         str(tmp_path / "a.safetensors"),
     )
     assert code == 2 and "not a Minari dataset" in err
+
+
+def test_reproduce_runs_the_protocol_over_seeds(capsys, tmp_path):
+    out = tmp_path / "rep"
+    code, _, err = run(
+        capsys,
+        "reproduce",
+        "--env",
+        "FetchReach-v4",
+        "--algo",
+        "gcsl",
+        "--seeds",
+        "0,1",
+        "--out-dir",
+        str(out),
+        "--episodes",
+        "2",
+        "--data-episodes",
+        "40",
+        "--epochs",
+        "1",
+        "--cycles",
+        "2",
+        "--batches",
+        "5",
+        "--eval-critic-updates",
+        "10",
+    )
+    assert code == 0, err
+    doc = json.loads((out / "reproduce.json").read_text())
+    assert set(doc["per_seed"]) == {"0", "1"}
+    nature = [v["Nature"] for v in doc["per_seed"].values()]
+    assert doc["summary"]["Nature"]["mean"] == pytest.approx(sum(nature) / 2)
+    assert "SCR-PGD -s-g" in doc["summary"]

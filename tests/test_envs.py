@@ -77,3 +77,17 @@ def test_unknown_env_id_is_a_usage_error_with_a_hint():
         check_env_id("FetchReach-v1")
     with pytest.raises(UsageError, match="unknown env id"):
         make_env("CartPole-v1")
+
+
+def test_dataset_round_trip_with_expert_mix(tmp_path):
+    """Collect a mixed dataset (its Minari id must be valid), save, load back identically."""
+    from robustcheck.data.collect import collect
+    from robustcheck.data.dataset import load_dataset, save_dataset
+
+    eps = collect("FetchPush-v4", 6, expert_fraction=0.5, seed=1)
+    path = save_dataset(tmp_path / "d", eps, "FetchPush-v4", recipe={"policy": "mixed0.5"})
+    data = load_dataset(path, "FetchPush-v4")
+    assert np.array_equal(data.obs, eps.obs) and np.array_equal(data.actions, eps.actions)
+    assert eps.final_success[:3].mean() > eps.final_success[3:].mean()  # experts first
+    with pytest.raises(UsageError, match="collected on FetchPush-v4"):
+        load_dataset(path, "FetchReach-v4")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import warnings
 from contextlib import contextmanager
@@ -104,7 +105,9 @@ def save_dataset(
                 truncations=[False] * (T - 1) + [True],
             )
         )
-    dataset_id = f"robustcheck/{env_id.split('-')[0]}-{recipe.get('policy', 'data')}-v0"
+    # Minari ids allow letters, digits, "_" and "-" only ("mixed0.1" → "mixed0_1").
+    policy = re.sub(r"[^A-Za-z0-9_]", "_", str(recipe.get("policy", "data")))
+    dataset_id = f"robustcheck/{env_id.split('-')[0]}-{policy}-v0"
     with _datasets_root(tmp_root), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         minari.create_dataset_from_buffers(
