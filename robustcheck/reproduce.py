@@ -66,6 +66,10 @@ def reproduce(args: argparse.Namespace, console: Any, progress: Any) -> int:
         if not done:
             with progress() as bar:
                 task = bar.add_task(f"train {args.algo} seed {seed}", total=cfg.epochs, info="")
+
+                def tick(done: int, total: int, row: dict[str, float], task: Any = task) -> None:
+                    bar.update(task, completed=done, info=f"return {row['eval_return']:.2f}")
+
                 train(
                     algo,
                     data,
@@ -74,9 +78,7 @@ def reproduce(args: argparse.Namespace, console: Any, progress: Any) -> int:
                     out=ckpt,
                     resume=state.exists(),
                     meta={"dataset": {"path": str(data_dir)}},
-                    progress=lambda d, n, row, task=task: bar.update(
-                        task, completed=d, info=f"return {row['eval_return']:.2f}"
-                    ),
+                    progress=tick,
                 )
             state.unlink(missing_ok=True)  # finished: the checkpoint is final
         agent, _ = load_agent_file(ckpt)
