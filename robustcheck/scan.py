@@ -8,22 +8,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from robustcheck.attacks import NEGATIVES, SAFGSM, SAPGD, SCRFGSM, SCRPGD, Attack, NoAttack, Uniform
+from robustcheck.attacks import Attack, NoAttack
+from robustcheck.attacks.kinds import paper_attack_set as paper_attacks
 from robustcheck.errors import UsageError
 from robustcheck.evaluation import Result, check_compatible, evaluate
-
-
-def paper_attacks(
-    eps: float, target: str, space: str, has_critic: bool
-) -> list[tuple[str, Attack]]:
-    """The columns of the paper's Table 1 at one ε: (column label, attack)."""
-    common: dict[str, Any] = dict(eps=eps, target=target, space=space)
-    cols: list[tuple[str, Attack]] = [("Uniform", Uniform(**common))]
-    if has_critic:
-        cols += [("SA-FGSM", SAFGSM(**common)), ("SA-PGD", SAPGD(**common))]
-    for label, cls in (("SCR-FGSM", SCRFGSM), ("SCR-PGD", SCRPGD)):
-        cols += [(f"{label} {n}", cls(neg=n, **common)) for n in NEGATIVES]
-    return cols
 
 
 def parse_eps_list(text: str) -> list[float]:

@@ -16,7 +16,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-import numpy as np
 import torch
 from torch import nn
 
@@ -264,8 +263,3 @@ def _write_log(out: Path, log: list[dict[str, float]]) -> None:
     w.writeheader()
     w.writerows(log)
     atomic_write_bytes(out.with_name(out.name + ".log.csv"), buf.getvalue().encode())
-
-
-def np_to_float(x: Any) -> float:
-    """A python float from a tensor/array scalar (for logs)."""
-    return float(np.asarray(x.detach() if isinstance(x, torch.Tensor) else x))

@@ -19,7 +19,7 @@ NEGATIVES = ("-s+g", "s-g", "-s-g")
 NEG_ALIASES = {
     "-s+g": "-s+g", "-s": "-s+g", "-sg": "-s+g", "state": "-s+g",
     "s-g": "s-g", "-g": "s-g", "goal": "s-g",
-    "-s-g": "-s-g", "both": "-s-g", "state+goal": "-s-g", "-sg-": "-s-g",
+    "-s-g": "-s-g", "both": "-s-g", "state+goal": "-s-g",
 }  # fmt: skip
 
 
@@ -160,16 +160,33 @@ class WorstOf(Attack):
 
     def members(self, has_critic: bool = True) -> list[Attack]:
         """The member attacks at this ε, target and space."""
-        common = dict(eps=self.eps, target=self.target, space=self.space, eps_goal=self.eps_goal)
-        out: list[Attack] = [Uniform(**common)]  # type: ignore[arg-type]
-        if has_critic:
-            out += [SAFGSM(**common), SAPGD(**common)]  # type: ignore[arg-type]
-        for cls in (SCRFGSM, SCRPGD):
-            out += [cls(neg=n, **common) for n in NEGATIVES]  # type: ignore[arg-type]
-        return out
+        return [
+            a
+            for _, a in paper_attack_set(
+                self.eps, self.target, self.space, has_critic, self.eps_goal
+            )
+        ]
 
     def perturb(self, agent, s, g, noise=None):  # type: ignore[no-untyped-def]
         raise UsageError("worst(...) is an ensemble: evaluate it with robustcheck.evaluate")
+
+
+def paper_attack_set(
+    eps: float,
+    target: str = "state",
+    space: str = "norm",
+    has_critic: bool = True,
+    eps_goal: float | None = None,
+) -> list[tuple[str, Attack]]:
+    """The paper's Table 1 columns at one setting: ``(label, attack)`` — Uniform, SA-FGSM,
+    SA-PGD (with a critic), SCR-FGSM and SCR-PGD for each negative tuple."""
+    common: dict = dict(eps=eps, target=target, space=space, eps_goal=eps_goal)
+    cols: list[tuple[str, Attack]] = [("Uniform", Uniform(**common))]
+    if has_critic:
+        cols += [("SA-FGSM", SAFGSM(**common)), ("SA-PGD", SAPGD(**common))]
+    for label, cls in (("SCR-FGSM", SCRFGSM), ("SCR-PGD", SCRPGD)):
+        cols += [(f"{label} {n}", cls(neg=n, **common)) for n in NEGATIVES]
+    return cols
 
 
 KINDS: dict[str, type[Attack]] = {
