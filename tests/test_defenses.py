@@ -49,11 +49,11 @@ def test_sar_term_replaces_the_reward_difference_and_trains(reach_agent, reach_d
     b = HERSampler(reach_data, 0.5, seed=0).sample(16)
     perm = torch.roll(torch.arange(16), 1)
     torch.manual_seed(0)
-    goal_only = sar_term(beta=0.0)(reach_agent, b, perm)
+    state_only = sar_term(beta=0.0)(reach_agent, b, perm)
     torch.manual_seed(0)
     both = sar_term(beta=1.0)(reach_agent, b, perm)
-    assert both.shape == (16,) and (goal_only >= 0).all() and goal_only.sum() > 0
-    assert (both >= goal_only - 1e-6).all()  # β adds the (non-negative) goal term
+    assert both.shape == (16,) and (state_only >= 0).all() and state_only.sum() > 0
+    assert (both >= state_only - 1e-6).all()  # β adds the (non-negative) goal term
     # unlike |r_i − r_j|, SAR is informative when all rewards are equal (sparse rewards)
     out = train(with_sar(DDPG, beta=0.5), reach_data, "FetchReach-v4", CFG, evaluate_fn=no_eval)
     assert "simsr_loss" in out.log[0]
