@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from robustcheck.agent import GCAgent
-from robustcheck.algos import ALGOS, get_algorithm
+from robustcheck.algos import ALGOS, DEFENDED, get_algorithm
 from robustcheck.algos.common import TrainConfig, fit_normalizer
 from robustcheck.data.dataset import Transitions
 from robustcheck.data.her import HERSampler
@@ -56,12 +56,15 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     data, cfg = fake_push_data(), TrainConfig()
-    rates = {name: updates_per_s(name, data, args.updates, cfg) for name in ALGOS}
+    rates = {name: updates_per_s(name, data, args.updates, cfg) for name in ALGOS + DEFENDED}
     for name, r in rates.items():
         print(
             f"{name:>12}: {r:6.1f} updates/s "
             f"(batch {cfg.batch_size}, {args.threads} torch thread(s))"
         )
+    for base in ("ddpg", "gcsl", "gofar"):
+        ratio = rates[base] / rates[f"{base}+scaa"]
+        print(f"SCAA step time / plain step time, {base}: {ratio:.2f}x  (target ≤ 2.5x)")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(
         json.dumps(
