@@ -72,8 +72,14 @@ def run_suite(pytester):
     return run
 
 
-def test_report_summary_and_failure_table(run_suite):
-    result, doc = run_suite()
+def test_report_summary_and_failure_table(run_suite, pytester):
+    junit = pytester.path / "junit.xml"
+    result, doc = run_suite("--junitxml", str(junit))
+    # junit-xml carries every evaluation as a user property
+    import xml.etree.ElementTree as ET
+
+    props = [p for p in ET.parse(junit).iter("property") if p.get("name") == "robustcheck"]
+    assert len(props) == 2 and json.loads(props[0].get("value"))["attack"]
     result.assert_outcomes(passed=2, failed=1)
     out = result.stdout.str()
     # the failure message is a table with the numbers a reviewer needs
