@@ -154,3 +154,9 @@ def test_reproduce_runs_the_protocol_over_seeds(capsys, tmp_path):
     nature = [v["Nature"] for v in doc["per_seed"].values()]
     assert doc["summary"]["Nature"]["mean"] == pytest.approx(sum(nature) / 2)
     assert "SCR-PGD -s-g" in doc["summary"]
+
+
+def test_no_arguments_scans_the_embedded_default(capsys):
+    code, out, err = run(capsys)
+    assert code == 0, err
+    assert "FetchReach-v4/ddpg" in out and "SCR-PGD -s-g" in out and "normalised" in out
