@@ -17,6 +17,7 @@ _LAZY = {
     "MAX_RETURN": ("robustcheck.evaluation", "MAX_RETURN"),
     "load_agent": ("robustcheck.zoo", "load_agent"),
     "assert_robust": ("robustcheck.assertions", "assert_robust"),
+    "assert_more_robust": ("robustcheck.assertions", "assert_more_robust"),
     "UsageError": ("robustcheck.errors", "UsageError"),
     "attacks": ("robustcheck.attacks", None),
     "envs": ("robustcheck.envs", None),

@@ -66,10 +66,12 @@ def assert_robust(
     *,
     clean: Result | None = None,
     max_drop: float | None = None,
+    min_success: float | None = None,
 ) -> Result:
     """Fail unless ``result``'s mean discounted return is at least ``min_return``.
 
-    ``max_drop`` (with ``clean``) also bounds the fractional drop from the clean return.
+    ``max_drop`` (with ``clean``) also bounds the fractional drop from the clean return;
+    ``min_success`` the final-step success rate.
     Returns the result, so assertions chain. A threshold above the attainable maximum
     (≈ 31.8) is a :class:`UsageError`, not a failure.
 
@@ -91,9 +93,29 @@ def assert_robust(
             problems.append(
                 f"return dropped {drop:.0%} from clean, more than max_drop {max_drop:.0%}"
             )
+    if min_success is not None and result.success_rate < min_success:
+        problems.append(f"success rate {result.success_rate:.2f} < min_success {min_success:g}")
     if problems:
         message = (
             "not robust: " + "; ".join(problems) + "\n" + format_table(result, min_return, clean)
         )
         raise RobustnessError(message, result, min_return)
     return result
+
+
+def assert_more_robust(a: Result, b: Result, *, clean_a: Result, clean_b: Result) -> None:
+    """Fail unless agent ``a`` keeps a larger share of its clean return than ``b`` under
+    the same attack (compare agents whose clean returns differ)."""
+    __tracebackhide__ = True
+    kept_a = a.mean / max(clean_a.mean, 1e-9)
+    kept_b = b.mean / max(clean_b.mean, 1e-9)
+    if kept_a <= kept_b:
+        raise RobustnessError(
+            f"{a.agent} keeps {kept_a:.0%} of its clean return under {a.attack}, "
+            f"{b.agent} keeps {kept_b:.0%}: {a.agent} is not the more robust\n"
+            + format_table(a, None, clean_a)
+            + "\n\n"
+            + format_table(b, None, clean_b),
+            a,
+            0.0,
+        )

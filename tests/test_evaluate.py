@@ -118,3 +118,19 @@ def test_rc_evaluate_stays_the_function_after_the_module_is_imported():
     import robustcheck.evaluation  # noqa: F401
 
     assert callable(rc.evaluate) and rc.evaluate.__name__ == "evaluate"
+
+
+def test_assertion_helpers(zoo_agent):
+    from robustcheck.assertions import RobustnessError
+
+    clean = rc.evaluate(zoo_agent, "FetchReach-v4", None, episodes=2)
+    broken = rc.evaluate(zoo_agent, "FetchReach-v4", "scr-pgd(eps=0.3, neg=s-g)", episodes=2)
+    assert rc.assert_robust(clean, min_return=25, min_success=0.9) is clean
+    with pytest.raises(RobustnessError, match="success rate"):
+        rc.assert_robust(broken, min_return=0, min_success=0.5)
+    with pytest.raises(RobustnessError, match="dropped"):
+        rc.assert_robust(broken, min_return=0, clean=clean, max_drop=0.5)
+    with pytest.raises(RobustnessError, match="not the more robust"):
+        rc.assert_more_robust(broken, clean, clean_a=clean, clean_b=clean)
+    with pytest.raises(UsageError, match="can never be met"):
+        rc.assert_robust(clean, min_return=32)
