@@ -8,6 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${ROBUSTCHECK_DATA:-.data}
+PATIENCE=${PATIENCE:-10}   # early stopping on the clean eval return, best epoch kept
 ALGOS=${ALGOS:-"ddpg gcsl gofar ddpg-simsr gcsl-simsr gofar-simsr"}
 ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
 for env in $ENVS; do
@@ -23,7 +24,7 @@ for env in $ENVS; do
     fi
     resume=""; [ -f "$out.state" ] && resume="--resume"
     robustcheck train --env "$env" --algo "$algo" --dataset "$data" --out "$out" --seed 0 \
-        --threads 1 $resume
+        --patience "$PATIENCE" --threads 1 $resume
     robustcheck zoo add "$name" "$out"
   done
 done

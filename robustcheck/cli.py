@@ -101,6 +101,7 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         seed=args.seed,
         relabel=args.relabel,
         eval_episodes=args.eval_episodes,
+        patience=args.patience,
     )
     meta = {
         "dataset": {
@@ -254,6 +255,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--relabel", type=float, default=None)
     tr.add_argument("--eval-episodes", type=int, default=10)
     tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument(
+        "--patience",
+        type=int,
+        default=0,
+        help="early stopping: epochs without a better eval return (0: off)",
+    )
     tr.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
     tr.add_argument("--overwrite", action="store_true")

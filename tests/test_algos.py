@@ -159,3 +159,31 @@ def test_gcsl_and_gofar_get_an_evaluation_critic(reach_data):
     s = torch.as_tensor(np.asarray(reach_data.obs[:4, 0]), dtype=torch.float32)
     g = torch.as_tensor(np.asarray(reach_data.g[:4, 0]), dtype=torch.float32)
     assert out.agent.q(s, g, out.agent.act(s, g)).shape == (4, 1)
+
+
+def test_early_stopping_keeps_the_best_epoch(tmp_path, reach_data):
+    scores = iter([1.0, 5.0, 3.0, 2.0, 9.0, 9.0])
+    snapshots = []
+
+    def fake_eval(agent):
+        snapshots.append({k: v.clone() for k, v in agent.state_dict().items()})
+        return {"eval_return": next(scores), "eval_success": 0.0}
+
+    cfg = TrainConfig(
+        epochs=6, cycles=1, batches=2, batch_size=32, patience=2, eval_critic_updates=0
+    )
+    out = train(
+        GCSL,
+        reach_data,
+        "FetchReach-v4",
+        cfg,
+        out=tmp_path / "a.safetensors",
+        evaluate_fn=fake_eval,
+    )
+    assert len(out.log) == 4  # best at epoch 1, no improvement at 2 and 3: stop
+    for k, v in out.agent.state_dict().items():
+        assert torch.equal(v, snapshots[1][k]), k
+    from robustcheck.checkpoint import load_agent_file
+
+    _, meta = load_agent_file(tmp_path / "a.safetensors")
+    assert meta["selected_epoch"] == 1 and "patience 2" in meta["early_stopping"]

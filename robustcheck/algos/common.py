@@ -55,6 +55,10 @@ class TrainConfig:
     """Clean evaluation episodes after each epoch."""
     seed: int = 0
     """Seed of weights, minibatch sampling and evaluation."""
+    patience: int = 0
+    """Early stopping: stop after this many epochs without a better clean evaluation
+    return and keep the best epoch's weights (0: run every epoch, keep the last). The
+    evaluation uses its own seed (10000 + seed), disjoint from the test seeds."""
     eval_critic_updates: int = 8000
     """For algorithms without a Q critic (GCSL, GoFAR): TD updates of the evaluation
     critic Q^π fitted after training, so SA attacks can be run on the agent."""
@@ -184,6 +188,7 @@ def train(
     state_path = out_path.with_name(out_path.name + ".state") if out_path else None
     log: list[dict[str, float]] = []
     start_epoch = 0
+    best: dict[str, Any] = {"epoch": -1, "return": -float("inf"), "weights": None}
     if resume:
         if state_path is None or not state_path.exists():
             raise UsageError(
@@ -193,6 +198,9 @@ def train(
         _restore_state(algo, tensors)
         sampler.set_state(st["sampler"])
         start_epoch, log = int(st["epoch"]) + 1, st["log"]
+        if "best_epoch" in st:
+            weights = {k[5:]: v for k, v in tensors.items() if k.startswith("best.")}
+            best = {"epoch": st["best_epoch"], "return": st["best_return"], "weights": weights}
     if evaluate_fn is None:
         evaluate_fn = _default_eval(env_id, cfg)
     meta = {
@@ -217,22 +225,49 @@ def train(
         row.update(evaluate_fn(agent))
         agent.train()
         log.append(row)
+        if cfg.patience and row.get("eval_return", -float("inf")) > best["return"]:
+            weights = {k: v.detach().clone() for k, v in agent.state_dict().items()}
+            best = {"epoch": epoch, "return": row["eval_return"], "weights": weights}
         if out_path is not None and state_path is not None:
             _write_log(out_path, log)
             save_agent(out_path, agent, {**meta, "epochs_done": epoch + 1, "final": row})
+            extra = {f"best.{k}": v for k, v in (best["weights"] or {}).items()}
             save_tensors(
                 state_path,
-                _flatten_state(algo),
-                {"epoch": epoch, "log": log, "sampler": sampler.state(), "config": asdict(cfg)},
+                {**_flatten_state(algo), **extra},
+                {
+                    "epoch": epoch,
+                    "log": log,
+                    "sampler": sampler.state(),
+                    "config": asdict(cfg),
+                    **(
+                        {"best_epoch": best["epoch"], "best_return": best["return"]}
+                        if best["weights"] is not None
+                        else {}
+                    ),
+                },
             )
         if progress is not None:
             progress(epoch + 1, cfg.epochs, row)
+        if cfg.patience and epoch - best["epoch"] >= cfg.patience:
+            break
+    if cfg.patience and best["weights"] is not None:
+        agent.load_state_dict(best["weights"])
+        meta["selected_epoch"] = best["epoch"]
+        meta["early_stopping"] = (
+            f"best clean eval return {best['return']:.2f} at epoch {best['epoch']}; "
+            f"stopped after {len(log)} epochs (patience {cfg.patience})"
+        )
+        if out_path is not None:
+            save_agent(
+                out_path, agent, {**meta, "epochs_done": len(log), "final": log[best["epoch"]]}
+            )
     if not trains_critic and cfg.eval_critic_updates > 0:
         from robustcheck.algos.eval_critic import fit_eval_critic
 
         meta["critic"] = fit_eval_critic(agent, data, cfg, cfg.eval_critic_updates)
         if out_path is not None:
-            save_agent(out_path, agent, {**meta, "epochs_done": cfg.epochs, "final": log[-1]})
+            save_agent(out_path, agent, {**meta, "epochs_done": len(log), "final": log[-1]})
     agent.eval()
     return TrainOutcome(agent, log, out_path)
 
