@@ -120,10 +120,16 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         outcome = train(
             algo, data, args.env, cfg, out=out, meta=meta, resume=args.resume, progress=tick
         )
-    last = outcome.log[-1]
+    from robustcheck.checkpoint import load_tensors
+
+    saved = load_tensors(out)[1]
+    last = saved.get("final", outcome.log[-1])
+    chosen = (
+        f" (epoch {saved['selected_epoch']}, early stopping)" if "selected_epoch" in saved else ""
+    )
     _console().print(
-        f"wrote {out}: clean return {last['eval_return']:.2f}, success {last['eval_success']:.2f} "
-        f"({cfg.eval_episodes} episodes); log in {out.name}.log.csv"
+        f"wrote {out}{chosen}: clean return {last['eval_return']:.2f}, success "
+        f"{last['eval_success']:.2f} ({cfg.eval_episodes} episodes); log in {out.name}.log.csv"
     )
     return 0
 

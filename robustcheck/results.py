@@ -120,8 +120,9 @@ def _table(names: list[str], scans: dict, cols: list[str], paper: dict) -> list[
     return out
 
 
-def _worst(doc: dict) -> tuple[str, float]:
-    label, col = min(doc["columns"].items(), key=lambda kv: kv[1]["mean"])
+def _worst(doc: dict, prefix: str = "") -> tuple[str, float]:
+    cols = {k: v for k, v in doc["columns"].items() if k.startswith(prefix)}
+    label, col = min(cols.items(), key=lambda kv: kv[1]["mean"])
     return label, col["mean"]
 
 
@@ -138,14 +139,17 @@ def claims(scans: dict[str, dict]) -> list[str]:
         )
     reach = {n: d for n, d in scans.items() if n.startswith("FetchReach-v4/") and "-simsr" not in n}
     if len(reach) >= 2:
-        kept = {n: _worst(d)[1] / max(d["clean"]["mean"], 1e-9) for n, d in reach.items()}
-        best = max(kept, key=lambda n: kept[n])
-        out.append(
-            "* **GCSL is the most robust on FetchReach** (share of the clean return kept under "
-            "the worst attack): "
-            + ", ".join(f"{n.split('/')[1]} {v:.0%}" for n, v in sorted(kept.items()))
-            + f" → most robust: {best.split('/')[1]}."
-        )
+        for what, prefix in (("the worst SCR attack", "SCR"), ("the worst attack of all", "")):
+            kept = {
+                n: _worst(d, prefix)[1] / max(d["clean"]["mean"], 1e-9) for n, d in reach.items()
+            }
+            best = max(kept, key=lambda n: kept[n])
+            out.append(
+                f"* **GCSL is the most robust on FetchReach** (share of the clean return kept "
+                f"under {what}): "
+                + ", ".join(f"{n.split('/')[1]} {v:.0%}" for n, v in sorted(kept.items()))
+                + f" → most robust: {best.split('/')[1]}."
+            )
     pairs = [(n, n + "-simsr") for n in scans if n + "-simsr" in scans]
     if pairs:
         verdicts = []
