@@ -251,6 +251,7 @@ def train(
             progress(epoch + 1, cfg.epochs, row)
         if cfg.patience and epoch - best["epoch"] >= cfg.patience:
             break
+    final_row = log[-1] if log else {}
     if cfg.patience and best["weights"] is not None:
         agent.load_state_dict(best["weights"])
         meta["selected_epoch"] = best["epoch"]
@@ -258,16 +259,15 @@ def train(
             f"best clean eval return {best['return']:.2f} at epoch {best['epoch']}; "
             f"stopped after {len(log)} epochs (patience {cfg.patience})"
         )
+        final_row = log[best["epoch"]]
         if out_path is not None:
-            save_agent(
-                out_path, agent, {**meta, "epochs_done": len(log), "final": log[best["epoch"]]}
-            )
+            save_agent(out_path, agent, {**meta, "epochs_done": len(log), "final": final_row})
     if not trains_critic and cfg.eval_critic_updates > 0:
         from robustcheck.algos.eval_critic import fit_eval_critic
 
         meta["critic"] = fit_eval_critic(agent, data, cfg, cfg.eval_critic_updates)
         if out_path is not None:
-            save_agent(out_path, agent, {**meta, "epochs_done": len(log), "final": log[-1]})
+            save_agent(out_path, agent, {**meta, "epochs_done": len(log), "final": final_row})
     agent.eval()
     return TrainOutcome(agent, log, out_path)
 
