@@ -190,7 +190,8 @@ def cmd_zoo(args: argparse.Namespace, argv: Sequence[str]) -> int:
             f"{clean.get('success_rate', float('nan')):.2f}",
             e.get("file", ""),
         )
-    Console().print(table)
+    # wide enough that names are never cut, whatever the terminal (or pipe) reports
+    Console(width=max(140, Console().width)).print(table)
     return 0
 
 
