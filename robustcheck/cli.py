@@ -1,4 +1,4 @@
-"""``robustcheck`` command line: scan | collect | train | zoo.
+"""``robustcheck`` command line: scan | collect | train | fix | zoo | results | reproduce.
 
 User mistakes print one line naming the problem and the fix and exit with code 2.
 """
@@ -141,6 +141,13 @@ def cmd_scan(args: argparse.Namespace, argv: Sequence[str]) -> int:
     return run_scan(args, _console(), _progress)
 
 
+# -- fix ------------------------------------------------------------------------------------
+def cmd_fix(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from robustcheck.cli_fix import run_fix
+
+    return run_fix(args, _console(), _progress, _command_line(argv))
+
+
 # -- results --------------------------------------------------------------------------------
 def cmd_results(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from robustcheck.results import write_results
@@ -272,6 +279,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
     tr.add_argument("--overwrite", action="store_true")
 
+    from robustcheck.cli_fix import add_fix_parser
+
+    add_fix_parser(sub, add_eval_options)
+
     rs = sub.add_parser("results", help="scan the whole zoo and write agents/RESULTS.md")
     rs.add_argument("--out", default=None, help="page to write (default agents/RESULTS.md)")
     rs.add_argument("--refresh", action="store_true", help="re-scan even if cached")
@@ -303,6 +314,7 @@ COMMANDS = {
     "scan": cmd_scan,
     "collect": cmd_collect,
     "train": cmd_train,
+    "fix": cmd_fix,
     "zoo": cmd_zoo,
     "results": cmd_results,
     "reproduce": cmd_reproduce,
@@ -324,7 +336,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"robustcheck: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("robustcheck: interrupted", file=sys.stderr)
+        hint = " (continue with the same command and --resume)" if args.command in (
+            "train",
+            "fix",
+        ) else ""
+        print(f"robustcheck: interrupted{hint}", file=sys.stderr)
         return 130
 
 

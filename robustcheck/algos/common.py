@@ -165,6 +165,10 @@ def train(
     resume: bool = False,
     progress: Callable[[int, int, dict[str, float]], None] | None = None,
     evaluate_fn: Callable[[GCAgent], dict[str, float]] | None = None,
+    init_agent: GCAgent | None = None,
+    select: Callable[[dict[str, float]], float] | None = None,
+    done: Callable[[dict[str, float]], bool] | None = None,
+    warmup_updates: int = 0,
 ) -> TrainOutcome:
     """Train an agent offline on ``data`` with the algorithm ``algo_factory`` builds.
 
@@ -177,13 +181,18 @@ def train(
     torch.manual_seed(seeding.derive(seeding.TRAIN, cfg.seed, 0))
     obs_dim, goal_dim, action_dim = data.obs.shape[-1], data.g.shape[-1], data.actions.shape[-1]
     trains_critic = bool(getattr(algo_factory, "trains_critic", True))
-    agent = GCAgent(obs_dim, goal_dim, action_dim, critic=trains_critic)
     default_relabel = getattr(algo_factory, "default_relabel", 0.5)
     relabel = default_relabel if cfg.relabel is None else cfg.relabel
     sampler = HERSampler(data, relabel, seed=seeding.derive(seeding.TRAIN, cfg.seed, 2))
-    # Stats first: algorithms copy the agent into target networks when they are built.
-    fit_normalizer(agent, data, sampler, cfg.seed)
+    if init_agent is not None:
+        agent = _warm_copy(init_agent, obs_dim, goal_dim, action_dim)
+    else:
+        agent = GCAgent(obs_dim, goal_dim, action_dim, critic=trains_critic)
+        # Stats first: algorithms copy the agent into target networks when they are built.
+        fit_normalizer(agent, data, sampler, cfg.seed)
     algo = algo_factory(agent, cfg)
+    keep_best = bool(cfg.patience) or select is not None
+    score = select or (lambda row: row.get("eval_return", -float("inf")))
     out_path = Path(out) if out is not None else None
     state_path = out_path.with_name(out_path.name + ".state") if out_path else None
     log: list[dict[str, float]] = []
@@ -198,6 +207,7 @@ def train(
         _restore_state(algo, tensors)
         sampler.set_state(st["sampler"])
         start_epoch, log = int(st["epoch"]) + 1, st["log"]
+        warmup_updates = 0  # done before the first epoch was saved
         if "best_epoch" in st:
             weights = {k[5:]: v for k, v in tensors.items() if k.startswith("best.")}
             best = {"epoch": st["best_epoch"], "return": st["best_return"], "weights": weights}
@@ -210,7 +220,15 @@ def train(
         "critic": f"{algo.name} critic" if trains_critic else None,
         **(meta or {}),
     }
+    warm_up = getattr(algo, "warm_up", None)
+    if warmup_updates and warm_up is not None:
+        for _ in range(warmup_updates):
+            warm_up(sampler.sample(cfg.batch_size))
+        algo.end_cycle()
+    finished = bool(log) and done is not None and done(log[-1])
     for epoch in range(start_epoch, cfg.epochs):
+        if finished:
+            break
         t0 = time.perf_counter()
         sums: dict[str, float] = {}
         for _ in range(cfg.cycles):
@@ -225,9 +243,9 @@ def train(
         row.update(evaluate_fn(agent))
         agent.train()
         log.append(row)
-        if cfg.patience and row.get("eval_return", -float("inf")) > best["return"]:
+        if keep_best and score(row) > best["return"]:
             weights = {k: v.detach().clone() for k, v in agent.state_dict().items()}
-            best = {"epoch": epoch, "return": row["eval_return"], "weights": weights}
+            best = {"epoch": epoch, "return": score(row), "weights": weights}
         if out_path is not None and state_path is not None:
             _write_log(out_path, log)
             save_agent(out_path, agent, {**meta, "epochs_done": epoch + 1, "final": row})
@@ -251,13 +269,15 @@ def train(
             progress(epoch + 1, cfg.epochs, row)
         if cfg.patience and epoch - best["epoch"] >= cfg.patience:
             break
+        finished = done is not None and done(row)
     final_row = log[-1] if log else {}
-    if cfg.patience and best["weights"] is not None:
+    if keep_best and best["weights"] is not None:
         agent.load_state_dict(best["weights"])
         meta["selected_epoch"] = best["epoch"]
         meta["early_stopping"] = (
-            f"best clean eval return {best['return']:.2f} at epoch {best['epoch']}; "
-            f"stopped after {len(log)} epochs (patience {cfg.patience})"
+            f"best {'selection score' if select else 'clean eval return'} "
+            f"{best['return']:.2f} at epoch {best['epoch']}; stopped after {len(log)} epochs"
+            + (f" (patience {cfg.patience})" if cfg.patience else "")
         )
         final_row = log[best["epoch"]]
         if out_path is not None:
@@ -265,11 +285,27 @@ def train(
     if not trains_critic and cfg.eval_critic_updates > 0:
         from robustcheck.algos.eval_critic import fit_eval_critic
 
-        meta["critic"] = fit_eval_critic(agent, data, cfg, cfg.eval_critic_updates)
+        meta["critic"] = fit_eval_critic(
+            agent, data, cfg, cfg.eval_critic_updates, warm=init_agent is not None
+        )
         if out_path is not None:
             save_agent(out_path, agent, {**meta, "epochs_done": len(log), "final": final_row})
     agent.eval()
     return TrainOutcome(agent, log, out_path)
+
+
+def _warm_copy(src: GCAgent, obs_dim: int, goal_dim: int, action_dim: int) -> GCAgent:
+    """A trainable copy of ``src`` (weights, normaliser and any critic) for fine-tuning."""
+    if (src.obs_dim, src.goal_dim, src.action_dim) != (obs_dim, goal_dim, action_dim):
+        raise UsageError(
+            f"the agent takes (obs {src.obs_dim}, goal {src.goal_dim}, action "
+            f"{src.action_dim}) but the dataset has ({obs_dim}, {goal_dim}, {action_dim}): "
+            "use the dataset of the agent's env"
+        )
+    agent = GCAgent(obs_dim, goal_dim, action_dim, critic=src.critic is not None)
+    agent.load_state_dict(src.state_dict())
+    agent.train()
+    return agent
 
 
 def _default_eval(env_id: str, cfg: TrainConfig) -> Callable[[GCAgent], dict[str, float]]:

@@ -24,9 +24,15 @@ def fit_eval_critic(
     cfg: TrainConfig,
     updates: int,
     progress: Callable[[int], None] | None = None,
+    warm: bool = False,
 ) -> str:
-    """Give ``agent`` a critic fitted to its own policy; returns a one-line description."""
-    agent.critic = Critic(agent.obs_dim + agent.goal_dim, agent.action_dim, agent.normalize)
+    """Give ``agent`` a critic fitted to its own policy; returns a one-line description.
+
+    ``warm`` continues from the critic the agent already has (after fine-tuning its policy:
+    the old Q^π is a close start), else a fresh critic is fitted.
+    """
+    if agent.critic is None or not warm:
+        agent.critic = Critic(agent.obs_dim + agent.goal_dim, agent.action_dim, agent.normalize)
     td = DDPG(agent, cfg)
     sampler = HERSampler(data, relabel=0.5, seed=seeding.derive(seeding.TRAIN, cfg.seed, 3))
     per_cycle = max(1, cfg.batches)
@@ -36,4 +42,5 @@ def fit_eval_critic(
             td.end_cycle()
             if progress is not None:
                 progress(i + 1)
-    return f"evaluation critic Q^π (TD on the dataset, {updates} updates, HER 0.5)"
+    start = "refitted from the previous one, " if warm else ""
+    return f"evaluation critic Q^π (TD on the dataset, {start}{updates} updates, HER 0.5)"

@@ -98,6 +98,21 @@ class GoFAR:
         w = torch.relu(e.detach() + 1)
         return (w * (self.agent.act(b.s, b.g) - b.a).pow(2)).mean()
 
+    def warm_up(self, b: Batch) -> dict[str, float]:
+        """Discriminator and value steps with the policy frozen: when fine-tuning a trained
+        agent, whose checkpoint carries no value network, the regression weights come from
+        a value fitted to the policy's data first."""
+        d_loss = self.disc_loss(b)
+        self.disc_opt.zero_grad(set_to_none=True)
+        d_loss.backward()
+        self.disc_opt.step()
+        e = self.td_error(b)
+        v_loss = (1 - self.cfg.gamma) * self.v(self.value, b.s0, b.g).mean() + (e + 1).pow(2).mean()
+        self.value_opt.zero_grad(set_to_none=True)
+        v_loss.backward()
+        self.value_opt.step()
+        return {"disc_loss": d_loss.item(), "value_loss": v_loss.item()}
+
     def update(self, b: Batch) -> dict[str, float]:
         d_loss = self.disc_loss(b)
         self.disc_opt.zero_grad(set_to_none=True)

@@ -90,6 +90,11 @@ class WithSimSR:
         self.encoder_opt.step()
         return {**out, "simsr_loss": loss.item()}
 
+    def warm_up(self, b: Batch) -> dict[str, float]:
+        """The base algorithm's warm-up (fine-tuning), if it has one."""
+        step = getattr(self.base, "warm_up", None)
+        return step(b) if step is not None else {}
+
     def end_cycle(self) -> None:
         self.base.end_cycle()
         soft_update(self.target_encoder, self.agent.encoder, self.cfg.polyak)

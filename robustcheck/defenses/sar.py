@@ -37,7 +37,9 @@ def sar_term(beta: float = 1.0, eps: float = 0.1) -> PairTerm:
     return term
 
 
-def with_sar(base_factory: Any, beta: float = 1.0, weight: float = 1.0) -> Any:
+def with_sar(
+    base_factory: Any, beta: float = 1.0, weight: float = 1.0, eps: float = 0.1
+) -> Any:
     """A factory for ``base + SimSR`` whose immediate term is SAR (the hardened SimSR)."""
 
     def factory(agent: GCAgent, cfg: Any) -> WithSimSR:
@@ -46,10 +48,11 @@ def with_sar(base_factory: Any, beta: float = 1.0, weight: float = 1.0) -> Any:
             agent,
             cfg,
             weight=weight,
-            pair_term=sar_term(beta),
+            pair_term=sar_term(beta, eps),
             label="simsr+sar",
         )
 
     for attr in ("default_relabel", "trains_critic"):
         setattr(factory, attr, getattr(base_factory, attr))
+    factory.name = f"{getattr(base_factory, 'name', 'algo')}-simsr+sar"  # type: ignore[attr-defined]
     return factory

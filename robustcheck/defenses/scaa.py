@@ -2,12 +2,23 @@
 
 Each minibatch is augmented with its SCR-PGD adversarial twin — ``(V(s), V(g))`` computed
 by the *same* attack code evaluation uses, against the current encoder — and the base
-algorithm updates once on the doubled batch, so its critic and actor losses average over
-clean and adversarial inputs. Nothing of DDPG, GCSL or GoFAR is copied.
+algorithm updates once on clean + adversarial inputs, so its critic and actor losses
+average over both (Alg. 1's ϱ̂ and φ̂). Nothing of DDPG, GCSL or GoFAR is copied.
+
+Two choices Alg. 1 leaves open, made here:
+
+* **Several attacks** (e.g. one per negative tuple): the twins are split between them, one
+  batched attack call per attack on its share of the rows, so adding a tuple costs
+  nothing extra.
+* **Batch size** (``twins``): ``"double"`` updates on the B clean rows plus their B twins
+  (2B rows); ``"same"`` (default) draws the usual B rows as B/2 clean rows plus their B/2
+  twins, so the base update costs what a plain one does and SCAA's overhead is only the
+  attack. ``benchmarks/bench_train.py`` measures both.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -21,26 +32,61 @@ from robustcheck.data.her import Batch
 DEFAULT_ATTACK = SCRPGD(eps=0.1, target="state", neg="-s+g")
 """The paper's training attack (§Effectiveness of ARTs: ``<−s, g>``, state, ε = 0.1)."""
 
+TWINS = ("same", "double")
 
-def augment(agent: GCAgent, b: Batch, attack: Attack) -> Batch:
-    """``b`` followed by its adversarial twin (inputs perturbed, everything else equal)."""
-    s_adv, g_adv = attack.perturb(agent, b.s, b.g)
-    twin = b._replace(s=s_adv, g=g_adv)
+
+def _as_list(attacks: Attack | Sequence[Attack]) -> list[Attack]:
+    return [attacks] if isinstance(attacks, Attack) else list(attacks)
+
+
+def augment(agent: GCAgent, b: Batch, attack: Attack | Sequence[Attack]) -> Batch:
+    """``b`` followed by its adversarial twin (inputs perturbed, everything else equal).
+
+    With several attacks, consecutive slices of the twin come from each attack in turn.
+    """
+    attacks = _as_list(attack)
+    n = len(b.s)
+    bounds = [round(i * n / len(attacks)) for i in range(len(attacks) + 1)]
+    s_parts, g_parts = [], []
+    for atk, lo, hi in zip(attacks, bounds[:-1], bounds[1:]):
+        if hi > lo:
+            s_adv, g_adv = atk.perturb(agent, b.s[lo:hi], b.g[lo:hi])
+            s_parts.append(s_adv)
+            g_parts.append(g_adv)
+    twin = b._replace(s=torch.cat(s_parts), g=torch.cat(g_parts))
     return Batch(*(torch.cat([x, y]) for x, y in zip(b, twin)))
+
+
+def _head(b: Batch, n: int) -> Batch:
+    return Batch(*(x[:n] for x in b))
 
 
 class WithSCAA:
     """Any :class:`~robustcheck.algos.common.Algorithm`, trained on SCR-augmented batches."""
 
     def __init__(
-        self, base: Algorithm, agent: GCAgent, cfg: TrainConfig, attack: Attack = DEFAULT_ATTACK
+        self,
+        base: Algorithm,
+        agent: GCAgent,
+        cfg: TrainConfig,
+        attack: Attack | Sequence[Attack] = DEFAULT_ATTACK,
+        twins: str = "same",
     ):
-        self.base, self.agent, self.attack = base, agent, attack
+        if twins not in TWINS:
+            raise ValueError(f"twins must be one of {TWINS}, got {twins!r}")
+        self.base, self.agent, self.attacks, self.twins = base, agent, _as_list(attack), twins
         self.name = f"{base.name}+scaa"
         self.default_relabel = base.default_relabel
 
     def update(self, b: Batch) -> dict[str, float]:
-        return self.base.update(augment(self.agent, b, self.attack))
+        if self.twins == "same":
+            b = _head(b, max(1, len(b.s) // 2))
+        return self.base.update(augment(self.agent, b, self.attacks))
+
+    def warm_up(self, b: Batch) -> dict[str, float]:
+        """The base algorithm's warm-up (fine-tuning) on clean batches, if it has one."""
+        step = getattr(self.base, "warm_up", None)
+        return step(b) if step is not None else {}
 
     def end_cycle(self) -> None:
         self.base.end_cycle()
@@ -52,12 +98,14 @@ class WithSCAA:
         return self.base.optimizers()
 
 
-def with_scaa(base_factory: Any, attack: Attack = DEFAULT_ATTACK) -> Any:
+def with_scaa(
+    base_factory: Any, attack: Attack | Sequence[Attack] = DEFAULT_ATTACK, twins: str = "same"
+) -> Any:
     """A factory ``(agent, cfg) -> WithSCAA(base_factory(agent, cfg))`` keeping the base
     algorithm's class attributes."""
 
     def factory(agent: GCAgent, cfg: TrainConfig) -> WithSCAA:
-        return WithSCAA(base_factory(agent, cfg), agent, cfg, attack)
+        return WithSCAA(base_factory(agent, cfg), agent, cfg, attack, twins)
 
     for attr in ("default_relabel", "trains_critic"):
         setattr(factory, attr, getattr(base_factory, attr))

@@ -1,0 +1,252 @@
+"""``robustcheck fix`` on the terminal: progress, the before/after table, exit codes.
+
+``robustcheck fix AGENT --attack SPEC --min-return R --out PATH`` hardens one agent;
+``robustcheck fix --from-report robustcheck-report.json`` hardens every agent whose
+robustness tests failed in that pytest run and re-runs exactly those evaluations.
+Exit codes: 0 fixed (or nothing to fix), 1 not fixed within the budget, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from robustcheck.errors import UsageError
+from robustcheck.fix import FixConfig, FixOutcome, Requirement, fix_agent
+
+
+def config_from_args(args: argparse.Namespace) -> FixConfig:
+    """The :class:`FixConfig` the command line asks for."""
+    return FixConfig(
+        defense=args.defense,
+        budget=args.budget,
+        cycles=args.cycles,
+        batches=args.batches,
+        batch_size=args.batch_size,
+        clean_tolerance=args.clean_tolerance,
+        train_attacks=tuple(args.train_attack or ()),
+        twins=args.twins,
+        beta=args.beta,
+        warmup_updates=args.warmup_updates,
+        critic_updates=args.critic_updates,
+        seed=args.fix_seed,
+    )
+
+
+def outcome_table(o: FixOutcome) -> Any:
+    """A rich table: each check before and after, with its verdict."""
+    from rich.table import Table
+
+    title = f"{o.agent} on {o.env_id}: {o.status}"
+    if o.defense:
+        title += f" ({o.defense.upper()}, {o.epochs} epoch(s), kept epoch {o.selected_epoch})"
+    table = Table(title=title)
+    for col in ("evaluation", "threshold", "before", "after", ""):
+        table.add_column(col, justify="left" if col == "evaluation" else "right")
+    for i, b in enumerate(o.before):
+        a = o.after[i] if o.after else None
+        if b.min_return is None:
+            thr = f"≥ {o.clean_floor:.2f}" if o.clean_floor is not None else ""
+            ok = a is None or o.clean_floor is None or a.mean >= o.clean_floor
+            label = "clean"
+        else:
+            thr, ok, label = f"≥ {b.min_return:g}", (a or b).passed, b.attack
+        verdict = "[green]ok[/]" if ok else "[red]FAIL[/]"
+        table.add_row(
+            label,
+            thr,
+            f"{b.mean:.2f} ± {b.std:.2f}",
+            f"{a.mean:.2f} ± {a.std:.2f}" if a else "—",
+            verdict,
+        )
+    return table
+
+
+def run_fix(
+    args: argparse.Namespace, console: Any, progress: Callable[[], Any], command: str
+) -> int:
+    """Run ``robustcheck fix`` as parsed; returns the exit code."""
+    cfg = config_from_args(args)
+    workers = args.workers or None
+    if args.zoo:
+        import os
+
+        os.environ["ROBUSTCHECK_ZOO"] = str(args.zoo)
+    if args.from_report:
+        return _from_report(args, cfg, console, progress, command, workers)
+    if not args.agent:
+        raise UsageError("give the AGENT to fix (zoo name or checkpoint), or --from-report")
+    if not args.attack:
+        raise UsageError("give the attack(s) the agent must resist: --attack SPEC (repeatable)")
+    if args.min_return is None:
+        raise UsageError("give the threshold: --min-return R (mean discounted return)")
+    if not args.out:
+        raise UsageError("give where to write the hardened agent: --out PATH.safetensors")
+    reqs = [
+        Requirement(spec, args.min_return, tuple(args.seeds), args.episodes)
+        for spec in args.attack
+    ]
+    outcome = _one(args.agent, reqs, Path(args.out), cfg, args, console, progress, command, workers)
+    console.print(outcome_table(outcome))
+    _report_paths(outcome, console)
+    if args.json_path:
+        Path(args.json_path).write_text(json.dumps(outcome.to_dict(), indent=1))
+    return outcome.exit_code
+
+
+def _one(
+    agent: str,
+    reqs: list[Requirement],
+    out: Path,
+    cfg: FixConfig,
+    args: argparse.Namespace,
+    console: Any,
+    progress: Callable[[], Any],
+    command: str,
+    workers: int | None,
+) -> FixOutcome:
+    with progress() as bar:
+        task = bar.add_task(f"fix {agent}", total=cfg.budget, info="")
+
+        def tick(done: int, total: int, row: dict[str, float]) -> None:
+            reqs_ret = [v for k, v in row.items() if k.startswith("req")]
+            worst = f"  worst attacked {min(reqs_ret):.2f}" if reqs_ret else ""
+            bar.update(task, completed=done, info=f"clean {row['eval_return']:.2f}{worst}")
+
+        return fix_agent(
+            agent,
+            reqs,
+            out,
+            cfg,
+            env_id=args.env,
+            dataset=args.dataset,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            workers=workers,
+            device=args.device,
+            command=command,
+            say=lambda m: console.print(m),
+            on_epoch=tick,
+        )
+
+
+def _report_paths(o: FixOutcome, console: Any) -> None:
+    if o.status == "fixed":
+        console.print(f"wrote {o.out} (log in {Path(o.out or '').name}.log.csv)")
+    elif o.status == "not fixed":
+        console.print(
+            f"[red]not fixed within the budget[/]: best attempt saved as {o.out} "
+            "(a larger --budget, another --defense or a milder threshold may help)"
+        )
+
+
+def _from_report(
+    args: argparse.Namespace,
+    cfg: FixConfig,
+    console: Any,
+    progress: Callable[[], Any],
+    command: str,
+    workers: int | None,
+) -> int:
+    from robustcheck.fix import fixed_name, group_failures, read_report
+
+    if args.agent or args.attack:
+        raise UsageError("--from-report takes the agents and attacks from the report: drop them")
+    failing = read_report(args.from_report)
+    if not failing:
+        console.print(f"{args.from_report}: no robustness test failed; nothing to fix")
+        return 0
+    groups = group_failures(failing)
+    out_dir = Path(args.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    outcomes = []
+    for (agent, env_id), reqs in groups.items():
+        out = out_dir / fixed_name(agent)
+        args.env = env_id
+        outcome = _one(agent, reqs, out, cfg, args, console, progress, command, workers)
+        console.print(outcome_table(outcome))
+        _report_paths(outcome, console)
+        outcomes.append(outcome)
+    from rich.table import Table
+
+    summary = Table(title=f"robustcheck fix --from-report {args.from_report}")
+    for col in ("agent", "env", "status", "worst before", "worst after", "hardened agent"):
+        summary.add_column(col)
+    for o in outcomes:
+        worst_b = min(c.mean - (c.min_return or 0) for c in o.before[1:])
+        worst_a = min(c.mean - (c.min_return or 0) for c in o.after[1:]) if o.after else None
+        summary.add_row(
+            o.agent,
+            o.env_id,
+            o.status,
+            f"{worst_b:+.2f}",
+            f"{worst_a:+.2f}" if worst_a is not None else "—",
+            o.out or "—",
+        )
+    console.print(summary)
+    console.print("(worst: the smallest margin over a threshold; ≥ 0 passes)")
+    if args.json_path:
+        doc = {"report": str(args.from_report), "fixes": [o.to_dict() for o in outcomes]}
+        Path(args.json_path).write_text(json.dumps(doc, indent=1))
+    return max(o.exit_code for o in outcomes)
+
+
+def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser], None]) -> None:
+    """The ``fix`` subcommand's arguments."""
+    from robustcheck.algos import DEFENSES
+
+    d = FixConfig()
+    fx = sub.add_parser(
+        "fix",
+        help="harden an agent that fails robustness requirements (SCAA / SAR fine-tuning)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    fx.add_argument("agent", nargs="?", help="zoo name or checkpoint to harden")
+    fx.add_argument("--env", default=None, help="env id (default: the agent's)")
+    fx.add_argument(
+        "--attack", action="append", default=None, help="attack spec to resist (repeatable)"
+    )
+    fx.add_argument("--min-return", type=float, default=None, help="threshold for every attack")
+    fx.add_argument(
+        "--defense",
+        default=d.defense,
+        choices=["auto", *DEFENSES],
+        help="auto: SAR for SimSR agents, SCAA otherwise (default auto)",
+    )
+    fx.add_argument("--dataset", default=None, help="training data (default: the agent's own)")
+    fx.add_argument("--budget", type=int, default=d.budget, help="most epochs (default 20)")
+    fx.add_argument("--cycles", type=int, default=d.cycles)
+    fx.add_argument("--batches", type=int, default=d.batches)
+    fx.add_argument("--batch-size", type=int, default=d.batch_size)
+    fx.add_argument(
+        "--clean-tolerance",
+        type=float,
+        default=d.clean_tolerance,
+        help="largest accepted fractional drop of the clean return (default 0.05)",
+    )
+    fx.add_argument(
+        "--train-attack",
+        action="append",
+        default=None,
+        help="SCAA augmentation attack (default: the SCR-PGD twin of each failing attack)",
+    )
+    fx.add_argument("--twins", choices=["same", "double"], default=d.twins)
+    fx.add_argument("--beta", type=float, default=d.beta, help="SAR trade-off β (default 1)")
+    fx.add_argument("--warmup-updates", type=int, default=d.warmup_updates)
+    fx.add_argument("--critic-updates", type=int, default=d.critic_updates)
+    fx.add_argument("--fix-seed", type=int, default=d.seed, help="seed of the fine-tuning")
+    fx.add_argument("--out", default=None, help="hardened checkpoint to write (.safetensors)")
+    fx.add_argument(
+        "--from-report", default=None, help="a pytest --robustcheck-report JSON: fix its failures"
+    )
+    fx.add_argument(
+        "--out-dir", default="hardened", help="(--from-report) where hardened agents go"
+    )
+    fx.add_argument("--resume", action="store_true", help="continue an interrupted fix")
+    fx.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    fx.add_argument("--json", dest="json_path", default=None, help="write the outcome as JSON")
+    add_eval_options(fx)
