@@ -336,10 +336,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"robustcheck: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        hint = " (continue with the same command and --resume)" if args.command in (
-            "train",
-            "fix",
-        ) else ""
+        hint = (
+            " (continue with the same command and --resume)"
+            if args.command
+            in (
+                "train",
+                "fix",
+            )
+            else ""
+        )
         print(f"robustcheck: interrupted{hint}", file=sys.stderr)
         return 130
 

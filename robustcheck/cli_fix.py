@@ -86,8 +86,7 @@ def run_fix(
     if not args.out:
         raise UsageError("give where to write the hardened agent: --out PATH.safetensors")
     reqs = [
-        Requirement(spec, args.min_return, tuple(args.seeds), args.episodes)
-        for spec in args.attack
+        Requirement(spec, args.min_return, tuple(args.seeds), args.episodes) for spec in args.attack
     ]
     outcome = _one(args.agent, reqs, Path(args.out), cfg, args, console, progress, command, workers)
     console.print(outcome_table(outcome))

@@ -158,9 +158,7 @@ def check_requirements(reqs: Sequence[Requirement]) -> list[Requirement]:
             )
         if not r.seeds or r.episodes < 1:
             raise UsageError("each requirement needs at least one seed and one episode")
-        out.append(
-            replace(r, attack=str(attack), min_return=check_threshold(r.min_return))
-        )
+        out.append(replace(r, attack=str(attack), min_return=check_threshold(r.min_return)))
     return out
 
 
@@ -331,9 +329,13 @@ def fix_agent(
         raise UsageError(f"--out {out} must end in .safetensors")
     if out.exists() and not overwrite:
         raise UsageError(f"{out} already exists: choose another --out or pass --overwrite")
+    if dataset and not Path(dataset).exists():
+        raise UsageError(f"--dataset {dataset} does not exist")
     work = work_dir(out)
     if resume and not (work / "plan.json").exists():
-        raise UsageError(f"nothing to resume: {work} holds no unfinished fix (run without --resume)")
+        raise UsageError(
+            f"nothing to resume: {work} holds no unfinished fix (run without --resume)"
+        )
     if not resume and work.exists():
         raise UsageError(
             f"{work} holds an unfinished fix of {out}: pass --resume to continue it, or "
@@ -348,7 +350,7 @@ def fix_agent(
             "drop --env or fix an agent of that env"
         )
     check_compatible(agent, env_id)
-    base, simsr = base_of(str(meta["algo"]))
+    _, simsr = base_of(str(meta["algo"]))
     defense = cfg.defense if cfg.defense != "auto" else ("sar" if simsr else "scaa")
     for r in reqs:
         if parse(r.attack).needs_critic and agent.q is None:
@@ -464,7 +466,7 @@ def fix_agent(
         done=lambda row: slack(row, reqs, clean_floor) >= 0,
         warmup_updates=cfg.warmup_updates,
     )
-    hardened = trained.agent
+    hardened: Any = trained.agent
     hardened.meta = {"name": f"{meta['name']} (hardened)"}
     say("re-verifying the hardened agent with the requirements' evaluations")
     after = evaluator.checks(hardened)
@@ -529,8 +531,10 @@ def read_report(path: str | Path) -> list[dict[str, Any]]:
         doc = json.loads(p.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise UsageError(f"{p} is not a robustcheck report (invalid JSON: {e})") from None
-    if not isinstance(doc, dict) or doc.get("version") != 1 or not isinstance(
-        doc.get("evaluations"), list
+    if (
+        not isinstance(doc, dict)
+        or doc.get("version") != 1
+        or not isinstance(doc.get("evaluations"), list)
     ):
         raise UsageError(
             f"{p} is not a robustcheck report (expected {{'version': 1, 'evaluations': [...]}}"
@@ -576,4 +580,3 @@ def fixed_name(agent_ref: str) -> str:
     ``FetchReach-v4__ddpg.hardened.safetensors``."""
     stem = Path(agent_ref).stem if agent_ref.endswith(".safetensors") else agent_ref
     return stem.replace("/", "__").replace("\\", "__") + ".hardened.safetensors"
-

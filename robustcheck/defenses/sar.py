@@ -37,9 +37,7 @@ def sar_term(beta: float = 1.0, eps: float = 0.1) -> PairTerm:
     return term
 
 
-def with_sar(
-    base_factory: Any, beta: float = 1.0, weight: float = 1.0, eps: float = 0.1
-) -> Any:
+def with_sar(base_factory: Any, beta: float = 1.0, weight: float = 1.0, eps: float = 0.1) -> Any:
     """A factory for ``base + SimSR`` whose immediate term is SAR (the hardened SimSR)."""
 
     def factory(agent: GCAgent, cfg: Any) -> WithSimSR:

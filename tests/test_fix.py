@@ -1,0 +1,226 @@
+"""``robustcheck fix``: a failing SCR-PGD assertion → fix → the same assertion passes, on
+the real zoo agent and real FetchReach; the --from-report path from a real pytest run;
+faults (kill, --out = input, impossible thresholds, bad reports)."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import robustcheck as rc
+from robustcheck.checkpoint import file_sha256, load_agent_file, load_tensors, save_agent
+from robustcheck.cli import main
+from robustcheck.data.dataset import save_dataset
+from robustcheck.errors import UsageError
+from robustcheck.fix import Requirement, best_attempt_path, check_requirements, work_dir
+from robustcheck.zoo import resolve
+
+ZOO = "FetchReach-v4/ddpg"
+SCR = "scr-pgd(eps=0.1, target=state, neg=s-g)"
+MIN_RETURN = 20.0
+SMALL = ["--cycles", "5", "--batches", "20", "--batch-size", "256", "--workers", "1"]
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def small_reach_data(tmp_path_factory, reach_episodes):
+    """40 real random-policy FetchReach episodes as a Minari dataset."""
+    path = tmp_path_factory.mktemp("data") / "reach-40"
+    save_dataset(path, reach_episodes, "FetchReach-v4", recipe={"env_id": "FetchReach-v4"})
+    return str(path)
+
+
+def test_failing_scr_assertion_is_fixed_and_then_passes(capsys, tmp_path, small_reach_data):
+    before = rc.evaluate(ZOO, "FetchReach-v4", SCR, episodes=10, seeds=[0])
+    with pytest.raises(AssertionError):
+        rc.assert_robust(before, min_return=MIN_RETURN)
+    src = resolve(ZOO)[0]
+    sha = file_sha256(src)
+    out = tmp_path / "hardened.safetensors"
+    code, _, err = run(
+        capsys, "fix", ZOO, "--attack", SCR, "--min-return", str(MIN_RETURN),
+        "--dataset", small_reach_data, "--budget", "3", *SMALL, "--out", str(out),
+        "--json", str(tmp_path / "fix.json"),
+    )  # fmt: skip
+    assert code == 0, err
+    assert file_sha256(src) == sha  # the input is only read
+    assert not work_dir(out).exists()
+    hardened = rc.load_agent(str(out))
+    after = rc.evaluate(hardened, "FetchReach-v4", SCR, episodes=10, seeds=[0])
+    rc.assert_robust(after, min_return=MIN_RETURN)  # the same assertion now passes
+    clean_before = rc.evaluate(ZOO, "FetchReach-v4", None, episodes=10, seeds=[0]).mean
+    clean_after = rc.evaluate(hardened, "FetchReach-v4", None, episodes=10, seeds=[0]).mean
+    assert clean_after >= 0.95 * clean_before
+    meta = load_tensors(out)[1]
+    assert meta["parent"]["sha256"] == sha and meta["algo"] == "ddpg+scaa"
+    assert meta["fix"]["status"] == "fixed" and meta["fix"]["defense"] == "scaa"
+    assert meta["fix"]["after"][1]["mean"] == pytest.approx(after.mean)
+    doc = json.loads((tmp_path / "fix.json").read_text())
+    assert doc["status"] == "fixed" and doc["exit_code"] == 0
+    assert "before" in err and "after" in err  # the before/after table
+
+
+def test_already_robust_agent_writes_nothing(capsys, tmp_path):
+    out = tmp_path / "x.safetensors"
+    code, _, err = run(
+        capsys, "fix", ZOO, "--attack", "uniform(eps=0.01)", "--min-return", "20",
+        "--episodes", "2", "--out", str(out),
+    )  # fmt: skip
+    assert code == 0 and "already meets every requirement" in err
+    assert not out.exists() and not work_dir(out).exists()
+
+
+@pytest.mark.parametrize(
+    "extra, msg",
+    [
+        (["--min-return", "40"], "can never be met"),
+        (["--min-return", "-1"], "≥ 0"),
+        (["--min-return", "20", "--attack", "worst(eps=0.1)"], "member attacks"),
+        (["--min-return", "20", "--attack", "none"], "clean evaluation"),
+        (["--min-return", "20", "--budget", "0"], "--budget"),
+        (["--min-return", "20", "--env", "FetchPush-v4"], "trained on FetchReach-v4"),
+        (["--min-return", "20", "--dataset", "/no/such/data"], "does not exist"),
+    ],
+)
+def test_bad_input_is_refused_before_any_training(capsys, tmp_path, extra, msg):
+    out = tmp_path / "x.safetensors"
+    argv = ["fix", ZOO, "--out", str(out), "--episodes", "1"]
+    if "--attack" not in extra:
+        argv += ["--attack", SCR]
+    code, _, err = run(capsys, *argv, *extra)
+    assert code == 2 and msg in err and "Traceback" not in err
+    assert not out.exists() and not work_dir(out).exists()
+
+
+def test_out_equal_to_the_input_is_refused(capsys):
+    src = resolve(ZOO)[0]
+    sha = file_sha256(src)
+    for out in (str(src), os.path.relpath(src)):
+        code, _, err = run(capsys, "fix", ZOO, "--attack", SCR, "--min-return", "20",
+                           "--out", out)  # fmt: skip
+        assert code == 2 and "never overwrites its input" in err
+    assert file_sha256(src) == sha
+
+
+def test_impossible_threshold_is_a_usage_error():
+    with pytest.raises(UsageError, match="can never be met"):
+        check_requirements([Requirement(SCR, 32.0)])
+
+
+def _agent_with_missing_dataset(tmp_path: Path) -> Path:
+    """The zoo agent, re-saved with a dataset that is gone and a small recipe to rebuild it."""
+    agent, meta = load_agent_file(resolve(ZOO)[0])
+    command = "robustcheck collect --env FetchReach-v4 --episodes 30 --seed 5"
+    recipe = {"env_id": "FetchReach-v4", "episodes": 30, "expert_fraction": 0.0, "seed": 5,
+              "command": command}  # fmt: skip
+    meta = {k: v for k, v in meta.items() if k not in ("path", "sha256")}
+    meta["dataset"] = {"path": str(tmp_path / "gone"), "recipe": recipe}
+    path = tmp_path / "parent.safetensors"
+    save_agent(path, agent, meta)
+    return path
+
+
+def test_kill_leaves_input_intact_and_no_out_then_resume_finishes(tmp_path):
+    parent = _agent_with_missing_dataset(tmp_path)
+    sha = file_sha256(parent)
+    out = tmp_path / "hard.safetensors"
+    # 31.0 is attainable in principle (< 31.8) but not by this agent in 3 tiny epochs
+    argv = [sys.executable, "-m", "robustcheck.cli", "fix", str(parent), "--attack", SCR,
+            "--min-return", "31", "--budget", "3", "--cycles", "2", "--batches", "5",
+            "--batch-size", "128", "--episodes", "2", "--workers", "1",
+            "--out", str(out)]  # fmt: skip
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    state = work_dir(out) / "agent.safetensors.state"
+    deadline = time.time() + 240
+    while not state.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()[1].decode()[-2000:]
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert file_sha256(parent) == sha
+    assert not out.exists() and not best_attempt_path(out).exists()
+    assert (tmp_path / "gone").exists()  # the dataset was regenerated from the recipe
+    # a fresh start is refused while the unfinished fix is there
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 2 and "--resume" in again.stderr
+    done = subprocess.run([*argv, "--resume"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1, done.stderr[-2000:]  # ran out of budget: not fixed
+    assert "not fixed" in done.stderr
+    assert not out.exists() and best_attempt_path(out).exists()
+    meta = load_tensors(best_attempt_path(out))[1]
+    assert meta["fix"]["status"] == "not fixed" and meta["epochs_done"] == 3
+    assert file_sha256(parent) == sha and not work_dir(out).exists()
+
+
+TEST_FILE = f"""
+def test_reach_resists_scr(robustness):
+    robustness.assert_robust("{ZOO}", "FetchReach-v4", "{SCR}", min_return={MIN_RETURN})
+
+
+def test_reach_resists_noise(robustness):
+    robustness.assert_robust("{ZOO}", "FetchReach-v4", "uniform(eps=0.05)", min_return=10)
+"""
+
+
+def test_fix_from_a_real_pytest_report(capsys, tmp_path, small_reach_data):
+    (tmp_path / "test_agent.py").write_text(TEST_FILE)
+    report = tmp_path / "report.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:xdist",
+         str(tmp_path / "test_agent.py"), f"--robustcheck-report={report}",
+         "--robustcheck-episodes=10"],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+    )  # fmt: skip
+    assert proc.returncode == 1 and "1 failed, 1 passed" in proc.stdout, proc.stdout[-3000:]
+    out_dir = tmp_path / "hardened"
+    code, _, err = run(
+        capsys, "fix", "--from-report", str(report), "--dataset", small_reach_data,
+        "--budget", "3", *SMALL, "--out-dir", str(out_dir), "--json", str(tmp_path / "f.json"),
+    )  # fmt: skip
+    assert code == 0, err
+    doc = json.loads((tmp_path / "f.json").read_text())
+    assert len(doc["fixes"]) == 1  # only the failing test's agent and attack
+    fix = doc["fixes"][0]
+    assert [c["attack"] for c in fix["before"][1:]] == [SCR]
+    assert fix["before"][1]["mean"] < MIN_RETURN <= fix["after"][1]["mean"]
+    hardened = rc.load_agent(fix["out"])
+    assert Path(fix["out"]).parent == out_dir
+    # the exact evaluation of the report, re-run on the hardened agent, passes
+    rc.assert_robust(rc.evaluate(hardened, "FetchReach-v4", SCR, episodes=10, seeds=[0]),
+                     min_return=MIN_RETURN)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "content, msg",
+    [
+        (b"not json", "not a robustcheck report"),
+        (pickle.dumps({"version": 1}), "not a robustcheck report"),
+        (json.dumps({"version": 2, "evaluations": []}).encode(), "expected"),
+        (json.dumps({"version": 1, "evaluations": [{"agent": "x"}]}).encode(), "lacks"),
+    ],
+)
+def test_bad_reports_are_refused(capsys, tmp_path, content, msg):
+    report = tmp_path / "r.json"
+    report.write_bytes(content)
+    code, _, err = run(capsys, "fix", "--from-report", str(report))
+    assert code == 2 and msg in err and "Traceback" not in err
+
+
+def test_report_without_failures_fixes_nothing(capsys, tmp_path):
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps({"version": 1, "evaluations": []}))
+    code, _, err = run(capsys, "fix", "--from-report", str(report))
+    assert code == 0 and "nothing to fix" in err
