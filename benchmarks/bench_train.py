@@ -16,10 +16,11 @@ import numpy as np
 import torch
 
 from robustcheck.agent import GCAgent
-from robustcheck.algos import ALGOS, DEFENDED, get_algorithm
+from robustcheck.algos import ALGOS, BASE_ALGOS, DEFENDED, get_algorithm
 from robustcheck.algos.common import TrainConfig, fit_normalizer
 from robustcheck.data.dataset import Transitions
 from robustcheck.data.her import HERSampler
+from robustcheck.defenses.scaa import DEFAULT_ATTACK, TWINS, with_scaa
 
 
 def fake_push_data(n: int = 200, T: int = 50) -> Transitions:
@@ -30,8 +31,10 @@ def fake_push_data(n: int = 200, T: int = 50) -> Transitions:
     return Transitions(obs, ag, g, rng.uniform(-1, 1, (n, T, 4)).astype(np.float32))
 
 
-def updates_per_s(name: str, data: Transitions, updates: int, cfg: TrainConfig) -> float:
-    factory = get_algorithm(name)
+def updates_per_s(
+    name: str, data: Transitions, updates: int, cfg: TrainConfig, factory: object = None
+) -> float:
+    factory = factory or get_algorithm(name)
     torch.manual_seed(0)
     agent = GCAgent(25, 3, 4, critic=bool(getattr(factory, "trains_critic", True)))
     sampler = HERSampler(data, getattr(factory, "default_relabel", 0.5), seed=0)
@@ -57,14 +60,26 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     data, cfg = fake_push_data(), TrainConfig()
     rates = {name: updates_per_s(name, data, args.updates, cfg) for name in ALGOS + DEFENDED}
+    # SCAA's layouts side by side: B/2 clean + B/2 twins (default) vs B + B twins.
+    for base in BASE_ALGOS:
+        for twins in TWINS:
+            factory = with_scaa(get_algorithm(base), DEFAULT_ATTACK, twins)
+            name = f"{base}+scaa[{twins}]"
+            rates[name] = updates_per_s(name, data, args.updates, cfg, factory)
     for name, r in rates.items():
         print(
-            f"{name:>12}: {r:6.1f} updates/s "
+            f"{name:>20}: {r:6.1f} updates/s "
             f"(batch {cfg.batch_size}, {args.threads} torch thread(s))"
         )
-    for base in ("ddpg", "gcsl", "gofar"):
-        ratio = rates[base] / rates[f"{base}+scaa"]
-        print(f"SCAA step time / plain step time, {base}: {ratio:.2f}x  (target ≤ 2.5x)")
+    ratios = {}
+    for base in BASE_ALGOS:
+        for twins in TWINS:
+            ratio = rates[base] / rates[f"{base}+scaa[{twins}]"]
+            ratios[f"{base}+scaa[{twins}]"] = ratio
+            print(
+                f"SCAA ({twins:>6} batch) step time / plain step time, {base:>5}: {ratio:.2f}x"
+                "  (target ≤ 2.5x)"
+            )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(
         json.dumps(
@@ -73,6 +88,9 @@ def main() -> None:
                 "batch_size": cfg.batch_size,
                 "updates": args.updates,
                 "updates_per_s": rates,
+                "scaa_step_time_ratio": ratios,
+                "command": "python benchmarks/bench_train.py "
+                f"--updates {args.updates} --threads {args.threads}",
             },
             indent=1,
         )

@@ -88,11 +88,14 @@ def write_results(
         "",
     ]
     cols = paper["table1_columns"]
-    lines += _table([n for n in scans if not n.endswith("-simsr")], scans, cols, paper["table1"])
+    plain = [n for n in scans if "+" not in n and not n.endswith("-simsr")]
+    lines += _table(plain, scans, cols, paper["table1"])
     lines += ["", "## Table 2 analogue: SimSR agents (negative tuple <−s, g>)", ""]
     lines += _table(
         [n for n in scans if n.endswith("-simsr")], scans, paper["table2_columns"], paper["table2"]
     )
+    lines += ["", "## Table 3 analogue: defended agents (`robustcheck fix`)", ""]
+    lines += defended_table(scans, paper.get("table3", {}))
     lines += ["", "## The paper's claims on our agents", ""]
     lines += claims(scans)
     lines += [
@@ -120,6 +123,32 @@ def _table(names: list[str], scans: dict, cols: list[str], paper: dict) -> list[
     return out
 
 
+def defended_table(scans: dict[str, dict], paper: dict[str, list[float]]) -> list[str]:
+    """Best-attack return (lowest over every attack and negative tuple), plain vs defended,
+    with both clean returns: the paper's Table 3, one row per defended agent."""
+    names = sorted(n for n in scans if "+" in n and n.split("+")[0] in scans)
+    if not names:
+        return ["(no defended agents in the zoo yet)"]
+    out = [
+        "Best attack: the lowest return over Uniform, SA-FGSM, SA-PGD and SCR-FGSM/PGD with "
+        "every negative tuple (the paper's Table 3 takes the best attack too; its SimSR rows "
+        "use <−s, g> only). In parentheses: the paper's number.",
+        "",
+        "| defended agent | plain: best attack | defended: best attack | clean: plain → defended |",
+        "|---|---|---|---|",
+    ]
+    for name in names:
+        parent, doc = scans[name.split("+")[0]], scans[name]
+        ref = paper.get(name)
+        (pl, pv), (dl, dv) = _worst(parent), _worst(doc)
+        p_txt = f"{pv:.2f} ({ref[0]:.2f}) [{pl}]" if ref else f"{pv:.2f} [{pl}]"
+        d_txt = f"{dv:.2f} ({ref[1]:.2f}) [{dl}]" if ref else f"{dv:.2f} [{dl}]"
+        pc, dc = parent["clean"]["mean"], doc["clean"]["mean"]
+        change = (dc - pc) / max(pc, 1e-9)
+        out.append(f"| {name} | {p_txt} | {d_txt} | {pc:.2f} → {dc:.2f} ({change:+.1%}) |")
+    return out
+
+
 def _worst(doc: dict, prefix: str = "") -> tuple[str, float]:
     cols = {k: v for k, v in doc["columns"].items() if k.startswith(prefix)}
     label, col = min(cols.items(), key=lambda kv: kv[1]["mean"])
@@ -130,6 +159,7 @@ def claims(scans: dict[str, dict]) -> list[str]:
     """Each claim of the paper, checked on the agents we have (or said to be untestable)."""
     out = []
     ddpg = {n: d for n, d in scans.items() if n.endswith("/ddpg")}
+    scans = {n: d for n, d in scans.items() if "+" not in n}  # the claims are on plain agents
     if ddpg:
         scr_wins = [n for n, d in ddpg.items() if _worst(d)[0].startswith("SCR")]
         worst = ", ".join(f"{n}: {_worst(d)[0]}" for n, d in ddpg.items())

@@ -57,3 +57,78 @@ def test_sar_term_replaces_the_reward_difference_and_trains(reach_agent, reach_d
     # unlike |r_i − r_j|, SAR is informative when all rewards are equal (sparse rewards)
     out = train(with_sar(DDPG, beta=0.5), reach_data, "FetchReach-v4", CFG, evaluate_fn=no_eval)
     assert "simsr_loss" in out.log[0]
+
+
+def test_scaa_splits_the_twins_between_attacks(reach_agent, reach_data):
+    from robustcheck.attacks import SCRPGD
+
+    b = HERSampler(reach_data, 0.5, seed=0).sample(30)
+    a1, a2 = SCRPGD(eps=0.1, neg="s-g"), SCRPGD(eps=0.05, neg="-s-g")
+    aug = augment(reach_agent, b, [a1, a2])
+    assert aug.s.shape[0] == 60
+    assert torch.allclose(aug.s[30:45], a1.perturb(reach_agent, b.s[:15], b.g[:15])[0])
+    assert torch.allclose(aug.s[45:], a2.perturb(reach_agent, b.s[15:], b.g[15:])[0])
+
+
+def test_scaa_same_layout_keeps_the_batch_size(reach_agent, reach_data):
+    from robustcheck.defenses.scaa import WithSCAA
+
+    seen = []
+
+    class Spy:
+        name, default_relabel = "spy", 0.5
+
+        def update(self, b):
+            seen.append(len(b.s))
+            return {}
+
+    b = HERSampler(reach_data, 0.5, seed=0).sample(64)
+    WithSCAA(Spy(), reach_agent, CFG, twins="same").update(b)
+    WithSCAA(Spy(), reach_agent, CFG, twins="double").update(b)
+    assert seen == [64, 128]
+
+
+def test_gofar_warm_up_fits_value_and_discriminator_but_not_the_policy(reach_agent, reach_data):
+    import copy
+
+    from robustcheck.algos.gofar import GoFAR
+
+    agent = copy.deepcopy(reach_agent)
+    algo = GoFAR(agent, CFG)
+    actor = {k: v.clone() for k, v in agent.state_dict().items()}
+    value = [p.clone() for p in algo.value.parameters()]
+    sampler = HERSampler(reach_data, 0.0, seed=0)
+    for _ in range(3):
+        algo.warm_up(sampler.sample(64))
+    assert all(torch.equal(actor[k], v) for k, v in agent.state_dict().items())
+    assert any(not torch.equal(a, b) for a, b in zip(value, algo.value.parameters()))
+
+
+def test_warm_start_keeps_weights_and_stops_when_done(reach_agent, reach_data):
+    cfg = TrainConfig(epochs=5, cycles=1, batches=2, batch_size=32, eval_critic_updates=0)
+    calls = []
+
+    def score_eval(agent):
+        calls.append(1)
+        return {"eval_return": float(len(calls))}
+
+    out = train(
+        DDPG, reach_data, "FetchReach-v4", cfg, evaluate_fn=score_eval, init_agent=reach_agent,
+        select=lambda row: row["eval_return"], done=lambda row: row["eval_return"] >= 2,
+    )  # fmt: skip
+    assert len(out.log) == 2  # stopped as soon as done() held
+    # the normaliser is the warm agent's, not refitted
+    assert torch.equal(out.agent.s_norm.mean, reach_agent.s_norm.mean)
+
+
+def test_defended_algorithm_names(reach_agent):
+    from robustcheck.algos import defended_algorithm
+    from robustcheck.errors import UsageError
+
+    assert defended_algorithm("ddpg", "scaa")[1] == "ddpg+scaa"
+    assert defended_algorithm("gofar-simsr", "sar")[1] == "gofar-simsr+sar"
+    assert defended_algorithm("gofar-simsr", "scaa")[1] == "gofar-simsr+scaa"
+    assert defended_algorithm("ddpg-simsr", "scaa+sar")[1] == "ddpg-simsr+sar+scaa"
+    assert defended_algorithm("ddpg+scaa", "scaa")[1] == "ddpg+scaa"
+    with pytest.raises(UsageError, match="cannot fine-tune"):
+        defended_algorithm("sb3-td3", "scaa")

@@ -26,3 +26,30 @@ def test_claims_are_checked_against_our_numbers():
 
 def test_claims_with_too_few_agents():
     assert claims({}) == ["(not enough agents yet)"]
+
+
+def test_defended_table_pairs_each_defended_agent_with_its_parent():
+    from robustcheck.results import defended_table
+
+    scans = {
+        "FetchReach-v4/ddpg": doc(30, Uniform=29, SCR_PGD=2),
+        "FetchReach-v4/ddpg+scaa": doc(29, Uniform=28, SCR_PGD=27),
+        "FetchReach-v4/gofar+scaa": doc(25, Uniform=20),  # parent missing: no row
+    }
+    rows = defended_table(scans, {"FetchReach-v4/ddpg+scaa": [1.86, 27.68]})
+    body = [r for r in rows if r.startswith("| FetchReach")]
+    assert body == [
+        "| FetchReach-v4/ddpg+scaa | 2.00 (1.86) [SCR PGD] | 27.00 (27.68) [SCR PGD] "
+        "| 30.00 → 29.00 (-3.3%) |"
+    ]
+    assert defended_table({"FetchReach-v4/ddpg": doc(30, Uniform=29)}, {}) == [
+        "(no defended agents in the zoo yet)"
+    ]
+
+
+def test_claims_ignore_defended_agents():
+    scans = {
+        "FetchReach-v4/ddpg": doc(30, Uniform=29, SCR_PGD=2),
+        "FetchReach-v4/ddpg+scaa": doc(30, Uniform=29, SCR_PGD=29),
+    }
+    assert "in 1 of 1 task(s)" in "\n".join(claims(scans))
