@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from robustcheck.attacks import Attack, NoAttack, parse
+from robustcheck.attacks import Attack, NoAttack, WorstOf, parse
 from robustcheck.errors import UsageError
 
 FIXED, NOT_FIXED = 0, 1
@@ -137,9 +137,10 @@ class FixOutcome:
 
 
 # -- inputs -----------------------------------------------------------------------------------
-def check_requirements(reqs: Sequence[Requirement]) -> list[Requirement]:
+def check_requirements(reqs: Sequence[Requirement], has_critic: bool = True) -> list[Requirement]:
     """Canonical attack specs and valid thresholds, or a :class:`UsageError` naming the
-    problem (an unattainable threshold is refused before anything runs)."""
+    problem (an unattainable threshold is refused before anything runs). ``worst(...)``
+    expands to one requirement per member attack (SA members only with a critic)."""
     from robustcheck.assertions import check_threshold
 
     if not reqs:
@@ -152,13 +153,13 @@ def check_requirements(reqs: Sequence[Requirement]) -> list[Requirement]:
                 "--attack none is the clean evaluation: the fixer keeps the clean return "
                 "within --clean-tolerance by itself; give the attacks the agent must resist"
             )
-        if attack.kind == "worst":
-            raise UsageError(
-                f"{attack}: give the member attacks to fix against one by one (--attack ...)"
-            )
         if not r.seeds or r.episodes < 1:
             raise UsageError("each requirement needs at least one seed and one episode")
-        out.append(replace(r, attack=str(attack), min_return=check_threshold(r.min_return)))
+        members = attack.members(has_critic) if isinstance(attack, WorstOf) else [attack]
+        for a in members:
+            req = replace(r, attack=str(a), min_return=check_threshold(r.min_return))
+            if req not in out:
+                out.append(req)
     return out
 
 
@@ -342,6 +343,7 @@ def fix_agent(
             "delete that directory to start over"
         )
     agent, meta = load_agent_with_meta(agent_ref)
+    reqs = check_requirements(reqs, has_critic=agent.q is not None)
     env_id = env_id or meta["env_id"]
     check_env_id(env_id)
     if env_id != meta["env_id"]:

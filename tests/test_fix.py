@@ -88,7 +88,6 @@ def test_already_robust_agent_writes_nothing(capsys, tmp_path):
     [
         (["--min-return", "40"], "can never be met"),
         (["--min-return", "-1"], "≥ 0"),
-        (["--min-return", "20", "--attack", "worst(eps=0.1)"], "member attacks"),
         (["--min-return", "20", "--attack", "none"], "clean evaluation"),
         (["--min-return", "20", "--budget", "0"], "--budget"),
         (["--min-return", "20", "--env", "FetchPush-v4"], "trained on FetchReach-v4"),
@@ -113,6 +112,13 @@ def test_out_equal_to_the_input_is_refused(capsys):
                            "--out", out)  # fmt: skip
         assert code == 2 and "never overwrites its input" in err
     assert file_sha256(src) == sha
+
+
+def test_worst_of_expands_to_one_requirement_per_member():
+    reqs = check_requirements([Requirement("worst(eps=0.1)", 20.0)], has_critic=False)
+    assert len(reqs) == 7 and all(r.min_return == 20.0 for r in reqs)  # no SA without a critic
+    assert reqs[-1].attack == "scr-pgd(eps=0.1, target=state, neg=-s-g)"
+    assert len(check_requirements([Requirement("worst(eps=0.1)", 20.0)])) == 9
 
 
 def test_impossible_threshold_is_a_usage_error():

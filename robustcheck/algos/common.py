@@ -39,10 +39,11 @@ class TrainConfig:
     """Minibatch updates per cycle."""
     batch_size: int = 512
     """Transitions per minibatch."""
-    lr_actor: float = 1e-3
-    """Adam learning rate of the actor (and encoder)."""
-    lr_critic: float = 1e-3
-    """Adam learning rate of the critic."""
+    lr_actor: float | None = None
+    """Adam learning rate of the actor (and encoder); ``None``: the algorithm's default
+    (GoFAR's code: 1e-3 for DDPG and GoFAR, 5e-4 for GCSL)."""
+    lr_critic: float | None = None
+    """Adam learning rate of the critic or value; ``None``: the algorithm's default."""
     gamma: float = 0.98
     """Discount factor."""
     polyak: float = 0.95
@@ -64,6 +65,14 @@ class TrainConfig:
     critic Q^π fitted after training, so SA attacks can be run on the agent."""
     extra: dict[str, Any] = field(default_factory=dict)
     """Algorithm-specific settings (e.g. SimSR weight)."""
+
+    def actor_lr(self, default: float) -> float:
+        """``lr_actor``, or the algorithm's ``default`` when unset."""
+        return default if self.lr_actor is None else self.lr_actor
+
+    def critic_lr(self, default: float) -> float:
+        """``lr_critic``, or the algorithm's ``default`` when unset."""
+        return default if self.lr_critic is None else self.lr_critic
 
     def __post_init__(self) -> None:
         for name in ("epochs", "cycles", "batches", "batch_size"):

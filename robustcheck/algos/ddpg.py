@@ -21,6 +21,7 @@ class DDPG:
 
     name = "ddpg"
     default_relabel = 0.5
+    default_lr = 1e-3
     trains_critic = True
 
     def __init__(self, agent: GCAgent, cfg: TrainConfig):
@@ -29,8 +30,10 @@ class DDPG:
         self.target = copy.deepcopy(agent)
         self.target.requires_grad_(False)
         self.actor_params = [*agent.encoder.parameters(), *agent.actor.parameters()]
-        self.actor_opt = torch.optim.Adam(self.actor_params, lr=cfg.lr_actor)
-        self.critic_opt = torch.optim.Adam(agent.critic.parameters(), lr=cfg.lr_critic)
+        self.actor_opt = torch.optim.Adam(self.actor_params, lr=cfg.actor_lr(self.default_lr))
+        self.critic_opt = torch.optim.Adam(
+            agent.critic.parameters(), lr=cfg.critic_lr(self.default_lr)
+        )
         self.clip_return = 1.0 / (1.0 - cfg.gamma)
 
     def critic_loss(self, b: Batch) -> torch.Tensor:

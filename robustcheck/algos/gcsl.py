@@ -15,12 +15,13 @@ class GCSL:
 
     name = "gcsl"
     default_relabel = 1.0
+    default_lr = 5e-4
     trains_critic = False
 
     def __init__(self, agent: GCAgent, cfg: TrainConfig):
         self.agent, self.cfg = agent, cfg
         params = [*agent.encoder.parameters(), *agent.actor.parameters()]
-        self.actor_opt = torch.optim.Adam(params, lr=cfg.lr_actor)
+        self.actor_opt = torch.optim.Adam(params, lr=cfg.actor_lr(self.default_lr))
 
     def actor_loss(self, b: Batch) -> torch.Tensor:
         """Behaviour cloning toward the action that led to the relabelled goal."""

@@ -53,6 +53,7 @@ class GoFAR:
 
     name = "gofar"
     default_relabel = 0.0
+    default_lr = 1e-3
     trains_critic = False
     disc_lr = 5e-4
     disc_grad_penalty = 0.01
@@ -64,8 +65,10 @@ class GoFAR:
         self.value_target = copy.deepcopy(self.value).requires_grad_(False)
         self.disc = Discriminator(agent.goal_dim)
         params = [*agent.encoder.parameters(), *agent.actor.parameters()]
-        self.actor_opt = torch.optim.Adam(params, lr=cfg.lr_actor)
-        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.lr_critic)
+        self.actor_opt = torch.optim.Adam(params, lr=cfg.actor_lr(self.default_lr))
+        self.value_opt = torch.optim.Adam(
+            self.value.parameters(), lr=cfg.critic_lr(self.default_lr)
+        )
         self.disc_opt = torch.optim.Adam(self.disc.parameters(), lr=self.disc_lr)
 
     def v(self, net: nn.Module, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:

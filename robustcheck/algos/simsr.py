@@ -78,7 +78,8 @@ class WithSimSR:
         self.name = f"{base.name}-{label}"
         self.default_relabel = base.default_relabel
         self.target_encoder = copy.deepcopy(agent.encoder).requires_grad_(False)
-        self.encoder_opt = torch.optim.Adam(agent.encoder.parameters(), lr=cfg.lr_actor)
+        lr = cfg.actor_lr(getattr(base, "default_lr", 1e-3))
+        self.encoder_opt = torch.optim.Adam(agent.encoder.parameters(), lr=lr)
 
     def update(self, b: Batch) -> dict[str, float]:
         out = self.base.update(b)
