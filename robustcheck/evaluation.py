@@ -247,3 +247,22 @@ def evaluate(
         agent_sha256=sha,
         critic=critic_note if attack.needs_critic else None,
     )
+
+
+def do_nothing_return(env_id: str, *, episodes: int = 10, seeds: Sequence[int] = (0,)) -> float:
+    """Mean discounted return of zero actions on the same test episodes as
+    :func:`evaluate`: the floor an attack can push an agent down to without making it
+    undo luck (object tasks start some episodes with the object already at its goal).
+
+    Example:
+        >>> import robustcheck as rc
+        >>> rc.evaluation.do_nothing_return("FetchPush-v4", seeds=[0, 1, 2, 3, 4])  # doctest: +SKIP
+        3.179...
+    """
+    check_env_id(env_id)
+    ep_seeds = np.concatenate([seeding.episode_seeds(s, episodes) for s in seeds])
+    from robustcheck.envs import vec_env
+
+    action_dim = vec_env(env_id, 1).action_dim
+    eps = rollout(env_id, ep_seeds, lambda t, s, g, k: np.zeros((len(s), action_dim)))
+    return float(eps.returns.mean())

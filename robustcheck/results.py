@@ -96,6 +96,8 @@ def write_results(
     )
     lines += ["", "## Table 3 analogue: defended agents (`robustcheck fix`)", ""]
     lines += defended_table(scans, paper.get("table3", {}))
+    lines += ["", "## Do-nothing floor", ""]
+    lines += floor_lines(sorted({d["env_id"] for d in scans.values()}), root)
     lines += ["", "## The paper's claims on our agents", ""]
     lines += claims(scans)
     lines += [
@@ -107,6 +109,29 @@ def write_results(
     path = out or root / "RESULTS.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def floor_lines(env_ids: list[str], root: Path) -> list[str]:
+    """The return of zero actions on the test episodes of each task (cached)."""
+    from robustcheck.checkpoint import atomic_write_bytes
+    from robustcheck.evaluation import do_nothing_return
+
+    path = root / "results" / "floors.json"
+    floors = json.loads(path.read_text()) if path.exists() else {}
+    for env_id in env_ids:
+        if env_id not in floors:
+            floors[env_id] = do_nothing_return(env_id, episodes=EPISODES, seeds=SEEDS)
+    atomic_write_bytes(path, json.dumps(floors, indent=1).encode())
+    return [
+        "The return of a policy that never moves, on the same 5 × 10 test episodes: an "
+        "attack that makes an agent freeze or push nothing brings it down to about this, "
+        "not to 0, because some object-task episodes start with the object already at "
+        "its goal (FetchPush and FetchPickAndPlace share those reset draws).",
+        "",
+        "| task | do-nothing return |",
+        "|---|---|",
+        *(f"| {e} | {floors[e]:.2f} |" for e in env_ids),
+    ]
 
 
 def _table(names: list[str], scans: dict, cols: list[str], paper: dict) -> list[str]:

@@ -134,3 +134,16 @@ def test_assertion_helpers(zoo_agent):
         rc.assert_more_robust(broken, clean, clean_a=clean, clean_b=clean)
     with pytest.raises(UsageError, match="can never be met"):
         rc.assert_robust(clean, min_return=32)
+
+
+def test_do_nothing_floor_is_a_frozen_agent_on_the_same_episodes():
+    from robustcheck.agent import GCAgent
+    from robustcheck.evaluation import do_nothing_return
+
+    agent = GCAgent(25, 3, 4)
+    last = [m for m in agent.actor.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.zero_()
+    frozen = rc.evaluate(agent, "FetchPush-v4", None, episodes=4, seeds=[3, 4])
+    assert do_nothing_return("FetchPush-v4", episodes=4, seeds=[3, 4]) == frozen.mean
