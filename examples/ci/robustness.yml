@@ -15,6 +15,9 @@ jobs:
       - name: robustness tests
         env: {CI: "true"}   # derandomises hypothesis: the same shrunk example every run
         run: pytest -n 2 tests/robustness --robustcheck-report robustcheck-report.json --junitxml junit.xml
+      - name: on failure, harden the failing agents (exit 1 if any stays unfixed)
+        if: failure()
+        run: robustcheck fix --from-report robustcheck-report.json --out-dir hardened --json hardened/fix.json
       - uses: actions/upload-artifact@v4
         if: always()
-        with: {name: robustcheck-report, path: "robustcheck-report.json\njunit.xml"}
+        with: {name: robustcheck-report, path: "robustcheck-report.json\njunit.xml\nhardened/"}
