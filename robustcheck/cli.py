@@ -100,6 +100,8 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         batch_size=args.batch_size,
         seed=args.seed,
         relabel=args.relabel,
+        lr_actor=args.lr_actor,
+        lr_critic=args.lr_critic,
         eval_episodes=args.eval_episodes,
         patience=args.patience,
     )
@@ -267,6 +269,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--batches", type=int, default=20)
     tr.add_argument("--batch-size", type=int, default=512)
     tr.add_argument("--relabel", type=float, default=None)
+    tr.add_argument(
+        "--lr-actor", type=float, default=None, help="default: the algorithm's (GoFAR's code)"
+    )
+    tr.add_argument("--lr-critic", type=float, default=None, help="default: the algorithm's")
     tr.add_argument("--eval-episodes", type=int, default=10)
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument(

@@ -36,6 +36,13 @@ def config_from_args(args: argparse.Namespace) -> FixConfig:
     )
 
 
+def _print_wide(console: Any, table: Any) -> None:
+    """Print a table without wrapping attack specs, whatever width a pipe reports."""
+    from rich.console import Console
+
+    Console(stderr=True, width=max(120, console.width)).print(table)
+
+
 def outcome_table(o: FixOutcome) -> Any:
     """A rich table: each check before and after, with its verdict."""
     from rich.table import Table
@@ -89,7 +96,7 @@ def run_fix(
         Requirement(spec, args.min_return, tuple(args.seeds), args.episodes) for spec in args.attack
     ]
     outcome = _one(args.agent, reqs, Path(args.out), cfg, args, console, progress, command, workers)
-    console.print(outcome_table(outcome))
+    _print_wide(console, outcome_table(outcome))
     _report_paths(outcome, console)
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(outcome.to_dict(), indent=1))
@@ -166,7 +173,7 @@ def _from_report(
         out = out_dir / fixed_name(agent)
         args.env = env_id
         outcome = _one(agent, reqs, out, cfg, args, console, progress, command, workers)
-        console.print(outcome_table(outcome))
+        _print_wide(console, outcome_table(outcome))
         _report_paths(outcome, console)
         outcomes.append(outcome)
     from rich.table import Table
@@ -185,7 +192,7 @@ def _from_report(
             f"{worst_a:+.2f}" if worst_a is not None else "—",
             o.out or "—",
         )
-    console.print(summary)
+    _print_wide(console, summary)
     console.print("(worst: the smallest margin over a threshold; ≥ 0 passes)")
     if args.json_path:
         doc = {"report": str(args.from_report), "fixes": [o.to_dict() for o in outcomes]}
