@@ -78,6 +78,9 @@ def run_fix(
     """Run ``robustcheck fix`` as parsed; returns the exit code."""
     cfg = config_from_args(args)
     workers = args.workers or None
+    for path in (args.json_path, args.plot_path):
+        if path and not Path(path).parent.exists() and not args.from_report:
+            raise UsageError(f"cannot write {path}: directory {Path(path).parent} does not exist")
     if args.zoo:
         import os
 
@@ -100,6 +103,11 @@ def run_fix(
     _report_paths(outcome, console)
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(outcome.to_dict(), indent=1))
+    if args.plot_path and outcome.log:
+        from robustcheck.fix import plot_fix
+
+        plot_fix(args.plot_path, outcome)
+        console.print(f"wrote {args.plot_path}")
     return outcome.exit_code
 
 
@@ -175,6 +183,10 @@ def _from_report(
         outcome = _one(agent, reqs, out, cfg, args, console, progress, command, workers)
         _print_wide(console, outcome_table(outcome))
         _report_paths(outcome, console)
+        if outcome.log:
+            from robustcheck.fix import plot_fix
+
+            plot_fix(out.with_suffix(".png"), outcome)
         outcomes.append(outcome)
     from rich.table import Table
 
@@ -255,4 +267,7 @@ def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser
     fx.add_argument("--resume", action="store_true", help="continue an interrupted fix")
     fx.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     fx.add_argument("--json", dest="json_path", default=None, help="write the outcome as JSON")
+    fx.add_argument(
+        "--plot", dest="plot_path", default=None, help="PNG of the returns per fine-tuning epoch"
+    )
     add_eval_options(fx)

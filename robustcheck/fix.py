@@ -127,6 +127,8 @@ class FixOutcome:
     selected_epoch: int | None = None
     wall_s: float = 0.0
     clean_floor: float | None = None
+    log: list[dict[str, float]] = field(default_factory=list)
+    """Per-epoch evaluations of the fine-tuning (``eval_return``, ``req<i>_return``)."""
 
     @property
     def exit_code(self) -> int:
@@ -503,6 +505,7 @@ def fix_agent(
     outcome.defense, outcome.algo, outcome.out = defense, algo_name, str(target)
     outcome.epochs, outcome.selected_epoch = len(trained.log), selected
     outcome.clean_floor = clean_floor
+    outcome.log = trained.log
     outcome.wall_s = time.perf_counter() - t_start
     return outcome
 
@@ -520,6 +523,37 @@ def hardened_critic(meta: dict[str, Any], refreshed: bool, cfg: FixConfig) -> st
 
 def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
     return json.loads(json.dumps(d))
+
+
+def plot_fix(path: str | Path, o: FixOutcome) -> None:
+    """PNG: clean and attacked returns per epoch (epoch 0: before), thresholds dashed, the
+    kept epoch marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from robustcheck.scan import _save_png
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    x = list(range(len(o.log) + 1))
+    series = [("clean", o.before[0].mean, "eval_return", o.clean_floor)]
+    series += [
+        (c.attack, c.mean, f"req{i}_return", c.min_return) for i, c in enumerate(o.before[1:])
+    ]
+    for label, start, key, thr in series:
+        (line,) = ax.plot(x, [start, *(row[key] for row in o.log)], marker="o", label=label)
+        if thr is not None:
+            ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
+    if o.selected_epoch is not None:
+        ax.axvline(o.selected_epoch + 1, color="0.5", lw=0.8, ls=":", label="kept epoch")
+    ax.set_xlabel("fine-tuning epoch (0: the input agent)")
+    ax.set_ylabel("discounted return (max 31.8)")
+    ax.set_ylim(0, 33)
+    ax.set_title(f"robustcheck fix {o.agent}: {o.status} ({o.defense})", fontsize=10)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    _save_png(fig, str(path))
 
 
 # -- reports ----------------------------------------------------------------------------------

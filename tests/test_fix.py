@@ -53,9 +53,10 @@ def test_failing_scr_assertion_is_fixed_and_then_passes(capsys, tmp_path, small_
     code, _, err = run(
         capsys, "fix", ZOO, "--attack", SCR, "--min-return", str(MIN_RETURN),
         "--dataset", small_reach_data, "--budget", "3", *SMALL, "--out", str(out),
-        "--json", str(tmp_path / "fix.json"),
+        "--json", str(tmp_path / "fix.json"), "--plot", str(tmp_path / "fix.png"),
     )  # fmt: skip
     assert code == 0, err
+    assert (tmp_path / "fix.png").read_bytes()[:4] == b"\x89PNG"
     assert file_sha256(src) == sha  # the input is only read
     assert not work_dir(out).exists()
     hardened = rc.load_agent(str(out))
@@ -204,6 +205,7 @@ def test_fix_from_a_real_pytest_report(capsys, tmp_path, small_reach_data):
     assert fix["before"][1]["mean"] < MIN_RETURN <= fix["after"][1]["mean"]
     hardened = rc.load_agent(fix["out"])
     assert Path(fix["out"]).parent == out_dir
+    assert Path(fix["out"]).with_suffix(".png").exists()  # the per-epoch curve
     # the exact evaluation of the report, re-run on the hardened agent, passes
     rc.assert_robust(rc.evaluate(hardened, "FetchReach-v4", SCR, episodes=10, seeds=[0]),
                      min_return=MIN_RETURN)  # fmt: skip
