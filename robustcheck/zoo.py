@@ -113,5 +113,12 @@ def add_to_zoo(
             "command": f"robustcheck zoo add {name} {rel} --seeds {','.join(map(str, seeds))}",
         },
     }
+    if "fix" in meta:  # hardened by `robustcheck fix`: its command, and the parent's recipe
+        parent = meta.get("parent") or {}
+        entry["fix_command"] = entry.pop("train_command")
+        entry["fix_status"] = meta["fix"].get("status")
+        entry["parent"] = {k: parent.get(k) for k in ("name", "sha256", "algo")}
+        parent_entry = manifest(root).get(str(parent.get("name")), {})
+        entry["train_command"] = parent_entry.get("train_command")
     write_manifest_entry(name, entry, root)
     return entry

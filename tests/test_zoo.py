@@ -1,0 +1,55 @@
+"""The zoo: manifest entries record how each agent was made, and load by name."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+import robustcheck as rc
+from robustcheck.checkpoint import load_agent_file, save_agent
+from robustcheck.errors import UsageError
+from robustcheck.zoo import add_to_zoo, manifest, resolve
+
+
+@pytest.fixture
+def tmp_zoo(tmp_path, monkeypatch):
+    shutil.copy(resolve("FetchReach-v4/ddpg")[0], tmp_path / "ddpg.safetensors")
+    monkeypatch.setenv("ROBUSTCHECK_ZOO", str(tmp_path))
+    return tmp_path
+
+
+def test_add_records_commands_and_the_measured_return(tmp_zoo):
+    entry = add_to_zoo("FetchReach-v4/ddpg", tmp_zoo / "ddpg.safetensors", seeds=[0], episodes=2)
+    assert entry["file"] == "ddpg.safetensors" and entry["algo"] == "ddpg"
+    assert entry["train_command"].startswith("robustcheck train --env FetchReach-v4")
+    assert entry["collect_command"].startswith("robustcheck collect --env FetchReach-v4")
+    clean = rc.evaluate("FetchReach-v4/ddpg", "FetchReach-v4", None, episodes=2, seeds=[0])
+    assert entry["clean"]["mean"] == clean.mean
+    assert manifest(tmp_zoo)["FetchReach-v4/ddpg"] == entry
+
+
+def test_hardened_agents_record_the_fix_and_their_parent(tmp_zoo):
+    parent = add_to_zoo("FetchReach-v4/ddpg", tmp_zoo / "ddpg.safetensors", seeds=[0], episodes=1)
+    agent, meta = load_agent_file(tmp_zoo / "ddpg.safetensors")
+    meta = {k: v for k, v in meta.items() if k not in ("path", "sha256")}
+    meta |= {
+        "algo": "ddpg+scaa",
+        "command": "robustcheck fix FetchReach-v4/ddpg --attack scr-pgd --min-return 25 --out x",
+        "parent": {"name": "FetchReach-v4/ddpg", "sha256": parent["sha256"], "algo": "ddpg"},
+        "fix": {"status": "fixed"},
+    }
+    save_agent(tmp_zoo / "hard.safetensors", agent, meta)
+    entry = add_to_zoo("FetchReach-v4/ddpg+scaa", tmp_zoo / "hard.safetensors", seeds=[0],
+                       episodes=1)  # fmt: skip
+    assert entry["fix_command"].startswith("robustcheck fix FetchReach-v4/ddpg")
+    assert entry["fix_status"] == "fixed"
+    assert entry["parent"]["sha256"] == parent["sha256"]
+    assert entry["train_command"] == parent["train_command"]  # how the parent was made
+
+
+def test_add_refuses_files_outside_the_zoo(tmp_zoo, tmp_path_factory):
+    outside = tmp_path_factory.mktemp("elsewhere") / "a.safetensors"
+    shutil.copy(tmp_zoo / "ddpg.safetensors", outside)
+    with pytest.raises(UsageError, match="not inside the zoo directory"):
+        add_to_zoo("x/y", outside, seeds=[0], episodes=1)
