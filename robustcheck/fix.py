@@ -139,7 +139,9 @@ class FixOutcome:
 
 
 # -- inputs -----------------------------------------------------------------------------------
-def check_requirements(reqs: Sequence[Requirement], has_critic: bool = True) -> list[Requirement]:
+def check_requirements(
+    reqs: Sequence[Requirement], has_critic: bool = True, expand: bool = True
+) -> list[Requirement]:
     """Canonical attack specs and valid thresholds, or a :class:`UsageError` naming the
     problem (an unattainable threshold is refused before anything runs). ``worst(...)``
     expands to one requirement per member attack (SA members only with a critic)."""
@@ -157,7 +159,9 @@ def check_requirements(reqs: Sequence[Requirement], has_critic: bool = True) -> 
             )
         if not r.seeds or r.episodes < 1:
             raise UsageError("each requirement needs at least one seed and one episode")
-        members = attack.members(has_critic) if isinstance(attack, WorstOf) else [attack]
+        members = (
+            attack.members(has_critic) if expand and isinstance(attack, WorstOf) else [attack]
+        )
         for a in members:
             req = replace(r, attack=str(a), min_return=check_threshold(r.min_return))
             if req not in out:
@@ -320,7 +324,8 @@ def fix_agent(
     from robustcheck.zoo import load_agent_with_meta, resolve
 
     t_start = time.perf_counter()
-    reqs = check_requirements(reqs)
+    given = list(reqs)
+    check_requirements(given, expand=False)  # thresholds first: before anything runs
     src_path, _ = resolve(agent_ref)
     out = Path(out)
     if _same_file(src_path, out):
@@ -345,7 +350,7 @@ def fix_agent(
             "delete that directory to start over"
         )
     agent, meta = load_agent_with_meta(agent_ref)
-    reqs = check_requirements(reqs, has_critic=agent.q is not None)
+    reqs = check_requirements(given, has_critic=agent.q is not None)
     env_id = env_id or meta["env_id"]
     check_env_id(env_id)
     if env_id != meta["env_id"]:
