@@ -306,6 +306,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--cycles", type=int, default=20)
     rp.add_argument("--batches", type=int, default=20)
     rp.add_argument("--eval-critic-updates", type=int, default=8000)
+    rp.add_argument(
+        "--patience", type=int, default=0, help="early stopping per seed, as the zoo (0: off)"
+    )
 
     z = sub.add_parser("zoo", help="list the agent zoo, or add a trained agent to it")
     z.add_argument("action", nargs="?", default="list", choices=["list", "add"])

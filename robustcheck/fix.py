@@ -159,9 +159,7 @@ def check_requirements(
             )
         if not r.seeds or r.episodes < 1:
             raise UsageError("each requirement needs at least one seed and one episode")
-        members = (
-            attack.members(has_critic) if expand and isinstance(attack, WorstOf) else [attack]
-        )
+        members = attack.members(has_critic) if expand and isinstance(attack, WorstOf) else [attack]
         for a in members:
             req = replace(r, attack=str(a), min_return=check_threshold(r.min_return))
             if req not in out:

@@ -60,6 +60,7 @@ def reproduce(args: argparse.Namespace, console: Any, progress: Any) -> int:
             batches=args.batches,
             seed=seed,
             eval_critic_updates=args.eval_critic_updates,
+            patience=args.patience,
         )
         state = ckpt.with_name(ckpt.name + ".state")
         done = ckpt.exists() and not state.exists()
@@ -106,6 +107,12 @@ def reproduce(args: argparse.Namespace, console: Any, progress: Any) -> int:
         "algo": args.algo,
         "seeds": args.seeds,
         "eps": args.eps,
+        "train": {
+            "epochs": args.epochs,
+            "cycles": args.cycles,
+            "batches": args.batches,
+            "patience": args.patience,
+        },
         "per_seed": {str(k): v for k, v in per_seed.items()},
         "summary": summary,
     }
