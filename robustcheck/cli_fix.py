@@ -104,8 +104,6 @@ def run_fix(
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(outcome.to_dict(), indent=1))
     if args.plot_path and outcome.log:
-        from robustcheck.fix import plot_fix
-
         plot_fix(args.plot_path, outcome)
         console.print(f"wrote {args.plot_path}")
     return outcome.exit_code
@@ -165,7 +163,7 @@ def _from_report(
     command: str,
     workers: int | None,
 ) -> int:
-    from robustcheck.fix import fixed_name, group_failures, read_report
+    from robustcheck.report import fixed_name, group_failures, read_report
 
     if args.agent or args.attack:
         raise UsageError("--from-report takes the agents and attacks from the report: drop them")
@@ -184,8 +182,6 @@ def _from_report(
         _print_wide(console, outcome_table(outcome))
         _report_paths(outcome, console)
         if outcome.log:
-            from robustcheck.fix import plot_fix
-
             plot_fix(out.with_suffix(".png"), outcome)
         outcomes.append(outcome)
     from rich.table import Table
@@ -210,6 +206,37 @@ def _from_report(
         doc = {"report": str(args.from_report), "fixes": [o.to_dict() for o in outcomes]}
         Path(args.json_path).write_text(json.dumps(doc, indent=1))
     return max(o.exit_code for o in outcomes)
+
+
+def plot_fix(path: str | Path, o: FixOutcome) -> None:
+    """PNG: clean and attacked returns per epoch (epoch 0: before), thresholds dashed, the
+    kept epoch marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from robustcheck.scan import _save_png
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    x = list(range(len(o.log) + 1))
+    series = [("clean", o.before[0].mean, "eval_return", o.clean_floor)]
+    series += [
+        (c.attack, c.mean, f"req{i}_return", c.min_return) for i, c in enumerate(o.before[1:])
+    ]
+    for label, start, key, thr in series:
+        (line,) = ax.plot(x, [start, *(row[key] for row in o.log)], marker="o", label=label)
+        if thr is not None:
+            ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
+    if o.selected_epoch is not None:
+        ax.axvline(o.selected_epoch + 1, color="0.5", lw=0.8, ls=":", label="kept epoch")
+    ax.set_xlabel("fine-tuning epoch (0: the input agent)")
+    ax.set_ylabel("discounted return (max 31.8)")
+    ax.set_ylim(0, 33)
+    ax.set_title(f"robustcheck fix {o.agent}: {o.status} ({o.defense})", fontsize=10)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    _save_png(fig, str(path))
 
 
 def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser], None]) -> None:

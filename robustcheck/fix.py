@@ -288,6 +288,83 @@ def slack(row: dict[str, float], reqs: list[Requirement], clean_floor: float) ->
     return min(margins)
 
 
+def _check_paths(src: Path, out: Path, dataset: str | None, resume: bool, overwrite: bool) -> Path:
+    """Refuse outputs that would overwrite the input or other work; returns the work dir."""
+    if _same_file(src, out):
+        raise UsageError(
+            f"--out {out} is the input agent: the fixer never overwrites its input; "
+            "choose another --out"
+        )
+    if out.suffix != ".safetensors":
+        raise UsageError(f"--out {out} must end in .safetensors")
+    for path in (out, best_attempt_path(out)):
+        if path.exists() and not overwrite:
+            raise UsageError(f"{path} already exists: choose another --out or pass --overwrite")
+    if dataset and not Path(dataset).exists():
+        raise UsageError(f"--dataset {dataset} does not exist")
+    work = work_dir(out)
+    if resume and not (work / "plan.json").exists():
+        raise UsageError(
+            f"nothing to resume: {work} holds no unfinished fix (run without --resume)"
+        )
+    if not resume and work.exists():
+        raise UsageError(
+            f"{work} holds an unfinished fix of {out}: pass --resume to continue it, or "
+            "delete that directory to start over"
+        )
+    return work
+
+
+def _load_parent(
+    agent_ref: str, env_id: str | None, given: list[Requirement]
+) -> tuple[Any, dict[str, Any], str, list[Requirement]]:
+    """The agent to fix, its metadata, its env and the expanded requirements (validated)."""
+    from robustcheck.envs import check_env_id
+    from robustcheck.evaluation import check_compatible
+    from robustcheck.zoo import load_agent_with_meta
+
+    agent, meta = load_agent_with_meta(agent_ref)
+    reqs = check_requirements(given, has_critic=agent.q is not None)
+    env_id = check_env_id(env_id or meta["env_id"])
+    if env_id != meta["env_id"]:
+        raise UsageError(
+            f"{meta['name']} was trained on {meta['env_id']}, not {env_id}: "
+            "drop --env or fix an agent of that env"
+        )
+    check_compatible(agent, env_id)
+    for r in reqs:
+        if parse(r.attack).needs_critic and agent.q is None:
+            raise UsageError(
+                f"{r.attack} needs a critic and {meta['name']} has none: fix against scr-* "
+                "or uniform attacks"
+            )
+    return agent, meta, env_id, reqs
+
+
+def _plan(reqs: list[Requirement], cfg: FixConfig) -> dict[str, Any]:
+    """What a resumed fix must match: the requirements and the settings."""
+    return {
+        "requirements": [asdict(r) | {"seeds": list(r.seeds)} for r in reqs],
+        "config": _jsonable(asdict(cfg)),
+    }
+
+
+def _resumed_before(work: Path, meta: dict[str, Any], plan: dict[str, Any]) -> list[Check]:
+    """The before-checks of the unfinished fix in ``work``, if it is this same fix."""
+    saved = json.loads((work / "plan.json").read_text())
+    if saved["parent_sha256"] != meta["sha256"]:
+        raise UsageError(
+            f"{work} is a fix of another agent (sha256 {saved['parent_sha256'][:12]}): "
+            "delete it to start over"
+        )
+    if any(saved[k] != v for k, v in plan.items()):
+        raise UsageError(
+            f"{work} was started with other requirements or settings: rerun its command "
+            f"({saved.get('command')}) with --resume, or delete it to start over"
+        )
+    return [Check(**c) for c in saved["before"]]
+
+
 def fix_agent(
     agent_ref: str,
     reqs: Sequence[Requirement],
@@ -314,75 +391,22 @@ def fix_agent(
     import time
 
     from robustcheck.algos import base_of, defended_algorithm
-    from robustcheck.algos.common import TrainConfig, train
-    from robustcheck.checkpoint import save_agent
+    from robustcheck.checkpoint import atomic_write_bytes
     from robustcheck.data.dataset import load_dataset
-    from robustcheck.envs import check_env_id
-    from robustcheck.evaluation import check_compatible
-    from robustcheck.zoo import load_agent_with_meta, resolve
+    from robustcheck.zoo import resolve
 
     t_start = time.perf_counter()
     given = list(reqs)
     check_requirements(given, expand=False)  # thresholds first: before anything runs
-    src_path, _ = resolve(agent_ref)
-    out = Path(out)
-    if _same_file(src_path, out):
-        raise UsageError(
-            f"--out {out} is the input agent: the fixer never overwrites its input; "
-            "choose another --out"
-        )
-    if out.suffix != ".safetensors":
-        raise UsageError(f"--out {out} must end in .safetensors")
-    if out.exists() and not overwrite:
-        raise UsageError(f"{out} already exists: choose another --out or pass --overwrite")
-    if dataset and not Path(dataset).exists():
-        raise UsageError(f"--dataset {dataset} does not exist")
-    work = work_dir(out)
-    if resume and not (work / "plan.json").exists():
-        raise UsageError(
-            f"nothing to resume: {work} holds no unfinished fix (run without --resume)"
-        )
-    if not resume and work.exists():
-        raise UsageError(
-            f"{work} holds an unfinished fix of {out}: pass --resume to continue it, or "
-            "delete that directory to start over"
-        )
-    agent, meta = load_agent_with_meta(agent_ref)
-    reqs = check_requirements(given, has_critic=agent.q is not None)
-    env_id = env_id or meta["env_id"]
-    check_env_id(env_id)
-    if env_id != meta["env_id"]:
-        raise UsageError(
-            f"{meta['name']} was trained on {meta['env_id']}, not {env_id}: "
-            "drop --env or fix an agent of that env"
-        )
-    check_compatible(agent, env_id)
-    _, simsr = base_of(str(meta["algo"]))
-    defense = cfg.defense if cfg.defense != "auto" else ("sar" if simsr else "scaa")
-    for r in reqs:
-        if parse(r.attack).needs_critic and agent.q is None:
-            raise UsageError(
-                f"{r.attack} needs a critic and {meta['name']} has none: fix against scr-* "
-                "or uniform attacks"
-            )
+    src_path, out = resolve(agent_ref)[0], Path(out)
+    work = _check_paths(src_path, out, dataset, resume, overwrite)
+    agent, meta, env_id, reqs = _load_parent(agent_ref, env_id, given)
     evaluator = _Evaluator(env_id, reqs, workers, device)
+    plan = _plan(reqs, cfg)
 
-    plan_path = work / "plan.json"
+    # 1. Evaluate (or take the numbers of the fix being resumed).
     if resume:
-        plan = json.loads(plan_path.read_text())
-        if plan["parent_sha256"] != meta["sha256"]:
-            raise UsageError(
-                f"{work} is a fix of another agent (sha256 {plan['parent_sha256'][:12]}): "
-                "delete it to start over"
-            )
-        if plan["requirements"] != [asdict(r) | {"seeds": list(r.seeds)} for r in reqs] or (
-            plan["config"] != _jsonable(asdict(cfg))
-        ):
-            raise UsageError(
-                f"{work} was started with other requirements or settings: rerun its command "
-                f"({plan.get('command')}) with --resume, or delete it to start over"
-            )
-        before = [Check(**c) for c in plan["before"]]
+        before = _resumed_before(work, meta, plan)
     else:
         say(f"evaluating {meta['name']} on {env_id} (clean + {len(reqs)} requirement(s))")
         before = evaluator.checks(agent)
@@ -392,8 +416,10 @@ def fix_agent(
         outcome.wall_s = time.perf_counter() - t_start
         return outcome
 
-    clean_before = before[0].mean
-    clean_floor = (1.0 - cfg.clean_tolerance) * clean_before
+    # 2. Choose the defence and its training attacks; find the agent's data.
+    _, simsr = base_of(str(meta["algo"]))
+    defense = cfg.defense if cfg.defense != "auto" else ("sar" if simsr else "scaa")
+    clean_floor = (1.0 - cfg.clean_tolerance) * before[0].mean
     failing = [parse(c.attack) for c in before[1:] if not c.passed]
     train_attacks = training_attacks(failing, cfg) if "scaa" in defense else []
     factory, algo_name = defended_algorithm(
@@ -403,24 +429,90 @@ def fix_agent(
     data = load_dataset(data_path, env_id)
     if not resume:
         work.mkdir(parents=True, exist_ok=False)
-        plan = {
-            "parent": str(src_path),
-            "parent_sha256": meta["sha256"],
-            "requirements": [asdict(r) | {"seeds": list(r.seeds)} for r in reqs],
-            "config": _jsonable(asdict(cfg)),
-            "before": [asdict(c) for c in before],
-            "command": command,
-        }
-        from robustcheck.checkpoint import atomic_write_bytes
-
-        atomic_write_bytes(plan_path, json.dumps(plan, indent=1).encode())
+        saved = {"parent": str(src_path), "parent_sha256": meta["sha256"], **plan,
+                 "before": [asdict(c) for c in before], "command": command}  # fmt: skip
+        atomic_write_bytes(work / "plan.json", json.dumps(saved, indent=1).encode())
     say(
         f"hardening {meta['name']} with {defense.upper()} ({algo_name}) on {data_path}: "
         f"up to {cfg.budget} epochs × {cfg.cycles * cfg.batches} updates"
         + (f"; augmentation {', '.join(map(str, train_attacks))}" if train_attacks else "")
     )
 
-    needs_q_refresh = agent.critic is not None and not getattr(factory, "trains_critic", True)
+    # 3. Fine-tune through the shared training loop, evaluating after each epoch.
+    provenance: dict[str, Any] = {
+        "dataset": {**(meta.get("dataset") or {}), "path": str(data_path)},
+        "parent": {k: meta[k] for k in ("name", "sha256", "algo")} | {"path": str(src_path)},
+        "fix": {
+            "defense": defense,
+            "config": plan["config"],
+            "train_attacks": [str(a) for a in train_attacks],
+            "requirements": plan["requirements"],
+        },
+        "command": command,
+    }
+    refresh_q = agent.critic is not None and not getattr(factory, "trains_critic", True)
+    trained, tcfg = _fine_tune(
+        factory, agent, data, env_id, cfg, evaluator, work, provenance, refresh_q, clean_floor,
+        resume=resume, on_epoch=on_epoch,
+    )  # fmt: skip
+
+    # 4. Re-verify with the requirements' own evaluations; write the result.
+    hardened: Any = trained.agent
+    hardened.meta = {"name": f"{meta['name']} (hardened)"}
+    say("re-verifying the hardened agent with the requirements' evaluations")
+    after = evaluator.checks(hardened)
+    fixed = all(c.passed for c in after) and after[0].mean >= clean_floor
+    log = trained.log
+    selected = max(range(len(log)), key=lambda i: slack(log[i], reqs, clean_floor))
+    target = out if fixed else best_attempt_path(out)
+    _write_hardened(
+        target, hardened, work,
+        {
+            **provenance,
+            "env_id": env_id,
+            "algo": algo_name,
+            "train": asdict(tcfg),
+            "critic": hardened_critic(meta, refresh_q, cfg),
+            "epochs_done": len(log),
+            "selected_epoch": selected,
+            "fix": {
+                **provenance["fix"],
+                "status": "fixed" if fixed else "not fixed",
+                "before": [asdict(c) for c in before],
+                "after": [asdict(c) for c in after],
+                "epochs": len(log),
+                "selected_epoch": selected,
+            },
+        },
+    )  # fmt: skip
+    outcome.status = "fixed" if fixed else "not fixed"
+    outcome.after, outcome.log = after, log
+    outcome.defense, outcome.algo, outcome.out = defense, algo_name, str(target)
+    outcome.epochs, outcome.selected_epoch, outcome.clean_floor = len(log), selected, clean_floor
+    outcome.wall_s = time.perf_counter() - t_start
+    return outcome
+
+
+def _fine_tune(
+    factory: Any,
+    agent: Any,
+    data: Any,
+    env_id: str,
+    cfg: FixConfig,
+    evaluator: _Evaluator,
+    work: Path,
+    provenance: dict[str, Any],
+    refresh_q: bool,
+    clean_floor: float,
+    *,
+    resume: bool,
+    on_epoch: Callable[[int, int, dict[str, float]], None] | None,
+) -> tuple[Any, Any]:
+    """Warm-started training with per-epoch requirement checks; returns (outcome, config)."""
+    from robustcheck.algos.common import TrainConfig, train
+    from robustcheck.algos.eval_critic import fit_eval_critic
+
+    reqs = evaluator.reqs
     sa_reqs = any(parse(r.attack).needs_critic for r in reqs)
     tcfg = TrainConfig(
         epochs=cfg.budget,
@@ -428,43 +520,23 @@ def fix_agent(
         batches=cfg.batches,
         batch_size=cfg.batch_size,
         seed=cfg.seed,
-        eval_critic_updates=cfg.critic_updates if needs_q_refresh else 0,
-        extra={"fix": defense},
+        eval_critic_updates=cfg.critic_updates if refresh_q else 0,
+        extra={"fix": provenance["fix"]["defense"]},
     )
 
     def evaluate_fn(a: Any) -> dict[str, float]:
-        if needs_q_refresh and sa_reqs:
-            from robustcheck.algos.eval_critic import fit_eval_critic
-
+        if refresh_q and sa_reqs:  # SA attacks need Q of the policy being fine-tuned
             fit_eval_critic(a, data, tcfg, cfg.critic_updates, warm=True)
-        a.meta = {"name": f"{meta['name']} (fixing)"}
+        a.meta = {"name": f"{provenance['parent']['name']} (fixing)"}
         return _row(evaluator.checks(a))
 
-    train_meta = {
-        **{k: v for k, v in meta.items() if k in ("dataset",)},
-        "dataset": {**(meta.get("dataset") or {}), "path": str(data_path)},
-        "parent": {
-            "name": meta["name"],
-            "path": str(src_path),
-            "sha256": meta["sha256"],
-            "algo": meta["algo"],
-        },
-        "fix": {
-            "defense": defense,
-            "config": _jsonable(asdict(cfg)),
-            "train_attacks": [str(a) for a in train_attacks],
-            "requirements": [asdict(r) | {"seeds": list(r.seeds)} for r in reqs],
-            "clean_tolerance": cfg.clean_tolerance,
-        },
-        "command": command,
-    }
     trained = train(
         factory,
         data,
         env_id,
         tcfg,
         out=work / "agent.safetensors",
-        meta=train_meta,
+        meta=provenance,
         resume=resume,
         progress=on_epoch,
         evaluate_fn=evaluate_fn,
@@ -473,44 +545,19 @@ def fix_agent(
         done=lambda row: slack(row, reqs, clean_floor) >= 0,
         warmup_updates=cfg.warmup_updates,
     )
-    hardened: Any = trained.agent
-    hardened.meta = {"name": f"{meta['name']} (hardened)"}
-    say("re-verifying the hardened agent with the requirements' evaluations")
-    after = evaluator.checks(hardened)
-    fixed = all(c.passed for c in after) and after[0].mean >= clean_floor
-    selected = max(range(len(trained.log)), key=lambda i: slack(trained.log[i], reqs, clean_floor))
-    target = out if fixed else best_attempt_path(out)
-    final_meta = {
-        **train_meta,
-        "env_id": env_id,
-        "algo": algo_name,
-        "train": asdict(tcfg),
-        "critic": hardened_critic(meta, needs_q_refresh, cfg),
-        "epochs_done": len(trained.log),
-        "selected_epoch": selected,
-        "fix": {
-            **train_meta["fix"],
-            "status": "fixed" if fixed else "not fixed",
-            "before": [asdict(c) for c in before],
-            "after": [asdict(c) for c in after],
-            "epochs": len(trained.log),
-            "selected_epoch": selected,
-        },
-    }
-    save_agent(target, hardened, final_meta)
+    return trained, tcfg
+
+
+def _write_hardened(target: Path, agent: Any, work: Path, meta: dict[str, Any]) -> None:
+    """The result at ``target`` (atomically), its training log beside it; work removed."""
+    from robustcheck.checkpoint import save_agent
+
+    save_agent(target, agent, meta)
     for suffix in (".log.csv", ".log.json"):
         log = work / f"agent.safetensors{suffix}"
         if log.exists():
             shutil.copyfile(log, target.with_name(target.name + suffix))
     shutil.rmtree(work, ignore_errors=True)
-    outcome.status = "fixed" if fixed else "not fixed"
-    outcome.after = after
-    outcome.defense, outcome.algo, outcome.out = defense, algo_name, str(target)
-    outcome.epochs, outcome.selected_epoch = len(trained.log), selected
-    outcome.clean_floor = clean_floor
-    outcome.log = trained.log
-    outcome.wall_s = time.perf_counter() - t_start
-    return outcome
 
 
 def hardened_critic(meta: dict[str, Any], refreshed: bool, cfg: FixConfig) -> str | None:
@@ -526,96 +573,3 @@ def hardened_critic(meta: dict[str, Any], refreshed: bool, cfg: FixConfig) -> st
 
 def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
     return json.loads(json.dumps(d))
-
-
-def plot_fix(path: str | Path, o: FixOutcome) -> None:
-    """PNG: clean and attacked returns per epoch (epoch 0: before), thresholds dashed, the
-    kept epoch marked."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from robustcheck.scan import _save_png
-
-    fig, ax = plt.subplots(figsize=(8, 5))
-    x = list(range(len(o.log) + 1))
-    series = [("clean", o.before[0].mean, "eval_return", o.clean_floor)]
-    series += [
-        (c.attack, c.mean, f"req{i}_return", c.min_return) for i, c in enumerate(o.before[1:])
-    ]
-    for label, start, key, thr in series:
-        (line,) = ax.plot(x, [start, *(row[key] for row in o.log)], marker="o", label=label)
-        if thr is not None:
-            ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
-    if o.selected_epoch is not None:
-        ax.axvline(o.selected_epoch + 1, color="0.5", lw=0.8, ls=":", label="kept epoch")
-    ax.set_xlabel("fine-tuning epoch (0: the input agent)")
-    ax.set_ylabel("discounted return (max 31.8)")
-    ax.set_ylim(0, 33)
-    ax.set_title(f"robustcheck fix {o.agent}: {o.status} ({o.defense})", fontsize=10)
-    ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    _save_png(fig, str(path))
-
-
-# -- reports ----------------------------------------------------------------------------------
-def read_report(path: str | Path) -> list[dict[str, Any]]:
-    """The failing evaluations of a ``--robustcheck-report`` JSON file (plain JSON; never
-    unpickled), validated."""
-    p = Path(path)
-    if not p.exists():
-        raise UsageError(f"--from-report {p} does not exist: run pytest --robustcheck-report {p}")
-    try:
-        doc = json.loads(p.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise UsageError(f"{p} is not a robustcheck report (invalid JSON: {e})") from None
-    if (
-        not isinstance(doc, dict)
-        or doc.get("version") != 1
-        or not isinstance(doc.get("evaluations"), list)
-    ):
-        raise UsageError(
-            f"{p} is not a robustcheck report (expected {{'version': 1, 'evaluations': [...]}}"
-            ", written by pytest --robustcheck-report)"
-        )
-    need = ("agent", "env_id", "attack", "seeds", "episodes", "min_return", "passed")
-    failing = []
-    for i, rec in enumerate(doc["evaluations"]):
-        if not isinstance(rec, dict) or any(k not in rec for k in need):
-            raise UsageError(f"{p}: evaluation #{i} lacks one of {', '.join(need)}")
-        if rec["passed"] is False:
-            failing.append(rec)
-    return failing
-
-
-def group_failures(records: list[dict[str, Any]]) -> dict[tuple[str, str], list[Requirement]]:
-    """Failing records → ``{(agent ref, env id): requirements}`` (duplicates merged)."""
-    from robustcheck.checkpoint import file_sha256
-
-    groups: dict[tuple[str, str], list[Requirement]] = {}
-    for rec in records:
-        ref = rec["agent"]
-        path = rec.get("agent_path")
-        if path and Path(path).exists():
-            ref = path
-            sha = rec.get("agent_sha256")
-            if sha and file_sha256(path) != sha:
-                raise UsageError(
-                    f"{path} has changed since the report was written (sha256 differs): "
-                    "re-run the tests to get a fresh report"
-                )
-        req = Requirement(
-            rec["attack"], float(rec["min_return"]), tuple(rec["seeds"]), int(rec["episodes"])
-        )
-        reqs = groups.setdefault((ref, rec["env_id"]), [])
-        if req not in reqs:
-            reqs.append(req)
-    return groups
-
-
-def fixed_name(agent_ref: str) -> str:
-    """File name of a hardened agent: ``FetchReach-v4/ddpg`` →
-    ``FetchReach-v4__ddpg.hardened.safetensors``."""
-    stem = Path(agent_ref).stem if agent_ref.endswith(".safetensors") else agent_ref
-    return stem.replace("/", "__").replace("\\", "__") + ".hardened.safetensors"

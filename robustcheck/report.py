@@ -1,0 +1,75 @@
+"""pytest ``--robustcheck-report`` files, read back: which evaluations failed, per agent.
+
+The report is plain JSON written by the plugin (``{"version": 1, "evaluations": [...]}``);
+it is parsed as JSON only, never unpickled. ``robustcheck fix --from-report`` uses this.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from robustcheck.errors import UsageError
+from robustcheck.fix import Requirement
+
+
+def read_report(path: str | Path) -> list[dict[str, Any]]:
+    """The failing evaluations of a ``--robustcheck-report`` JSON file (plain JSON; never
+    unpickled), validated."""
+    p = Path(path)
+    if not p.exists():
+        raise UsageError(f"--from-report {p} does not exist: run pytest --robustcheck-report {p}")
+    try:
+        doc = json.loads(p.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise UsageError(f"{p} is not a robustcheck report (invalid JSON: {e})") from None
+    if (
+        not isinstance(doc, dict)
+        or doc.get("version") != 1
+        or not isinstance(doc.get("evaluations"), list)
+    ):
+        raise UsageError(
+            f"{p} is not a robustcheck report (expected {{'version': 1, 'evaluations': [...]}}"
+            ", written by pytest --robustcheck-report)"
+        )
+    need = ("agent", "env_id", "attack", "seeds", "episodes", "min_return", "passed")
+    failing = []
+    for i, rec in enumerate(doc["evaluations"]):
+        if not isinstance(rec, dict) or any(k not in rec for k in need):
+            raise UsageError(f"{p}: evaluation #{i} lacks one of {', '.join(need)}")
+        if rec["passed"] is False:
+            failing.append(rec)
+    return failing
+
+
+def group_failures(records: list[dict[str, Any]]) -> dict[tuple[str, str], list[Requirement]]:
+    """Failing records → ``{(agent ref, env id): requirements}`` (duplicates merged)."""
+    from robustcheck.checkpoint import file_sha256
+
+    groups: dict[tuple[str, str], list[Requirement]] = {}
+    for rec in records:
+        ref = rec["agent"]
+        path = rec.get("agent_path")
+        if path and Path(path).exists():
+            ref = path
+            sha = rec.get("agent_sha256")
+            if sha and file_sha256(path) != sha:
+                raise UsageError(
+                    f"{path} has changed since the report was written (sha256 differs): "
+                    "re-run the tests to get a fresh report"
+                )
+        req = Requirement(
+            rec["attack"], float(rec["min_return"]), tuple(rec["seeds"]), int(rec["episodes"])
+        )
+        reqs = groups.setdefault((ref, rec["env_id"]), [])
+        if req not in reqs:
+            reqs.append(req)
+    return groups
+
+
+def fixed_name(agent_ref: str) -> str:
+    """File name of a hardened agent: ``FetchReach-v4/ddpg`` →
+    ``FetchReach-v4__ddpg.hardened.safetensors``."""
+    stem = Path(agent_ref).stem if agent_ref.endswith(".safetensors") else agent_ref
+    return stem.replace("/", "__").replace("\\", "__") + ".hardened.safetensors"
