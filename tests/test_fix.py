@@ -232,3 +232,15 @@ def test_report_without_failures_fixes_nothing(capsys, tmp_path):
     report.write_text(json.dumps({"version": 1, "evaluations": []}))
     code, _, err = run(capsys, "fix", "--from-report", str(report))
     assert code == 0 and "nothing to fix" in err
+
+
+def test_report_of_an_agent_that_changed_since_is_refused(capsys, tmp_path):
+    agent = tmp_path / "a.safetensors"
+    agent.write_bytes(resolve(ZOO)[0].read_bytes())
+    rec = {"agent": "a", "agent_path": str(agent), "agent_sha256": "0" * 64,
+           "env_id": "FetchReach-v4", "attack": SCR, "seeds": [0], "episodes": 2,
+           "min_return": 20.0, "passed": False}  # fmt: skip
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps({"version": 1, "evaluations": [rec]}))
+    code, _, err = run(capsys, "fix", "--from-report", str(report), "--out-dir", str(tmp_path))
+    assert code == 2 and "has changed since the report" in err
