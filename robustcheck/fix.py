@@ -222,6 +222,11 @@ def resolve_dataset(meta: dict[str, Any], override: str | None, say: Callable[[s
     path = Path(info.get("path") or f".data/{meta['env_id']}-regenerated")
     if path.exists():
         return path
+    from robustcheck.zoo import zoo_dir
+
+    beside_zoo = zoo_dir().parent / path  # zoo recipes name paths from the repository root
+    if not path.is_absolute() and beside_zoo.exists():
+        return beside_zoo
     needed = ("env_id", "episodes", "expert_fraction", "seed")
     if any(k not in recipe for k in needed):
         raise UsageError(
