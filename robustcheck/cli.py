@@ -90,6 +90,8 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
         torch.set_num_threads(args.threads)
     out = Path(args.out)
+    if args.plot_path and not Path(args.plot_path).parent.exists():
+        raise UsageError(f"cannot write {args.plot_path}: its directory does not exist")
     if out.exists() and not (args.resume or args.overwrite):
         raise UsageError(f"{out} already exists: choose another --out, --resume or --overwrite")
     data = load_dataset(args.dataset, args.env)
@@ -133,7 +135,34 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         f"wrote {out}{chosen}: clean return {last['eval_return']:.2f}, success "
         f"{last['eval_success']:.2f} ({cfg.eval_episodes} episodes); log in {out.name}.log.csv"
     )
+    if args.plot_path:
+        plot_training(args.plot_path, outcome.log, saved.get("selected_epoch"), args.algo, args.env)
+        _console().print(f"wrote {args.plot_path}")
     return 0
+
+
+def plot_training(
+    path: str, log: list[dict[str, float]], selected: int | None, algo: str, env_id: str
+) -> None:
+    """PNG: the clean evaluation return after each epoch, the kept epoch marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from robustcheck.scan import _save_png
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot([r["epoch"] for r in log], [r["eval_return"] for r in log], marker=".")
+    if selected is not None:
+        ax.axvline(selected, color="0.5", ls=":", label=f"kept epoch {selected}")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("clean evaluation return (max 31.8)")
+    ax.set_ylim(0, 33)
+    ax.set_title(f"robustcheck train {algo} on {env_id}", fontsize=10)
+    fig.tight_layout()
+    _save_png(fig, path)
 
 
 # -- scan -------------------------------------------------------------------------------------
@@ -283,6 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
+    tr.add_argument("--plot", dest="plot_path", default=None, help="PNG of the return per epoch")
     tr.add_argument("--overwrite", action="store_true")
 
     from robustcheck.cli_fix import add_fix_parser

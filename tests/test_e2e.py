@@ -46,10 +46,13 @@ def test_collect_train_scan_on_real_fetch_reach(tmp_path, capsys):
                 "20",
                 "--threads",
                 "1",
+                "--plot",
+                str(tmp_path / "curve.png"),
             ]
         )
         == 0
     )
+    assert (tmp_path / "curve.png").read_bytes()[:4] == b"\x89PNG"
     _, meta = load_agent_file(ckpt)
     assert meta["algo"] == "ddpg" and meta["dataset"]["recipe"]["episodes"] == 500
     assert meta["command"].startswith("robustcheck train")
