@@ -11,11 +11,15 @@ DATA=${ROBUSTCHECK_DATA:-.data}
 PATIENCE=${PATIENCE:-10}   # early stopping on the clean eval return, best epoch kept
 ALGOS=${ALGOS:-"ddpg gcsl gofar ddpg-simsr gcsl-simsr gofar-simsr"}
 ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
+# Episodes per dataset: 2000 for FetchReach (random, as GoFAR); object tasks OBJ_EPISODES
+# (90 % random + 10 % expert; GoFAR's buffers hold up to 2e6 transitions = 40000 episodes).
+OBJ_EPISODES=${OBJ_EPISODES:-2000}
 for env in $ENVS; do
-  frac=0.1; data="$DATA/$env-mixed0.1-s0"
-  if [ "$env" = "FetchReach-v4" ]; then frac=0; data="$DATA/$env-random-s0"; fi  # as GoFAR
-  [ -d "$data" ] || robustcheck collect --env "$env" --episodes 2000 --expert-fraction "$frac" \
-      --seed 0 --out "$data"
+  frac=0.1; episodes=$OBJ_EPISODES; data="$DATA/$env-mixed0.1-s0"
+  [ "$episodes" = 2000 ] || data="$DATA/$env-mixed0.1-$((episodes / 1000))k-s0"
+  if [ "$env" = "FetchReach-v4" ]; then frac=0; episodes=2000; data="$DATA/$env-random-s0"; fi
+  [ -d "$data" ] || robustcheck collect --env "$env" --episodes "$episodes" \
+      --expert-fraction "$frac" --seed 0 --out "$data"
   for algo in $ALGOS; do
     name="$env/$algo"
     out="agents/$env/$algo.safetensors"
