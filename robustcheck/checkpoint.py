@@ -133,8 +133,19 @@ def load_tensors(path: str | os.PathLike[str]) -> tuple[dict[str, torch.Tensor],
     return tensors, meta
 
 
-def save_agent(path: str | os.PathLike[str], agent: Any, meta: dict) -> None:
-    """Save a :class:`~robustcheck.agent.GCAgent` with its metadata."""
+TRAINER_PREFIX = "trainer."
+"""Tensors of the networks only the training algorithm uses (GoFAR's value and
+discriminator), kept so ``robustcheck fix`` can warm-start them; ignored by the agent."""
+
+
+def save_agent(
+    path: str | os.PathLike[str],
+    agent: Any,
+    meta: dict,
+    trainer: dict[str, torch.Tensor] | None = None,
+) -> None:
+    """Save a :class:`~robustcheck.agent.GCAgent` with its metadata (and ``trainer``
+    tensors, stored under :data:`TRAINER_PREFIX`)."""
     from robustcheck import __version__
 
     meta = {
@@ -145,7 +156,16 @@ def save_agent(path: str | os.PathLike[str], agent: Any, meta: dict) -> None:
         "robustcheck_version": __version__,
         **meta,
     }
-    save_tensors(path, agent.state_dict(), meta)
+    tensors = dict(agent.state_dict())
+    tensors.update({TRAINER_PREFIX + k: v for k, v in (trainer or {}).items()})
+    save_tensors(path, tensors, meta)
+
+
+def load_trainer_tensors(path: str | os.PathLike[str]) -> dict[str, torch.Tensor]:
+    """The training algorithm's own networks stored in a checkpoint (may be empty)."""
+    tensors, _ = load_tensors(path)
+    n = len(TRAINER_PREFIX)
+    return {k[n:]: v for k, v in tensors.items() if k.startswith(TRAINER_PREFIX)}
 
 
 REQUIRED_META = ("env_id", "obs_dim", "goal_dim", "action_dim", "algo")
@@ -167,6 +187,7 @@ def load_agent_file(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
         int(meta["action_dim"]),
         critic=bool(meta.get("has_critic", True)),
     )
+    tensors = {k: v for k, v in tensors.items() if not k.startswith(TRAINER_PREFIX)}
     try:
         agent.load_state_dict(tensors, strict=True)
     except RuntimeError as e:

@@ -73,7 +73,8 @@ class FixConfig:
     """SAR's trade-off between the state and the goal sensitivity terms."""
     warmup_updates: int = 2000
     """Updates fitting the trainer-only networks (GoFAR's discriminator and value) with
-    the policy frozen, before fine-tuning; unused by DDPG and GCSL."""
+    the policy frozen, before fine-tuning, when the checkpoint does not carry them (older
+    checkpoints); unused by DDPG and GCSL."""
     critic_updates: int = 1000
     """Agents whose algorithm has no Q critic (GCSL, GoFAR): TD updates refitting their
     evaluation critic to the fine-tuned policy (before each SA evaluation and at the end)."""
@@ -516,6 +517,7 @@ def _fine_tune(
     """Warm-started training with per-epoch requirement checks; returns (outcome, config)."""
     from robustcheck.algos.common import TrainConfig, train
     from robustcheck.algos.eval_critic import fit_eval_critic
+    from robustcheck.checkpoint import load_trainer_tensors
 
     reqs = evaluator.reqs
     sa_reqs = any(parse(r.attack).needs_critic for r in reqs)
@@ -546,6 +548,7 @@ def _fine_tune(
         progress=on_epoch,
         evaluate_fn=evaluate_fn,
         init_agent=agent,
+        init_trainer=load_trainer_tensors(provenance["parent"]["path"]),
         select=lambda row: slack(row, reqs, clean_floor),
         done=lambda row: slack(row, reqs, clean_floor) >= 0,
         warmup_updates=cfg.warmup_updates,
@@ -554,10 +557,11 @@ def _fine_tune(
 
 
 def _write_hardened(target: Path, agent: Any, work: Path, meta: dict[str, Any]) -> None:
-    """The result at ``target`` (atomically), its training log beside it; work removed."""
-    from robustcheck.checkpoint import save_agent
+    """The result at ``target`` (atomically), its training log beside it; work removed.
+    The trainer's own networks travel along, so the result can be fixed again."""
+    from robustcheck.checkpoint import load_trainer_tensors, save_agent
 
-    save_agent(target, agent, meta)
+    save_agent(target, agent, meta, trainer=load_trainer_tensors(work / "agent.safetensors"))
     for suffix in (".log.csv", ".log.json"):
         log = work / f"agent.safetensors{suffix}"
         if log.exists():

@@ -188,3 +188,20 @@ def test_early_stopping_keeps_the_best_epoch(tmp_path, reach_data):
     _, meta = load_agent_file(tmp_path / "a.safetensors")
     assert meta["selected_epoch"] == 1 and "patience 2" in meta["early_stopping"]
     assert meta["final"]["eval_return"] == 5.0  # the selected epoch's row
+
+
+def test_gofar_checkpoints_carry_the_trainer_networks_for_fine_tuning(tmp_path, reach_data):
+    from robustcheck.algos.common import _load_trainer_state
+    from robustcheck.algos.gofar import GoFAR
+    from robustcheck.checkpoint import load_agent_file, load_trainer_tensors
+
+    cfg = TrainConfig(epochs=1, cycles=1, batches=3, batch_size=32, eval_critic_updates=0)
+    out = tmp_path / "gofar.safetensors"
+    train(GoFAR, reach_data, "FetchReach-v4", cfg, out=out, evaluate_fn=lambda a: {})
+    trainer = load_trainer_tensors(out)
+    assert {k.split(".")[0] for k in trainer} == {"value", "value_target", "disc"}
+    agent, _ = load_agent_file(out)  # the agent ignores them
+    algo = GoFAR(agent, cfg)
+    assert _load_trainer_state(algo, trainer)
+    assert torch.equal(algo.value.state_dict()["0.weight"], trainer["value.0.weight"])
+    assert not _load_trainer_state(GCSL(agent, cfg), trainer)  # nothing of GCSL's to restore

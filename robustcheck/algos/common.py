@@ -123,6 +123,28 @@ def fit_normalizer(agent: GCAgent, data: Transitions, sampler: HERSampler, seed:
     agent.fit_normalizer(s, g)
 
 
+def _trainer_state(algo: Algorithm) -> dict[str, torch.Tensor]:
+    """The algorithm's own networks (``trainer_modules``, e.g. GoFAR's value), flattened."""
+    mods: dict[str, nn.Module] = getattr(algo, "trainer_modules", dict)()
+    return {f"{n}.{k}": v for n, m in mods.items() for k, v in m.state_dict().items()}
+
+
+def _load_trainer_state(algo: Algorithm, tensors: dict[str, torch.Tensor]) -> bool:
+    """Restore ``trainer_modules`` from checkpoint tensors; False if they do not fit."""
+    mods: dict[str, nn.Module] = getattr(algo, "trainer_modules", dict)()
+    if not mods:
+        return False
+    try:
+        for name, mod in mods.items():
+            prefix = name + "."
+            mod.load_state_dict(
+                {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
+            )
+    except RuntimeError:
+        return False  # another algorithm's networks: fall back to the warm-up
+    return True
+
+
 def _flatten_state(algo: Algorithm) -> dict[str, torch.Tensor]:
     out: dict[str, torch.Tensor] = {}
     for name, mod in algo.modules().items():
@@ -178,6 +200,7 @@ def train(
     select: Callable[[dict[str, float]], float] | None = None,
     done: Callable[[dict[str, float]], bool] | None = None,
     warmup_updates: int = 0,
+    init_trainer: dict[str, torch.Tensor] | None = None,
 ) -> TrainOutcome:
     """Train an agent offline on ``data`` with the algorithm ``algo_factory`` builds.
 
@@ -200,6 +223,8 @@ def train(
         # Stats first: algorithms copy the agent into target networks when they are built.
         fit_normalizer(agent, data, sampler, cfg.seed)
     algo = algo_factory(agent, cfg)
+    if init_trainer and _load_trainer_state(algo, init_trainer):
+        warmup_updates = 0  # the trainer's own networks come with the agent
     keep_best = bool(cfg.patience) or select is not None
     score = select or (lambda row: row.get("eval_return", -float("inf")))
     out_path = Path(out) if out is not None else None
@@ -257,7 +282,12 @@ def train(
             best = {"epoch": epoch, "return": score(row), "weights": weights}
         if out_path is not None and state_path is not None:
             _write_log(out_path, log)
-            save_agent(out_path, agent, {**meta, "epochs_done": epoch + 1, "final": row})
+            save_agent(
+                out_path,
+                agent,
+                trainer=_trainer_state(algo),
+                meta={**meta, "epochs_done": epoch + 1, "final": row},
+            )
             extra = {f"best.{k}": v for k, v in (best["weights"] or {}).items()}
             save_tensors(
                 state_path,
@@ -290,7 +320,12 @@ def train(
         )
         final_row = log[best["epoch"]]
         if out_path is not None:
-            save_agent(out_path, agent, {**meta, "epochs_done": len(log), "final": final_row})
+            save_agent(
+                out_path,
+                agent,
+                trainer=_trainer_state(algo),
+                meta={**meta, "epochs_done": len(log), "final": final_row},
+            )
     if not trains_critic and cfg.eval_critic_updates > 0:
         from robustcheck.algos.eval_critic import fit_eval_critic
 
@@ -298,7 +333,12 @@ def train(
             agent, data, cfg, cfg.eval_critic_updates, warm=init_agent is not None
         )
         if out_path is not None:
-            save_agent(out_path, agent, {**meta, "epochs_done": len(log), "final": final_row})
+            save_agent(
+                out_path,
+                agent,
+                trainer=_trainer_state(algo),
+                meta={**meta, "epochs_done": len(log), "final": final_row},
+            )
     agent.eval()
     return TrainOutcome(agent, log, out_path)
 

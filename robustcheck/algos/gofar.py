@@ -150,3 +150,7 @@ class GoFAR:
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {"actor": self.actor_opt, "value": self.value_opt, "disc": self.disc_opt}
+
+    def trainer_modules(self) -> dict[str, nn.Module]:
+        """Networks the agent does not carry but fine-tuning needs (saved in checkpoints)."""
+        return {"value": self.value, "value_target": self.value_target, "disc": self.disc}

@@ -91,6 +91,10 @@ class WithSimSR:
         self.encoder_opt.step()
         return {**out, "simsr_loss": loss.item()}
 
+    def trainer_modules(self) -> dict[str, nn.Module]:
+        """The base algorithm's own networks (saved in checkpoints for fine-tuning)."""
+        return getattr(self.base, "trainer_modules", dict)()
+
     def warm_up(self, b: Batch) -> dict[str, float]:
         """The base algorithm's warm-up (fine-tuning), if it has one."""
         step = getattr(self.base, "warm_up", None)

@@ -83,6 +83,10 @@ class WithSCAA:
             b = _head(b, max(1, len(b.s) // 2))
         return self.base.update(augment(self.agent, b, self.attacks))
 
+    def trainer_modules(self) -> dict[str, nn.Module]:
+        """The base algorithm's own networks (saved in checkpoints for fine-tuning)."""
+        return getattr(self.base, "trainer_modules", dict)()
+
     def warm_up(self, b: Batch) -> dict[str, float]:
         """The base algorithm's warm-up (fine-tuning) on clean batches, if it has one."""
         step = getattr(self.base, "warm_up", None)
