@@ -294,6 +294,14 @@ def slack(row: dict[str, float], reqs: list[Requirement], clean_floor: float) ->
     return min(margins)
 
 
+def improved(
+    before: list[Check], after: list[Check], reqs: list[Requirement], clean_floor: float
+) -> bool:
+    """Whether ``after`` is closer to meeting every requirement than ``before``: its
+    smallest margin (clean floor included) is larger."""
+    return slack(_row(after), reqs, clean_floor) > slack(_row(before), reqs, clean_floor)
+
+
 def _check_paths(src: Path, out: Path, dataset: str | None, resume: bool, overwrite: bool) -> Path:
     """Refuse outputs that would overwrite the input or other work; returns the work dir."""
     if _same_file(src, out):
@@ -470,6 +478,16 @@ def fix_agent(
     fixed = all(c.passed for c in after) and after[0].mean >= clean_floor
     log = trained.log
     selected = max(range(len(log)), key=lambda i: slack(log[i], reqs, clean_floor))
+    outcome.status = "fixed" if fixed else "not fixed"
+    outcome.after, outcome.log = after, log
+    outcome.defense, outcome.algo = defense, algo_name
+    outcome.epochs, outcome.selected_epoch, outcome.clean_floor = len(log), selected, clean_floor
+    if not fixed and not improved(before, after, reqs, clean_floor):
+        # A "best attempt" worse than the input would only mislead: keep nothing.
+        say(f"no fine-tuning epoch improved on {meta['name']}: nothing written")
+        shutil.rmtree(work, ignore_errors=True)
+        outcome.wall_s = time.perf_counter() - t_start
+        return outcome
     target = out if fixed else best_attempt_path(out)
     _write_hardened(
         target, hardened, work,
@@ -491,10 +509,7 @@ def fix_agent(
             },
         },
     )  # fmt: skip
-    outcome.status = "fixed" if fixed else "not fixed"
-    outcome.after, outcome.log = after, log
-    outcome.defense, outcome.algo, outcome.out = defense, algo_name, str(target)
-    outcome.epochs, outcome.selected_epoch, outcome.clean_floor = len(log), selected, clean_floor
+    outcome.out = str(target)
     outcome.wall_s = time.perf_counter() - t_start
     return outcome
 

@@ -244,3 +244,15 @@ def test_report_of_an_agent_that_changed_since_is_refused(capsys, tmp_path):
     report.write_text(json.dumps({"version": 1, "evaluations": [rec]}))
     code, _, err = run(capsys, "fix", "--from-report", str(report), "--out-dir", str(tmp_path))
     assert code == 2 and "has changed since the report" in err
+
+
+def test_a_best_attempt_must_beat_the_input():
+    from robustcheck.fix import Check, improved
+
+    reqs = [Requirement(SCR, 20.0)]
+    before = [Check("none", None, 30.0, 0, 1), Check(SCR, 20.0, 10.0, 0, 0.5)]
+    better = [Check("none", None, 29.0, 0, 1), Check(SCR, 20.0, 15.0, 0, 0.7)]
+    worse = [Check("none", None, 18.0, 0, 1), Check(SCR, 20.0, 14.0, 0, 0.7)]  # clean fell
+    assert improved(before, better, reqs, clean_floor=28.5)
+    assert not improved(before, worse, reqs, clean_floor=28.5)  # margin 18 − 28.5 < 10 − 20
+    assert not improved(before, before, reqs, clean_floor=28.5)
