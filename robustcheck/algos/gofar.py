@@ -101,29 +101,33 @@ class GoFAR:
         w = torch.relu(e.detach() + 1)
         return (w * (self.agent.act(b.s, b.g) - b.a).pow(2)).mean()
 
-    def warm_up(self, b: Batch) -> dict[str, float]:
-        """Discriminator and value steps with the policy frozen: when fine-tuning a trained
-        agent, whose checkpoint carries no value network, the regression weights come from
-        a value fitted to the policy's data first."""
+    def disc_step(self, b: Batch) -> float:
+        """One Adam step of the discriminator."""
         d_loss = self.disc_loss(b)
         self.disc_opt.zero_grad(set_to_none=True)
         d_loss.backward()
         self.disc_opt.step()
-        e = self.td_error(b)
-        v_loss = (1 - self.cfg.gamma) * self.v(self.value, b.s0, b.g).mean() + (e + 1).pow(2).mean()
+        return d_loss.item()
+
+    def value_loss(self, b: Batch, e: torch.Tensor) -> torch.Tensor:
+        """χ² dual: ``(1 − γ)·V(s0, g) + mean((e + 1)²)``."""
+        return (1 - self.cfg.gamma) * self.v(self.value, b.s0, b.g).mean() + (e + 1).pow(2).mean()
+
+    def warm_up(self, b: Batch) -> dict[str, float]:
+        """Discriminator and value steps with the policy frozen: when fine-tuning an agent
+        whose checkpoint carries no value network, the regression weights come from a
+        value fitted to the data first."""
+        d_loss = self.disc_step(b)
+        v_loss = self.value_loss(b, self.td_error(b))
         self.value_opt.zero_grad(set_to_none=True)
         v_loss.backward()
         self.value_opt.step()
-        return {"disc_loss": d_loss.item(), "value_loss": v_loss.item()}
+        return {"disc_loss": d_loss, "value_loss": v_loss.item()}
 
     def update(self, b: Batch) -> dict[str, float]:
-        d_loss = self.disc_loss(b)
-        self.disc_opt.zero_grad(set_to_none=True)
-        d_loss.backward()
-        self.disc_opt.step()
-
+        d_loss = self.disc_step(b)
         e = self.td_error(b)
-        v_loss = (1 - self.cfg.gamma) * self.v(self.value, b.s0, b.g).mean() + (e + 1).pow(2).mean()
+        v_loss = self.value_loss(b, e)
         a_loss = self.actor_loss(b, e)
         self.actor_opt.zero_grad(set_to_none=True)
         a_loss.backward()
@@ -132,7 +136,7 @@ class GoFAR:
         v_loss.backward()
         self.value_opt.step()
         return {
-            "disc_loss": d_loss.item(),
+            "disc_loss": d_loss,
             "value_loss": v_loss.item(),
             "actor_loss": a_loss.item(),
         }
