@@ -30,6 +30,7 @@ def config_from_args(args: argparse.Namespace) -> FixConfig:
         train_attacks=tuple(args.train_attack or ()),
         twins=args.twins,
         beta=args.beta,
+        lr=args.lr,
         warmup_updates=args.warmup_updates,
         critic_updates=args.critic_updates,
         seed=args.fix_seed,
@@ -282,6 +283,7 @@ def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser
     )
     fx.add_argument("--twins", choices=["same", "double"], default=d.twins)
     fx.add_argument("--beta", type=float, default=d.beta, help="SAR trade-off β (default 1)")
+    fx.add_argument("--lr", type=float, default=None, help="fine-tuning learning rate")
     fx.add_argument("--warmup-updates", type=int, default=d.warmup_updates)
     fx.add_argument("--critic-updates", type=int, default=d.critic_updates)
     fx.add_argument("--fix-seed", type=int, default=d.seed, help="seed of the fine-tuning")

@@ -71,6 +71,8 @@ class FixConfig:
     """SCAA batch layout: ``same`` (B/2 clean + B/2 twins) or ``double`` (B + B)."""
     beta: float = 1.0
     """SAR's trade-off between the state and the goal sensitivity terms."""
+    lr: float | None = None
+    """Learning rate of every optimiser while fine-tuning; ``None``: the algorithm's."""
     warmup_updates: int = 2000
     """Updates fitting the trainer-only networks (GoFAR's discriminator and value) with
     the policy frozen, before fine-tuning, when the checkpoint does not carry them (older
@@ -88,6 +90,8 @@ class FixConfig:
             raise UsageError(
                 f"unknown --defense {self.defense!r}: choose auto, {', '.join(DEFENSES)}"
             )
+        if self.lr is not None and not 0.0 < self.lr < 1.0:
+            raise UsageError(f"--lr must be in (0, 1), got {self.lr}")
         if int(self.budget) < 1:
             raise UsageError(f"--budget must be at least 1 epoch, got {self.budget}")
         if not 0.0 <= self.clean_tolerance < 1.0:
@@ -542,6 +546,8 @@ def _fine_tune(
         batches=cfg.batches,
         batch_size=cfg.batch_size,
         seed=cfg.seed,
+        lr_actor=cfg.lr,
+        lr_critic=cfg.lr,
         eval_critic_updates=cfg.critic_updates if refresh_q else 0,
         extra={"fix": provenance["fix"]["defense"]},
     )

@@ -91,6 +91,7 @@ def test_already_robust_agent_writes_nothing(capsys, tmp_path):
         (["--min-return", "-1"], "≥ 0"),
         (["--min-return", "20", "--attack", "none"], "clean evaluation"),
         (["--min-return", "20", "--budget", "0"], "--budget"),
+        (["--min-return", "20", "--lr", "0"], "--lr"),
         (["--min-return", "20", "--env", "FetchPush-v4"], "trained on FetchReach-v4"),
         (["--min-return", "20", "--dataset", "/no/such/data"], "does not exist"),
     ],
