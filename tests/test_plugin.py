@@ -93,8 +93,9 @@ def test_report_summary_and_failure_table(run_suite, pytester):
         "95% CI",
     ):
         assert needle in out, needle
-    # the terminal summary lists every evaluation
+    # the terminal summary lists every evaluation, and says how to harden the failures
     assert "robustcheck" in out and "FAIL" in out and " ok " in out
+    assert "1 robustness requirement(s) failed" in out and "robustcheck fix --from-report" in out
     evals = {e["attack"]: e for e in doc["evaluations"]}
     scr = evals["scr-pgd(eps=0.2, target=state, neg=s-g)"]
     # the command line (2 episodes) wins over the marker (3)

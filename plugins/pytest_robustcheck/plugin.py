@@ -325,6 +325,15 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(json.dumps(doc, indent=1))
         tr.write_line(f"robustcheck report: {path}")
+    failed = sum(r["passed"] is False for r in records)
+    if failed:
+        how = (
+            f"robustcheck fix --from-report {path}"
+            if path
+            else "rerun with --robustcheck-report report.json, then "
+            "robustcheck fix --from-report report.json"
+        )
+        tr.write_line(f"{failed} robustness requirement(s) failed; to harden those agents: {how}")
 
 
 def _cut(text: str, n: int) -> str:
