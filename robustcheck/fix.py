@@ -46,6 +46,7 @@ class Requirement:
 
     @property
     def protocol(self) -> tuple[tuple[int, ...], int]:
+        """``(seeds, episodes)``: how the requirement is evaluated."""
         return self.seeds, self.episodes
 
 
@@ -112,6 +113,7 @@ class Check:
 
     @property
     def passed(self) -> bool:
+        """Whether the mean return meets the threshold (always, for the clean check)."""
         return self.min_return is None or self.mean >= self.min_return
 
 
@@ -137,9 +139,11 @@ class FixOutcome:
 
     @property
     def exit_code(self) -> int:
+        """The CLI's exit code: 0 fixed or nothing to fix, 1 not fixed."""
         return NOT_FIXED if self.status == "not fixed" else FIXED
 
     def to_dict(self) -> dict[str, Any]:
+        """Everything, as JSON-ready values (what ``--json`` writes)."""
         return {**asdict(self), "exit_code": self.exit_code}
 
 
