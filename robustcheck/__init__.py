@@ -24,6 +24,8 @@ _LAZY = {
     "zoo": ("robustcheck.zoo", None),
     "agents": ("robustcheck.adapters", None),
     "robustness_radius": ("robustcheck.radius", "robustness_radius"),
+    "fix_agent": ("robustcheck.fix", "fix_agent"),
+    "Requirement": ("robustcheck.fix", "Requirement"),
     "strategies": ("robustcheck.strategies", None),
 }
 

@@ -13,6 +13,15 @@
 The input is only ever read. Work in progress lives in ``<out>.fixing/`` (checkpoint,
 resume state, log); ``--out`` appears only when the fix has finished, so a kill leaves no
 partial file there and ``--resume`` continues.
+
+Example:
+    >>> import robustcheck as rc
+    >>> need = rc.Requirement("scr-pgd(eps=0.1, neg=s-g)", min_return=25, seeds=(0, 1, 2))
+    >>> need.attack
+    'scr-pgd(eps=0.1, neg=s-g)'
+    >>> outcome = rc.fix_agent("FetchReach-v4/ddpg", [need], "hard.safetensors")  # doctest: +SKIP
+    >>> outcome.status, outcome.exit_code  # doctest: +SKIP
+    ('fixed', 0)
 """
 
 from __future__ import annotations
