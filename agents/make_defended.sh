@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# The zoo's defended agents (the paper's Table 3): for each task, harden the plain agents
+# with `robustcheck fix` — DDPG+SCAA, GoFAR+SCAA, DDPG(SimSR)+SAR, GoFAR(SimSR)+SAR — and
+# add them to agents/manifest.json as <env>/<algo>+scaa or <env>/<algo>-simsr+sar.
+#
+# Requirement: every attack of the paper at ε = 0.1 on the state (worst(eps=0.1)) keeps
+# the return at ≥ 85 % of the plain agent's clean return, clean within 5 %. The fix selects
+# epochs on held-out seeds 100-104, so the results page (seeds 0-4) is not tuned on.
+# A fix that runs out of budget keeps its best attempt (reported as "not fixed"; none if no
+# epoch beat the input); an agent that already meets the requirement is hardened by
+# training the defended algorithm from scratch with the zoo's recipe instead (nothing to
+# fine-tune against).
+#
+#   bash agents/make_defended.sh [ENV_ID ...]        (default: all four tasks)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BUDGET=${BUDGET:-30}
+PAIRS=${PAIRS:-"ddpg:scaa gofar:scaa ddpg-simsr:sar gofar-simsr:sar"}
+ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
+in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.manifest() else 1)"; }
+for env in $ENVS; do
+  for pair in $PAIRS; do
+    algo=${pair%%:*}; defense=${pair##*:}
+    if [ "$defense" = scaa ]; then name="$env/$algo+scaa"; else name="$env/$algo+sar"; fi
+    in_zoo "$env/$algo" || { echo "skip $name: $env/$algo is not in the zoo yet"; continue; }
+    in_zoo "$name" && continue
+    out="agents/$name.safetensors"
+    thr=$(python -c "import robustcheck.zoo as z; print(round(0.85 * z.manifest()['$env/$algo']['clean']['mean'], 2))")
+    resume=""; [ -d "$out.fixing" ] && resume="--resume"
+    set +e
+    robustcheck fix "$env/$algo" --attack "worst(eps=0.1)" --min-return "$thr" \
+        --defense "$defense" --budget "$BUDGET" --seeds 100-104 --episodes 10 --out "$out" $resume
+    code=$?
+    set -e
+    [ $code -le 1 ] || exit $code
+    file="$out"; [ -f "$file" ] || file="agents/$name.best-attempt.safetensors"
+    if [ ! -f "$file" ] && [ $code = 1 ]; then
+      echo "skip $name: no fine-tuning epoch improved on $env/$algo"; continue
+    fi
+    if [ ! -f "$file" ]; then  # already robust: train the defended algorithm from scratch
+      dfalgo=$(basename "$name")
+      data=$(python -c "from robustcheck.checkpoint import load_tensors; import robustcheck.zoo as z; print(load_tensors('agents/'+z.manifest()['$env/$algo']['file'])[1]['dataset']['path'])")
+      r=""; [ -f "$out.state" ] && r="--resume"
+      robustcheck train --env "$env" --algo "$dfalgo" --dataset "$data" --out "$out" --seed 0 \
+          --patience 10 --threads 1 $r
+      file="$out"
+    fi
+    robustcheck zoo add "$name" "$file"
+  done
+done
