@@ -87,6 +87,7 @@ def save_dataset(
     tmp_root = path.parent / f".{path.name}.tmp"
     shutil.rmtree(tmp_root, ignore_errors=True)
     N, T = episodes.actions.shape[:2]
+    rewards = episodes.rewards - 1.0  # the env's sparse reward; computed once, not per episode
     buffers = []
     for i in range(N):
         obs = {
@@ -100,7 +101,7 @@ def save_dataset(
                 seed=int(episodes.seeds[i]),
                 observations=obs,
                 actions=episodes.actions[i],
-                rewards=list(episodes.rewards[i] - 1.0),  # the env's sparse reward
+                rewards=list(rewards[i]),
                 terminations=[False] * T,
                 truncations=[False] * (T - 1) + [True],
             )
