@@ -105,6 +105,31 @@ class Algorithm(Protocol):
         ...
 
 
+class Wrapper:
+    """Base of algorithms composed onto another (SimSR, SCAA): everything not overridden
+    is the base algorithm's."""
+
+    base: Algorithm
+
+    def trainer_modules(self) -> dict[str, nn.Module]:
+        """The base algorithm's own networks (saved in checkpoints for fine-tuning)."""
+        return getattr(self.base, "trainer_modules", dict)()
+
+    def warm_up(self, b: Batch) -> dict[str, float]:
+        """The base algorithm's warm-up (fine-tuning) on clean batches, if it has one."""
+        step = getattr(self.base, "warm_up", None)
+        return step(b) if step is not None else {}
+
+    def end_cycle(self) -> None:
+        self.base.end_cycle()
+
+    def modules(self) -> dict[str, nn.Module]:
+        return self.base.modules()
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return self.base.optimizers()
+
+
 def soft_update(target: nn.Module, source: nn.Module, polyak: float) -> None:
     """``θ' ← polyak·θ' + (1 − polyak)·θ``; buffers (normaliser stats) are copied."""
     with torch.no_grad():
@@ -319,6 +344,8 @@ def train(
             + (f" (patience {cfg.patience})" if cfg.patience else "")
         )
         final_row = log[best["epoch"]]
+
+    def save_final() -> None:
         if out_path is not None:
             save_agent(
                 out_path,
@@ -326,19 +353,16 @@ def train(
                 trainer=_trainer_state(algo),
                 meta={**meta, "epochs_done": len(log), "final": final_row},
             )
+
+    if keep_best and best["weights"] is not None:
+        save_final()
     if not trains_critic and cfg.eval_critic_updates > 0:
         from robustcheck.algos.eval_critic import fit_eval_critic
 
         meta["critic"] = fit_eval_critic(
             agent, data, cfg, cfg.eval_critic_updates, warm=init_agent is not None
         )
-        if out_path is not None:
-            save_agent(
-                out_path,
-                agent,
-                trainer=_trainer_state(algo),
-                meta={**meta, "epochs_done": len(log), "final": final_row},
-            )
+        save_final()
     agent.eval()
     return TrainOutcome(agent, log, out_path)
 

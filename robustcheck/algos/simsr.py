@@ -22,7 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from robustcheck.agent import GCAgent
-from robustcheck.algos.common import Algorithm, TrainConfig, soft_update
+from robustcheck.algos.common import Algorithm, TrainConfig, Wrapper, soft_update
 from robustcheck.data.her import Batch
 
 PairTerm = Callable[[GCAgent, Batch, torch.Tensor], torch.Tensor]
@@ -57,7 +57,7 @@ def simsr_loss(
     return (m - target).pow(2).mean()
 
 
-class WithSimSR:
+class WithSimSR(Wrapper):
     """Any :class:`~robustcheck.algos.common.Algorithm` plus a SimSR step on ψ per update.
 
     The base algorithm updates as usual; then one extra Adam step moves the encoder along
@@ -90,15 +90,6 @@ class WithSimSR:
         loss.backward()
         self.encoder_opt.step()
         return {**out, "simsr_loss": loss.item()}
-
-    def trainer_modules(self) -> dict[str, nn.Module]:
-        """The base algorithm's own networks (saved in checkpoints for fine-tuning)."""
-        return getattr(self.base, "trainer_modules", dict)()
-
-    def warm_up(self, b: Batch) -> dict[str, float]:
-        """The base algorithm's warm-up (fine-tuning), if it has one."""
-        step = getattr(self.base, "warm_up", None)
-        return step(b) if step is not None else {}
 
     def end_cycle(self) -> None:
         self.base.end_cycle()

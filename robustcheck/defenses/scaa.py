@@ -22,10 +22,9 @@ from collections.abc import Sequence
 from typing import Any
 
 import torch
-from torch import nn
 
 from robustcheck.agent import GCAgent
-from robustcheck.algos.common import Algorithm, TrainConfig
+from robustcheck.algos.common import Algorithm, TrainConfig, Wrapper
 from robustcheck.attacks import SCRPGD, Attack
 from robustcheck.data.her import Batch
 
@@ -61,7 +60,7 @@ def _head(b: Batch, n: int) -> Batch:
     return Batch(*(x[:n] for x in b))
 
 
-class WithSCAA:
+class WithSCAA(Wrapper):
     """Any :class:`~robustcheck.algos.common.Algorithm`, trained on SCR-augmented batches."""
 
     def __init__(
@@ -82,24 +81,6 @@ class WithSCAA:
         if self.twins == "same":
             b = _head(b, max(1, len(b.s) // 2))
         return self.base.update(augment(self.agent, b, self.attacks))
-
-    def trainer_modules(self) -> dict[str, nn.Module]:
-        """The base algorithm's own networks (saved in checkpoints for fine-tuning)."""
-        return getattr(self.base, "trainer_modules", dict)()
-
-    def warm_up(self, b: Batch) -> dict[str, float]:
-        """The base algorithm's warm-up (fine-tuning) on clean batches, if it has one."""
-        step = getattr(self.base, "warm_up", None)
-        return step(b) if step is not None else {}
-
-    def end_cycle(self) -> None:
-        self.base.end_cycle()
-
-    def modules(self) -> dict[str, nn.Module]:
-        return self.base.modules()
-
-    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        return self.base.optimizers()
 
 
 def with_scaa(
