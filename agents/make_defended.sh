@@ -4,8 +4,9 @@
 # add them to agents/manifest.json as <env>/<algo>+scaa or <env>/<algo>-simsr+sar.
 #
 # Requirement: every attack of the paper at ε = 0.1 on the state (worst(eps=0.1)) keeps
-# the return at ≥ 85 % of the plain agent's clean return, clean within 5 %. The fix selects
-# epochs on held-out seeds 100-104, so the results page (seeds 0-4) is not tuned on.
+# the return at ≥ 85 % of the plain agent's clean return on the results page's seeds 0-4,
+# clean within 5 %. The fix chooses its epoch on held-out seeds 100-104 (--select-seeds),
+# so the verdict on seeds 0-4 is a test, not the selection metric.
 # A fix that runs out of budget keeps its best attempt (reported as "not fixed"; none if no
 # epoch beat the input); an agent that already meets the requirement is hardened by
 # training the defended algorithm from scratch with the zoo's recipe instead (nothing to
@@ -29,7 +30,7 @@ for env in $ENVS; do
     resume=""; [ -d "$out.fixing" ] && resume="--resume"
     set +e
     robustcheck fix "$env/$algo" --attack "worst(eps=0.1)" --min-return "$thr" \
-        --defense "$defense" --budget "$BUDGET" --seeds 100-104 --episodes 10 --out "$out" $resume
+        --defense "$defense" --budget "$BUDGET" --seeds 0-4 --select-seeds 100-104 --episodes 10 --out "$out" $resume
     code=$?
     set -e
     [ $code -le 1 ] || exit $code

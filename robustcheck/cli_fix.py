@@ -34,6 +34,7 @@ def config_from_args(args: argparse.Namespace) -> FixConfig:
         warmup_updates=args.warmup_updates,
         critic_updates=args.critic_updates,
         seed=args.fix_seed,
+        select_seeds=tuple(args.select_seeds or ()),
     )
 
 
@@ -169,9 +170,15 @@ def _from_report(
 
     if args.agent or args.attack:
         raise UsageError("--from-report takes the agents and attacks from the report: drop them")
-    failing = read_report(args.from_report)
+    failing = read_report(args.from_report, include_xfail=args.include_xfail)
     if not failing:
-        console.print(f"{args.from_report}: no robustness test failed; nothing to fix")
+        known = len(read_report(args.from_report, include_xfail=True))
+        hint = (
+            f" ({known} known failure(s) in xfail tests: add --include-xfail to harden them)"
+            if known
+            else ""
+        )
+        console.print(f"{args.from_report}: no robustness test failed; nothing to fix{hint}")
         return 0
     groups = group_failures(failing)
     out_dir = Path(args.out_dir)
@@ -244,6 +251,7 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
 def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser], None]) -> None:
     """The ``fix`` subcommand's arguments."""
     from robustcheck.algos import DEFENSES
+    from robustcheck.options import int_list
 
     d = FixConfig()
     fx = sub.add_parser(
@@ -287,12 +295,23 @@ def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser
     fx.add_argument("--warmup-updates", type=int, default=d.warmup_updates)
     fx.add_argument("--critic-updates", type=int, default=d.critic_updates)
     fx.add_argument("--fix-seed", type=int, default=d.seed, help="seed of the fine-tuning")
+    fx.add_argument(
+        "--select-seeds",
+        type=int_list,
+        default=None,
+        help="seeds for choosing the epoch, held out from --seeds (default: --seeds)",
+    )
     fx.add_argument("--out", default=None, help="hardened checkpoint to write (.safetensors)")
     fx.add_argument(
         "--from-report", default=None, help="a pytest --robustcheck-report JSON: fix its failures"
     )
     fx.add_argument(
         "--out-dir", default="hardened", help="(--from-report) where hardened agents go"
+    )
+    fx.add_argument(
+        "--include-xfail",
+        action="store_true",
+        help="(--from-report) also harden known failures of xfail-marked tests",
     )
     fx.add_argument("--resume", action="store_true", help="continue an interrupted fix")
     fx.add_argument("--overwrite", action="store_true", help="replace an existing --out")

@@ -4,9 +4,10 @@
 2. Choose the defence (``auto``: SAR for SimSR agents, SCAA otherwise) and fine-tune the
    agent's own weights on its own dataset (regenerated from its recipe when missing),
    through the shared training loop (:func:`robustcheck.algos.common.train`).
-3. After each epoch, evaluate clean and under every requirement; keep the epoch with the
-   largest worst slack; stop once every threshold holds and the clean return has not
-   dropped more than ``clean_tolerance``, or when the budget ends.
+3. After each epoch, evaluate clean and under every requirement (on ``select_seeds`` when
+   given, held out from the requirements' seeds); keep the epoch with the largest worst
+   slack; stop once every threshold holds and the clean return has not dropped more than
+   ``clean_tolerance``, or when the budget ends.
 4. Re-verify the kept agent with exactly the requirements' evaluations and write it
    atomically with its provenance (parent sha256, defence, settings, before/after).
 
@@ -92,6 +93,10 @@ class FixConfig:
     evaluation critic to the fine-tuned policy (before each SA evaluation and at the end)."""
     seed: int = 0
     """Seed of minibatch sampling and the attacks' randomness."""
+    select_seeds: tuple[int, ...] = ()
+    """Evaluation seeds for choosing and stopping at an epoch (each requirement's episodes
+    per seed); empty: the requirements' own seeds. Held-out seeds keep the final
+    re-verification on the requirements' seeds an honest test, not the selection metric."""
 
     def __post_init__(self) -> None:
         from robustcheck.algos import DEFENSES
@@ -108,6 +113,8 @@ class FixConfig:
             raise UsageError(f"--clean-tolerance must be in [0, 1), got {self.clean_tolerance}")
         for spec in self.train_attacks:
             parse(spec)
+        if any(int(x) < 0 for x in self.select_seeds):
+            raise UsageError(f"--select-seeds must be non-negative, got {list(self.select_seeds)}")
 
 
 @dataclass
@@ -286,10 +293,21 @@ class _Evaluator:
             device=self.device,
         )
 
-    def checks(self, agent: Any) -> list[Check]:
+    def on_seeds(self, seeds: Sequence[int]) -> _Evaluator:
+        """The same evaluations on other seeds (``self`` when ``seeds`` is empty)."""
+        if not seeds:
+            return self
+        reqs = [replace(r, seeds=tuple(int(s) for s in seeds)) for r in self.reqs]
+        return _Evaluator(self.env_id, reqs, self.workers, self.device)
+
+    def clean(self, agent: Any) -> Check:
+        """The clean evaluation, on the largest protocol among the requirements'."""
         seeds, episodes = self.clean_protocol
-        clean = self._eval(agent, None, seeds, episodes)
-        out = [Check("none", None, clean.mean, clean.std, clean.success_rate)]
+        res = self._eval(agent, None, seeds, episodes)
+        return Check("none", None, res.mean, res.std, res.success_rate)
+
+    def checks(self, agent: Any) -> list[Check]:
+        out = [self.clean(agent)]
         for r in self.reqs:
             res = self._eval(agent, r.attack, r.seeds, r.episodes)
             out.append(Check(r.attack, r.min_return, res.mean, res.std, res.success_rate))
@@ -482,8 +500,13 @@ def fix_agent(
         "command": command,
     }
     refresh_q = agent.critic is not None and not getattr(factory, "trains_critic", True)
+    selector, select_floor = evaluator, clean_floor
+    if cfg.select_seeds:  # choose epochs on held-out seeds, against the input's clean there
+        selector = evaluator.on_seeds(cfg.select_seeds)
+        select_floor = (1.0 - cfg.clean_tolerance) * selector.clean(agent).mean
+        say(f"selecting epochs on seeds {list(cfg.select_seeds)} (clean floor {select_floor:.2f})")
     trained, tcfg = _fine_tune(
-        factory, agent, data, env_id, cfg, evaluator, work, provenance, refresh_q, clean_floor,
+        factory, agent, data, env_id, cfg, selector, work, provenance, refresh_q, select_floor,
         resume=resume, on_epoch=on_epoch,
     )  # fmt: skip
 
@@ -494,7 +517,7 @@ def fix_agent(
     after = evaluator.checks(hardened)
     fixed = all(c.passed for c in after) and after[0].mean >= clean_floor
     log = trained.log
-    selected = max(range(len(log)), key=lambda i: slack(log[i], reqs, clean_floor))
+    selected = max(range(len(log)), key=lambda i: slack(log[i], reqs, select_floor))
     outcome.status = "fixed" if fixed else "not fixed"
     outcome.after, outcome.log = after, log
     outcome.defense, outcome.algo = defense, algo_name

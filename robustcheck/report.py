@@ -14,9 +14,10 @@ from robustcheck.errors import UsageError
 from robustcheck.fix import Requirement
 
 
-def read_report(path: str | Path) -> list[dict[str, Any]]:
+def read_report(path: str | Path, include_xfail: bool = False) -> list[dict[str, Any]]:
     """The failing evaluations of a ``--robustcheck-report`` JSON file (plain JSON; never
-    unpickled), validated."""
+    unpickled), validated. Failures inside xfail tests are known and left out unless
+    ``include_xfail``."""
     p = Path(path)
     if not p.exists():
         raise UsageError(f"--from-report {p} does not exist: run pytest --robustcheck-report {p}")
@@ -38,7 +39,7 @@ def read_report(path: str | Path) -> list[dict[str, Any]]:
     for i, rec in enumerate(doc["evaluations"]):
         if not isinstance(rec, dict) or any(k not in rec for k in need):
             raise UsageError(f"{p}: evaluation #{i} lacks one of {', '.join(need)}")
-        if rec["passed"] is False:
+        if rec["passed"] is False and (include_xfail or not rec.get("expected_failure")):
             failing.append(rec)
     return failing
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -91,3 +93,52 @@ def test_dataset_round_trip_with_expert_mix(tmp_path):
     assert eps.final_success[:3].mean() > eps.final_success[3:].mean()  # experts first
     with pytest.raises(UsageError, match="collected on FetchPush-v4"):
         load_dataset(path, "FetchReach-v4")
+
+
+def test_fast_hdf5_reader_equals_minaris(tmp_path):
+    """The direct HDF5 reader gives exactly what Minari's own reader gives, in its order."""
+    from robustcheck.data.collect import collect
+    from robustcheck.data.dataset import (
+        _data_dir,
+        _read_hdf5,
+        _read_minari,
+        dataset_info,
+        save_dataset,
+    )
+
+    eps = collect("FetchReach-v4", 12, seed=2)
+    path = save_dataset(tmp_path / "d", eps, "FetchReach-v4", recipe={"policy": "random"})
+    fast = _read_hdf5(_data_dir(path), dataset_info(path))
+    slow = _read_minari(_data_dir(path))
+    assert fast is not None and len(fast) == len(slow) == 12
+    for (o1, a1), (o2, a2) in zip(fast, slow, strict=True):
+        assert np.array_equal(a1, a2) and all(np.array_equal(o1[k], o2[k]) for k in o2)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("dict_obs", [False, True])
+def test_minari_dataset_that_is_not_fetch_shaped_is_refused(tmp_path, dict_obs):
+    """A valid Minari dataset of another env gets a clear error, not a KeyError."""
+    import gymnasium as gym
+    import minari
+    from minari.data_collector import EpisodeBuffer
+
+    from robustcheck.data.dataset import _datasets_root, load_dataset
+
+    T = 5
+    obs: Any = np.zeros((T + 1, 3), np.float32)
+    env = gym.make("Pendulum-v1")
+    if dict_obs:  # dict observations without the Fetch keys
+        obs = {"position": obs}
+        env = gym.wrappers.TransformObservation(
+            env, lambda o: {"position": o}, gym.spaces.Dict({"position": env.observation_space})
+        )
+    buf = EpisodeBuffer(id=0, observations=obs, actions=np.zeros((T, 1), np.float32),
+                        rewards=[0.0] * T, terminations=[False] * T,
+                        truncations=[False] * (T - 1) + [True])  # fmt: skip
+    with _datasets_root(tmp_path):
+        minari.create_dataset_from_buffers(
+            "test/pendulum-v0", [buf], env=env, author="t", author_email="t@t", code_permalink="t"
+        )
+    with pytest.raises(UsageError, match="Fetch-shaped dict observations"):
+        load_dataset(tmp_path / "test" / "pendulum-v0")

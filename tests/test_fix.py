@@ -257,3 +257,52 @@ def test_a_best_attempt_must_beat_the_input():
     assert improved(before, better, reqs, clean_floor=28.5)
     assert not improved(before, worse, reqs, clean_floor=28.5)  # margin 18 − 28.5 < 10 − 20
     assert not improved(before, before, reqs, clean_floor=28.5)
+
+
+def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, small_reach_data):
+    """Epochs are evaluated on --select-seeds; before/after on the requirement's own seeds."""
+    from robustcheck import fix
+
+    seen: list[tuple[str | None, tuple[int, ...]]] = []
+    real = fix._Evaluator._eval
+
+    def spy(self, agent, attack, seeds, episodes):
+        seen.append((attack, tuple(seeds)))
+        return real(self, agent, attack, seeds, episodes)
+
+    monkeypatch.setattr(fix._Evaluator, "_eval", spy)
+    cfg = fix.FixConfig(budget=1, cycles=2, batches=5, batch_size=128, select_seeds=(7,))
+    req = Requirement(SCR, 31.0, seeds=(0,), episodes=2)
+    outcome = rc.fix_agent(ZOO, [req], tmp_path / "h.safetensors", cfg,
+                           dataset=small_reach_data, workers=1, say=lambda _: None)  # fmt: skip
+    assert outcome.status == "not fixed" and outcome.epochs == 1
+    before, clean_on_select, epoch, after = seen[0:2], seen[2:3], seen[3:5], seen[5:7]
+    assert before == after == [(None, (0,)), (SCR, (0,))]
+    assert clean_on_select == [(None, (7,))]  # the clean floor on the selection seeds
+    assert epoch == [(None, (7,)), (SCR, (7,))]
+    assert len(seen) == 7
+
+
+def test_select_seeds_reach_the_config_from_the_cli():
+    from robustcheck.cli import build_parser
+    from robustcheck.cli_fix import config_from_args
+
+    args = build_parser().parse_args(["fix", ZOO, "--select-seeds", "100-102"])
+    assert config_from_args(args).select_seeds == (100, 101, 102)
+    from robustcheck.fix import FixConfig
+
+    with pytest.raises(UsageError, match="--select-seeds"):
+        FixConfig(select_seeds=(-1,))
+
+
+def test_known_failures_of_xfail_tests_are_left_out_unless_asked(capsys, tmp_path):
+    from robustcheck.report import read_report
+
+    rec = {"agent": ZOO, "env_id": "FetchReach-v4", "attack": SCR, "seeds": [0],
+           "episodes": 2, "min_return": 20.0, "passed": False}  # fmt: skip
+    report = tmp_path / "r.json"
+    doc = {"version": 1, "evaluations": [rec | {"expected_failure": True}]}
+    report.write_text(json.dumps(doc))
+    assert read_report(report) == [] and len(read_report(report, include_xfail=True)) == 1
+    code, _, err = run(capsys, "fix", "--from-report", str(report))
+    assert code == 0 and "nothing to fix" in err and "--include-xfail" in err

@@ -174,3 +174,26 @@ def test_device_option_is_shared_with_the_cli(pytester):
         "def test_x(robustness):\n    assert robustness.settings['device'] == 'cpu'\n"
     )
     pytester.runpytest("--robustcheck-device", "cpu").assert_outcomes(passed=1)
+
+
+def test_xfail_failures_are_known_not_counted(pytester):
+    pytester.makepyfile(
+        f"""
+import pytest
+
+@pytest.mark.xfail(reason="known: SCR at 0.2 breaks it", strict=True)
+def test_known(robustness):
+    robustness.assert_robust("{ZOO}", "FetchReach-v4", "scr-pgd(eps=0.2, target=state, neg=s-g)",
+                             min_return=28)
+"""
+    )
+    report = pytester.path / "report.json"
+    result = pytester.runpytest_subprocess(
+        "--robustcheck-episodes", "2", "--robustcheck-report", str(report)
+    )
+    result.assert_outcomes(xfailed=1)
+    out = result.stdout.str()
+    assert "xfail" in out and "1 known failure(s) in xfail tests" in out
+    assert "requirement(s) failed" not in out
+    (rec,) = json.loads(report.read_text())["evaluations"]
+    assert rec["passed"] is False and rec["expected_failure"] is True

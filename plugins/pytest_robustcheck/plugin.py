@@ -288,9 +288,12 @@ class _Collector:
     def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
         if report.when != "call":
             return
+        known = hasattr(report, "wasxfail")  # an xfail test: its failures are expected
         for name, value in report.user_properties:
             if name == PROPERTY:
-                self.config.stash[STATE].records.append(json.loads(str(value)))
+                record = json.loads(str(value))
+                record["expected_failure"] = known
+                self.config.stash[STATE].records.append(record)
 
 
 def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pytest.Config) -> None:
@@ -311,12 +314,15 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
     tr.write_line(head)
     for r in records:
         verdict = {True: "ok", False: "FAIL", None: "-"}[r["passed"]]
+        known = r["passed"] is False and r.get("expected_failure")
+        verdict = "xfail" if known else verdict
         thr = "" if r["min_return"] is None else f"{r['min_return']:g}"
         tr.write_line(
             f"{_cut(r['test'], w_test):<{w_test}} {_cut(r['agent'], w_agent):<{w_agent}} "
             f"{_cut(r['attack'], w_attack):<{w_attack}} "
             f"{r['mean']:6.2f} ± {r['std']:4.2f} {thr:>6} {verdict:>4} {r['seconds']:6.1f}",
-            red=r["passed"] is False,
+            red=r["passed"] is False and not known,
+            yellow=bool(known),
             green=r["passed"] is True,
         )
     path = config.getoption("robustcheck_report") or config.getini("robustcheck_report")
@@ -325,7 +331,8 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         Path(path).write_text(json.dumps(doc, indent=1))
         tr.write_line(f"robustcheck report: {path}")
-    failed = sum(r["passed"] is False for r in records)
+    failed = sum(r["passed"] is False and not r.get("expected_failure") for r in records)
+    known = sum(r["passed"] is False and bool(r.get("expected_failure")) for r in records)
     if failed:
         how = (
             f"robustcheck fix --from-report {path}"
@@ -334,6 +341,11 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
             "robustcheck fix --from-report report.json"
         )
         tr.write_line(f"{failed} robustness requirement(s) failed; to harden those agents: {how}")
+    if known:
+        tr.write_line(
+            f"{known} known failure(s) in xfail tests (not counted; "
+            "robustcheck fix --from-report --include-xfail hardens them too)"
+        )
 
 
 def _cut(text: str, n: int) -> str:
