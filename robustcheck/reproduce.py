@@ -94,13 +94,16 @@ def reproduce(args: argparse.Namespace, console: Any, progress: Any) -> int:
         }
         for c in cols
     }
+    paper = paper_row(env_id, args.algo, args.eps)
     t = Table(
         title=f"{args.algo} on {env_id}: mean ± std over {len(per_seed)} trained seeds "
         f"(ε = {args.eps:g}, state, normalised; {args.episodes} test episodes per seed)"
     )
+    for col in ("attack", "ours", "paper"):
+        t.add_column(col, justify="left" if col == "attack" else "right")
     for c in cols:
-        t.add_column(c)
-    t.add_row(*(f"{summary[c]['mean']:.2f} ± {summary[c]['std']:.2f}" for c in cols))
+        ours = f"{summary[c]['mean']:.2f} ± {summary[c]['std']:.2f}"
+        t.add_row(c, ours, f"{paper[c]:.2f}" if c in paper else "—")
     console.print(t)
     doc = {
         "env_id": env_id,
@@ -115,7 +118,24 @@ def reproduce(args: argparse.Namespace, console: Any, progress: Any) -> int:
         },
         "per_seed": {str(k): v for k, v in per_seed.items()},
         "summary": summary,
+        "paper": paper,
     }
     (out_dir / "reproduce.json").write_text(json.dumps(doc, indent=1))
     console.print(f"wrote {out_dir / 'reproduce.json'}")
     return 0
+
+
+def paper_row(env_id: str, algo: str, eps: float) -> dict[str, float]:
+    """The paper's numbers for this task and algorithm by column (Table 1, or Table 2 for
+    SimSR agents), at the paper's ε = 0.1 only; empty when the paper has none."""
+    from robustcheck.zoo import zoo_dir
+
+    if abs(eps - 0.1) > 1e-12:
+        return {}
+    path = zoo_dir() / "paper_numbers.json"
+    if not path.exists():
+        return {}
+    doc = json.loads(path.read_text())
+    table = "table2" if algo.endswith("-simsr") else "table1"
+    values = doc.get(table, {}).get(f"{env_id}/{algo}")
+    return dict(zip(doc[f"{table}_columns"], values, strict=True)) if values else {}

@@ -154,6 +154,8 @@ def test_reproduce_runs_the_protocol_over_seeds(capsys, tmp_path):
     nature = [v["Nature"] for v in doc["per_seed"].values()]
     assert doc["summary"]["Nature"]["mean"] == pytest.approx(sum(nature) / 2)
     assert "SCR-PGD -s-g" in doc["summary"]
+    assert doc["paper"]["Nature"] == 22.04  # the paper's row beside ours (Table 1)
+    assert "paper" in err and "22.04" in err
 
 
 def test_no_arguments_scans_the_embedded_default(capsys):
