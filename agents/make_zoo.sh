@@ -2,7 +2,10 @@
 # Rebuild the agent zoo: collect each task's dataset, train every missing agent with the
 # paper's schedule (100 epochs × 20 cycles × 20 batches, batch 512), measure it and add it
 # to agents/manifest.json. Resumable: finished agents are skipped, an interrupted training
-# continues from its .state file. Hours of CPU: run it in the background.
+# continues from its .state file. An agent in the manifest that was trained on another
+# dataset than this run's (e.g. OBJ_EPISODES changed) is retrained on this run's and its
+# entry replaced (the old checkpoint stays in git history). Hours of CPU: run it in the
+# background.
 #
 #   bash agents/make_zoo.sh [ENV_ID ...]        (default: all four tasks)
 set -euo pipefail
@@ -23,10 +26,15 @@ for env in $ENVS; do
   for algo in $ALGOS; do
     name="$env/$algo"
     out="agents/$env/$algo.safetensors"
-    if python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$name' in z.manifest() else 1)"; then
-      continue
-    fi
+    # the dataset the manifest's agent was trained on ("" when not in the zoo)
+    trained_on=$(python -c "import shlex, robustcheck.zoo as z; e = z.manifest().get('$name'); c = shlex.split((e or {}).get('train_command') or ''); print(c[c.index('--dataset') + 1] if '--dataset' in c else ('?' if e else ''))")
+    [ "$trained_on" = "$data" ] && continue
+    [ "$trained_on" = "?" ] && continue  # no recorded dataset: keep it
     resume=""; [ -f "$out.state" ] && resume="--resume"
+    if [ -n "$trained_on" ] && [ -z "$resume" ]; then
+      echo "retrain $name on $data (the zoo's was trained on $trained_on)"
+      resume="--overwrite"
+    fi
     robustcheck train --env "$env" --algo "$algo" --dataset "$data" --out "$out" --seed 0 \
         --patience "$PATIENCE" --threads 1 $resume
     robustcheck zoo add "$name" "$out"
