@@ -13,16 +13,18 @@
 # fine-tune against).
 #
 #   bash agents/make_defended.sh [ENV_ID ...]        (default: all four tasks)
+#   PAIRS="gofar-simsr:scaa+sar" FIX_ARGS="--lr 0.0003" bash agents/make_defended.sh FetchReach-v4
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUDGET=${BUDGET:-30}
-PAIRS=${PAIRS:-"ddpg:scaa gofar:scaa ddpg-simsr:sar gofar-simsr:sar"}
+PAIRS=${PAIRS:-"ddpg:scaa gofar:scaa ddpg-simsr:sar gofar-simsr:sar"}  # algo:defense
+FIX_ARGS=${FIX_ARGS:-}  # more `robustcheck fix` options (recorded in the manifest's fix_command)
 ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.manifest() else 1)"; }
 for env in $ENVS; do
   for pair in $PAIRS; do
     algo=${pair%%:*}; defense=${pair##*:}
-    if [ "$defense" = scaa ]; then name="$env/$algo+scaa"; else name="$env/$algo+sar"; fi
+    name="$env/$algo+$defense"
     in_zoo "$env/$algo" || { echo "skip $name: $env/$algo is not in the zoo yet"; continue; }
     in_zoo "$name" && continue
     out="agents/$name.safetensors"
@@ -30,7 +32,7 @@ for env in $ENVS; do
     resume=""; [ -d "$out.fixing" ] && resume="--resume"
     set +e
     robustcheck fix "$env/$algo" --attack "worst(eps=0.1)" --min-return "$thr" \
-        --defense "$defense" --budget "$BUDGET" --seeds 0-4 --select-seeds 100-104 --episodes 10 --out "$out" $resume
+        --defense "$defense" --budget "$BUDGET" --seeds 0-4 --select-seeds 100-104 --episodes 10 --out "$out" $FIX_ARGS $resume
     code=$?
     set -e
     [ $code -le 1 ] || exit $code
