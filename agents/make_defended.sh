@@ -24,7 +24,8 @@ in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.
 for env in $ENVS; do
   for pair in $PAIRS; do
     algo=${pair%%:*}; defense=${pair##*:}
-    name="$env/$algo+$defense"
+    suffix=$defense; [ "$defense" = "scaa+sar" ] && suffix="sar+scaa"  # as the algorithm's name
+    name="$env/$algo+$suffix"
     in_zoo "$env/$algo" || { echo "skip $name: $env/$algo is not in the zoo yet"; continue; }
     in_zoo "$name" && continue
     out="agents/$name.safetensors"

@@ -132,3 +132,14 @@ def test_defended_algorithm_names(reach_agent):
     assert defended_algorithm("ddpg+scaa", "scaa")[1] == "ddpg+scaa"
     with pytest.raises(UsageError, match="cannot fine-tune"):
         defended_algorithm("sb3-td3", "scaa")
+
+
+@pytest.mark.parametrize("name", ["gofar-simsr+scaa", "gcsl-simsr+sar+scaa"])
+def test_every_defended_name_trains_by_name(reach_data, name):
+    """What `robustcheck fix` names its agents can also be trained from scratch by name."""
+    from robustcheck.algos import DEFENDED, get_algorithm
+
+    assert name in DEFENDED
+    cfg = TrainConfig(epochs=1, cycles=1, batches=2, batch_size=32, eval_critic_updates=0)
+    out = train(get_algorithm(name), reach_data, "FetchReach-v4", cfg, evaluate_fn=no_eval)
+    assert out.log and "simsr_loss" in out.log[0]

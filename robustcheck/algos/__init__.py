@@ -1,8 +1,9 @@
 """Offline GCRL algorithms sharing one training loop (:mod:`robustcheck.algos.common`).
 
 Names: ``ddpg``, ``gcsl``, ``gofar``; each with SimSR on the encoder (``ddpg-simsr``, …);
-defended: ``<base>+scaa`` (SCR adversarial augmentation, the paper's Alg. 1) and
-``<base>-simsr+sar`` (SimSR with the sensitivity-aware regulariser, Def. 5).
+defended: ``<base>+scaa`` (SCR adversarial augmentation, the paper's Alg. 1),
+``<base>-simsr+sar`` (SimSR with the sensitivity-aware regulariser, Def. 5) and
+``<base>-simsr+sar+scaa`` (both: the paper's ARTs).
 """
 
 from __future__ import annotations
@@ -13,7 +14,12 @@ from robustcheck.errors import UsageError
 
 BASE_ALGOS = ("ddpg", "gcsl", "gofar")
 ALGOS = (*BASE_ALGOS, *(f"{a}-simsr" for a in BASE_ALGOS))
-DEFENDED = (*(f"{a}+scaa" for a in BASE_ALGOS), *(f"{a}-simsr+sar" for a in BASE_ALGOS))
+DEFENDED = (
+    *(f"{a}+scaa" for a in BASE_ALGOS),
+    *(f"{a}-simsr+sar" for a in BASE_ALGOS),
+    *(f"{a}-simsr+scaa" for a in BASE_ALGOS),
+    *(f"{a}-simsr+sar+scaa" for a in BASE_ALGOS),
+)
 
 
 def get_algorithm(name: str, simsr_weight: float = 1.0) -> Any:
@@ -29,7 +35,7 @@ def get_algorithm(name: str, simsr_weight: float = 1.0) -> Any:
     if name not in ALGOS + DEFENDED:
         raise UsageError(f"unknown algorithm {name!r}: choose one of {', '.join(ALGOS + DEFENDED)}")
     if name.endswith("+scaa"):
-        return with_scaa(base[name.removesuffix("+scaa")])
+        return with_scaa(get_algorithm(name.removesuffix("+scaa"), simsr_weight))
     if name.endswith("-simsr+sar"):
         return with_sar(base[name.removesuffix("-simsr+sar")], weight=simsr_weight)
     if name.endswith("-simsr"):
