@@ -70,7 +70,10 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     data, cfg = fake_push_data(), TrainConfig()
-    factories: dict[str, object] = {name: get_algorithm(name) for name in ALGOS + DEFENDED}
+    # the paper's defended algorithms (SCAA on a base, SAR on a SimSR agent); the combined
+    # names (ARTs) cost their parts' sum
+    paper = [n for n in DEFENDED if n.count("+") == 1 and not n.endswith("-simsr+scaa")]
+    factories: dict[str, object] = {name: get_algorithm(name) for name in ALGOS + tuple(paper)}
     # SCAA's two batch layouts: B/2 clean + B/2 twins (the default) and B + B twins.
     for base in BASE_ALGOS:
         for twins in TWINS:
