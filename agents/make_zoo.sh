@@ -30,9 +30,12 @@ for env in $ENVS; do
     trained_on=$(python -c "import shlex, robustcheck.zoo as z; e = z.manifest().get('$name'); c = shlex.split((e or {}).get('train_command') or ''); print(c[c.index('--dataset') + 1] if '--dataset' in c else ('?' if e else ''))")
     [ "$trained_on" = "$data" ] && continue
     [ "$trained_on" = "?" ] && continue  # no recorded dataset: keep it
-    resume=""; [ -f "$out.state" ] && resume="--resume"
-    if [ -n "$trained_on" ] && [ -z "$resume" ]; then
-      echo "retrain $name on $data (the zoo's was trained on $trained_on)"
+    # continue an interrupted training of this run's data; replace anything else there
+    on_disk=$(python -c "from robustcheck.checkpoint import load_tensors; print(load_tensors('$out')[1]['dataset']['path'])" 2>/dev/null || true)
+    resume=""
+    if [ -f "$out.state" ] && [ "$on_disk" = "$data" ]; then resume="--resume"
+    elif [ -f "$out" ]; then
+      echo "retrain $name on $data (the zoo's was trained on ${trained_on:-?})"
       resume="--overwrite"
     fi
     robustcheck train --env "$env" --algo "$algo" --dataset "$data" --out "$out" --seed 0 \

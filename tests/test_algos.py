@@ -93,6 +93,23 @@ def test_resumed_training_equals_uninterrupted(tmp_path, reach_data, algo):
     assert [r["epoch"] for r in resumed.log] == [0, 1]
 
 
+def test_resume_refuses_another_dataset_algorithm_or_settings(tmp_path, reach_data):
+    from robustcheck.errors import UsageError
+
+    out = tmp_path / "a.safetensors"
+    one = TrainConfig(**{**TINY.__dict__, "epochs": 1})
+    train(GCSL, reach_data, "FetchReach-v4", one, out=out, evaluate_fn=no_eval)
+    other = Transitions(*(np.ascontiguousarray(x[::-1]) for x in reach_data))  # same shapes
+    cases = [
+        (GCSL, other, TINY, "another dataset"),
+        (DDPG, reach_data, TINY, "a training of gcsl"),
+        (GCSL, reach_data, TrainConfig(**{**TINY.__dict__, "batch_size": 32}), "batch_size 64"),
+    ]
+    for algo, data, cfg, msg in cases:
+        with pytest.raises(UsageError, match=msg):
+            train(algo, data, "FetchReach-v4", cfg, out=out, resume=True, evaluate_fn=no_eval)
+
+
 def test_training_is_deterministic(reach_data):
     a = train(GCSL, reach_data, "FetchReach-v4", TINY, evaluate_fn=no_eval).agent
     b = train(GCSL, reach_data, "FetchReach-v4", TINY, evaluate_fn=no_eval).agent

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -263,6 +264,7 @@ def train(
                 f"nothing to resume: {state_path} does not exist (train without --resume)"
             )
         tensors, st = load_tensors(state_path)
+        _check_resumable(st, state_path, algo.name, cfg, data)
         _restore_state(algo, tensors)
         sampler.set_state(st["sampler"])
         start_epoch, log = int(st["epoch"]) + 1, st["log"]
@@ -322,6 +324,8 @@ def train(
                     "log": log,
                     "sampler": sampler.state(),
                     "config": asdict(cfg),
+                    "algo": algo.name,
+                    "data": data_fingerprint(data),
                     **(
                         {"best_epoch": best["epoch"], "best_return": best["return"]}
                         if best["weights"] is not None
@@ -365,6 +369,44 @@ def train(
         save_final()
     agent.eval()
     return TrainOutcome(agent, log, out_path)
+
+
+def data_fingerprint(data: Transitions) -> str:
+    """A cheap identity of a dataset (shapes and every episode's first step and goal):
+    what a resumed training must be given again."""
+    import hashlib
+
+    h = hashlib.sha256(repr((data.obs.shape, data.actions.shape)).encode())
+    for part in (data.obs[:, 0], data.g[:, 0], data.actions[:, 0]):
+        h.update(np.ascontiguousarray(part).tobytes())
+    return h.hexdigest()
+
+
+def _check_resumable(
+    st: dict[str, Any], path: Path, algo: str, cfg: TrainConfig, data: Transitions
+) -> None:
+    """Refuse to continue a training with another algorithm, settings or dataset (states
+    written before these were recorded are not checked)."""
+    if st.get("algo", algo) != algo:
+        raise UsageError(
+            f"{path} is a training of {st['algo']}, not {algo}: resume with --algo "
+            f"{st['algo']}, or start over with --overwrite"
+        )
+    saved = st.get("config") or {}
+    now = json.loads(json.dumps(asdict(cfg)))  # as the state stored it (tuples → lists)
+    free = ("epochs", "patience")  # a longer or shorter budget continues the same run
+    changed = [k for k, v in now.items() if k in saved and k not in free and saved[k] != v]
+    if changed:
+        diff = ", ".join(f"{k} {saved[k]!r} → {now[k]!r}" for k in changed)
+        raise UsageError(
+            f"{path} was started with other settings ({diff}): resume with the same "
+            "options, or start over with --overwrite"
+        )
+    if st.get("data", data_fingerprint(data)) != data_fingerprint(data):
+        raise UsageError(
+            f"{path} was started on another dataset: resume with the same --dataset, or "
+            "start over with --overwrite"
+        )
 
 
 def _warm_copy(src: GCAgent, obs_dim: int, goal_dim: int, action_dim: int) -> GCAgent:
