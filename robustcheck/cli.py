@@ -6,6 +6,7 @@ User mistakes print one line naming the problem and the fix and exit with code 2
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 from collections.abc import Sequence
@@ -216,8 +217,18 @@ def cmd_zoo(args: argparse.Namespace, argv: Sequence[str]) -> int:
         )
         return 0
     entries = manifest()
+    if args.action == "show":
+        if not args.name:
+            raise UsageError("usage: robustcheck zoo show NAME")
+        if args.name not in entries:
+            raise UsageError(f"{args.name!r} is not in the zoo: `robustcheck zoo list` names them")
+        print(json.dumps({"name": args.name, **entries[args.name]}, indent=2))
+        return 0
+    if args.json_path:
+        Path(args.json_path).write_text(json.dumps(entries, indent=2))
+    paper = _paper_nature()
     table = Table(title="robustcheck agent zoo")
-    for col in ("name", "algo", "clean return", "success", "file"):
+    for col in ("name", "algo", "clean return", "paper", "success", "trained on"):
         table.add_column(col)
     for name, e in entries.items():
         clean = e.get("clean", {})
@@ -225,12 +236,30 @@ def cmd_zoo(args: argparse.Namespace, argv: Sequence[str]) -> int:
             name,
             e.get("algo", ""),
             f"{clean.get('mean', float('nan')):.2f} ± {clean.get('std', float('nan')):.2f}",
+            f"{paper[name]:.2f}" if name in paper else "—",
             f"{clean.get('success_rate', float('nan')):.2f}",
-            e.get("file", ""),
+            _dataset_of(e),
         )
     # wide enough that names are never cut, whatever the terminal (or pipe) reports
     Console(width=max(140, Console().width)).print(table)
     return 0
+
+
+def _paper_nature() -> dict[str, float]:
+    """The paper's clean return (its Nature column) per zoo name, where it has one."""
+    from robustcheck.zoo import zoo_dir
+
+    path = zoo_dir() / "paper_numbers.json"
+    if not path.exists():
+        return {}
+    doc = json.loads(path.read_text())
+    return {n: v[0] for t in ("table1", "table2") for n, v in doc.get(t, {}).items()}
+
+
+def _dataset_of(entry: dict[str, Any]) -> str:
+    """The --dataset of an entry's train command (its parent's, for a hardened agent)."""
+    words = shlex.split(entry.get("train_command") or "")
+    return Path(words[words.index("--dataset") + 1]).name if "--dataset" in words else "?"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -340,12 +369,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--patience", type=int, default=0, help="early stopping per seed, as the zoo (0: off)"
     )
 
-    z = sub.add_parser("zoo", help="list the agent zoo, or add a trained agent to it")
-    z.add_argument("action", nargs="?", default="list", choices=["list", "add"])
-    z.add_argument("name", nargs="?", help="(add) zoo name, e.g. FetchReach-v4/ddpg")
+    z = sub.add_parser(
+        "zoo", help="list the agent zoo, show one entry (its commands), or add a trained agent"
+    )
+    z.add_argument("action", nargs="?", default="list", choices=["list", "show", "add"])
+    z.add_argument("name", nargs="?", help="(show, add) zoo name, e.g. FetchReach-v4/ddpg")
     z.add_argument("checkpoint", nargs="?", help="(add) checkpoint inside the zoo directory")
     z.add_argument("--seeds", type=option("seeds").type, default=[0, 1, 2, 3, 4])
     z.add_argument("--episodes", type=int, default=10)
+    z.add_argument("--json", dest="json_path", default=None, help="(list) write the manifest")
     return p
 
 

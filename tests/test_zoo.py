@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import pytest
@@ -53,3 +54,18 @@ def test_add_refuses_files_outside_the_zoo(tmp_zoo, tmp_path_factory):
     shutil.copy(tmp_zoo / "ddpg.safetensors", outside)
     with pytest.raises(UsageError, match="not inside the zoo directory"):
         add_to_zoo("x/y", outside, seeds=[0], episodes=1)
+
+
+def test_zoo_list_and_show(capsys, tmp_path):
+    from robustcheck.cli import main
+
+    assert main(["zoo", "list", "--json", str(tmp_path / "z.json")]) == 0
+    out = capsys.readouterr().out
+    assert "FetchReach-v4/ddpg" in out and "29.92" in out  # the paper's clean return beside
+    assert "FetchReach-v4-random-s0" in out  # the data it was trained on
+    assert "FetchReach-v4/ddpg" in json.loads((tmp_path / "z.json").read_text())
+    assert main(["zoo", "show", "FetchReach-v4/ddpg"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["train_command"].startswith("robustcheck train") and shown["sha256"]
+    assert main(["zoo", "show", "FetchReach-v4/nope"]) == 2
+    assert "not in the zoo" in capsys.readouterr().err
