@@ -28,17 +28,80 @@ def _console() -> Any:
 
 
 def _progress() -> Any:
+    """A rich progress bar on a terminal; plain timestamped lines in a log file (a bar
+    redrawn into a file shows nothing until it ends, and background jobs log to files)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    console = _console()
+    if not console.is_terminal:
+        return LogProgress(console)
     return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
         TextColumn("{task.fields[info]}"),
-        console=_console(),
+        console=console,
         transient=False,
     )
+
+
+class LogProgress:
+    """The part of rich's ``Progress`` API robustcheck uses, as one line per step of at
+    least ``every`` seconds (and at the end)."""
+
+    def __init__(self, console: Any, every: float = 30.0):
+        import time
+
+        self.console, self.every, self.clock = console, every, time.monotonic
+        self.tasks: dict[int, dict[str, Any]] = {}
+
+    def __enter__(self) -> LogProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for task_id, t in self.tasks.items():
+            if t["printed"] != t["completed"]:
+                self._line(task_id)
+
+    def add_task(self, description: str, total: float | None = None, **fields: Any) -> int:
+        task_id = len(self.tasks)
+        now = self.clock()
+        self.tasks[task_id] = {
+            "description": description,
+            "total": total,
+            "completed": 0,
+            "fields": fields,
+            "start": now,
+            "last": now,
+            "printed": None,
+        }
+        return task_id
+
+    def advance(self, task_id: int, advance: float = 1) -> None:
+        self.update(task_id, completed=self.tasks[task_id]["completed"] + advance)
+
+    def update(self, task_id: int, completed: float | None = None, **fields: Any) -> None:
+        t = self.tasks[task_id]
+        if completed is not None:
+            t["completed"] = completed
+        t["fields"].update(fields)
+        done = t["total"] is not None and t["completed"] >= t["total"]
+        if done or self.clock() - t["last"] >= self.every:
+            self._line(task_id)
+
+    def _line(self, task_id: int) -> None:
+        t = self.tasks[task_id]
+        t["last"], t["printed"] = self.clock(), t["completed"]
+        elapsed = int(t["last"] - t["start"])
+        total = f"/{t['total']:g}" if t["total"] is not None else ""
+        info = t["fields"].get("info", "")
+        self.console.print(
+            f"{t['description']}: {t['completed']:g}{total} "
+            f"[{elapsed // 60}:{elapsed % 60:02d}] {info}".rstrip(),
+            highlight=False,
+            soft_wrap=True,
+        )
 
 
 # -- collect ----------------------------------------------------------------------------------

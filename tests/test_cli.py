@@ -162,3 +162,30 @@ def test_no_arguments_scans_the_embedded_default(capsys):
     code, out, err = run(capsys)
     assert code == 0, err
     assert "FetchReach-v4/ddpg" in out and "SCR-PGD -s-g" in out and "normalised" in out
+
+
+def test_progress_in_a_log_file_is_plain_lines():
+    """Background jobs log to files: one line per interval and one at the end, no bar."""
+    import io
+
+    from rich.console import Console
+
+    from robustcheck.cli import LogProgress
+
+    buf = io.StringIO()
+    now = [0.0]
+    bar = LogProgress(Console(file=buf, width=200), every=30)
+    bar.clock = lambda: now[0]
+    with bar:
+        task = bar.add_task("collect FetchPush-v4", total=100, info="")
+        for _ in range(10):
+            now[0] += 10
+            bar.advance(task, 5)  # a line every 30 s: at 30, 60 and 90 s
+        bar.update(task, completed=100, info="done")  # and at the end
+    lines = buf.getvalue().splitlines()
+    assert lines == [
+        "collect FetchPush-v4: 15/100 [0:30]",
+        "collect FetchPush-v4: 30/100 [1:00]",
+        "collect FetchPush-v4: 45/100 [1:30]",
+        "collect FetchPush-v4: 100/100 [1:40] done",
+    ]
