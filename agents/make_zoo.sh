@@ -12,6 +12,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${ROBUSTCHECK_DATA:-.data}
 PATIENCE=${PATIENCE:-10}   # early stopping on the clean eval return, best epoch kept
+# Episodes of that per-epoch evaluation: with 10 (the first zoo agents), an object-task
+# agent succeeding 20-30 % of the time swings ±3 between epochs, and early stopping chose
+# the luckiest epoch; 50 make the choice (and the patience) mean something.
+EVAL_EPISODES=${EVAL_EPISODES:-50}
 ALGOS=${ALGOS:-"ddpg gcsl gofar ddpg-simsr gcsl-simsr gofar-simsr"}
 ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
 # Episodes per dataset: 2000 for FetchReach (random, as GoFAR); object tasks OBJ_EPISODES
@@ -39,7 +43,7 @@ for env in $ENVS; do
       resume="--overwrite"
     fi
     robustcheck train --env "$env" --algo "$algo" --dataset "$data" --out "$out" --seed 0 \
-        --patience "$PATIENCE" --threads 1 $resume
+        --patience "$PATIENCE" --eval-episodes "$EVAL_EPISODES" --threads 1 $resume
     robustcheck zoo add "$name" "$out"
   done
 done
