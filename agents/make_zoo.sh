@@ -16,6 +16,9 @@ PATIENCE=${PATIENCE:-10}   # early stopping on the clean eval return, best epoch
 # agent succeeding 20-30 % of the time swings ±3 between epochs, and early stopping chose
 # the luckiest epoch; 50 make the choice (and the patience) mean something.
 EVAL_EPISODES=${EVAL_EPISODES:-50}
+# No early stop before this epoch: offline DDPG on FetchPush (40000 episodes) sat at the
+# do-nothing return for its first 11 epochs, and patience 10 alone ended it there.
+MIN_EPOCHS=${MIN_EPOCHS:-30}
 ALGOS=${ALGOS:-"ddpg gcsl gofar ddpg-simsr gcsl-simsr gofar-simsr"}
 ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
 # Episodes per dataset: 2000 for FetchReach (random, as GoFAR); object tasks OBJ_EPISODES
@@ -43,7 +46,8 @@ for env in $ENVS; do
       resume="--overwrite"
     fi
     robustcheck train --env "$env" --algo "$algo" --dataset "$data" --out "$out" --seed 0 \
-        --patience "$PATIENCE" --eval-episodes "$EVAL_EPISODES" --threads 1 $resume
+        --patience "$PATIENCE" --eval-episodes "$EVAL_EPISODES" \
+        --min-epochs "$MIN_EPOCHS" --threads 1 $resume
     robustcheck zoo add "$name" "$out"
   done
 done

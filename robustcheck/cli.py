@@ -170,6 +170,7 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         lr_critic=args.lr_critic,
         eval_episodes=args.eval_episodes,
         patience=args.patience,
+        min_epochs=args.min_epochs,
     )
     meta = {
         "dataset": {
@@ -401,6 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=0,
         help="early stopping: epochs without a better eval return (0: off)",
+    )
+    tr.add_argument(
+        "--min-epochs", type=int, default=0, help="early stopping never stops before this epoch"
     )
     tr.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")

@@ -96,6 +96,8 @@ def write_results(
     )
     lines += ["", "## Table 3 analogue: defended agents (`robustcheck fix`)", ""]
     lines += defended_table(scans, paper.get("table3", {}))
+    lines += ["", "## The agents: data, training and the critic SA attacks used", ""]
+    lines += agents_table(manifest(root), scans)
     lines += ["", "## Do-nothing floor", ""]
     lines += floor_lines(sorted({d["env_id"] for d in scans.values()}), root)
     lines += ["", "## The paper's claims on our agents", ""]
@@ -109,6 +111,22 @@ def write_results(
     path = out or root / "RESULTS.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def agents_table(entries: dict[str, dict[str, Any]], scans: dict[str, dict]) -> list[str]:
+    """Per agent: the data it was trained on, its epochs and the critic of its SA attacks
+    (exact commands: ``robustcheck zoo show NAME``)."""
+    import shlex
+
+    out = ["| agent | trained on (episodes) | epochs | SA critic |", "|---|---|---|---|"]
+    for name in sorted(scans):
+        e = entries.get(name, {})
+        words = shlex.split(e.get("collect_command") or "")
+        n = words[words.index("--episodes") + 1] if "--episodes" in words else "?"
+        how = f"fix of {e['parent']['name']}" if e.get("parent") else ""
+        epochs = f"{e.get('epochs', '?')}" + (f" ({how})" if how else "")
+        out.append(f"| {name} | {n} | {epochs} | {scans[name].get('critic') or '—'} |")
+    return out
 
 
 def floor_lines(env_ids: list[str], root: Path) -> list[str]:

@@ -110,6 +110,15 @@ def test_resume_refuses_another_dataset_algorithm_or_settings(tmp_path, reach_da
             train(algo, data, "FetchReach-v4", cfg, out=out, resume=True, evaluate_fn=no_eval)
 
 
+def test_early_stopping_waits_for_min_epochs(reach_data):
+    """A flat start (the do-nothing plateau of offline DDPG) must not end the training."""
+    cfg = TrainConfig(**{**TINY.__dict__, "epochs": 6, "cycles": 1, "batches": 1, "patience": 1})
+    short = train(GCSL, reach_data, "FetchReach-v4", cfg, evaluate_fn=no_eval)
+    assert len(short.log) == 2  # epoch 1 did not beat epoch 0: stop
+    cfg = TrainConfig(**{**cfg.__dict__, "min_epochs": 4})
+    assert len(train(GCSL, reach_data, "FetchReach-v4", cfg, evaluate_fn=no_eval).log) == 4
+
+
 def test_training_is_deterministic(reach_data):
     a = train(GCSL, reach_data, "FetchReach-v4", TINY, evaluate_fn=no_eval).agent
     b = train(GCSL, reach_data, "FetchReach-v4", TINY, evaluate_fn=no_eval).agent

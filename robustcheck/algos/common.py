@@ -61,6 +61,10 @@ class TrainConfig:
     """Early stopping: stop after this many epochs without a better clean evaluation
     return and keep the best epoch's weights (0: run every epoch, keep the last). The
     evaluation uses its own seed (10000 + seed), disjoint from the test seeds."""
+    min_epochs: int = 0
+    """Early stopping never stops before this many epochs: offline DDPG on the object
+    tasks sits at the do-nothing return for its first 10-20 epochs, a plateau that is
+    not convergence."""
     eval_critic_updates: int = 8000
     """For algorithms without a Q critic (GCSL, GoFAR): TD updates of the evaluation
     critic Q^π fitted after training, so SA attacks can be run on the agent."""
@@ -335,7 +339,7 @@ def train(
             )
         if progress is not None:
             progress(epoch + 1, cfg.epochs, row)
-        if cfg.patience and epoch - best["epoch"] >= cfg.patience:
+        if cfg.patience and epoch + 1 >= cfg.min_epochs and epoch - best["epoch"] >= cfg.patience:
             break
         finished = done is not None and done(row)
     final_row = log[-1] if log else {}
@@ -394,7 +398,7 @@ def _check_resumable(
         )
     saved = st.get("config") or {}
     now = json.loads(json.dumps(asdict(cfg)))  # as the state stored it (tuples → lists)
-    free = ("epochs", "patience")  # a longer or shorter budget continues the same run
+    free = ("epochs", "patience", "min_epochs")  # a longer or shorter budget: the same run
     changed = [k for k, v in now.items() if k in saved and k not in free and saved[k] != v]
     if changed:
         diff = ", ".join(f"{k} {saved[k]!r} → {now[k]!r}" for k in changed)
