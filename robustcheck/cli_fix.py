@@ -51,7 +51,10 @@ def outcome_table(o: FixOutcome) -> Any:
 
     title = f"{o.agent} on {o.env_id}: {o.status}"
     if o.defense:
-        title += f" ({o.defense.upper()}, {o.epochs} epoch(s), kept epoch {o.selected_epoch})"
+        title += f" ({o.defense.upper()}, {o.epochs} epoch(s), kept epoch {o.selected_epoch}"
+        if o.select_seeds:
+            title += f" chosen on seeds {_seed_text(o.select_seeds)}"
+        title += ")"
     table = Table(title=title)
     for col in ("evaluation", "threshold", "before", "after", ""):
         table.add_column(col, justify="left" if col == "evaluation" else "right")
@@ -72,6 +75,13 @@ def outcome_table(o: FixOutcome) -> Any:
             verdict,
         )
     return table
+
+
+def _seed_text(seeds: list[int]) -> str:
+    """``[100, 101, 102]`` → ``"100-102"``; other lists comma-separated."""
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ",".join(map(str, seeds))
 
 
 def run_fix(

@@ -150,6 +150,8 @@ class FixOutcome:
     selected_epoch: int | None = None
     wall_s: float = 0.0
     clean_floor: float | None = None
+    select_seeds: list[int] = field(default_factory=list)
+    """Seeds the epoch was chosen on (empty: the requirements' own)."""
     log: list[dict[str, float]] = field(default_factory=list)
     """Per-epoch evaluations of the fine-tuning (``eval_return``, ``req<i>_return``)."""
 
@@ -522,6 +524,7 @@ def fix_agent(
     outcome.after, outcome.log = after, log
     outcome.defense, outcome.algo = defense, algo_name
     outcome.epochs, outcome.selected_epoch, outcome.clean_floor = len(log), selected, clean_floor
+    outcome.select_seeds = list(cfg.select_seeds)
     if not fixed and not improved(before, after, reqs, clean_floor):
         # A "best attempt" worse than the input would only mislead: keep nothing.
         say(f"no fine-tuning epoch improved on {meta['name']}: nothing written")

@@ -275,7 +275,10 @@ def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, sma
     req = Requirement(SCR, 31.0, seeds=(0,), episodes=2)
     outcome = rc.fix_agent(ZOO, [req], tmp_path / "h.safetensors", cfg,
                            dataset=small_reach_data, workers=1, say=lambda _: None)  # fmt: skip
-    assert outcome.status == "not fixed" and outcome.epochs == 1
+    assert outcome.status == "not fixed" and outcome.epochs == 1 and outcome.select_seeds == [7]
+    from robustcheck.cli_fix import outcome_table
+
+    assert "chosen on seeds 7" in outcome_table(outcome).title
     before, clean_on_select, epoch, after = seen[0:2], seen[2:3], seen[3:5], seen[5:7]
     assert before == after == [(None, (0,)), (SCR, (0,))]
     assert clean_on_select == [(None, (7,))]  # the clean floor on the selection seeds
