@@ -311,12 +311,9 @@ def cmd_zoo(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
 def _paper_nature() -> dict[str, float]:
     """The paper's clean return (its Nature column) per zoo name, where it has one."""
-    from robustcheck.zoo import zoo_dir
+    from robustcheck.results import paper_numbers
 
-    path = zoo_dir() / "paper_numbers.json"
-    if not path.exists():
-        return {}
-    doc = json.loads(path.read_text())
+    doc = paper_numbers()
     return {n: v[0] for t in ("table1", "table2") for n, v in doc.get(t, {}).items()}
 
 

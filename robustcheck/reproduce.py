@@ -128,14 +128,11 @@ def reproduce(args: argparse.Namespace, console: Any, progress: Any) -> int:
 def paper_row(env_id: str, algo: str, eps: float) -> dict[str, float]:
     """The paper's numbers for this task and algorithm by column (Table 1, or Table 2 for
     SimSR agents), at the paper's ε = 0.1 only; empty when the paper has none."""
-    from robustcheck.zoo import zoo_dir
+    from robustcheck.results import paper_numbers
 
     if abs(eps - 0.1) > 1e-12:
         return {}
-    path = zoo_dir() / "paper_numbers.json"
-    if not path.exists():
-        return {}
-    doc = json.loads(path.read_text())
+    doc = paper_numbers()
     table = "table2" if algo.endswith("-simsr") else "table1"
     values = doc.get(table, {}).get(f"{env_id}/{algo}")
     return dict(zip(doc[f"{table}_columns"], values, strict=True)) if values else {}

@@ -21,6 +21,12 @@ EPISODES = 10
 EPS = 0.1
 
 
+def paper_numbers(root: Path | None = None) -> dict[str, Any]:
+    """``agents/paper_numbers.json``: the paper's Tables 1–3 (empty if absent)."""
+    path = (root or zoo_dir()) / "paper_numbers.json"
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
 def scan_path(name: str, root: Path) -> Path:
     """Cache file of one agent's scan."""
     return root / "results" / f"scan-{name.replace('/', '-')}.json"
@@ -69,7 +75,7 @@ def write_results(
 ) -> Path:
     """Scan every zoo agent (cached) and write the results page; returns its path."""
     root = zoo_dir()
-    paper = json.loads((root / "paper_numbers.json").read_text())
+    paper = paper_numbers(root)
     scans: dict[str, dict] = {}
     for name, entry in manifest(root).items():
         if on_agent:

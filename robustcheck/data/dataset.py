@@ -213,8 +213,9 @@ def _read_minari(data_dir: Path) -> Columns:
 
 def _read_hdf5(data_dir: Path, info: dict[str, Any]) -> Columns | None:
     """The same columns read straight from Minari's HDF5 file, episodes in id order as
-    Minari iterates them: ~10x faster (40000 episodes in seconds, not minutes). ``None``
-    when the file is not laid out as expected, so Minari's reader decides."""
+    Minari iterates them: about 2x faster (it skips building Minari's episode objects,
+    and rewards, terminations and truncations). ``None`` when the file is not laid out as
+    expected, so Minari's reader decides."""
     import h5py
 
     file = data_dir / "main_data.hdf5"
