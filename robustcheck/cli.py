@@ -16,9 +16,14 @@ from typing import Any
 from robustcheck.errors import UsageError
 from robustcheck.options import EVAL_OPTIONS, option
 
+# Flags that change how a run starts, not what it makes: a resumed run equals an
+# uninterrupted one (tested), so the recorded recipe is the from-scratch command.
+_NOT_RECIPE = ("--resume", "--overwrite")
+
 
 def _command_line(argv: Sequence[str]) -> str:
-    return "robustcheck " + " ".join(shlex.quote(a) for a in argv)
+    """The command that makes this output from scratch, as written into its metadata."""
+    return "robustcheck " + " ".join(shlex.quote(a) for a in argv if a not in _NOT_RECIPE)
 
 
 def _console() -> Any:

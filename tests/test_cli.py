@@ -189,3 +189,11 @@ def test_progress_in_a_log_file_is_plain_lines():
         "collect FetchPush-v4: 45/100 [1:30]",
         "collect FetchPush-v4: 100/100 [1:40] done",
     ]
+
+
+def test_recorded_command_is_the_from_scratch_recipe():
+    # a resumed run equals an uninterrupted one, so --resume/--overwrite are not recipe
+    from robustcheck.cli import _command_line
+
+    argv = ["train", "--env", "FetchPush-v4", "--resume", "--out", "a b", "--overwrite"]
+    assert _command_line(argv) == "robustcheck train --env FetchPush-v4 --out 'a b'"
