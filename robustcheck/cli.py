@@ -328,6 +328,28 @@ def _dataset_of(entry: dict[str, Any]) -> str:
     return Path(words[words.index("--dataset") + 1]).name if "--dataset" in words else "?"
 
 
+def _schedule_options(p: argparse.ArgumentParser, t: Any) -> None:
+    """``--epochs/--cycles/--batches``, defaulting to the TrainConfig ``t``."""
+    p.add_argument("--epochs", type=int, default=t.epochs, help="epochs (default %(default)s)")
+    p.add_argument(
+        "--cycles", type=int, default=t.cycles, help="cycles per epoch (default %(default)s)"
+    )
+    p.add_argument(
+        "--batches", type=int, default=t.batches, help="updates per cycle (default %(default)s)"
+    )
+
+
+def _early_stopping_options(
+    p: argparse.ArgumentParser, t: Any, what: str = "early stopping"
+) -> None:
+    p.add_argument(
+        "--patience",
+        type=int,
+        default=t.patience,
+        help=f"{what}: epochs without a better eval return (0: off)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``robustcheck`` command."""
     from robustcheck.attacks.base import DEFAULT_SPACE, SPACES, TARGETS
@@ -375,43 +397,67 @@ def build_parser() -> argparse.ArgumentParser:
     add_eval_options(sc)
 
     co = sub.add_parser("collect", help="collect an offline dataset (Minari format)")
-    co.add_argument("--env", required=True)
-    co.add_argument("--episodes", type=int, default=2000)
-    co.add_argument("--expert-fraction", type=float, default=0.0)
-    co.add_argument("--seed", type=int, default=0)
-    co.add_argument("--workers", type=int, default=0)
+    co.add_argument("--env", required=True, help="Fetch env id, e.g. FetchPush-v4")
+    co.add_argument("--episodes", type=int, default=2000, help="episodes (default %(default)s)")
+    co.add_argument(
+        "--expert-fraction",
+        type=float,
+        default=0.0,
+        help="share of scripted-expert episodes, the rest random (default %(default)s; "
+        "the paper: 0.1 for the object tasks)",
+    )
+    co.add_argument("--seed", type=int, default=0, help="collection seed (default %(default)s)")
+    co.add_argument("--workers", type=int, default=0, help=option("workers").help)
     co.add_argument("--out", required=True, help="dataset directory to create")
-    co.add_argument("--overwrite", action="store_true")
+    co.add_argument("--overwrite", action="store_true", help="replace an existing --out")
 
+    # Defaults come from TrainConfig: one definition shared by the CLI and the library.
+    from robustcheck.algos import ALGOS
+    from robustcheck.algos.common import TrainConfig
+
+    t = TrainConfig()
     tr = sub.add_parser("train", help="train an agent offline on a dataset")
-    tr.add_argument("--env", required=True)
-    tr.add_argument("--algo", default="ddpg")
+    tr.add_argument("--env", required=True, help="Fetch env id, e.g. FetchPush-v4")
+    tr.add_argument(
+        "--algo",
+        default="ddpg",
+        help=f"algorithm (default %(default)s): {', '.join(ALGOS)}, or any of them "
+        "with +scaa / -simsr+sar",
+    )
     tr.add_argument("--dataset", required=True, help="a Minari dataset directory")
     tr.add_argument("--out", required=True, help="checkpoint to write (.safetensors)")
-    tr.add_argument("--epochs", type=int, default=100)
-    tr.add_argument("--cycles", type=int, default=20)
-    tr.add_argument("--batches", type=int, default=20)
-    tr.add_argument("--batch-size", type=int, default=512)
-    tr.add_argument("--relabel", type=float, default=None)
+    _schedule_options(tr, t)
     tr.add_argument(
-        "--lr-actor", type=float, default=None, help="default: the algorithm's (GoFAR's code)"
+        "--batch-size", type=int, default=t.batch_size, help="minibatch (default %(default)s)"
     )
-    tr.add_argument("--lr-critic", type=float, default=None, help="default: the algorithm's")
-    tr.add_argument("--eval-episodes", type=int, default=10)
-    tr.add_argument("--seed", type=int, default=0)
     tr.add_argument(
-        "--patience",
+        "--relabel",
+        type=float,
+        default=t.relabel,
+        help="HER relabelling probability (default: the algorithm's)",
+    )
+    tr.add_argument(
+        "--lr-actor", type=float, default=t.lr_actor, help="default: the algorithm's (GoFAR's code)"
+    )
+    tr.add_argument("--lr-critic", type=float, default=t.lr_critic, help="default: the algorithm's")
+    tr.add_argument(
+        "--eval-episodes",
         type=int,
-        default=0,
-        help="early stopping: epochs without a better eval return (0: off)",
+        default=t.eval_episodes,
+        help="clean evaluation episodes after each epoch (default %(default)s)",
     )
+    tr.add_argument("--seed", type=int, default=t.seed, help="training seed (default %(default)s)")
+    _early_stopping_options(tr, t)
     tr.add_argument(
-        "--min-epochs", type=int, default=0, help="early stopping never stops before this epoch"
+        "--min-epochs",
+        type=int,
+        default=t.min_epochs,
+        help="early stopping never stops before this epoch",
     )
     tr.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
     tr.add_argument("--plot", dest="plot_path", default=None, help="PNG of the return per epoch")
-    tr.add_argument("--overwrite", action="store_true")
+    tr.add_argument("--overwrite", action="store_true", help="replace an existing --out")
 
     from robustcheck.cli_fix import add_fix_parser
 
@@ -422,30 +468,49 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--refresh", action="store_true", help="re-scan even if cached")
 
     rp = sub.add_parser("reproduce", help="train and scan several seeds (the paper's protocol)")
-    rp.add_argument("--env", required=True)
-    rp.add_argument("--algo", default="ddpg")
-    rp.add_argument("--seeds", type=option("seeds").type, default=[0, 1, 2, 3, 4])
-    rp.add_argument("--out-dir", required=True, help="datasets, checkpoints and reproduce.json")
-    rp.add_argument("--eps", type=float, default=0.1)
-    rp.add_argument("--episodes", type=int, default=10, help="test episodes per trained seed")
-    rp.add_argument("--data-episodes", type=int, default=2000)
-    rp.add_argument("--data-seed", type=int, default=0)
-    rp.add_argument("--epochs", type=int, default=100)
-    rp.add_argument("--cycles", type=int, default=20)
-    rp.add_argument("--batches", type=int, default=20)
-    rp.add_argument("--eval-critic-updates", type=int, default=8000)
+    rp.add_argument("--env", required=True, help="Fetch env id, e.g. FetchReach-v4")
+    rp.add_argument("--algo", default="ddpg", help="algorithm (default %(default)s)")
     rp.add_argument(
-        "--patience", type=int, default=0, help="early stopping per seed, as the zoo (0: off)"
+        "--seeds",
+        type=option("seeds").type,
+        default=[0, 1, 2, 3, 4],
+        help="training seeds, one agent each (default 0-4)",
     )
+    rp.add_argument("--out-dir", required=True, help="datasets, checkpoints and reproduce.json")
+    rp.add_argument("--eps", type=float, default=0.1, help="attack ε (default %(default)s)")
+    rp.add_argument("--episodes", type=int, default=10, help="test episodes per trained seed")
+    rp.add_argument(
+        "--data-episodes", type=int, default=2000, help="episodes per dataset (default %(default)s)"
+    )
+    rp.add_argument(
+        "--data-seed", type=int, default=0, help="seed of the shared dataset (default %(default)s)"
+    )
+    _schedule_options(rp, t)
+    rp.add_argument(
+        "--eval-critic-updates",
+        type=int,
+        default=t.eval_critic_updates,
+        help="TD updates of the evaluation critic for GCSL/GoFAR (default %(default)s)",
+    )
+    _early_stopping_options(rp, t, "early stopping per seed, as the zoo")
 
     z = sub.add_parser(
         "zoo", help="list the agent zoo, show one entry (its commands), or add a trained agent"
     )
-    z.add_argument("action", nargs="?", default="list", choices=["list", "show", "add"])
+    z.add_argument(
+        "action", nargs="?", default="list", choices=["list", "show", "add"], help="default list"
+    )
     z.add_argument("name", nargs="?", help="(show, add) zoo name, e.g. FetchReach-v4/ddpg")
     z.add_argument("checkpoint", nargs="?", help="(add) checkpoint inside the zoo directory")
-    z.add_argument("--seeds", type=option("seeds").type, default=[0, 1, 2, 3, 4])
-    z.add_argument("--episodes", type=int, default=10)
+    z.add_argument(
+        "--seeds",
+        type=option("seeds").type,
+        default=[0, 1, 2, 3, 4],
+        help="(add) seeds of the clean evaluation (default 0-4)",
+    )
+    z.add_argument(
+        "--episodes", type=int, default=10, help="(add) episodes per seed (default %(default)s)"
+    )
     z.add_argument("--json", dest="json_path", default=None, help="(list) write the manifest")
     return p
 

@@ -284,9 +284,15 @@ def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser
     )
     fx.add_argument("--dataset", default=None, help="training data (default: the agent's own)")
     fx.add_argument("--budget", type=int, default=d.budget, help="most epochs (default 20)")
-    fx.add_argument("--cycles", type=int, default=d.cycles)
-    fx.add_argument("--batches", type=int, default=d.batches)
-    fx.add_argument("--batch-size", type=int, default=d.batch_size)
+    fx.add_argument(
+        "--cycles", type=int, default=d.cycles, help="cycles per epoch (default %(default)s)"
+    )
+    fx.add_argument(
+        "--batches", type=int, default=d.batches, help="updates per cycle (default %(default)s)"
+    )
+    fx.add_argument(
+        "--batch-size", type=int, default=d.batch_size, help="minibatch (default %(default)s)"
+    )
     fx.add_argument(
         "--clean-tolerance",
         type=float,
@@ -299,11 +305,27 @@ def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser
         default=None,
         help="SCAA augmentation attack (default: the SCR-PGD twin of each failing attack)",
     )
-    fx.add_argument("--twins", choices=["same", "double"], default=d.twins)
+    fx.add_argument(
+        "--twins",
+        choices=["same", "double"],
+        default=d.twins,
+        help="SCAA batch: B/2 clean + B/2 twins (same) or B + B (double); default %(default)s",
+    )
     fx.add_argument("--beta", type=float, default=d.beta, help="SAR trade-off β (default 1)")
     fx.add_argument("--lr", type=float, default=None, help="fine-tuning learning rate")
-    fx.add_argument("--warmup-updates", type=int, default=d.warmup_updates)
-    fx.add_argument("--critic-updates", type=int, default=d.critic_updates)
+    fx.add_argument(
+        "--warmup-updates",
+        type=int,
+        default=d.warmup_updates,
+        help="GoFAR: value/discriminator updates before fine-tuning when the checkpoint "
+        "lacks them (default %(default)s)",
+    )
+    fx.add_argument(
+        "--critic-updates",
+        type=int,
+        default=d.critic_updates,
+        help="GCSL/GoFAR: TD updates refitting the evaluation critic (default %(default)s)",
+    )
     fx.add_argument("--fix-seed", type=int, default=d.seed, help="seed of the fine-tuning")
     fx.add_argument(
         "--select-seeds",

@@ -197,3 +197,18 @@ def test_recorded_command_is_the_from_scratch_recipe():
 
     argv = ["train", "--env", "FetchPush-v4", "--resume", "--out", "a b", "--overwrite"]
     assert _command_line(argv) == "robustcheck train --env FetchPush-v4 --out 'a b'"
+
+
+def test_every_option_of_every_command_has_help():
+    import argparse
+
+    from robustcheck.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    missing = [
+        f"{name} {'/'.join(a.option_strings) or a.dest}"
+        for name, sp in sub.choices.items()
+        for a in sp._actions
+        if not a.help
+    ]
+    assert not missing, missing
