@@ -119,6 +119,25 @@ def test_early_stopping_waits_for_min_epochs(reach_data):
     assert len(train(GCSL, reach_data, "FetchReach-v4", cfg, evaluate_fn=no_eval).log) == 4
 
 
+def test_resuming_a_stopped_run_trains_no_further(tmp_path, reach_data):
+    """A run that early stopping ended is finished: --resume (e.g. by make_zoo.sh) must not
+    train past the stop, only rewrite the same result."""
+    cfg = TrainConfig(**{**TINY.__dict__, "epochs": 6, "cycles": 1, "batches": 1, "patience": 1})
+    out = tmp_path / "a.safetensors"
+    first = train(GCSL, reach_data, "FetchReach-v4", cfg, out=out, evaluate_fn=no_eval)
+    assert len(first.log) == 2
+    again = train(GCSL, reach_data, "FetchReach-v4", cfg, out=out, resume=True, evaluate_fn=no_eval)
+    assert len(again.log) == 2
+    for (k, a), (_, b) in zip(first.agent.state_dict().items(), again.agent.state_dict().items()):
+        assert torch.equal(a, b), k
+    # a longer minimum makes the same state resumable again
+    longer = TrainConfig(**{**cfg.__dict__, "min_epochs": 4})
+    more = train(
+        GCSL, reach_data, "FetchReach-v4", longer, out=out, resume=True, evaluate_fn=no_eval
+    )
+    assert len(more.log) == 4
+
+
 def test_training_is_deterministic(reach_data):
     a = train(GCSL, reach_data, "FetchReach-v4", TINY, evaluate_fn=no_eval).agent
     b = train(GCSL, reach_data, "FetchReach-v4", TINY, evaluate_fn=no_eval).agent

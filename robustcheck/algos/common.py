@@ -290,7 +290,10 @@ def train(
         for _ in range(warmup_updates):
             warm_up(sampler.sample(cfg.batch_size))
         algo.end_cycle()
-    finished = bool(log) and done is not None and done(log[-1])
+    # a resumed run that had already stopped (plateau, or requirements met) only finishes
+    finished = bool(log) and (
+        _plateau(cfg, start_epoch - 1, best["epoch"]) or (done is not None and done(log[-1]))
+    )
     for epoch in range(start_epoch, cfg.epochs):
         if finished:
             break
@@ -339,7 +342,7 @@ def train(
             )
         if progress is not None:
             progress(epoch + 1, cfg.epochs, row)
-        if cfg.patience and epoch + 1 >= cfg.min_epochs and epoch - best["epoch"] >= cfg.patience:
+        if _plateau(cfg, epoch, best["epoch"]):
             break
         finished = done is not None and done(row)
     final_row = log[-1] if log else {}
@@ -384,6 +387,12 @@ def data_fingerprint(data: Transitions) -> str:
     for part in (data.obs[:, 0], data.g[:, 0], data.actions[:, 0]):
         h.update(np.ascontiguousarray(part).tobytes())
     return h.hexdigest()
+
+
+def _plateau(cfg: TrainConfig, epoch: int, best_epoch: int) -> bool:
+    """Early stopping after ``epoch``: ``patience`` epochs without a better evaluation
+    since ``best_epoch``, and at least ``min_epochs`` done."""
+    return bool(cfg.patience) and epoch + 1 >= cfg.min_epochs and epoch - best_epoch >= cfg.patience
 
 
 def _check_resumable(
