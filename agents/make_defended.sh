@@ -46,7 +46,7 @@ for env in $ENVS; do
       data=$(python -c "from robustcheck.checkpoint import load_tensors; import robustcheck.zoo as z; print(load_tensors('agents/'+z.manifest()['$env/$algo']['file'])[1]['dataset']['path'])")
       r=""; [ -f "$out.state" ] && r="--resume"
       robustcheck train --env "$env" --algo "$dfalgo" --dataset "$data" --out "$out" --seed 0 \
-          --patience 10 --threads 1 $r
+          --patience 10 $r
       file="$out"
     fi
     robustcheck zoo add "$name" "$file"

@@ -19,6 +19,9 @@ EVAL_EPISODES=${EVAL_EPISODES:-50}
 # No early stop before this epoch: offline DDPG on FetchPush (40000 episodes) sat at the
 # do-nothing return for its first 11 epochs, and patience 10 alone ended it there.
 MIN_EPOCHS=${MIN_EPOCHS:-30}
+# Torch threads per training. One training at a time on the 2-core machine: 2 threads give
+# DDPG 1.6x and GoFAR 1.2x the updates/s of 1 (batch 512; the zoo before session 4 used 1).
+THREADS=${THREADS:-2}
 ALGOS=${ALGOS:-"ddpg gcsl gofar ddpg-simsr gcsl-simsr gofar-simsr"}
 ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
 # Episodes per dataset: 2000 for FetchReach (random, as GoFAR); object tasks OBJ_EPISODES
@@ -47,7 +50,7 @@ for env in $ENVS; do
     fi
     robustcheck train --env "$env" --algo "$algo" --dataset "$data" --out "$out" --seed 0 \
         --patience "$PATIENCE" --eval-episodes "$EVAL_EPISODES" \
-        --min-epochs "$MIN_EPOCHS" --threads 1 $resume
+        --min-epochs "$MIN_EPOCHS" --threads "$THREADS" $resume
     robustcheck zoo add "$name" "$out"
   done
 done
