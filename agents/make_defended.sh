@@ -18,6 +18,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 BUDGET=${BUDGET:-30}
 PAIRS=${PAIRS:-"ddpg:scaa gofar:scaa ddpg-simsr:sar gofar-simsr:sar"}  # algo:defense
+# --threads 1: SCAA/SAR updates gain nothing from a second torch thread (their attack's
+# small ops; benchmarks/bench_train.py), and the evaluations run torch on one thread.
 FIX_ARGS=${FIX_ARGS:-}  # more `robustcheck fix` options (recorded in the manifest's fix_command)
 ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.manifest() else 1)"; }
@@ -33,7 +35,8 @@ for env in $ENVS; do
     resume=""; [ -d "$out.fixing" ] && resume="--resume"
     set +e
     robustcheck fix "$env/$algo" --attack "worst(eps=0.1)" --min-return "$thr" \
-        --defense "$defense" --budget "$BUDGET" --seeds 0-4 --select-seeds 100-104 --episodes 10 --out "$out" $FIX_ARGS $resume
+        --defense "$defense" --budget "$BUDGET" --seeds 0-4 --select-seeds 100-104 --episodes 10 \
+        --threads 1 --out "$out" $FIX_ARGS $resume
     code=$?
     set -e
     [ $code -le 1 ] || exit $code
@@ -46,7 +49,7 @@ for env in $ENVS; do
       data=$(python -c "from robustcheck.checkpoint import load_tensors; import robustcheck.zoo as z; print(load_tensors('agents/'+z.manifest()['$env/$algo']['file'])[1]['dataset']['path'])")
       r=""; [ -f "$out.state" ] && r="--resume"
       robustcheck train --env "$env" --algo "$dfalgo" --dataset "$data" --out "$out" --seed 0 \
-          --patience 10 $r
+          --patience 10 --threads 1 $r
       file="$out"
     fi
     robustcheck zoo add "$name" "$file"

@@ -2,10 +2,11 @@
 FetchPush-v4-shaped random data, measured side by side in one run.
 
 Every configuration is built once; then ``--rounds`` rounds each time ``--updates``
-updates of every configuration in turn, and the median round counts. Interleaving keeps
-the machine's drift out of the ratios (SCAA step time over the plain step time).
+updates of every configuration at every torch thread count in turn, and the median round
+counts. Interleaving keeps the machine's drift out of the ratios (SCAA step time over the
+plain step time; 2 torch threads over 1).
 
-Run:  python benchmarks/bench_train.py [--updates 50] [--rounds 5] [--threads 1]
+Run:  python benchmarks/bench_train.py [--updates 50] [--rounds 5] [--threads 1,2]
 Writes benchmarks/results/bench_train.json.
 """
 
@@ -63,12 +64,14 @@ def main() -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--updates", type=int, default=50)
-    p.add_argument("--rounds", type=int, default=5)
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--updates", type=int, default=50, help="updates per timed round")
+    p.add_argument("--rounds", type=int, default=5, help="interleaved rounds (median counts)")
+    p.add_argument(
+        "--threads", default="1,2", help="torch thread counts, comma-separated (default 1,2)"
+    )
     p.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_train.json"))
     args = p.parse_args()
-    torch.set_num_threads(args.threads)
+    threads = [int(t) for t in args.threads.split(",")]
     data, cfg = fake_push_data(), TrainConfig()
     # the paper's defended algorithms (SCAA on a base, SAR on a SimSR agent); the combined
     # names (ARTs) cost their parts' sum
@@ -81,35 +84,47 @@ def main() -> None:
                 get_algorithm(base), DEFAULT_ATTACK, twins
             )
     runs = {name: timed_updates(f, data, args.updates, cfg) for name, f in factories.items()}
-    times: dict[str, list[float]] = {name: [] for name in runs}
+    times: dict[int, dict[str, list[float]]] = {t: {name: [] for name in runs} for t in threads}
     for _ in range(args.rounds):
-        for name, run in runs.items():
-            times[name].append(run())
-    rates = {name: args.updates / statistics.median(t) for name, t in times.items()}
-    for name, r in rates.items():
-        print(
-            f"{name:>20}: {r:6.1f} updates/s "
-            f"(batch {cfg.batch_size}, {args.threads} torch thread(s))"
-        )
-    ratios = {}
-    for base in BASE_ALGOS:
-        for twins in TWINS:
-            ratio = rates[base] / rates[f"{base}+scaa[{twins}]"]
-            ratios[f"{base}+scaa[{twins}]"] = ratio
-            print(
-                f"SCAA ({twins:>6} batch) step time / plain step time, {base:>5}: {ratio:.2f}x"
-                "  (target ≤ 2.5x)"
-            )
+        for t in threads:
+            torch.set_num_threads(t)
+            for name, run in runs.items():
+                times[t][name].append(run())
+    rates = {
+        t: {name: args.updates / statistics.median(ts) for name, ts in times[t].items()}
+        for t in threads
+    }
+    for name in runs:
+        cells = "  ".join(f"{rates[t][name]:6.1f} ({t} thr)" for t in threads)
+        print(f"{name:>20}: {cells} updates/s (batch {cfg.batch_size})")
+    ratios: dict[str, dict[str, float]] = {}
+    for t in threads:
+        ratios[str(t)] = {}
+        for base in BASE_ALGOS:
+            for twins in TWINS:
+                ratio = rates[t][base] / rates[t][f"{base}+scaa[{twins}]"]
+                ratios[str(t)][f"{base}+scaa[{twins}]"] = ratio
+                print(
+                    f"{t} thread(s): SCAA ({twins:>6} batch) step time / plain step time, "
+                    f"{base:>5}: {ratio:.2f}x  (target ≤ 2.5x)"
+                )
+    speedup = {}
+    if len(threads) > 1:
+        lo, hi = min(threads), max(threads)
+        speedup = {name: rates[hi][name] / rates[lo][name] for name in runs}
+        for name in ALGOS:
+            print(f"{name:>20}: {hi} threads / {lo}: {speedup[name]:.2f}x updates/s")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(
         json.dumps(
             {
-                "threads": args.threads,
+                "threads": threads,
                 "batch_size": cfg.batch_size,
                 "updates": args.updates,
                 "rounds": args.rounds,
-                "updates_per_s": rates,
+                "updates_per_s": {str(t): r for t, r in rates.items()},
                 "scaa_step_time_ratio": ratios,
+                "thread_speedup": speedup,
                 "command": "python benchmarks/bench_train.py "
                 f"--updates {args.updates} --rounds {args.rounds} --threads {args.threads}",
             },

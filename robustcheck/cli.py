@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from robustcheck.errors import UsageError
-from robustcheck.options import EVAL_OPTIONS, option
+from robustcheck.options import EVAL_OPTIONS, THREADS, option
 
 # Flags that change how a run starts, not what it makes: a resumed run equals an
 # uninterrupted one (tested), so the recorded recipe is the from-scratch command.
@@ -24,6 +24,16 @@ _NOT_RECIPE = ("--resume", "--overwrite")
 def _command_line(argv: Sequence[str]) -> str:
     """The command that makes this output from scratch, as written into its metadata."""
     return "robustcheck " + " ".join(shlex.quote(a) for a in argv if a not in _NOT_RECIPE)
+
+
+def _set_threads(n: int) -> None:
+    """``--threads``: torch's intra-op threads (0 leaves torch's default)."""
+    if n < 0:
+        raise UsageError(f"--threads must be ≥ 0, got {n}")
+    if n:
+        import torch
+
+        torch.set_num_threads(n)
 
 
 def _console() -> Any:
@@ -154,10 +164,7 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
     check_env_id(args.env)
     algo = get_algorithm(args.algo)
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
+    _set_threads(args.threads)
     out = Path(args.out)
     if args.plot_path and not Path(args.plot_path).parent.exists():
         raise UsageError(f"cannot write {args.plot_path}: its directory does not exist")
@@ -246,6 +253,7 @@ def cmd_scan(args: argparse.Namespace, argv: Sequence[str]) -> int:
 def cmd_fix(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from robustcheck.cli_fix import run_fix
 
+    _set_threads(args.threads)
     return run_fix(args, _console(), _progress, _command_line(argv))
 
 
@@ -454,7 +462,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=t.min_epochs,
         help="early stopping never stops before this epoch",
     )
-    tr.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    tr.add_argument("--threads", type=THREADS.type, default=THREADS.default, help=THREADS.help)
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
     tr.add_argument("--plot", dest="plot_path", default=None, help="PNG of the return per epoch")
     tr.add_argument("--overwrite", action="store_true", help="replace an existing --out")

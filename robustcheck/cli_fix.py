@@ -261,7 +261,7 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
 def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser], None]) -> None:
     """The ``fix`` subcommand's arguments."""
     from robustcheck.algos import DEFENSES
-    from robustcheck.options import int_list
+    from robustcheck.options import THREADS, int_list
 
     d = FixConfig()
     fx = sub.add_parser(
@@ -327,6 +327,7 @@ def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser
         help="GCSL/GoFAR: TD updates refitting the evaluation critic (default %(default)s)",
     )
     fx.add_argument("--fix-seed", type=int, default=d.seed, help="seed of the fine-tuning")
+    fx.add_argument("--threads", type=THREADS.type, default=THREADS.default, help=THREADS.help)
     fx.add_argument(
         "--select-seeds",
         type=int_list,

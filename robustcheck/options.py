@@ -52,6 +52,16 @@ EVAL_OPTIONS: tuple[Option, ...] = (
 )
 
 
+THREADS = Option(
+    "threads",
+    int,
+    0,
+    "torch threads for training (0: torch's default); the same count gives the same weights",
+)
+"""``train`` and ``fix``: plain updates run 1.3-1.8x faster on 2 threads than on 1, SCAA and
+SAR updates (small attack ops) not at all (``benchmarks/bench_train.py``)."""
+
+
 def option(name: str) -> Option:
     """The shared option called ``name``."""
     return next(o for o in EVAL_OPTIONS if o.name == name)

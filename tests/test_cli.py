@@ -31,6 +31,10 @@ def run(capsys, *argv):
         (["scan", ZOO, "--attack", "scr-pgd(eps=nan)"], "finite"),
         (["scan", "no/such-agent"], "neither a zoo agent nor a file"),
         (["collect", "--env", "FetchFly-v4", "--out", "x"], "unknown env id"),
+        (
+            ["train", "--env", "FetchReach-v4", "--dataset", "d", "--out", "o", "--threads", "-1"],
+            "--threads must be ≥ 0",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_clear_line(capsys, tmp_path, argv, msg):
