@@ -19,6 +19,9 @@ EVAL_EPISODES=${EVAL_EPISODES:-50}
 # No early stop before this epoch: offline DDPG on FetchPush (40000 episodes) sat at the
 # do-nothing return for its first 11 epochs, and patience 10 alone ended it there.
 MIN_EPOCHS=${MIN_EPOCHS:-30}
+# SimSR agents on the object tasks learn slower: GoFAR-SimSR on FetchPush was still near
+# the do-nothing return (3.6) at epoch 30, DDPG-SimSR left it only at epoch 13.
+MIN_EPOCHS_SIMSR=${MIN_EPOCHS_SIMSR:-60}
 # Torch threads per training. One training at a time on the 2-core machine: 2 threads give
 # DDPG 1.6x and GoFAR 1.2x the updates/s of 1 (batch 512; the zoo before session 4 used 1).
 THREADS=${THREADS:-2}
@@ -48,9 +51,11 @@ for env in $ENVS; do
       echo "retrain $name on $data (the zoo's was trained on ${trained_on:-?})"
       resume="--overwrite"
     fi
+    min_epochs=$MIN_EPOCHS
+    [[ "$algo" == *-simsr && "$env" != FetchReach-v4 ]] && min_epochs=$MIN_EPOCHS_SIMSR
     robustcheck train --env "$env" --algo "$algo" --dataset "$data" --out "$out" --seed 0 \
         --patience "$PATIENCE" --eval-episodes "$EVAL_EPISODES" \
-        --min-epochs "$MIN_EPOCHS" --threads "$THREADS" $resume
+        --min-epochs "$min_epochs" --threads "$THREADS" $resume
     robustcheck zoo add "$name" "$out"
   done
 done
