@@ -336,25 +336,47 @@ def _dataset_of(entry: dict[str, Any]) -> str:
     return Path(words[words.index("--dataset") + 1]).name if "--dataset" in words else "?"
 
 
-def _schedule_options(p: argparse.ArgumentParser, t: Any) -> None:
-    """``--epochs/--cycles/--batches``, defaulting to the TrainConfig ``t``."""
-    p.add_argument("--epochs", type=int, default=t.epochs, help="epochs (default %(default)s)")
+def _schedule_options(p: argparse.ArgumentParser, t: Any, epochs: bool = True) -> None:
+    """``[--epochs] --cycles --batches --batch-size``, defaulting to ``t`` (a TrainConfig
+    or a FixConfig, whose budget replaces the epochs)."""
+    if epochs:
+        p.add_argument("--epochs", type=int, default=t.epochs, help="epochs (default %(default)s)")
+    for flag, default, what in (
+        ("--cycles", t.cycles, "cycles per epoch"),
+        ("--batches", t.batches, "updates per cycle"),
+        ("--batch-size", t.batch_size, "minibatch"),
+    ):
+        p.add_argument(flag, type=int, default=default, help=f"{what} (default %(default)s)")
+
+
+def _protocol_seeds(p: argparse.ArgumentParser, what: str) -> None:
+    """``--seeds``, defaulting to the paper's protocol (seeds 0-4)."""
     p.add_argument(
-        "--cycles", type=int, default=t.cycles, help="cycles per epoch (default %(default)s)"
-    )
-    p.add_argument(
-        "--batches", type=int, default=t.batches, help="updates per cycle (default %(default)s)"
+        "--seeds", type=option("seeds").type, default=[0, 1, 2, 3, 4], help=f"{what} (default 0-4)"
     )
 
 
 def _early_stopping_options(
     p: argparse.ArgumentParser, t: Any, what: str = "early stopping"
 ) -> None:
+    """``--eval-episodes/--patience/--min-epochs``, defaulting to the TrainConfig ``t``."""
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=t.eval_episodes,
+        help="clean evaluation episodes after each epoch (default %(default)s)",
+    )
     p.add_argument(
         "--patience",
         type=int,
         default=t.patience,
         help=f"{what}: epochs without a better eval return (0: off)",
+    )
+    p.add_argument(
+        "--min-epochs",
+        type=int,
+        default=t.min_epochs,
+        help="early stopping never stops before this epoch",
     )
 
 
@@ -436,9 +458,6 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--out", required=True, help="checkpoint to write (.safetensors)")
     _schedule_options(tr, t)
     tr.add_argument(
-        "--batch-size", type=int, default=t.batch_size, help="minibatch (default %(default)s)"
-    )
-    tr.add_argument(
         "--relabel",
         type=float,
         default=t.relabel,
@@ -448,20 +467,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--lr-actor", type=float, default=t.lr_actor, help="default: the algorithm's (GoFAR's code)"
     )
     tr.add_argument("--lr-critic", type=float, default=t.lr_critic, help="default: the algorithm's")
-    tr.add_argument(
-        "--eval-episodes",
-        type=int,
-        default=t.eval_episodes,
-        help="clean evaluation episodes after each epoch (default %(default)s)",
-    )
     tr.add_argument("--seed", type=int, default=t.seed, help="training seed (default %(default)s)")
     _early_stopping_options(tr, t)
-    tr.add_argument(
-        "--min-epochs",
-        type=int,
-        default=t.min_epochs,
-        help="early stopping never stops before this epoch",
-    )
     tr.add_argument("--threads", type=THREADS.type, default=THREADS.default, help=THREADS.help)
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
     tr.add_argument("--plot", dest="plot_path", default=None, help="PNG of the return per epoch")
@@ -478,12 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("reproduce", help="train and scan several seeds (the paper's protocol)")
     rp.add_argument("--env", required=True, help="Fetch env id, e.g. FetchReach-v4")
     rp.add_argument("--algo", default="ddpg", help="algorithm (default %(default)s)")
-    rp.add_argument(
-        "--seeds",
-        type=option("seeds").type,
-        default=[0, 1, 2, 3, 4],
-        help="training seeds, one agent each (default 0-4)",
-    )
+    _protocol_seeds(rp, "training seeds, one agent each")
     rp.add_argument("--out-dir", required=True, help="datasets, checkpoints and reproduce.json")
     rp.add_argument("--eps", type=float, default=0.1, help="attack ε (default %(default)s)")
     rp.add_argument("--episodes", type=int, default=10, help="test episodes per trained seed")
@@ -510,12 +512,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     z.add_argument("name", nargs="?", help="(show, add) zoo name, e.g. FetchReach-v4/ddpg")
     z.add_argument("checkpoint", nargs="?", help="(add) checkpoint inside the zoo directory")
-    z.add_argument(
-        "--seeds",
-        type=option("seeds").type,
-        default=[0, 1, 2, 3, 4],
-        help="(add) seeds of the clean evaluation (default 0-4)",
-    )
+    _protocol_seeds(z, "(add) seeds of the clean evaluation")
     z.add_argument(
         "--episodes", type=int, default=10, help="(add) episodes per seed (default %(default)s)"
     )

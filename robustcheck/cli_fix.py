@@ -261,6 +261,7 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
 def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser], None]) -> None:
     """The ``fix`` subcommand's arguments."""
     from robustcheck.algos import DEFENSES
+    from robustcheck.cli import _schedule_options
     from robustcheck.options import THREADS, int_list
 
     d = FixConfig()
@@ -284,15 +285,7 @@ def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser
     )
     fx.add_argument("--dataset", default=None, help="training data (default: the agent's own)")
     fx.add_argument("--budget", type=int, default=d.budget, help="most epochs (default 20)")
-    fx.add_argument(
-        "--cycles", type=int, default=d.cycles, help="cycles per epoch (default %(default)s)"
-    )
-    fx.add_argument(
-        "--batches", type=int, default=d.batches, help="updates per cycle (default %(default)s)"
-    )
-    fx.add_argument(
-        "--batch-size", type=int, default=d.batch_size, help="minibatch (default %(default)s)"
-    )
+    _schedule_options(fx, d, epochs=False)
     fx.add_argument(
         "--clean-tolerance",
         type=float,

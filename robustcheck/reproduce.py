@@ -58,9 +58,12 @@ def reproduce(args: argparse.Namespace, console: Any, progress: Any) -> int:
             epochs=args.epochs,
             cycles=args.cycles,
             batches=args.batches,
+            batch_size=args.batch_size,
             seed=seed,
             eval_critic_updates=args.eval_critic_updates,
             patience=args.patience,
+            min_epochs=args.min_epochs,
+            eval_episodes=args.eval_episodes,
         )
         state = ckpt.with_name(ckpt.name + ".state")
         done = ckpt.exists() and not state.exists()
