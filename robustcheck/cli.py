@@ -281,7 +281,7 @@ def cmd_zoo(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from robustcheck.zoo import add_to_zoo, manifest
+    from robustcheck.zoo import add_to_zoo, manifest, planned
 
     if args.action == "add":
         if not args.name or not args.checkpoint:
@@ -318,7 +318,18 @@ def cmd_zoo(args: argparse.Namespace, argv: Sequence[str]) -> int:
             _dataset_of(e),
         )
     # wide enough that names are never cut, whatever the terminal (or pipe) reports
-    Console(width=max(140, Console().width)).print(table)
+    console = Console(width=max(140, Console().width))
+    console.print(table)
+    for kind, names in planned().items():
+        missing: dict[str, list[str]] = {}
+        for n in names:
+            if n not in entries:
+                env, algo = n.split("/")
+                missing.setdefault(env, []).append(algo)
+        line = f"{kind}: {len(names) - sum(map(len, missing.values()))} of {len(names)}"
+        if missing:
+            line += " · missing " + "; ".join(f"{e}: {', '.join(a)}" for e, a in missing.items())
+        console.print(line, highlight=False)
     return 0
 
 

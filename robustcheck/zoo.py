@@ -76,6 +76,20 @@ def load_agent(name_or_path: str) -> Any:
     return load_agent_with_meta(name_or_path)[0]
 
 
+def planned() -> dict[str, list[str]]:
+    """The zoo robustcheck sets out to ship: ``plain``, every task × algorithm (with and
+    without SimSR), and ``defended``, the paper's Table 3 pairs (``agents/make_zoo.sh`` and
+    ``agents/make_defended.sh`` build them)."""
+    from robustcheck.algos import ALGOS
+    from robustcheck.envs import FETCH_ENV_IDS
+    from robustcheck.results import paper_numbers
+
+    return {
+        "plain": [f"{env}/{algo}" for env in FETCH_ENV_IDS for algo in ALGOS],
+        "defended": sorted(paper_numbers().get("table3", {})),
+    }
+
+
 def add_to_zoo(
     name: str, checkpoint: str | Path, *, seeds: list[int] | None = None, episodes: int = 10
 ) -> dict[str, Any]:

@@ -10,7 +10,7 @@ import pytest
 import robustcheck as rc
 from robustcheck.checkpoint import load_agent_file, save_agent
 from robustcheck.errors import UsageError
-from robustcheck.zoo import add_to_zoo, manifest, resolve
+from robustcheck.zoo import add_to_zoo, manifest, planned, resolve
 
 
 @pytest.fixture
@@ -56,6 +56,12 @@ def test_add_refuses_files_outside_the_zoo(tmp_zoo, tmp_path_factory):
         add_to_zoo("x/y", outside, seeds=[0], episodes=1)
 
 
+def test_the_planned_zoo_is_every_task_and_algorithm_and_the_papers_defended_pairs():
+    p = planned()
+    assert len(p["plain"]) == 24 and "FetchSlide-v4/gofar-simsr" in p["plain"]
+    assert len(p["defended"]) == 16 and "FetchPush-v4/ddpg+scaa" in p["defended"]
+
+
 def test_zoo_list_and_show(capsys, tmp_path):
     from robustcheck.cli import main
 
@@ -63,6 +69,9 @@ def test_zoo_list_and_show(capsys, tmp_path):
     out = capsys.readouterr().out
     assert "FetchReach-v4/ddpg" in out and "29.92" in out  # the paper's clean return beside
     assert "FetchReach-v4-random-s0" in out  # the data it was trained on
+    plain = next(line for line in out.splitlines() if line.startswith("plain: "))
+    have = sum(n in manifest() for n in planned()["plain"])
+    assert plain.startswith(f"plain: {have} of 24")  # how far the zoo is, what is missing
     assert "FetchReach-v4/ddpg" in json.loads((tmp_path / "z.json").read_text())
     assert main(["zoo", "show", "FetchReach-v4/ddpg"]) == 0
     shown = json.loads(capsys.readouterr().out)
