@@ -163,7 +163,13 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from robustcheck.envs import check_env_id
 
     check_env_id(args.env)
-    algo = get_algorithm(args.algo)
+    if args.simsr_weight != 1.0 and "simsr" not in args.algo:
+        raise UsageError(
+            f"--simsr-weight applies to SimSR algorithms, not {args.algo}: use {args.algo}-simsr"
+        )
+    if not args.simsr_weight > 0:
+        raise UsageError(f"--simsr-weight must be > 0, got {args.simsr_weight}")
+    algo = get_algorithm(args.algo, simsr_weight=args.simsr_weight)
     _set_threads(args.threads)
     out = Path(args.out)
     if args.plot_path and not Path(args.plot_path).parent.exists():
@@ -183,6 +189,8 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         eval_episodes=args.eval_episodes,
         patience=args.patience,
         min_epochs=args.min_epochs,
+        # recorded only when set, so the runs before the option existed still resume
+        extra={"simsr_weight": args.simsr_weight} if args.simsr_weight != 1.0 else {},
     )
     meta = {
         "dataset": {
@@ -479,6 +487,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--lr-critic", type=float, default=t.lr_critic, help="default: the algorithm's")
     tr.add_argument("--seed", type=int, default=t.seed, help="training seed (default %(default)s)")
+    tr.add_argument(
+        "--simsr-weight",
+        type=float,
+        default=1.0,
+        help="weight of the SimSR loss on the encoder (-simsr algorithms; default %(default)s)",
+    )
     _early_stopping_options(tr, t)
     tr.add_argument("--threads", type=THREADS.type, default=THREADS.default, help=THREADS.help)
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")

@@ -473,8 +473,15 @@ def fix_agent(
     clean_floor = (1.0 - cfg.clean_tolerance) * before[0].mean
     failing = [parse(c.attack) for c in before[1:] if not c.passed]
     train_attacks = training_attacks(failing, cfg) if "scaa" in defense else []
+    # a SimSR agent keeps the SimSR weight it was trained with
+    simsr_weight = float(((meta.get("train") or {}).get("extra") or {}).get("simsr_weight", 1.0))
     factory, algo_name = defended_algorithm(
-        str(meta["algo"]), defense, train_attacks, twins=cfg.twins, beta=cfg.beta
+        str(meta["algo"]),
+        defense,
+        train_attacks,
+        twins=cfg.twins,
+        beta=cfg.beta,
+        simsr_weight=simsr_weight,
     )
     data_path = resolve_dataset(meta, dataset, say)
     data = load_dataset(data_path, env_id)
