@@ -35,6 +35,16 @@ def run(capsys, *argv):
             ["train", "--env", "FetchReach-v4", "--dataset", "d", "--out", "o", "--threads", "-1"],
             "--threads must be ≥ 0",
         ),
+        (
+            ["train", "--env", "FetchReach-v4", "--dataset", "d", "--out", "o"]
+            + ["--simsr-weight", "0.1"],
+            "applies to SimSR algorithms",
+        ),
+        (
+            ["train", "--env", "FetchReach-v4", "--algo", "gcsl-simsr", "--dataset", "d"]
+            + ["--out", "o", "--simsr-weight", "0"],
+            "must be > 0",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_clear_line(capsys, tmp_path, argv, msg):
