@@ -163,12 +163,15 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from robustcheck.envs import check_env_id
 
     check_env_id(args.env)
-    if args.simsr_weight != 1.0 and "simsr" not in args.algo:
-        raise UsageError(
-            f"--simsr-weight applies to SimSR algorithms, not {args.algo}: use {args.algo}-simsr"
-        )
-    if not args.simsr_weight > 0:
-        raise UsageError(f"--simsr-weight must be > 0, got {args.simsr_weight}")
+    simsr = {"simsr_weight": args.simsr_weight, "simsr_scale": args.simsr_scale}
+    for key, value in simsr.items():
+        flag = "--" + key.replace("_", "-")
+        if value != 1.0 and "simsr" not in args.algo:
+            raise UsageError(
+                f"{flag} applies to SimSR algorithms, not {args.algo}: use {args.algo}-simsr"
+            )
+        if not value > 0:
+            raise UsageError(f"{flag} must be > 0, got {value}")
     algo = get_algorithm(args.algo, simsr_weight=args.simsr_weight)
     _set_threads(args.threads)
     out = Path(args.out)
@@ -189,8 +192,8 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         eval_episodes=args.eval_episodes,
         patience=args.patience,
         min_epochs=args.min_epochs,
-        # recorded only when set, so the runs before the option existed still resume
-        extra={"simsr_weight": args.simsr_weight} if args.simsr_weight != 1.0 else {},
+        # recorded only when set, so the runs before these options existed still resume
+        extra={k: v for k, v in simsr.items() if v != 1.0},
     )
     meta = {
         "dataset": {
@@ -492,6 +495,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=1.0,
         help="weight of the SimSR loss on the encoder (-simsr algorithms; default %(default)s)",
+    )
+    tr.add_argument(
+        "--simsr-scale",
+        type=float,
+        default=1.0,
+        help="scale c of SimSR's immediate term, M ← c·|r_i − r_j| + γ·M' (default 1, the "
+        "paper's Thm. 1; 1 − γ keeps the fixed point within the cosine distance's range)",
     )
     _early_stopping_options(tr, t)
     tr.add_argument("--threads", type=THREADS.type, default=THREADS.default, help=THREADS.help)

@@ -473,8 +473,10 @@ def fix_agent(
     clean_floor = (1.0 - cfg.clean_tolerance) * before[0].mean
     failing = [parse(c.attack) for c in before[1:] if not c.passed]
     train_attacks = training_attacks(failing, cfg) if "scaa" in defense else []
-    # a SimSR agent keeps the SimSR weight it was trained with
-    simsr_weight = float(((meta.get("train") or {}).get("extra") or {}).get("simsr_weight", 1.0))
+    # a SimSR agent keeps the SimSR settings it was trained with
+    parent_extra = (meta.get("train") or {}).get("extra") or {}
+    simsr_extra = {k: v for k, v in parent_extra.items() if k.startswith("simsr_")}
+    simsr_weight = float(simsr_extra.get("simsr_weight", 1.0))
     factory, algo_name = defended_algorithm(
         str(meta["algo"]),
         defense,
@@ -516,7 +518,7 @@ def fix_agent(
         say(f"selecting epochs on seeds {list(cfg.select_seeds)} (clean floor {select_floor:.2f})")
     trained, tcfg = _fine_tune(
         factory, agent, data, env_id, cfg, selector, work, provenance, refresh_q, select_floor,
-        resume=resume, on_epoch=on_epoch,
+        resume=resume, on_epoch=on_epoch, extra=simsr_extra,
     )  # fmt: skip
 
     # 4. Re-verify with the requirements' own evaluations; write the result.
@@ -578,8 +580,10 @@ def _fine_tune(
     *,
     resume: bool,
     on_epoch: Callable[[int, int, dict[str, float]], None] | None,
+    extra: dict[str, Any] | None = None,
 ) -> tuple[Any, Any]:
-    """Warm-started training with per-epoch requirement checks; returns (outcome, config)."""
+    """Warm-started training with per-epoch requirement checks; returns (outcome, config).
+    ``extra``: the parent's algorithm settings to keep (its SimSR weight and scale)."""
     from robustcheck.algos.common import TrainConfig, train
     from robustcheck.algos.eval_critic import fit_eval_critic
     from robustcheck.checkpoint import load_trainer_tensors
@@ -595,7 +599,7 @@ def _fine_tune(
         lr_actor=cfg.lr,
         lr_critic=cfg.lr,
         eval_critic_updates=cfg.critic_updates if refresh_q else 0,
-        extra={"fix": provenance["fix"]["defense"]},
+        extra={**(extra or {}), "fix": provenance["fix"]["defense"]},
     )
 
     def evaluate_fn(a: Any) -> dict[str, float]:

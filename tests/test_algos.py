@@ -195,6 +195,30 @@ def test_simsr_loss_is_zero_for_a_fixed_point_and_trains_down(reach_data):
     assert simsr_loss  # exported
 
 
+def test_simsr_scale_multiplies_the_immediate_term(reach_data):
+    """``M ← c·|Δr| + γ·M'``: with γ = 0 the loss is mean((M − c·term)²) for any c."""
+    from robustcheck.agent import GCAgent
+    from robustcheck.algos.simsr import cosine_distance, simsr_loss
+
+    torch.manual_seed(0)
+    agent = GCAgent(10, 3, 4)
+    b = HERSampler(reach_data, relabel=0.5, seed=0).sample(64)
+
+    def ones(agent, b, perm):
+        return torch.ones(len(b.s))
+
+    z = agent.encode(b.s, b.g)
+    m = cosine_distance(z, z[torch.roll(torch.arange(64), 1)])
+    for c in (1.0, 0.02):
+        got = simsr_loss(agent, agent.encoder, b, gamma=0.0, pair_term=ones, scale=c)
+        assert torch.allclose(got, (m - c).pow(2).mean(), atol=1e-6)
+    # the scale reaches the loss from the training config, where checkpoints record it
+    from robustcheck.algos.simsr import WithSimSR
+
+    cfg = TrainConfig(extra={"simsr_scale": 0.02})
+    assert WithSimSR(GCSL(agent, cfg), agent, cfg).scale == 0.02
+
+
 def test_gcsl_and_gofar_get_an_evaluation_critic(reach_data):
     from robustcheck.algos.gofar import GoFAR
 

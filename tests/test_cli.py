@@ -12,6 +12,7 @@ import pytest
 from robustcheck.cli import main
 
 ZOO = "FetchReach-v4/ddpg"
+TRAIN = ["train", "--env", "FetchReach-v4", "--dataset", "d", "--out", "o"]
 
 
 def run(capsys, *argv):
@@ -32,19 +33,18 @@ def run(capsys, *argv):
         (["scan", "no/such-agent"], "neither a zoo agent nor a file"),
         (["collect", "--env", "FetchFly-v4", "--out", "x"], "unknown env id"),
         (
-            ["train", "--env", "FetchReach-v4", "--dataset", "d", "--out", "o", "--threads", "-1"],
+            [*TRAIN, "--threads", "-1"],
             "--threads must be ≥ 0",
         ),
         (
-            ["train", "--env", "FetchReach-v4", "--dataset", "d", "--out", "o"]
-            + ["--simsr-weight", "0.1"],
+            [*TRAIN, "--simsr-weight", "0.1"],
             "applies to SimSR algorithms",
         ),
         (
-            ["train", "--env", "FetchReach-v4", "--algo", "gcsl-simsr", "--dataset", "d"]
-            + ["--out", "o", "--simsr-weight", "0"],
+            [*TRAIN, "--algo", "gcsl-simsr", "--simsr-weight", "0"],
             "must be > 0",
         ),
+        ([*TRAIN, "--simsr-scale", "0.02"], "--simsr-scale applies to SimSR"),
     ],
 )
 def test_bad_input_exits_2_with_one_clear_line(capsys, tmp_path, argv, msg):

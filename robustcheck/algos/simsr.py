@@ -46,14 +46,16 @@ def simsr_loss(
     b: Batch,
     gamma: float,
     pair_term: PairTerm = reward_difference,
+    scale: float = 1.0,
 ) -> torch.Tensor:
-    """Mean squared SimSR residual on the minibatch's pairs."""
+    """Mean squared SimSR residual on the minibatch's pairs; ``scale`` multiplies the
+    immediate term (1: the paper's Thm. 1)."""
     perm = torch.roll(torch.arange(len(b.s)), 1)
     z = agent.encode(b.s, b.g)
     m = cosine_distance(z, z[perm])
     with torch.no_grad():
         z_next = target_encoder(agent.normalize(b.s2, b.g))
-        target = pair_term(agent, b, perm) + gamma * cosine_distance(z_next, z_next[perm])
+        target = scale * pair_term(agent, b, perm) + gamma * cosine_distance(z_next, z_next[perm])
     return (m - target).pow(2).mean()
 
 
@@ -61,7 +63,10 @@ class WithSimSR(Wrapper):
     """Any :class:`~robustcheck.algos.common.Algorithm` plus a SimSR step on ψ per update.
 
     The base algorithm updates as usual; then one extra Adam step moves the encoder along
-    ``weight · L_SimSR``.
+    ``weight · L_SimSR``. ``cfg.extra["simsr_scale"]`` (default 1, the paper's Thm. 1)
+    scales the immediate term: ψ is a ReLU layer, so the cosine distance lies in [0, 1],
+    while ``|r_i − r_j| + γ·M'`` reaches up to 1 + γ; with the scale 1 − γ the operator's
+    fixed point stays within that range (the bisimulation convention c_R = 1 − c_T).
     """
 
     def __init__(
@@ -75,6 +80,7 @@ class WithSimSR(Wrapper):
     ):
         self.base, self.agent, self.cfg = base, agent, cfg
         self.weight, self.pair_term = weight, pair_term
+        self.scale = float(cfg.extra.get("simsr_scale", 1.0))
         self.name = f"{base.name}-{label}"
         self.default_relabel = base.default_relabel
         self.target_encoder = copy.deepcopy(agent.encoder).requires_grad_(False)
@@ -84,7 +90,7 @@ class WithSimSR(Wrapper):
     def update(self, b: Batch) -> dict[str, float]:
         out = self.base.update(b)
         loss = self.weight * simsr_loss(
-            self.agent, self.target_encoder, b, self.cfg.gamma, self.pair_term
+            self.agent, self.target_encoder, b, self.cfg.gamma, self.pair_term, self.scale
         )
         self.encoder_opt.zero_grad(set_to_none=True)
         loss.backward()
