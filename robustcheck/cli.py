@@ -172,6 +172,10 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
             )
         if not value > 0:
             raise UsageError(f"{flag} must be > 0, got {value}")
+    if args.simsr_joint and "simsr" not in args.algo:
+        raise UsageError(
+            f"--simsr-joint applies to SimSR algorithms, not {args.algo}: use {args.algo}-simsr"
+        )
     algo = get_algorithm(args.algo, simsr_weight=args.simsr_weight)
     _set_threads(args.threads)
     out = Path(args.out)
@@ -193,7 +197,8 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
         patience=args.patience,
         min_epochs=args.min_epochs,
         # recorded only when set, so the runs before these options existed still resume
-        extra={k: v for k, v in simsr.items() if v != 1.0},
+        extra={k: v for k, v in simsr.items() if v != 1.0}
+        | ({"simsr_joint": True} if args.simsr_joint else {}),
     )
     meta = {
         "dataset": {
@@ -502,6 +507,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=1.0,
         help="scale c of SimSR's immediate term, M ← c·|r_i − r_j| + γ·M' (default 1, the "
         "paper's Thm. 1; 1 − γ keeps the fixed point within the cosine distance's range)",
+    )
+    tr.add_argument(
+        "--simsr-joint",
+        action="store_true",
+        help="add the SimSR loss to the actor's loss (one optimiser; --simsr-weight then "
+        "trades them off) instead of a separate Adam step on the encoder",
     )
     _early_stopping_options(tr, t)
     tr.add_argument("--threads", type=THREADS.type, default=THREADS.default, help=THREADS.help)

@@ -219,6 +219,32 @@ def test_simsr_scale_multiplies_the_immediate_term(reach_data):
     assert WithSimSR(GCSL(agent, cfg), agent, cfg).scale == 0.02
 
 
+def test_simsr_weight_matters_only_in_the_joint_loss(reach_data):
+    """A separate Adam step on ψ is scale-invariant (its first step is lr·sign(g)), so the
+    SimSR weight changes nothing; ``simsr_joint`` adds the weighted loss to the actor's."""
+    from robustcheck.agent import GCAgent
+    from robustcheck.algos.simsr import WithSimSR
+
+    b = HERSampler(reach_data, relabel=1.0, seed=0).sample(64)
+
+    def encoder_after_one_update(weight, joint):
+        torch.manual_seed(0)
+        agent = GCAgent(10, 3, 4, critic=False)
+        w0 = agent.encoder[0].weight.detach().clone()
+        cfg = TrainConfig(extra={"simsr_joint": True} if joint else {})
+        algo = WithSimSR(GCSL(agent, cfg), agent, cfg, weight=weight)
+        out = algo.update(b)
+        assert out["simsr_loss"] > 0 and ("simsr_encoder" in algo.optimizers()) != joint
+        return agent.encoder[0].weight.detach() - w0
+
+    def relative_change(step_a, step_b):
+        return ((step_a - step_b).abs().mean() / step_b.abs().mean()).item()
+
+    # measured: 0.04 (Adam's eps only) vs 0.40
+    assert relative_change(*(encoder_after_one_update(w, joint=False) for w in (0.1, 1.0))) < 0.1
+    assert relative_change(*(encoder_after_one_update(w, joint=True) for w in (0.1, 1.0))) > 0.2
+
+
 def test_gcsl_and_gofar_get_an_evaluation_critic(reach_data):
     from robustcheck.algos.gofar import GoFAR
 

@@ -45,6 +45,7 @@ def run(capsys, *argv):
             "must be > 0",
         ),
         ([*TRAIN, "--simsr-scale", "0.02"], "--simsr-scale applies to SimSR"),
+        ([*TRAIN, "--simsr-joint"], "--simsr-joint applies to SimSR"),
     ],
 )
 def test_bad_input_exits_2_with_one_clear_line(capsys, tmp_path, argv, msg):

@@ -67,6 +67,11 @@ class WithSimSR(Wrapper):
     scales the immediate term: ψ is a ReLU layer, so the cosine distance lies in [0, 1],
     while ``|r_i − r_j| + γ·M'`` reaches up to 1 + γ; with the scale 1 − γ the operator's
     fixed point stays within that range (the bisimulation convention c_R = 1 − c_T).
+
+    ``cfg.extra["simsr_joint"]``: instead of its own Adam step, ``weight · L_SimSR`` is
+    added to the base algorithm's actor loss (every base steps its actor and ψ on
+    ``self.actor_loss``), so one optimiser sees both and ``weight`` is a real trade-off.
+    A separate Adam step is scale-invariant: its size does not depend on ``weight``.
     """
 
     def __init__(
@@ -84,14 +89,33 @@ class WithSimSR(Wrapper):
         self.name = f"{base.name}-{label}"
         self.default_relabel = base.default_relabel
         self.target_encoder = copy.deepcopy(agent.encoder).requires_grad_(False)
-        lr = cfg.actor_lr(getattr(base, "default_lr", 1e-3))
-        self.encoder_opt = torch.optim.Adam(agent.encoder.parameters(), lr=lr)
+        self.joint = bool(cfg.extra.get("simsr_joint", False))
+        self.encoder_opt: torch.optim.Optimizer | None = None
+        self._joint_loss = 0.0
+        if self.joint:
+            own = base.actor_loss  # type: ignore[attr-defined]
+
+            def actor_loss(b: Batch, *args: Any, **kwargs: Any) -> torch.Tensor:
+                sim = self.loss(b)
+                self._joint_loss = sim.item()
+                return own(b, *args, **kwargs) + sim
+
+            base.actor_loss = actor_loss  # type: ignore[attr-defined]
+        else:
+            lr = cfg.actor_lr(getattr(base, "default_lr", 1e-3))
+            self.encoder_opt = torch.optim.Adam(agent.encoder.parameters(), lr=lr)
+
+    def loss(self, b: Batch) -> torch.Tensor:
+        """``weight · L_SimSR`` on the minibatch."""
+        return self.weight * simsr_loss(
+            self.agent, self.target_encoder, b, self.cfg.gamma, self.pair_term, self.scale
+        )
 
     def update(self, b: Batch) -> dict[str, float]:
         out = self.base.update(b)
-        loss = self.weight * simsr_loss(
-            self.agent, self.target_encoder, b, self.cfg.gamma, self.pair_term, self.scale
-        )
+        if self.encoder_opt is None:  # joint: the base's actor step took the SimSR loss
+            return {**out, "simsr_loss": self._joint_loss}
+        loss = self.loss(b)
         self.encoder_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.encoder_opt.step()
@@ -105,7 +129,8 @@ class WithSimSR(Wrapper):
         return {**self.base.modules(), "simsr_target_encoder": self.target_encoder}
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        return {**self.base.optimizers(), "simsr_encoder": self.encoder_opt}
+        own = {"simsr_encoder": self.encoder_opt} if self.encoder_opt is not None else {}
+        return {**self.base.optimizers(), **own}
 
 
 def with_simsr(base_factory: Any, weight: float = 1.0) -> Any:
