@@ -107,7 +107,7 @@ def write_results(
     lines += ["", "## Do-nothing floor", ""]
     lines += floor_lines(sorted({d["env_id"] for d in scans.values()}), root)
     lines += ["", "## The paper's claims on our agents", ""]
-    lines += claims(scans)
+    lines += claims(scans, json.loads((root / "results" / "floors.json").read_text()))
     lines += [
         "",
         "SA attacks on GCSL and GoFAR agents use each agent's evaluation critic Q^π "
@@ -204,8 +204,31 @@ def _worst(doc: dict, prefix: str = "") -> tuple[str, float]:
     return label, col["mean"]
 
 
-def claims(scans: dict[str, dict]) -> list[str]:
-    """Each claim of the paper, checked on the agents we have (or said to be untestable)."""
+MIN_MARGIN = 1.0
+"""An agent's clean return must beat the do-nothing floor by this much (discounted return)
+for the share it keeps under attack to mean anything."""
+
+
+def _kept(doc: dict, floor: float, prefix: str = "") -> float | None:
+    """The share of the clean return's margin over the do-nothing floor that the worst
+    attack (of ``prefix``) leaves; ``None`` for an agent too close to the floor."""
+    margin = doc["clean"]["mean"] - floor
+    if margin < MIN_MARGIN:
+        return None
+    return (_worst(doc, prefix)[1] - floor) / margin
+
+
+def claims(scans: dict[str, dict], floors: dict[str, float] | None = None) -> list[str]:
+    """Each claim of the paper, checked on the agents we have (or said to be untestable).
+
+    "Kept" is measured above each task's do-nothing floor (``floors``, by env id; 0 where
+    absent): on the object tasks an agent that freezes still scores the floor, so a share
+    of the raw return would credit an agent that never learnt the task."""
+    floors = floors or {}
+
+    def floor(name: str) -> float:
+        return floors.get(name.split("/")[0], 0.0)
+
     out = []
     ddpg = {n: d for n, d in scans.items() if n.endswith("/ddpg")}
     scans = {n: d for n, d in scans.items() if "+" not in n}  # the claims are on plain agents
@@ -219,9 +242,7 @@ def claims(scans: dict[str, dict]) -> list[str]:
     reach = {n: d for n, d in scans.items() if n.startswith("FetchReach-v4/") and "-simsr" not in n}
     if len(reach) >= 2:
         for what, prefix in (("the worst SCR attack", "SCR"), ("the worst attack of all", "")):
-            kept = {
-                n: _worst(d, prefix)[1] / max(d["clean"]["mean"], 1e-9) for n, d in reach.items()
-            }
+            kept = {n: _kept(d, floor(n), prefix) or 0.0 for n, d in reach.items()}
             best = max(kept, key=lambda n: kept[n])
             out.append(
                 f"* **GCSL is the most robust on FetchReach** (share of the clean return kept "
@@ -233,8 +254,14 @@ def claims(scans: dict[str, dict]) -> list[str]:
     if pairs:
         verdicts = []
         for base, simsr in pairs:
-            kb = _worst(scans[base])[1] / max(scans[base]["clean"]["mean"], 1e-9)
-            ks = _worst(scans[simsr])[1] / max(scans[simsr]["clean"]["mean"], 1e-9)
+            kb, ks = _kept(scans[base], floor(base)), _kept(scans[simsr], floor(simsr))
+            if kb is None or ks is None:
+                low = simsr if ks is None else base
+                verdicts.append(f"{simsr}: n/a ({low} is at the do-nothing floor)")
+                continue
             verdicts.append(f"{simsr}: keeps {ks:.0%} vs {kb:.0%} ({'yes' if ks > kb else 'no'})")
-        out.append("* **SimSR agents are harder to break**: " + "; ".join(verdicts) + ".")
+        out.append(
+            "* **SimSR agents are harder to break** (share of the clean return's margin over "
+            "the do-nothing floor kept under the worst attack): " + "; ".join(verdicts) + "."
+        )
     return out or ["(not enough agents yet)"]

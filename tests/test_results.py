@@ -24,6 +24,20 @@ def test_claims_are_checked_against_our_numbers():
     assert "FetchReach-v4/ddpg-simsr: keeps 83% vs 7% (yes)" in text
 
 
+def test_kept_is_measured_above_the_do_nothing_floor():
+    scans = {
+        "FetchPush-v4/gcsl": doc(13.18, Uniform=12, SCR_PGD=8.18),  # margin 10, keeps 5
+        "FetchPush-v4/gcsl-simsr": doc(8.18, Uniform=8, SCR_PGD=5.68),  # margin 5, keeps 2.5
+        "FetchPush-v4/ddpg": doc(12, Uniform=11, SCR_PGD=5),
+        "FetchPush-v4/ddpg-simsr": doc(3.68, Uniform=3.6, SCR_PGD=3.5),  # never learnt
+    }
+    text = "\n".join(claims(scans, {"FetchPush-v4": 3.18}))
+    assert "FetchPush-v4/gcsl-simsr: keeps 50% vs 50% (no)" in text  # raw shares: 69% vs 62%
+    assert (
+        "FetchPush-v4/ddpg-simsr: n/a (FetchPush-v4/ddpg-simsr is at the do-nothing floor)" in text
+    )
+
+
 def test_claims_with_too_few_agents():
     assert claims({}) == ["(not enough agents yet)"]
 
