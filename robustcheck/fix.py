@@ -331,12 +331,24 @@ def slack(row: dict[str, float], reqs: list[Requirement], clean_floor: float) ->
     return min(margins)
 
 
+CLEAN_FIRST = -1e6
+"""Offset that ranks every epoch below the clean floor under every epoch above it."""
+
+
+def score(row: dict[str, float], reqs: list[Requirement], clean_floor: float) -> float:
+    """How an epoch ranks: epochs that keep the clean return above ``clean_floor`` first,
+    by their :func:`slack`; the others after all of them, by how far the clean return
+    fell. A hardened agent that gave up its clean return for a better margin under attack
+    (a maximin of the two would allow it) is not one to keep."""
+    clean_margin = row["eval_return"] - clean_floor
+    return slack(row, reqs, clean_floor) if clean_margin >= 0 else CLEAN_FIRST + clean_margin
+
+
 def improved(
     before: list[Check], after: list[Check], reqs: list[Requirement], clean_floor: float
 ) -> bool:
-    """Whether ``after`` is closer to meeting every requirement than ``before``: its
-    smallest margin (clean floor included) is larger."""
-    return slack(_row(after), reqs, clean_floor) > slack(_row(before), reqs, clean_floor)
+    """Whether ``after`` ranks above ``before`` by :func:`score`."""
+    return score(_row(after), reqs, clean_floor) > score(_row(before), reqs, clean_floor)
 
 
 def _check_paths(src: Path, out: Path, dataset: str | None, resume: bool, overwrite: bool) -> Path:
@@ -528,7 +540,7 @@ def fix_agent(
     after = evaluator.checks(hardened)
     fixed = all(c.passed for c in after) and after[0].mean >= clean_floor
     log = trained.log
-    selected = max(range(len(log)), key=lambda i: slack(log[i], reqs, select_floor))
+    selected = max(range(len(log)), key=lambda i: score(log[i], reqs, select_floor))
     outcome.status = "fixed" if fixed else "not fixed"
     outcome.after, outcome.log = after, log
     outcome.defense, outcome.algo = defense, algo_name
@@ -620,7 +632,7 @@ def _fine_tune(
         evaluate_fn=evaluate_fn,
         init_agent=agent,
         init_trainer=load_trainer_tensors(provenance["parent"]["path"]),
-        select=lambda row: slack(row, reqs, clean_floor),
+        select=lambda row: score(row, reqs, clean_floor),
         done=lambda row: slack(row, reqs, clean_floor) >= 0,
         warmup_updates=cfg.warmup_updates,
     )

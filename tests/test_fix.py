@@ -259,6 +259,18 @@ def test_a_best_attempt_must_beat_the_input():
     assert not improved(before, before, reqs, clean_floor=28.5)
 
 
+def test_epochs_that_keep_the_clean_return_rank_first():
+    """Push DDPG+SCAA (session 4) kept an epoch 27 % below its clean return because its
+    margin under attack was better: a maximin ranking allowed it."""
+    from robustcheck.fix import score
+
+    reqs = [Requirement(SCR, 9.9)]
+    kept_clean = {"eval_return": 11.3, "req0_return": 5.0}  # attack margin -4.9
+    gave_it_up = {"eval_return": 8.5, "req0_return": 7.6}  # attack -2.3, clean -2.6
+    assert score(kept_clean, reqs, 11.06) > score(gave_it_up, reqs, 11.06)
+    assert score({"eval_return": 12, "req0_return": 10}, reqs, 11.06) >= 0  # fixed
+
+
 def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, small_reach_data):
     """Epochs are evaluated on --select-seeds; before/after on the requirement's own seeds."""
     from robustcheck import fix
