@@ -297,8 +297,17 @@ def cmd_zoo(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from robustcheck.zoo import add_to_zoo, manifest, planned
+    from robustcheck.zoo import add_to_zoo, manifest, planned, remove_from_zoo
 
+    if args.action == "remove":
+        if not args.name:
+            raise UsageError("usage: robustcheck zoo remove NAME")
+        removed = remove_from_zoo(args.name)
+        _console().print(
+            f"removed {args.name} from the manifest and deleted "
+            + (", ".join(str(p) for p in removed) or "no files")
+        )
+        return 0
     if args.action == "add":
         if not args.name or not args.checkpoint:
             raise UsageError("usage: robustcheck zoo add NAME CHECKPOINT")
@@ -551,12 +560,17 @@ def build_parser() -> argparse.ArgumentParser:
     _early_stopping_options(rp, t, "early stopping per seed, as the zoo")
 
     z = sub.add_parser(
-        "zoo", help="list the agent zoo, show one entry (its commands), or add a trained agent"
+        "zoo",
+        help="list the agent zoo, show one entry (its commands), add a trained agent or remove one",
     )
     z.add_argument(
-        "action", nargs="?", default="list", choices=["list", "show", "add"], help="default list"
+        "action",
+        nargs="?",
+        default="list",
+        choices=["list", "show", "add", "remove"],
+        help="default list",
     )
-    z.add_argument("name", nargs="?", help="(show, add) zoo name, e.g. FetchReach-v4/ddpg")
+    z.add_argument("name", nargs="?", help="(show, add, remove) zoo name, e.g. FetchReach-v4/ddpg")
     z.add_argument("checkpoint", nargs="?", help="(add) checkpoint inside the zoo directory")
     _protocol_seeds(z, "(add) seeds of the clean evaluation")
     z.add_argument(

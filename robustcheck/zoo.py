@@ -43,6 +43,44 @@ def write_manifest_entry(name: str, entry: dict[str, Any], root: Path | None = N
     atomic_write_bytes(root / "manifest.json", (json.dumps(doc, indent=2) + "\n").encode())
 
 
+def remove_from_zoo(name: str, root: Path | None = None) -> list[Path]:
+    """Drop ``name`` from the manifest and delete its checkpoint, training logs and cached
+    scan (git history keeps them); returns the deleted files.
+
+    Refused for the embedded default (``robustcheck scan`` needs it) and for an agent that
+    a hardened agent in the zoo was fixed from (its Table 3 baseline): remove that first.
+    """
+    from robustcheck.checkpoint import atomic_write_bytes
+    from robustcheck.results import scan_path
+
+    root = root or zoo_dir()
+    entries = manifest(root)
+    if name not in entries:
+        raise UsageError(f"{name!r} is not in the zoo: `robustcheck zoo list` names them")
+    if name == DEFAULT_AGENT:
+        raise UsageError(
+            f"{name} is the embedded default of `robustcheck scan` and cannot be removed: "
+            "retrain it in place (`bash agents/make_zoo.sh FetchReach-v4`) instead"
+        )
+    children = sorted(n for n, e in entries.items() if (e.get("parent") or {}).get("name") == name)
+    if children:
+        raise UsageError(
+            f"{name} is the parent of {', '.join(children)}: remove "
+            f"{'that' if len(children) == 1 else 'those'} first (`robustcheck zoo remove NAME`)"
+        )
+    entry = entries.pop(name)
+    doc = {"agents": dict(sorted(entries.items()))}
+    atomic_write_bytes(root / "manifest.json", (json.dumps(doc, indent=2) + "\n").encode())
+    ckpt = root / entry["file"]
+    candidates = [ckpt, *(ckpt.with_name(ckpt.name + s) for s in (".log.csv", ".log.json"))]
+    removed = []
+    for path in [*candidates, scan_path(name, root)]:
+        if path.is_file():
+            path.unlink()
+            removed.append(path)
+    return removed
+
+
 def resolve(name_or_path: str) -> tuple[Path, str]:
     """A zoo name or a checkpoint path → (file, display name)."""
     entries = manifest()

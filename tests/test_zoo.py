@@ -78,3 +78,40 @@ def test_zoo_list_and_show(capsys, tmp_path):
     assert shown["train_command"].startswith("robustcheck train") and shown["sha256"]
     assert main(["zoo", "show", "FetchReach-v4/nope"]) == 2
     assert "not in the zoo" in capsys.readouterr().err
+
+
+def test_remove_drops_the_entry_and_its_files_and_refuses_what_others_need(tmp_zoo):
+    from robustcheck.cli import main
+    from robustcheck.results import scan_path
+    from robustcheck.zoo import remove_from_zoo
+
+    add_to_zoo("FetchReach-v4/base", tmp_zoo / "ddpg.safetensors", seeds=[0], episodes=1)
+    shutil.copy(tmp_zoo / "ddpg.safetensors", tmp_zoo / "child.safetensors")
+    agent, meta = load_agent_file(tmp_zoo / "child.safetensors")
+    meta = {k: v for k, v in meta.items() if k not in ("path", "sha256")}
+    meta |= {"parent": {"name": "FetchReach-v4/base"}, "fix": {"status": "fixed"}}
+    save_agent(tmp_zoo / "child.safetensors", agent, meta)
+    add_to_zoo("FetchReach-v4/child", tmp_zoo / "child.safetensors", seeds=[0], episodes=1)
+    (tmp_zoo / "child.safetensors.log.csv").write_text("epoch\n")
+    scan_path("FetchReach-v4/child", tmp_zoo).parent.mkdir()
+    scan_path("FetchReach-v4/child", tmp_zoo).write_text("{}")
+
+    with pytest.raises(UsageError, match="parent of FetchReach-v4/child: remove that first"):
+        remove_from_zoo("FetchReach-v4/base", tmp_zoo)
+    assert main(["zoo", "remove", "FetchReach-v4/child"]) == 0
+    assert set(manifest(tmp_zoo)) == {"FetchReach-v4/base"}
+    assert sorted(p.name for p in tmp_zoo.rglob("*") if p.is_file()) == [
+        "ddpg.safetensors", "manifest.json"
+    ]  # fmt: skip
+    assert main(["zoo", "remove", "FetchReach-v4/child"]) == 2  # gone: a clear error
+    remove_from_zoo("FetchReach-v4/base", tmp_zoo)
+    assert manifest(tmp_zoo) == {}
+
+
+def test_the_real_zoos_default_agent_cannot_be_removed(capsys):
+    from robustcheck.cli import main
+
+    before = (resolve("FetchReach-v4/ddpg")[0].parent.parent / "manifest.json").read_bytes()
+    assert main(["zoo", "remove", "FetchReach-v4/ddpg"]) == 2
+    assert "embedded default" in capsys.readouterr().err
+    assert (resolve("FetchReach-v4/ddpg")[0].parent.parent / "manifest.json").read_bytes() == before
