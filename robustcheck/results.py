@@ -90,6 +90,9 @@ def write_results(
         "normalised input space, PGD 10 × 0.01. Reproduce one row with the scan command in "
         "its JSON (`agents/results/scan-*.json`).",
         "",
+        "![clean return and the worst attack of each family, per agent and task]"
+        "(results/overview.png)",
+        "",
         "## Table 1 analogue: plain agents",
         "",
     ]
@@ -107,7 +110,9 @@ def write_results(
     lines += ["", "## Do-nothing floor", ""]
     lines += floor_lines(sorted({d["env_id"] for d in scans.values()}), root)
     lines += ["", "## The paper's claims on our agents", ""]
-    lines += claims(scans, json.loads((root / "results" / "floors.json").read_text()))
+    floors = json.loads((root / "results" / "floors.json").read_text())
+    lines += claims(scans, floors)
+    plot_overview(scans, floors, root / "results" / "overview.png")
     lines += [
         "",
         "SA attacks on GCSL and GoFAR agents use each agent's evaluation critic Q^π "
@@ -116,6 +121,58 @@ def write_results(
     ]
     path = out or root / "RESULTS.md"
     path.write_text("\n".join(lines))
+    return path
+
+
+FAMILIES = (("Uniform", "Uniform"), ("SA", "SA-FGSM/PGD"), ("SCR", "SCR-FGSM/PGD"))
+"""Attack families of the overview plot: column-label prefix and legend name."""
+
+
+def overview_bars(scans: dict[str, dict]) -> dict[str, dict[str, list[float]]]:
+    """Per task, per agent (sorted): the clean return and the lowest return of each attack
+    family (``nan`` where the scan has no attack of that family)."""
+    out: dict[str, dict[str, list[float]]] = {}
+    for name in sorted(scans):
+        doc = scans[name]
+        row = [doc["clean"]["mean"]]
+        for prefix, _ in FAMILIES:
+            cols = [v["mean"] for c, v in doc["columns"].items() if c.startswith(prefix)]
+            row.append(min(cols, default=float("nan")))
+        out.setdefault(name.split("/")[0], {})[name.split("/")[1]] = row
+    return out
+
+
+def plot_overview(scans: dict[str, dict], floors: dict[str, float], path: Path) -> Path:
+    """PNG: one panel per task, a group of bars per agent (clean, then the lowest return
+    of each attack family), the task's do-nothing floor dashed: the tables at a glance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from robustcheck.scan import _save_png
+
+    bars = overview_bars(scans)
+    legends = ["clean", *(legend for _, legend in FAMILIES)]
+    colors = ["0.6", "tab:green", "tab:orange", "tab:red"]
+    fig, axes = plt.subplots(len(bars), 1, figsize=(11, 3.2 * len(bars)), squeeze=False)
+    width = 0.8 / len(legends)
+    for ax, (task, agents) in zip(axes[:, 0], sorted(bars.items())):
+        for k, (legend, color) in enumerate(zip(legends, colors)):
+            xs = [i + (k - (len(legends) - 1) / 2) * width for i in range(len(agents))]
+            ax.bar(xs, [row[k] for row in agents.values()], width, label=legend, color=color)
+        ax.axhline(floors.get(task, 0.0), ls="--", color="k", lw=1, label="do-nothing floor")
+        ax.set_xticks(range(len(agents)), list(agents), fontsize=8)
+        ax.set_ylabel("discounted return")
+        # per task: FetchSlide's returns are a few tenths and vanish on FetchReach's scale
+        top = max((v for row in agents.values() for v in row if v == v), default=1.0)
+        ax.set_ylim(0, max(1.0, 1.3 * top))  # room for the legend
+        ax.set_title(
+            f"{task}: clean and the worst attack of each family (ε = {EPS:g})", fontsize=10
+        )
+    axes[0, 0].legend(fontsize=8, ncol=5, loc="upper right")
+    fig.tight_layout()
+    _save_png(fig, str(path))
     return path
 
 

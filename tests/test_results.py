@@ -67,3 +67,22 @@ def test_claims_ignore_defended_agents():
         "FetchReach-v4/ddpg+scaa": doc(30, Uniform=29, SCR_PGD=29),
     }
     assert "in 1 of 1 task(s)" in "\n".join(claims(scans))
+
+
+def test_the_overview_shows_clean_and_each_familys_worst_attack_per_task(tmp_path):
+    import math
+
+    from robustcheck.results import overview_bars, plot_overview
+
+    scans = {
+        "FetchReach-v4/ddpg": doc(30, Uniform=29, SCR_PGD=2, SCR_FGSM=5, SA_PGD=20),
+        "FetchReach-v4/ddpg+scaa": doc(29, Uniform=28, SCR_PGD=27),  # no SA column
+        "FetchPush-v4/gcsl": doc(14, Uniform=12, SA_FGSM=3.18, SA_PGD=4),
+    }
+    bars = overview_bars(scans)
+    assert list(bars) == ["FetchPush-v4", "FetchReach-v4"]
+    assert bars["FetchReach-v4"]["ddpg"] == [30, 29, 20, 2]  # clean, Uniform, SA, SCR
+    assert bars["FetchPush-v4"]["gcsl"][:3] == [14, 12, 3.18]
+    assert math.isnan(bars["FetchReach-v4"]["ddpg+scaa"][2])
+    path = plot_overview(scans, {"FetchPush-v4": 3.18}, tmp_path / "o.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
