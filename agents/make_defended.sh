@@ -7,10 +7,11 @@
 # the return at ≥ 85 % of the plain agent's clean return on the results page's seeds 0-4,
 # clean within 5 %. The fix chooses its epoch on held-out seeds 100-104 (--select-seeds),
 # so the verdict on seeds 0-4 is a test, not the selection metric.
-# A fix that runs out of budget keeps its best attempt (reported as "not fixed"; none if no
-# epoch beat the input); an agent that already meets the requirement is hardened by
-# training the defended algorithm from scratch with the zoo's recipe instead (nothing to
-# fine-tune against).
+# A fix that runs out of budget keeps its best attempt (reported as "not fixed"). Where
+# there is nothing to fine-tune (the agent already meets the requirement) or no fine-tuning
+# epoch beat the input, the defended algorithm is trained from scratch with the plain
+# agent's recorded recipe instead, as the paper trains its ARTs agents; the manifest then
+# holds that train command and no fix command.
 #
 #   bash agents/make_defended.sh [ENV_ID ...]        (default: all four tasks)
 #   PAIRS="gofar-simsr:scaa+sar" FIX_ARGS="--lr 0.0003" bash agents/make_defended.sh FetchReach-v4
@@ -22,6 +23,23 @@ PAIRS=${PAIRS:-"ddpg:scaa gofar:scaa ddpg-simsr:sar gofar-simsr:sar"}  # algo:de
 # small ops; benchmarks/bench_train.py), and the evaluations run torch on one thread.
 FIX_ARGS=${FIX_ARGS:-}  # more `robustcheck fix` options (recorded in the manifest's fix_command)
 ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
+# The plain agent's recorded `robustcheck train` arguments with the defended algorithm,
+# this output and one thread (SCAA/SAR gain nothing from a second).
+from_scratch() {
+  python - "$@" <<'PY'
+import shlex, sys
+import robustcheck.zoo as z
+parent, algo, out = sys.argv[1:]
+words = shlex.split(z.manifest()[parent]["train_command"])[2:]  # after "robustcheck train"
+words = [w for w in words if w not in ("--overwrite", "--resume")]  # older records had them
+for flag, value in (("--algo", algo), ("--out", out), ("--threads", "1")):
+    if flag in words:
+        words[words.index(flag) + 1] = value
+    else:
+        words += [flag, value]
+print(shlex.join(words))
+PY
+}
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.manifest() else 1)"; }
 for env in $ENVS; do
   for pair in $PAIRS; do
@@ -33,23 +51,21 @@ for env in $ENVS; do
     out="agents/$name.safetensors"
     thr=$(python -c "import robustcheck.zoo as z; print(round(0.85 * z.manifest()['$env/$algo']['clean']['mean'], 2))")
     resume=""; [ -d "$out.fixing" ] && resume="--resume"
-    set +e
-    robustcheck fix "$env/$algo" --attack "worst(eps=0.1)" --min-return "$thr" \
-        --defense "$defense" --budget "$BUDGET" --seeds 0-4 --select-seeds 100-104 --episodes 10 \
-        --threads 1 --out "$out" $FIX_ARGS $resume
-    code=$?
-    set -e
+    code=0
+    if [ ! -f "$out.state" ]; then  # (a from-scratch training of it was interrupted: resume that)
+      set +e
+      robustcheck fix "$env/$algo" --attack "worst(eps=0.1)" --min-return "$thr" \
+          --defense "$defense" --budget "$BUDGET" --seeds 0-4 --select-seeds 100-104 \
+          --episodes 10 --threads 1 --out "$out" $FIX_ARGS $resume
+      code=$?
+      set -e
+    fi
     [ $code -le 1 ] || exit $code
     file="$out"; [ -f "$file" ] || file="agents/$name.best-attempt.safetensors"
-    if [ ! -f "$file" ] && [ $code = 1 ]; then
-      echo "skip $name: no fine-tuning epoch improved on $env/$algo"; continue
-    fi
-    if [ ! -f "$file" ]; then  # already robust: train the defended algorithm from scratch
-      dfalgo=$(basename "$name")
-      data=$(python -c "from robustcheck.checkpoint import load_tensors; import robustcheck.zoo as z; print(load_tensors('agents/'+z.manifest()['$env/$algo']['file'])[1]['dataset']['path'])")
+    if [ ! -f "$file" ]; then
+      [ $code = 1 ] && echo "$name: no fine-tuning epoch improved on $env/$algo: training it from scratch"
       r=""; [ -f "$out.state" ] && r="--resume"
-      robustcheck train --env "$env" --algo "$dfalgo" --dataset "$data" --out "$out" --seed 0 \
-          --patience 10 --threads 1 $r
+      eval robustcheck train "$(from_scratch "$env/$algo" "$(basename "$name")" "$out")" $r
       file="$out"
     fi
     robustcheck zoo add "$name" "$file"
