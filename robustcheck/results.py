@@ -290,11 +290,16 @@ def claims(scans: dict[str, dict], floors: dict[str, float] | None = None) -> li
     ddpg = {n: d for n, d in scans.items() if n.endswith("/ddpg")}
     scans = {n: d for n, d in scans.items() if "+" not in n}  # the claims are on plain agents
     if ddpg:
-        scr_wins = [n for n, d in ddpg.items() if _worst(d)[0].startswith("SCR")]
-        worst = ", ".join(f"{n}: {_worst(d)[0]}" for n, d in ddpg.items())
+        # an agent at the floor has no strongest attack: every attack leaves it there
+        learnt = {n: d for n, d in ddpg.items() if _kept(d, floor(n)) is not None}
+        scr_wins = [n for n, d in learnt.items() if _worst(d)[0].startswith("SCR")]
+        worst = ", ".join(
+            f"{n}: {_worst(d)[0]}" if n in learnt else f"{n}: n/a, at the do-nothing floor"
+            for n, d in sorted(ddpg.items())
+        )
         out.append(
-            f"* **SCR is the strongest attack on DDPG**: in {len(scr_wins)} of {len(ddpg)} "
-            f"task(s) with a DDPG agent ({worst})."
+            f"* **SCR is the strongest attack on DDPG**: in {len(scr_wins)} of {len(learnt)} "
+            f"task(s) whose DDPG agent left the do-nothing floor ({worst})."
         )
     reach = {n: d for n, d in scans.items() if n.startswith("FetchReach-v4/") and "-simsr" not in n}
     if len(reach) >= 2:

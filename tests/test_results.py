@@ -21,6 +21,10 @@ def test_claims_are_checked_against_our_numbers():
     text = "\n".join(claims(scans))
     assert "in 1 of 1 task(s)" in text
     assert "most robust: gcsl" in text
+    scans["FetchSlide-v4/ddpg"] = doc(0.0, Uniform=0.0, SCR_PGD=0.0)  # never learnt the task
+    text = "\n".join(claims(scans))
+    assert "in 1 of 1 task(s) whose DDPG agent left the do-nothing floor" in text
+    assert "FetchSlide-v4/ddpg: n/a, at the do-nothing floor" in text
     assert "FetchReach-v4/ddpg-simsr: keeps 83% vs 7% (yes)" in text
 
 
