@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import sys
 from collections.abc import Sequence
@@ -617,6 +618,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         print(f"robustcheck: interrupted{hint}", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `robustcheck zoo show NAME | head`: the reader left, not an error
+        # Python would complain again when it flushes stdout at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, what a shell tool killed by the pipe reports
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -227,3 +227,20 @@ def test_every_option_of_every_command_has_help():
         if not a.help
     ]
     assert not missing, missing
+
+
+def test_a_closed_pipe_ends_quietly():
+    """`robustcheck zoo show NAME | head -1`: the reader leaves early; no traceback."""
+    import os
+
+    read, write = os.pipe()
+    os.close(read)  # the reader is gone before anything is written
+    proc = subprocess.run(
+        [sys.executable, "-m", "robustcheck.cli", "zoo", "show", "FetchReach-v4/ddpg"],
+        stdout=write,
+        stderr=subprocess.PIPE,
+        text=True,
+        timeout=120,
+    )
+    os.close(write)
+    assert proc.returncode == 141 and "Traceback" not in proc.stderr, proc.stderr
