@@ -250,8 +250,9 @@ def defended_table(scans: dict[str, dict], paper: dict[str, list[float]]) -> lis
         p_txt = f"{pv:.2f} ({ref[0]:.2f}) [{pl}]" if ref else f"{pv:.2f} [{pl}]"
         d_txt = f"{dv:.2f} ({ref[1]:.2f}) [{dl}]" if ref else f"{dv:.2f} [{dl}]"
         pc, dc = parent["clean"]["mean"], doc["clean"]["mean"]
-        change = (dc - pc) / max(pc, 1e-9)
-        out.append(f"| {name} | {p_txt} | {d_txt} | {pc:.2f} → {dc:.2f} ({change:+.1%}) |")
+        # a relative change of a return near 0 (FetchSlide) says nothing
+        change = f"{(dc - pc) / pc:+.1%}" if pc >= MIN_MARGIN else "plain ≈ 0"
+        out.append(f"| {name} | {p_txt} | {d_txt} | {pc:.2f} → {dc:.2f} ({change}) |")
     return out
 
 

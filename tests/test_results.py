@@ -60,6 +60,9 @@ def test_defended_table_pairs_each_defended_agent_with_its_parent():
         "| FetchReach-v4/ddpg+scaa | 2.00 (1.86) [SCR PGD] | 27.00 (27.68) [SCR PGD] "
         "| 30.00 → 29.00 (-3.3%) |"
     ]
+    slide = {"FetchSlide-v4/ddpg": doc(0.0, Uniform=0.0), "FetchSlide-v4/ddpg+scaa": doc(0.46)}
+    slide["FetchSlide-v4/ddpg+scaa"]["columns"] = {"Uniform": {"mean": 0.1}}
+    assert defended_table(slide, {})[-1].endswith("| 0.00 → 0.46 (plain ≈ 0) |")
     assert defended_table({"FetchReach-v4/ddpg": doc(30, Uniform=29)}, {}) == [
         "(no defended agents in the zoo yet)"
     ]
