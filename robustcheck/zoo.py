@@ -34,11 +34,15 @@ def manifest(root: Path | None = None) -> dict[str, dict[str, Any]]:
 
 def write_manifest_entry(name: str, entry: dict[str, Any], root: Path | None = None) -> None:
     """Add or replace one manifest entry (atomically)."""
-    from robustcheck.checkpoint import atomic_write_bytes
-
     root = root or zoo_dir()
     entries = manifest(root)
     entries[name] = entry
+    _write_manifest(entries, root)
+
+
+def _write_manifest(entries: dict[str, dict[str, Any]], root: Path) -> None:
+    from robustcheck.checkpoint import atomic_write_bytes
+
     doc = {"agents": dict(sorted(entries.items()))}
     atomic_write_bytes(root / "manifest.json", (json.dumps(doc, indent=2) + "\n").encode())
 
@@ -50,7 +54,6 @@ def remove_from_zoo(name: str, root: Path | None = None) -> list[Path]:
     Refused for the embedded default (``robustcheck scan`` needs it) and for an agent that
     a hardened agent in the zoo was fixed from (its Table 3 baseline): remove that first.
     """
-    from robustcheck.checkpoint import atomic_write_bytes
     from robustcheck.results import scan_path
 
     root = root or zoo_dir()
@@ -60,7 +63,7 @@ def remove_from_zoo(name: str, root: Path | None = None) -> list[Path]:
     if name == DEFAULT_AGENT:
         raise UsageError(
             f"{name} is the embedded default of `robustcheck scan` and cannot be removed: "
-            "retrain it in place (`bash agents/make_zoo.sh FetchReach-v4`) instead"
+            "replace it instead (`robustcheck zoo add FetchReach-v4/ddpg NEW.safetensors`)"
         )
     children = sorted(n for n, e in entries.items() if (e.get("parent") or {}).get("name") == name)
     if children:
@@ -69,8 +72,7 @@ def remove_from_zoo(name: str, root: Path | None = None) -> list[Path]:
             f"{'that' if len(children) == 1 else 'those'} first (`robustcheck zoo remove NAME`)"
         )
     entry = entries.pop(name)
-    doc = {"agents": dict(sorted(entries.items()))}
-    atomic_write_bytes(root / "manifest.json", (json.dumps(doc, indent=2) + "\n").encode())
+    _write_manifest(entries, root)
     ckpt = root / entry["file"]
     candidates = [ckpt, *(ckpt.with_name(ckpt.name + s) for s in (".log.csv", ".log.json"))]
     removed = []
