@@ -161,7 +161,11 @@ def _report_paths(o: FixOutcome, console: Any) -> None:
     if o.status == "fixed":
         console.print(f"wrote {o.out} (log in {Path(o.out or '').name}.log.csv)")
     elif o.status == "not fixed":
-        saved = f"best attempt saved as {o.out}" if o.out else "no epoch beat the input"
+        saved = (
+            f"best attempt saved as {o.out}"
+            if o.out
+            else f"no epoch beat the input ({o.why_nothing_written})"
+        )
         console.print(
             f"[red]not fixed within the budget[/]: {saved} "
             "(a larger --budget, another --defense or a milder threshold may help)"

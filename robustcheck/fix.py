@@ -154,6 +154,8 @@ class FixOutcome:
     """Seeds the epoch was chosen on (empty: the requirements' own)."""
     log: list[dict[str, float]] = field(default_factory=list)
     """Per-epoch evaluations of the fine-tuning (``eval_return``, ``req<i>_return``)."""
+    why_nothing_written: str | None = None
+    """Set when the fix kept no agent: why its best epoch was not better than the input."""
 
     @property
     def exit_code(self) -> int:
@@ -349,6 +351,26 @@ def improved(
 ) -> bool:
     """Whether ``after`` ranks above ``before`` by :func:`score`."""
     return score(_row(after), reqs, clean_floor) > score(_row(before), reqs, clean_floor)
+
+
+def why_not_improved(
+    before: list[Check], after: list[Check], reqs: list[Requirement], clean_floor: float
+) -> str:
+    """Why ``after`` does not rank above ``before`` (see :func:`improved`), in one clause:
+    a table where most attacks rose can still be worse, when the clean return fell.
+
+    Example:
+        >>> reqs = [Requirement("scr-pgd(eps=0.1)", 9.9)]
+        >>> before = [Check("none", None, 11.65, 0, 1), Check(reqs[0].attack, 9.9, 5.4, 0, 0)]
+        >>> after = [Check("none", None, 10.03, 0, 1), Check(reqs[0].attack, 9.9, 6.6, 0, 0)]
+        >>> why_not_improved(before, after, reqs, clean_floor=11.07)
+        'its clean return 10.03 fell below the floor 11.07'
+    """
+    clean = after[0].mean
+    if clean < clean_floor:
+        return f"its clean return {clean:.2f} fell below the floor {clean_floor:.2f}"
+    was, now = (slack(_row(c), reqs, clean_floor) for c in (before, after))
+    return f"its smallest margin over the thresholds, {now:.2f}, is not above the input's {was:.2f}"
 
 
 def _check_paths(src: Path, out: Path, dataset: str | None, resume: bool, overwrite: bool) -> Path:
@@ -548,7 +570,11 @@ def fix_agent(
     outcome.select_seeds = list(cfg.select_seeds)
     if not fixed and not improved(before, after, reqs, clean_floor):
         # A "best attempt" worse than the input would only mislead: keep nothing.
-        say(f"no fine-tuning epoch improved on {meta['name']}: nothing written")
+        outcome.why_nothing_written = why_not_improved(before, after, reqs, clean_floor)
+        say(
+            f"no fine-tuning epoch improved on {meta['name']}: "
+            f"{outcome.why_nothing_written}; nothing written"
+        )
         shutil.rmtree(work, ignore_errors=True)
         outcome.wall_s = time.perf_counter() - t_start
         return outcome

@@ -259,6 +259,23 @@ def test_a_best_attempt_must_beat_the_input():
     assert not improved(before, before, reqs, clean_floor=28.5)
 
 
+def test_why_nothing_was_written_names_the_failing_margin():
+    """Push DDPG+SCAA (session 6) rose under 7 of 9 attacks and was not kept: the message
+    must say it was the clean return, not leave "no epoch beat the input" unexplained."""
+    from robustcheck.fix import Check, why_not_improved
+
+    reqs = [Requirement(SCR, 20.0)]
+    before = [Check("none", None, 30.0, 0, 1), Check(SCR, 20.0, 10.0, 0, 0.5)]
+    clean_fell = [Check("none", None, 18.0, 0, 1), Check(SCR, 20.0, 14.0, 0, 0.7)]
+    attack_fell = [Check("none", None, 29.0, 0, 1), Check(SCR, 20.0, 9.0, 0, 0.4)]
+    assert why_not_improved(before, clean_fell, reqs, 28.5) == (
+        "its clean return 18.00 fell below the floor 28.50"
+    )
+    assert "-11.00, is not above the input's -10.00" in why_not_improved(
+        before, attack_fell, reqs, 28.5
+    )
+
+
 def test_epochs_that_keep_the_clean_return_rank_first():
     """Push DDPG+SCAA (session 4) kept an epoch 27 % below its clean return because its
     margin under attack was better: a maximin ranking allowed it."""
