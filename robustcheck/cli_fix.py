@@ -51,7 +51,9 @@ def outcome_table(o: FixOutcome) -> Any:
 
     title = f"{o.agent} on {o.env_id}: {o.status}"
     if o.defense:
-        title += f" ({o.defense.upper()}, {o.epochs} epoch(s), kept epoch {o.selected_epoch}"
+        title += f" ({o.defense.upper()}, {o.epochs} epoch(s)"
+        if o.selected_epoch is not None:  # counted from 1, as the progress bar and plot count
+            title += f", {'best' if o.why_nothing_written else 'kept'} epoch {o.selected_epoch + 1}"
         if o.select_seeds:
             title += f" chosen on seeds {_seed_text(o.select_seeds)}"
         title += ")"

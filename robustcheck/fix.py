@@ -148,6 +148,7 @@ class FixOutcome:
     out: str | None = None
     epochs: int = 0
     selected_epoch: int | None = None
+    """Index into ``log`` of the epoch chosen (0: the first fine-tuning epoch)."""
     wall_s: float = 0.0
     clean_floor: float | None = None
     select_seeds: list[int] = field(default_factory=list)

@@ -276,6 +276,20 @@ def test_why_nothing_was_written_names_the_failing_margin():
     )
 
 
+def test_the_table_counts_epochs_as_the_progress_bar_does():
+    """Slide DDPG(SimSR)+SAR (session 7) printed "kept epoch 0" over a table whose after
+    column was not the input: the title counted from 0, and said "kept" of nothing kept."""
+    from robustcheck.cli_fix import outcome_table
+    from robustcheck.fix import Check, FixOutcome
+
+    checks = [Check("none", None, 30.0, 0, 1)]
+    kept = FixOutcome("a", "FetchReach-v4", "not fixed", checks, checks, defense="sar",
+                      epochs=30, selected_epoch=0)  # fmt: skip
+    assert "30 epoch(s), kept epoch 1)" in outcome_table(kept).title
+    kept.why_nothing_written, kept.selected_epoch = "its clean return fell", 29
+    assert "30 epoch(s), best epoch 30)" in outcome_table(kept).title
+
+
 def test_epochs_that_keep_the_clean_return_rank_first():
     """Push DDPG+SCAA (session 4) kept an epoch 27 % below its clean return because its
     margin under attack was better: a maximin ranking allowed it."""
