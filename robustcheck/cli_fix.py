@@ -52,8 +52,9 @@ def outcome_table(o: FixOutcome) -> Any:
     title = f"{o.agent} on {o.env_id}: {o.status}"
     if o.defense:
         title += f" ({o.defense.upper()}, {o.epochs} epoch(s)"
-        if o.selected_epoch is not None:  # counted from 1, as the progress bar and plot count
-            title += f", {'best' if o.why_nothing_written else 'kept'} epoch {o.selected_epoch + 1}"
+        if o.selected_epoch_number is not None:
+            kept = "best" if o.why_nothing_written else "kept"
+            title += f", {kept} epoch {o.selected_epoch_number}"
         if o.select_seeds:
             title += f" chosen on seeds {_seed_text(o.select_seeds)}"
         title += ")"
@@ -253,8 +254,8 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
         (line,) = ax.plot(x, [start, *(row[key] for row in o.log)], marker="o", label=label)
         if thr is not None:
             ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
-    if o.selected_epoch is not None:
-        ax.axvline(o.selected_epoch + 1, color="0.5", lw=0.8, ls=":", label="kept epoch")
+    if o.selected_epoch_number is not None:
+        ax.axvline(o.selected_epoch_number, color="0.5", lw=0.8, ls=":", label="kept epoch")
     ax.set_xlabel("fine-tuning epoch (0: the input agent)")
     ax.set_ylabel("discounted return (max 31.8)")
     ax.set_ylim(0, 33)

@@ -159,6 +159,11 @@ class FixOutcome:
     """Set when the fix kept no agent: why its best epoch was not better than the input."""
 
     @property
+    def selected_epoch_number(self) -> int | None:
+        """The chosen epoch counted from 1, as the progress bar and the plot count them."""
+        return None if self.selected_epoch is None else self.selected_epoch + 1
+
+    @property
     def exit_code(self) -> int:
         """The CLI's exit code: 0 fixed or nothing to fix, 1 not fixed."""
         return NOT_FIXED if self.status == "not fixed" else FIXED
