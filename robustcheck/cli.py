@@ -222,11 +222,9 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
     saved = load_tensors(out)[1]
     last = saved.get("final", outcome.log[-1])
-    chosen = (
-        f" (epoch {saved['selected_epoch']}, early stopping)" if "selected_epoch" in saved else ""
-    )
+    kept = kept_epoch_note(saved, len(outcome.log))
     _console().print(
-        f"wrote {out}{chosen}: clean return {last['eval_return']:.2f}, success "
+        f"wrote {out}{kept}: clean return {last['eval_return']:.2f}, success "
         f"{last['eval_success']:.2f} ({cfg.eval_episodes} episodes); log in {out.name}.log.csv"
     )
     if args.plot_path:
@@ -235,10 +233,27 @@ def cmd_train(args: argparse.Namespace, argv: Sequence[str]) -> int:
     return 0
 
 
+def kept_epoch_note(meta: dict[str, Any], epochs: int) -> str:
+    """Which epoch early stopping kept, counted from 1 as the progress bar counts (the
+    checkpoint's ``selected_epoch`` is the 0-based index into its log); ``""`` without
+    early stopping.
+
+    Example:
+        >>> kept_epoch_note({"selected_epoch": 25}, 36)
+        ' (kept epoch 26 of 36, early stopping)'
+        >>> kept_epoch_note({}, 3)
+        ''
+    """
+    if "selected_epoch" not in meta:
+        return ""
+    return f" (kept epoch {meta['selected_epoch'] + 1} of {epochs}, early stopping)"
+
+
 def plot_training(
     path: str, log: list[dict[str, float]], selected: int | None, algo: str, env_id: str
 ) -> None:
-    """PNG: the clean evaluation return after each epoch, the kept epoch marked."""
+    """PNG: the clean evaluation return after each epoch, the kept epoch marked (epochs
+    counted from 1, as the progress bar and :func:`kept_epoch_note` count them)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -247,9 +262,9 @@ def plot_training(
     from robustcheck.scan import _save_png
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot([r["epoch"] for r in log], [r["eval_return"] for r in log], marker=".")
+    ax.plot([r["epoch"] + 1 for r in log], [r["eval_return"] for r in log], marker=".")
     if selected is not None:
-        ax.axvline(selected, color="0.5", ls=":", label=f"kept epoch {selected}")
+        ax.axvline(selected + 1, color="0.5", ls=":", label=f"kept epoch {selected + 1}")
         ax.legend(fontsize=8)
     ax.set_xlabel("epoch")
     ax.set_ylabel("clean evaluation return (max 31.8)")

@@ -282,6 +282,7 @@ def test_early_stopping_keeps_the_best_epoch(tmp_path, reach_data):
 
     _, meta = load_agent_file(tmp_path / "a.safetensors")
     assert meta["selected_epoch"] == 1 and "patience 2" in meta["early_stopping"]
+    assert "at epoch 2 (counted from 1); stopped after 4 epochs" in meta["early_stopping"]
     assert meta["final"]["eval_return"] == 5.0  # the selected epoch's row
 
 

@@ -351,7 +351,8 @@ def train(
         meta["selected_epoch"] = best["epoch"]
         meta["early_stopping"] = (
             f"best {'selection score' if select else 'clean eval return'} "
-            f"{best['return']:.2f} at epoch {best['epoch']}; stopped after {len(log)} epochs"
+            f"{best['return']:.2f} at epoch {best['epoch'] + 1} (counted from 1); "
+            f"stopped after {len(log)} epochs"
             + (f" (patience {cfg.patience})" if cfg.patience else "")
         )
         final_row = log[best["epoch"]]
