@@ -41,6 +41,9 @@ class TorchAgent(nn.Module):
         torch.Size([2, 64])
     """
 
+    declares_meta = True
+    """Its ``meta`` names it in reports (see :meth:`robustcheck.agent.LoadedAgent.of`)."""
+
     def __init__(
         self,
         actor: nn.Module,
@@ -57,6 +60,7 @@ class TorchAgent(nn.Module):
             encoder = _first_layer(actor)
         self.encoder = encoder
         self.meta: dict[str, Any] = {"name": type(actor).__name__}
+        """How reports name this agent (read through :meth:`LoadedAgent.of`)."""
 
     def encode(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
         """ψ(s, g): the representation layer's output on ``concat(s, g)``."""
@@ -152,6 +156,9 @@ class SB3Agent(nn.Module):
     ``q`` is the critic's first Q-network ``qf0``.
     """
 
+    declares_meta = True
+    """Its ``meta`` names it in reports (see :meth:`robustcheck.agent.LoadedAgent.of`)."""
+
     def __init__(
         self,
         state: dict[str, torch.Tensor],
@@ -214,6 +221,7 @@ class SB3Agent(nn.Module):
                 )
             self.critic_body = critic
         self.meta: dict[str, Any] = {"name": f"sb3-{algo}", "critic": "SB3 critic qf0"}
+        """How reports name this agent and its critic (read through :meth:`LoadedAgent.of`)."""
 
     def features(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
         """SB3's ``CombinedExtractor`` output for the dict observation of ``(s, g)``."""

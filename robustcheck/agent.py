@@ -11,8 +11,9 @@ All methods are differentiable: attacks take gradients through them.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
 
 import torch
 from torch import nn
@@ -155,3 +156,64 @@ class GCAgent(nn.Module):
         """Set the normaliser's stats from training observations and goals."""
         self.s_norm.fit(s)
         self.g_norm.fit(g)
+
+
+@dataclass(frozen=True)
+class LoadedAgent:
+    """An agent with its metadata: what a checkpoint or a zoo entry loads into.
+
+    The metadata travels beside the agent rather than as an attribute on a module, so
+    reports can name the agent, its file's sha256 and its critic without guessing.
+
+    Example:
+        >>> la = LoadedAgent(GCAgent(10, 3, 4), {"name": "mine", "env_id": "FetchReach-v4"})
+        >>> la.name, la.env_id, la.sha256
+        ('mine', 'FetchReach-v4', None)
+    """
+
+    agent: Agent
+    """The agent itself (the :class:`Agent` protocol)."""
+    meta: Mapping[str, Any] = field(default_factory=dict)
+    """Its checkpoint metadata (``name``, ``env_id``, ``sha256``, ``critic``, ``path``, …)."""
+
+    @classmethod
+    def of(cls, agent: Agent | LoadedAgent) -> LoadedAgent:
+        """``agent`` as a :class:`LoadedAgent`: passed through, or wrapped with the
+        metadata an adapter declares (its ``meta`` attribute), or with its type's name."""
+        if isinstance(agent, LoadedAgent):
+            return agent
+        declared = getattr(type(agent), "declares_meta", False) and getattr(agent, "meta", None)
+        return cls(agent, dict(declared) if declared else {"name": type(agent).__name__})
+
+    @property
+    def name(self) -> str:
+        """How reports name the agent."""
+        return str(self.meta.get("name", type(self.agent).__name__))
+
+    @property
+    def env_id(self) -> str | None:
+        """The env the agent was trained for, when its metadata says."""
+        return self._text("env_id")
+
+    @property
+    def sha256(self) -> str | None:
+        """sha256 of the checkpoint file it was loaded from, if any."""
+        return self._text("sha256")
+
+    @property
+    def path(self) -> str | None:
+        """The checkpoint file it was loaded from, if any."""
+        return self._text("path")
+
+    @property
+    def critic(self) -> str | None:
+        """What the agent's critic is (reports name the critic an SA attack used)."""
+        return self._text("critic")
+
+    def _text(self, key: str) -> str | None:
+        value = self.meta.get(key)
+        return None if value is None else str(value)
+
+    def renamed(self, name: str) -> LoadedAgent:
+        """The same agent under another report name."""
+        return LoadedAgent(self.agent, {**self.meta, "name": name})

@@ -17,9 +17,9 @@ import numpy as np
 import torch
 
 from robustcheck import seeding
-from robustcheck.agent import Agent
+from robustcheck.agent import Agent, LoadedAgent
 from robustcheck.attacks import Attack, NoAttack, WorstOf, parse
-from robustcheck.envs import EPISODE_STEPS, GAMMA, check_env_id, rollout
+from robustcheck.envs import EPISODE_STEPS, GAMMA, check_env_id, rollout, vec_env
 from robustcheck.errors import UsageError
 
 MAX_RETURN = float((GAMMA ** np.arange(EPISODE_STEPS)).sum())
@@ -115,8 +115,6 @@ class Result:
 
 def check_compatible(agent: Agent, env_id: str) -> None:
     """Raise a :class:`UsageError` if the agent's dims do not fit the env's."""
-    from robustcheck.envs import vec_env
-
     vec = vec_env(env_id, 1)
     want = (vec.obs_dim, vec.goal_dim, vec.action_dim)
     have = (agent.obs_dim, agent.goal_dim, agent.action_dim)
@@ -127,18 +125,8 @@ def check_compatible(agent: Agent, env_id: str) -> None:
         )
 
 
-def _resolve(agent: Agent | str) -> tuple[Agent, str, str | None, dict]:
-    if isinstance(agent, str):
-        from robustcheck.zoo import load_agent_with_meta
-
-        a, meta = load_agent_with_meta(agent)
-        return a, meta.get("name", agent), meta.get("sha256"), meta
-    meta = getattr(agent, "meta", {}) or {}
-    return agent, meta.get("name", type(agent).__name__), meta.get("sha256"), meta
-
-
 def evaluate(
-    agent: Agent | str,
+    agent: Agent | LoadedAgent,
     env_id: str,
     attack: Attack | str | None = None,
     *,
@@ -152,6 +140,8 @@ def evaluate(
 ) -> Result:
     """Evaluate ``agent`` on ``env_id`` under ``attack`` (``None``: clean).
 
+    ``agent`` is an agent object, or a :class:`~robustcheck.agent.LoadedAgent` whose
+    metadata names it in the result (``rc.evaluate`` also takes zoo names and paths).
     ``seeds`` are evaluation seeds; each gives ``episodes`` episodes with derived reset
     seeds (:func:`robustcheck.seeding.episode_seeds`). Returns a :class:`Result` with
     every per-episode number. A ``worst(...)`` attack evaluates each member attack and
@@ -160,14 +150,17 @@ def evaluate(
     Example:
         >>> import robustcheck as rc
         >>> r = rc.evaluate("FetchReach-v4/ddpg", "FetchReach-v4", "scr-pgd(eps=0.1)",
-        ...                 episodes=2)  # doctest: +SKIP
+        ...                 episodes=2)
+        >>> r.returns.shape, r.space
+        ((1, 2), 'norm')
     """
     check_env_id(env_id)
     try:
         torch.device(device)
     except (RuntimeError, TypeError):
         raise UsageError(f"unknown torch device {device!r}: use cpu, cuda or cuda:N") from None
-    agent_obj, name, sha, meta = _resolve(agent)
+    loaded = LoadedAgent.of(agent)
+    agent_obj, name, sha = loaded.agent, loaded.name, loaded.sha256
     attack = NoAttack() if attack is None else parse(attack)
     if episodes < 1:
         raise UsageError(f"episodes must be at least 1, got {episodes}")
@@ -175,12 +168,12 @@ def evaluate(
     if not seeds:
         raise UsageError("give at least one evaluation seed")
     check_compatible(agent_obj, env_id)
-    critic_note = meta.get("critic")
+    critic_note = loaded.critic
     if isinstance(attack, WorstOf):
         has_critic = agent_obj.q is not None
         members = [
             evaluate(
-                agent_obj,
+                loaded,
                 env_id,
                 a,
                 episodes=episodes,
@@ -192,8 +185,6 @@ def evaluate(
             )
             for a in attack.members(has_critic)
         ]
-        for m in members:
-            m.agent, m.agent_sha256 = name, sha
         worst = min(members, key=lambda r: r.mean)
         return Result(**{**worst.__dict__, "members": members, "ensemble": str(attack)})
     if attack.needs_critic and agent_obj.q is None:
@@ -261,8 +252,6 @@ def do_nothing_return(env_id: str, *, episodes: int = 10, seeds: Sequence[int] =
     """
     check_env_id(env_id)
     ep_seeds = np.concatenate([seeding.episode_seeds(s, episodes) for s in seeds])
-    from robustcheck.envs import vec_env
-
     action_dim = vec_env(env_id, 1).action_dim
     eps = rollout(env_id, ep_seeds, lambda t, s, g, k: np.zeros((len(s), action_dim)))
     return float(eps.returns.mean())

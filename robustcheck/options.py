@@ -5,9 +5,17 @@ This module imports nothing heavy; the pytest plugin reads it at collection time
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
+
+
+TARGETS = ("state", "goal", "both")
+"""What an attack perturbs: the state, the goal, or both."""
+SPACES = ("norm", "raw")
+"""Where ε is measured: the agent's normalised input, or raw observation units."""
+DEFAULT_SPACE = "norm"
+"""The paper's ``o0`` space (settled by measurement against its Table 1)."""
 
 
 def int_list(text: str) -> list[int]:
@@ -23,6 +31,19 @@ def int_list(text: str) -> list[int]:
         else:
             out.append(int(part))
     return out
+
+
+def seeds_text(seeds: Sequence[int]) -> str:
+    """The inverse of :func:`int_list` for printing: ``[0, 1, 2]`` → ``"0-2"``.
+
+    Example:
+        >>> seeds_text([100, 101, 102]), seeds_text([0, 2])
+        ('100-102', '0,2')
+    """
+    seeds = list(seeds)
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ",".join(map(str, seeds))
 
 
 @dataclass(frozen=True)
@@ -48,7 +69,13 @@ EVAL_OPTIONS: tuple[Option, ...] = (
     Option("seeds", int_list, [0], "evaluation seeds, e.g. 0,1,2 or 0-4 (each gives its episodes)"),
     Option("workers", int, 0, "threads stepping the envs (0: one per core)"),
     Option("device", str, "cpu", "torch device for the agent and the attacks (cpu, cuda, cuda:N)"),
-    Option("zoo", str, "", "agent zoo directory (default: the repository's agents/)"),
+    Option(
+        "zoo",
+        str,
+        "",
+        "zoo directory searched first (then $ROBUSTCHECK_ZOO, a checkout's agents/, the "
+        "packaged agents)",
+    ),
 )
 
 

@@ -24,10 +24,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any, Literal
 
-from robustcheck.agent import Agent
+from robustcheck.api import AgentRef, resolve_agent
 from robustcheck.attacks import KINDS, Attack, NoAttack
 from robustcheck.errors import UsageError
 from robustcheck.evaluation import MAX_RETURN, evaluate
+from robustcheck.zoo import Zoo
 
 __all__ = ["STATUSES", "Radius", "robustness_radius"]
 
@@ -116,7 +117,7 @@ def _round(eps: float) -> float:
 
 
 def robustness_radius(
-    agent: Agent | str,
+    agent: AgentRef,
     env_id: str,
     attack_kind: str = "scr-pgd",
     min_return: float = 25.0,
@@ -129,6 +130,7 @@ def robustness_radius(
     space: str = "norm",
     episodes: int = 10,
     seeds: Sequence[int] = (0,),
+    zoo: Zoo | None = None,
     **attack_kwargs: Any,
 ) -> Radius:
     """The smallest ε at which ``attack_kind`` drives the mean return below ``min_return``.
@@ -154,6 +156,7 @@ def robustness_radius(
         target, neg, space: the attack's target, SCR negative tuple (``scr-*`` only) and
             ε space.
         episodes, seeds: passed to :func:`robustcheck.evaluate`.
+        zoo: where a zoo name is looked up (default :meth:`Zoo.discover`).
         **attack_kwargs: other attack parameters (``steps``, ``random_start``, …).
 
     Raises:
@@ -202,16 +205,13 @@ def robustness_radius(
         return cls(eps=eps, **params)
 
     build(hi)  # validate the attack parameters before any episode runs
-    if isinstance(agent, str):
-        from robustcheck.zoo import load_agent
-
-        agent = load_agent(agent)
+    loaded = resolve_agent(agent, zoo)
 
     evaluations: list[tuple[float, float]] = []
 
     def mean_at(eps: float) -> float:
         attack = NoAttack() if eps == 0 else build(eps)  # ε = 0 perturbs nothing
-        mean = evaluate(agent, env_id, attack, episodes=episodes, seeds=seeds).mean
+        mean = evaluate(loaded, env_id, attack, episodes=episodes, seeds=seeds).mean
         evaluations.append((eps, mean))
         return mean
 

@@ -1,6 +1,6 @@
-"""``robustcheck reproduce``: the paper's protocol for one task and algorithm — train one
-agent per seed, scan each (10 test episodes per trained seed), report mean ± std over
-the seeds' means per attack column.
+"""The paper's protocol for one task and algorithm: train one agent per seed, scan each
+(10 test episodes per trained seed), and report mean ± std over the seeds' means per
+attack column.
 
 Every step is a command that could be run by hand (collect, train, scan); trainings
 resume, so an interrupted reproduction continues where it stopped.
@@ -8,134 +8,179 @@ resume, so an interrupted reproduction continues where it stopped.
 
 from __future__ import annotations
 
-import argparse
 import json
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from robustcheck.algos import get_algorithm
+from robustcheck.algos.common import TrainConfig, train
+from robustcheck.checkpoint import load_agent_file
+from robustcheck.data.collect import collect
+from robustcheck.data.dataset import Transitions, load_dataset, save_dataset
+from robustcheck.envs import check_env_id
 from robustcheck.errors import UsageError
+from robustcheck.scan import scan
+from robustcheck.zoo import Zoo
+
+EpochHook = Callable[[int, int, int, dict[str, float]], None]
+"""``(seed, epochs done, total epochs, log row)``: called after each training epoch."""
 
 
-def reproduce(args: argparse.Namespace, console: Any, progress: Any) -> int:
-    """Run the protocol; print the table; write ``<out-dir>/reproduce.json``."""
-    from rich.table import Table
+@dataclass(frozen=True)
+class Protocol:
+    """What one reproduction runs (every field changes the numbers it reports)."""
 
-    from robustcheck.algos import get_algorithm
-    from robustcheck.algos.common import TrainConfig, train
-    from robustcheck.checkpoint import load_agent_file
-    from robustcheck.data.collect import collect
-    from robustcheck.data.dataset import Transitions, load_dataset, save_dataset
-    from robustcheck.envs import check_env_id
-    from robustcheck.scan import scan
+    env_id: str
+    """The Fetch task."""
+    algo: str
+    """The algorithm, as ``robustcheck train --algo`` names it."""
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    """Training seeds, one agent each (the paper: 5)."""
+    eps: float = 0.1
+    """Attack ε of the scan (state, normalised)."""
+    episodes: int = 10
+    """Test episodes per trained seed (evaluation seed 0)."""
+    data_episodes: int = 2000
+    """Episodes of the shared dataset."""
+    data_seed: int = 0
+    """Seed of the shared dataset."""
+    train: TrainConfig = field(default_factory=TrainConfig)
+    """Training settings; its ``seed`` is replaced by each training seed."""
 
-    env_id = check_env_id(args.env)
-    algo = get_algorithm(args.algo)
-    if not args.seeds:
-        raise UsageError("--seeds needs at least one training seed")
-    out_dir = Path(args.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    data_dir = out_dir / f"data-{env_id}-s{args.data_seed}"
-    frac = 0.0 if env_id == "FetchReach-v4" else 0.1
-    if not data_dir.exists():
-        eps = collect(env_id, args.data_episodes, expert_fraction=frac, seed=args.data_seed)
-        recipe = {
-            "env_id": env_id,
-            "episodes": args.data_episodes,
-            "expert_fraction": frac,
-            "seed": args.data_seed,
-            "policy": "random" if frac == 0 else f"mixed{frac:g}",
+    def __post_init__(self) -> None:
+        check_env_id(self.env_id)
+        if not self.seeds:
+            raise UsageError("a reproduction needs at least one training seed")
+        if any(s < 0 for s in self.seeds):
+            raise UsageError(f"training seeds must be ≥ 0, got {list(self.seeds)}")
+        if self.episodes < 1 or self.data_episodes < 1:
+            raise UsageError("a reproduction needs at least one test and one data episode")
+
+    @property
+    def expert_fraction(self) -> float:
+        """The paper's data: random only on FetchReach, 10 % expert episodes otherwise."""
+        return 0.0 if self.env_id == "FetchReach-v4" else 0.1
+
+
+@dataclass
+class Reproduction:
+    """What :func:`reproduce` measured: each trained seed's scan and their summary."""
+
+    protocol: Protocol
+    per_seed: dict[int, dict[str, float]]
+    """Per training seed: the mean return per column (``Nature`` first)."""
+    paper: dict[str, float]
+    """The paper's numbers per column, where it has them."""
+
+    @property
+    def summary(self) -> dict[str, dict[str, float]]:
+        """Per column: mean and std over the trained seeds' means (the paper's ±)."""
+        cols = list(next(iter(self.per_seed.values())))
+        return {
+            c: {
+                "mean": float(np.mean([v[c] for v in self.per_seed.values()])),
+                "std": float(np.std([v[c] for v in self.per_seed.values()])),
+            }
+            for c in cols
         }
-        save_dataset(data_dir, eps, env_id, recipe=recipe)
-        data: Transitions = Transitions.from_episodes(eps)
-    else:
-        data = load_dataset(data_dir, env_id)
+
+    def to_dict(self) -> dict[str, Any]:
+        """What ``reproduce.json`` holds."""
+        p = self.protocol
+        return {
+            "env_id": p.env_id,
+            "algo": p.algo,
+            "seeds": list(p.seeds),
+            "eps": p.eps,
+            "train": {
+                "epochs": p.train.epochs,
+                "cycles": p.train.cycles,
+                "batches": p.train.batches,
+                "patience": p.train.patience,
+            },
+            "per_seed": {str(k): v for k, v in self.per_seed.items()},
+            "summary": self.summary,
+            "paper": self.paper,
+        }
+
+
+def shared_dataset(p: Protocol, out_dir: Path) -> tuple[Path, Transitions]:
+    """The one dataset every seed trains on (collected once, then reused)."""
+    data_dir = out_dir / f"data-{p.env_id}-s{p.data_seed}"
+    if data_dir.exists():
+        return data_dir, load_dataset(data_dir, p.env_id)
+    eps = collect(p.env_id, p.data_episodes, expert_fraction=p.expert_fraction, seed=p.data_seed)
+    recipe = {
+        "env_id": p.env_id,
+        "episodes": p.data_episodes,
+        "expert_fraction": p.expert_fraction,
+        "seed": p.data_seed,
+        "policy": "random" if p.expert_fraction == 0 else f"mixed{p.expert_fraction:g}",
+    }
+    save_dataset(data_dir, eps, p.env_id, recipe=recipe)
+    return data_dir, Transitions.from_episodes(eps)
+
+
+def reproduce(
+    p: Protocol,
+    out_dir: str | Path,
+    *,
+    zoo: Zoo | None = None,
+    on_epoch: EpochHook | None = None,
+    on_seed: Callable[[int, float], None] | None = None,
+) -> Reproduction:
+    """Train (or resume, or reuse) one agent per seed in ``out_dir`` and scan each; the
+    result is also written to ``<out_dir>/reproduce.json``. ``zoo`` provides the paper's
+    numbers (default :meth:`Zoo.discover`)."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out-dir {out} is a file: give a directory")
+    algo = get_algorithm(p.algo)
+    out.mkdir(parents=True, exist_ok=True)
+    data_dir, data = shared_dataset(p, out)
     per_seed: dict[int, dict[str, float]] = {}
-    for seed in args.seeds:
-        ckpt = out_dir / f"{args.algo}-seed{seed}.safetensors"
-        cfg = TrainConfig(
-            epochs=args.epochs,
-            cycles=args.cycles,
-            batches=args.batches,
-            batch_size=args.batch_size,
-            seed=seed,
-            eval_critic_updates=args.eval_critic_updates,
-            patience=args.patience,
-            min_epochs=args.min_epochs,
-            eval_episodes=args.eval_episodes,
-        )
+    for seed in p.seeds:
+        ckpt = out / f"{p.algo}-seed{seed}.safetensors"
         state = ckpt.with_name(ckpt.name + ".state")
-        done = ckpt.exists() and not state.exists()
-        if not done:
-            with progress() as bar:
-                task = bar.add_task(f"train {args.algo} seed {seed}", total=cfg.epochs, info="")
+        if not (ckpt.exists() and not state.exists()):  # not finished yet
+            cfg = replace(p.train, seed=seed)
 
-                def tick(done: int, total: int, row: dict[str, float], task: Any = task) -> None:
-                    bar.update(task, completed=done, info=f"return {row['eval_return']:.2f}")
+            def tick(done: int, total: int, row: dict[str, float], seed: int = seed) -> None:
+                if on_epoch:
+                    on_epoch(seed, done, total, row)
 
-                train(
-                    algo,
-                    data,
-                    env_id,
-                    cfg,
-                    out=ckpt,
-                    resume=state.exists(),
-                    meta={"dataset": {"path": str(data_dir)}},
-                    progress=tick,
-                )
+            train(
+                algo,
+                data,
+                p.env_id,
+                cfg,
+                out=ckpt,
+                resume=state.exists(),
+                meta={"dataset": {"path": str(data_dir)}},
+                progress=tick,
+            )
             state.unlink(missing_ok=True)  # finished: the checkpoint is final
         agent, _ = load_agent_file(ckpt)
-        clean, table = scan(agent, env_id, [args.eps], episodes=args.episodes, seeds=[0])
-        per_seed[seed] = {"Nature": clean.mean, **{c: r.mean for c, r in table[args.eps]}}
-        console.print(f"seed {seed}: clean {clean.mean:.2f}")
-    cols = list(next(iter(per_seed.values())))
-    summary = {
-        c: {
-            "mean": float(np.mean([v[c] for v in per_seed.values()])),
-            "std": float(np.std([v[c] for v in per_seed.values()])),
-        }
-        for c in cols
-    }
-    paper = paper_row(env_id, args.algo, args.eps)
-    t = Table(
-        title=f"{args.algo} on {env_id}: mean ± std over {len(per_seed)} trained seeds "
-        f"(ε = {args.eps:g}, state, normalised; {args.episodes} test episodes per seed)"
-    )
-    for col in ("attack", "ours", "paper"):
-        t.add_column(col, justify="left" if col == "attack" else "right")
-    for c in cols:
-        ours = f"{summary[c]['mean']:.2f} ± {summary[c]['std']:.2f}"
-        t.add_row(c, ours, f"{paper[c]:.2f}" if c in paper else "—")
-    console.print(t)
-    doc = {
-        "env_id": env_id,
-        "algo": args.algo,
-        "seeds": args.seeds,
-        "eps": args.eps,
-        "train": {
-            "epochs": args.epochs,
-            "cycles": args.cycles,
-            "batches": args.batches,
-            "patience": args.patience,
-        },
-        "per_seed": {str(k): v for k, v in per_seed.items()},
-        "summary": summary,
-        "paper": paper,
-    }
-    (out_dir / "reproduce.json").write_text(json.dumps(doc, indent=1))
-    console.print(f"wrote {out_dir / 'reproduce.json'}")
-    return 0
+        clean, table = scan(agent, p.env_id, [p.eps], episodes=p.episodes, seeds=[0])
+        per_seed[seed] = {"Nature": clean.mean, **{c: r.mean for c, r in table[p.eps]}}
+        if on_seed:
+            on_seed(seed, clean.mean)
+    result = Reproduction(p, per_seed, paper_row(zoo or Zoo.discover(), p.env_id, p.algo, p.eps))
+    (out / "reproduce.json").write_text(json.dumps(result.to_dict(), indent=1))
+    return result
 
 
-def paper_row(env_id: str, algo: str, eps: float) -> dict[str, float]:
+def paper_row(zoo: Zoo, env_id: str, algo: str, eps: float) -> dict[str, float]:
     """The paper's numbers for this task and algorithm by column (Table 1, or Table 2 for
     SimSR agents), at the paper's ε = 0.1 only; empty when the paper has none."""
-    from robustcheck.results import paper_numbers
-
     if abs(eps - 0.1) > 1e-12:
         return {}
-    doc = paper_numbers()
+    doc = zoo.paper_numbers()
     table = "table2" if algo.endswith("-simsr") else "table1"
     values = doc.get(table, {}).get(f"{env_id}/{algo}")
     return dict(zip(doc[f"{table}_columns"], values, strict=True)) if values else {}
+

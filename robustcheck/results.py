@@ -10,46 +10,55 @@ checked against our numbers.
 from __future__ import annotations
 
 import json
+import shlex
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from robustcheck.zoo import manifest, zoo_dir
+from robustcheck.algos import ALGOS
+from robustcheck.checkpoint import atomic_write_bytes
+from robustcheck.envs import FETCH_ENV_IDS
+from robustcheck.evaluation import do_nothing_return
+from robustcheck.plots import pyplot, save_png
+from robustcheck.scan import scan
+from robustcheck.zoo import Zoo, read_manifest, scan_path
 
 SEEDS = [0, 1, 2, 3, 4]
 EPISODES = 10
 EPS = 0.1
 
 
-def paper_numbers(root: Path | None = None) -> dict[str, Any]:
-    """``agents/paper_numbers.json``: the paper's Tables 1–3 (empty if absent)."""
-    path = (root or zoo_dir()) / "paper_numbers.json"
-    return json.loads(path.read_text()) if path.exists() else {}
+def planned(zoo: Zoo) -> dict[str, list[str]]:
+    """The zoo robustcheck sets out to ship: ``plain``, every task × algorithm (with and
+    without SimSR), and ``defended``, the paper's Table 3 pairs (``agents/make_zoo.sh`` and
+    ``agents/make_defended.sh`` build them)."""
+    return {
+        "plain": [f"{env}/{algo}" for env in FETCH_ENV_IDS for algo in ALGOS],
+        "defended": sorted(zoo.paper_numbers().get("table3", {})),
+    }
 
 
-def scan_path(name: str, root: Path) -> Path:
-    """Cache file of one agent's scan."""
-    return root / "results" / f"scan-{name.replace('/', '-')}.json"
+def paper_nature(zoo: Zoo) -> dict[str, float]:
+    """The paper's clean return (its Nature column) per zoo name, where it has one."""
+    doc = zoo.paper_numbers()
+    return {n: v[0] for t in ("table1", "table2") for n, v in doc.get(t, {}).items()}
 
 
 def ensure_scan(name: str, entry: dict[str, Any], root: Path, refresh: bool = False) -> dict:
     """The agent's cached scan, re-run if missing, stale (other sha256) or ``refresh``."""
-    from robustcheck.checkpoint import atomic_write_bytes
-    from robustcheck.scan import scan
-    from robustcheck.zoo import load_agent_with_meta
-
     path = scan_path(name, root)
     if path.exists() and not refresh:
         doc = json.loads(path.read_text())
         if doc.get("agent_sha256") == entry.get("sha256"):
             return doc
-    agent, meta = load_agent_with_meta(name)
-    clean, table = scan(agent, meta["env_id"], [EPS], episodes=EPISODES, seeds=SEEDS)
+    loaded = Zoo(root).load(name)
+    env_id = str(loaded.env_id)
+    clean, table = scan(loaded, env_id, [EPS], episodes=EPISODES, seeds=SEEDS)
     doc = {
         "agent": name,
-        "agent_sha256": meta["sha256"],
-        "env_id": meta["env_id"],
-        "critic": meta.get("critic"),
+        "agent_sha256": loaded.sha256,
+        "env_id": env_id,
+        "critic": loaded.critic,
         "command": f"robustcheck scan {name} --seeds 0-4 --eps {EPS}",
         "clean": _summary(clean.to_dict()),
         "columns": {label: _summary(r.to_dict()) for label, r in table[EPS]},
@@ -71,13 +80,17 @@ def _cell(ours: dict | None, paper: float | None) -> str:
 
 
 def write_results(
-    out: Path | None = None, refresh: bool = False, on_agent: Callable[[str], None] | None = None
+    zoo: Zoo,
+    out: Path | None = None,
+    refresh: bool = False,
+    on_agent: Callable[[str], None] | None = None,
 ) -> Path:
-    """Scan every zoo agent (cached) and write the results page; returns its path."""
-    root = zoo_dir()
-    paper = paper_numbers(root)
+    """Scan every agent of the zoo's writable root (cached) and write its results page
+    (default ``<root>/RESULTS.md``); returns the page's path."""
+    root = zoo.root
+    paper = Zoo(root).paper_numbers()
     scans: dict[str, dict] = {}
-    for name, entry in manifest(root).items():
+    for name, entry in read_manifest(root).items():
         if on_agent:
             on_agent(name)
         scans[name] = ensure_scan(name, entry, root, refresh)
@@ -106,7 +119,7 @@ def write_results(
     lines += ["", "## Table 3 analogue: defended agents (`robustcheck fix`)", ""]
     lines += defended_table(scans, paper.get("table3", {}))
     lines += ["", "## The agents: data, training and the critic SA attacks used", ""]
-    lines += agents_table(manifest(root), scans)
+    lines += agents_table(read_manifest(root), scans)
     lines += ["", "## Do-nothing floor", ""]
     lines += floor_lines(sorted({d["env_id"] for d in scans.values()}), root)
     lines += ["", "## The paper's claims on our agents", ""]
@@ -145,13 +158,7 @@ def overview_bars(scans: dict[str, dict]) -> dict[str, dict[str, list[float]]]:
 def plot_overview(scans: dict[str, dict], floors: dict[str, float], path: Path) -> Path:
     """PNG: one panel per task, a group of bars per agent (clean, then the lowest return
     of each attack family), the task's do-nothing floor dashed: the tables at a glance."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from robustcheck.scan import _save_png
-
+    plt = pyplot()
     bars = overview_bars(scans)
     legends = ["clean", *(legend for _, legend in FAMILIES)]
     colors = ["0.6", "tab:green", "tab:orange", "tab:red"]
@@ -172,15 +179,13 @@ def plot_overview(scans: dict[str, dict], floors: dict[str, float], path: Path) 
         )
     axes[0, 0].legend(fontsize=8, ncol=5, loc="upper right")
     fig.tight_layout()
-    _save_png(fig, str(path))
+    save_png(fig, path)
     return path
 
 
 def agents_table(entries: dict[str, dict[str, Any]], scans: dict[str, dict]) -> list[str]:
     """Per agent: the data it was trained on, its epochs and the critic of its SA attacks
     (exact commands: ``robustcheck zoo show NAME``)."""
-    import shlex
-
     out = ["| agent | trained on (episodes) | epochs | SA critic |", "|---|---|---|---|"]
     for name in sorted(scans):
         e = entries.get(name, {})
@@ -194,9 +199,6 @@ def agents_table(entries: dict[str, dict[str, Any]], scans: dict[str, dict]) -> 
 
 def floor_lines(env_ids: list[str], root: Path) -> list[str]:
     """The return of zero actions on the test episodes of each task (cached)."""
-    from robustcheck.checkpoint import atomic_write_bytes
-    from robustcheck.evaluation import do_nothing_return
-
     path = root / "results" / "floors.json"
     floors = json.loads(path.read_text()) if path.exists() else {}
     for env_id in env_ids:

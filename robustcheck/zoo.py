@@ -1,178 +1,297 @@
-"""The agent zoo: trained checkpoints in ``agents/`` and their manifest.
+"""The agent zoo: trained checkpoints and their manifests, found along a search path.
 
-``agents/manifest.json`` lists every agent by name (``<env id>/<algo>``, e.g.
-``FetchReach-v4/ddpg``) with its file, the exact ``robustcheck collect`` /
+A zoo directory holds ``manifest.json`` listing every agent by name (``<env id>/<algo>``,
+e.g. ``FetchReach-v4/ddpg``) with its file, the exact ``robustcheck collect`` /
 ``robustcheck train`` commands that made it, and its measured clean return.
+
+:class:`Zoo` is an explicit object: the CLI, the plugin and library calls build one and
+pass it down; nothing here reads or writes configuration behind the caller's back except
+:meth:`Zoo.discover`, which reads (never writes) ``ROBUSTCHECK_ZOO``. The search path, in
+order (the first directory naming an agent wins):
+
+1. directories given explicitly (``--zoo``, ``--robustcheck-zoo``, ``Zoo.discover(DIR)``);
+2. ``$ROBUSTCHECK_ZOO`` (one directory, or several separated by ``os.pathsep``);
+3. the repository checkout's ``agents/``, when robustcheck runs from a checkout;
+4. the agents packaged in the wheel (the default agent and what ``examples/`` needs).
 """
 
 from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from robustcheck.agent import LoadedAgent
+from robustcheck.checkpoint import atomic_write_bytes, load_agent_file
 from robustcheck.errors import UsageError
 
 DEFAULT_AGENT = "FetchReach-v4/ddpg"
 """The embedded default: what ``robustcheck scan`` attacks with no arguments."""
 
+ENV_VAR = "ROBUSTCHECK_ZOO"
+"""Environment variable naming extra zoo directories (read by :meth:`Zoo.discover`)."""
 
-def zoo_dir() -> Path:
-    """``$ROBUSTCHECK_ZOO`` if set, else the repository's ``agents/``."""
-    env = os.environ.get("ROBUSTCHECK_ZOO")
-    return Path(env) if env else Path(__file__).resolve().parents[1] / "agents"
+PACKAGED = Path(__file__).resolve().parent / "_agents"
+"""The zoo inside the installed package: the default agent(s)."""
+
+CHECKOUT = Path(__file__).resolve().parents[1] / "agents"
+"""The full zoo of a repository checkout (absent in an installed wheel)."""
 
 
-def manifest(root: Path | None = None) -> dict[str, dict[str, Any]]:
-    """The zoo manifest: ``{name: entry}``."""
-    path = (root or zoo_dir()) / "manifest.json"
+@dataclass(frozen=True)
+class ZooDir:
+    """One directory on the zoo search path and why it is there."""
+
+    path: Path
+    """The directory (holding ``manifest.json``)."""
+    source: str
+    """``explicit``, ``$ROBUSTCHECK_ZOO``, ``checkout`` or ``package``."""
+
+    @property
+    def writable(self) -> bool:
+        """Whether ``zoo add``/``remove`` and ``results`` may write here (never the
+        installed package's own data)."""
+        return self.source != "package"
+
+
+def scan_path(name: str, root: Path) -> Path:
+    """Where a zoo directory caches one agent's scan (``robustcheck results``)."""
+    return root / "results" / f"scan-{name.replace('/', '-')}.json"
+
+
+def read_manifest(root: Path) -> dict[str, dict[str, Any]]:
+    """``root/manifest.json`` as ``{name: entry}`` (empty when the file is absent)."""
+    path = root / "manifest.json"
     if not path.exists():
         return {}
-    return json.loads(path.read_text())["agents"]
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise UsageError(f"{path} is not valid JSON ({e}): restore it from git") from None
+    agents = doc.get("agents") if isinstance(doc, dict) else None
+    if not isinstance(agents, dict):
+        raise UsageError(f'{path} has no "agents" object: restore it from git')
+    return agents
 
 
-def write_manifest_entry(name: str, entry: dict[str, Any], root: Path | None = None) -> None:
-    """Add or replace one manifest entry (atomically)."""
-    root = root or zoo_dir()
-    entries = manifest(root)
-    entries[name] = entry
-    _write_manifest(entries, root)
+class Zoo:
+    """Zoo directories searched in order; ``Zoo(root)`` is exactly one directory.
 
-
-def _write_manifest(entries: dict[str, dict[str, Any]], root: Path) -> None:
-    from robustcheck.checkpoint import atomic_write_bytes
-
-    doc = {"agents": dict(sorted(entries.items()))}
-    atomic_write_bytes(root / "manifest.json", (json.dumps(doc, indent=2) + "\n").encode())
-
-
-def remove_from_zoo(name: str, root: Path | None = None) -> list[Path]:
-    """Drop ``name`` from the manifest and delete its checkpoint, training logs and cached
-    scan (git history keeps them); returns the deleted files.
-
-    Refused for the embedded default (``robustcheck scan`` needs it) and for an agent that
-    a hardened agent in the zoo was fixed from (its Table 3 baseline): remove that first.
+    Example:
+        >>> from robustcheck.zoo import Zoo
+        >>> zoo = Zoo.discover()
+        >>> "FetchReach-v4/ddpg" in zoo
+        True
+        >>> zoo.load("FetchReach-v4/ddpg").env_id
+        'FetchReach-v4'
     """
-    from robustcheck.results import scan_path
 
-    root = root or zoo_dir()
-    entries = manifest(root)
-    if name not in entries:
-        raise UsageError(f"{name!r} is not in the zoo: `robustcheck zoo list` names them")
-    if name == DEFAULT_AGENT:
+    def __init__(self, root: str | Path | Sequence[ZooDir]):
+        if isinstance(root, (str, Path)):
+            dirs: tuple[ZooDir, ...] = (ZooDir(Path(root), "explicit"),)
+        else:
+            dirs = tuple(root)
+        self.dirs = dirs
+
+    @classmethod
+    def discover(
+        cls,
+        explicit: str | Path | Iterable[str | Path] | None = None,
+        environ: Mapping[str, str] | None = None,
+    ) -> Zoo:
+        """The search path (see the module docstring); ``environ`` defaults to
+        ``os.environ`` and is only read."""
+        environ = os.environ if environ is None else environ
+        if isinstance(explicit, (str, Path)):
+            explicit = [explicit] if str(explicit) else []
+        dirs: list[ZooDir] = [ZooDir(Path(p), "explicit") for p in explicit or ()]
+        for part in environ.get(ENV_VAR, "").split(os.pathsep):
+            if part.strip():
+                dirs.append(ZooDir(Path(part), "$" + ENV_VAR))
+        if (CHECKOUT / "manifest.json").exists():
+            dirs.append(ZooDir(CHECKOUT, "checkout"))
+        dirs.append(ZooDir(PACKAGED, "package"))
+        unique: dict[Path, ZooDir] = {}
+        for d in dirs:
+            unique.setdefault(d.path.resolve(), d)
+        return cls(list(unique.values()))
+
+    def __repr__(self) -> str:
+        return "Zoo(" + ", ".join(f"{d.path} [{d.source}]" for d in self.dirs) + ")"
+
+    def __contains__(self, name: object) -> bool:
+        return isinstance(name, str) and name in self.entries()
+
+    # -- reading ------------------------------------------------------------------------------
+    @property
+    def root(self) -> Path:
+        """The first writable directory: where ``add``, ``remove`` and ``results`` write."""
+        for d in self.dirs:
+            if d.writable:
+                return d.path
         raise UsageError(
-            f"{name} is the embedded default of `robustcheck scan` and cannot be removed: "
-            "replace it instead (`robustcheck zoo add FetchReach-v4/ddpg NEW.safetensors`)"
+            "no writable zoo directory: pass --zoo DIR (or set ROBUSTCHECK_ZOO) to choose one"
         )
-    children = sorted(n for n, e in entries.items() if (e.get("parent") or {}).get("name") == name)
-    if children:
-        raise UsageError(
-            f"{name} is the parent of {', '.join(children)}: remove "
-            f"{'that' if len(children) == 1 else 'those'} first (`robustcheck zoo remove NAME`)"
+
+    def entries(self) -> dict[str, dict[str, Any]]:
+        """Every agent on the search path: ``{name: entry}``, the first directory winning."""
+        return {name: entry for name, (entry, _) in self._located().items()}
+
+    def source_of(self, name: str) -> ZooDir:
+        """The directory an agent is found in."""
+        located = self._located()
+        if name not in located:
+            raise self._unknown(name)
+        return located[name][1]
+
+    def _located(self) -> dict[str, tuple[dict[str, Any], ZooDir]]:
+        out: dict[str, tuple[dict[str, Any], ZooDir]] = {}
+        for d in self.dirs:
+            for name, entry in read_manifest(d.path).items():
+                out.setdefault(name, (entry, d))
+        return out
+
+    def _unknown(self, name: str) -> UsageError:
+        known = ", ".join(self.entries()) or "(the zoo is empty)"
+        return UsageError(f"{name!r} is not in the zoo: `robustcheck zoo list` names them ({known})")
+
+    def resolve(self, name_or_path: str | Path) -> tuple[Path, str]:
+        """A zoo name or a checkpoint path → ``(file, display name)``."""
+        ref = str(name_or_path)
+        located = self._located()
+        if ref in located:
+            entry, d = located[ref]
+            return d.path / entry["file"], ref
+        path = Path(ref)
+        if path.suffix == ".safetensors" or path.exists():
+            return path, path.stem if path.exists() else ref
+        known = ", ".join(located) or "(the zoo is empty)"
+        raise UsageError(f"{ref!r} is neither a zoo agent nor a file: zoo agents are {known}")
+
+    def load(self, name_or_path: str | Path) -> LoadedAgent:
+        """Load a zoo agent or a checkpoint file with its metadata."""
+        path, name = self.resolve(name_or_path)
+        agent, meta = load_agent_file(path)
+        return LoadedAgent(agent, {**meta, "name": name})
+
+    def paper_numbers(self) -> dict[str, Any]:
+        """``paper_numbers.json`` of the first directory that has one: the paper's
+        Tables 1–3 (empty if none has it)."""
+        for d in self.dirs:
+            path = d.path / "paper_numbers.json"
+            if path.exists():
+                return dict(json.loads(path.read_text()))
+        return {}
+
+    # -- writing ------------------------------------------------------------------------------
+    def write_entry(self, name: str, entry: dict[str, Any]) -> None:
+        """Add or replace one manifest entry of :attr:`root` (atomically)."""
+        entries = read_manifest(self.root)
+        entries[name] = entry
+        self._write(entries)
+
+    def _write(self, entries: dict[str, dict[str, Any]]) -> None:
+        doc = {"agents": dict(sorted(entries.items()))}
+        atomic_write_bytes(self.root / "manifest.json", (json.dumps(doc, indent=2) + "\n").encode())
+
+    def remove(self, name: str) -> list[Path]:
+        """Drop ``name`` from :attr:`root`'s manifest and delete its checkpoint, training
+        logs and cached scan (git history keeps them); returns the deleted files.
+
+        Refused for the embedded default (``robustcheck scan`` needs it) and for an agent
+        that a hardened agent in the zoo was fixed from (its Table 3 baseline): remove
+        that first.
+        """
+        root = self.root
+        entries = read_manifest(root)
+        if name not in entries:
+            raise UsageError(f"{name!r} is not in the zoo {root}: `robustcheck zoo list` names them")
+        if name == DEFAULT_AGENT:
+            raise UsageError(
+                f"{name} is the embedded default of `robustcheck scan` and cannot be removed: "
+                "replace it instead (`robustcheck zoo add FetchReach-v4/ddpg NEW.safetensors`)"
+            )
+        children = sorted(
+            n for n, e in entries.items() if (e.get("parent") or {}).get("name") == name
         )
-    entry = entries.pop(name)
-    _write_manifest(entries, root)
-    ckpt = root / entry["file"]
-    candidates = [ckpt, *(ckpt.with_name(ckpt.name + s) for s in (".log.csv", ".log.json"))]
-    removed = []
-    for path in [*candidates, scan_path(name, root)]:
-        if path.is_file():
-            path.unlink()
-            removed.append(path)
-    return removed
+        if children:
+            raise UsageError(
+                f"{name} is the parent of {', '.join(children)}: remove "
+                f"{'that' if len(children) == 1 else 'those'} first (`robustcheck zoo remove NAME`)"
+            )
+        entry = entries.pop(name)
+        self._write(entries)
+        ckpt = root / entry["file"]
+        candidates = [ckpt, *(ckpt.with_name(ckpt.name + s) for s in (".log.csv", ".log.json"))]
+        removed = []
+        for path in [*candidates, scan_path(name, root)]:
+            if path.is_file():
+                path.unlink()
+                removed.append(path)
+        return removed
+
+    def add(
+        self,
+        name: str,
+        checkpoint: str | Path,
+        *,
+        seeds: Sequence[int] = (0, 1, 2, 3, 4),
+        episodes: int = 10,
+    ) -> dict[str, Any]:
+        """Measure a checkpoint's clean return (the paper's protocol: 5 seeds × 10
+        episodes) and record it in :attr:`root`'s manifest with the commands that made it."""
+        from robustcheck.evaluation import evaluate  # the zoo's only use of evaluation
+
+        root = self.root
+        path = Path(checkpoint).resolve()
+        try:
+            rel = path.relative_to(root.resolve())
+        except ValueError:
+            raise UsageError(f"{checkpoint} is not inside the zoo directory {root}") from None
+        agent, meta = load_agent_file(path)
+        seeds = list(seeds)
+        clean = evaluate(agent, meta["env_id"], None, episodes=episodes, seeds=seeds)
+        recipe = (meta.get("dataset") or {}).get("recipe") or {}
+        entry = {
+            "file": str(rel),
+            "env_id": meta["env_id"],
+            "algo": meta["algo"],
+            "seed": meta.get("train", {}).get("seed"),
+            "sha256": meta["sha256"],
+            "collect_command": recipe.get("command"),
+            "train_command": meta.get("command"),
+            "epochs": meta.get("epochs_done"),
+            "critic": meta.get("critic"),
+            "clean": {
+                "mean": clean.mean,
+                "std": clean.std,
+                "success_rate": clean.success_rate,
+                "seeds": seeds,
+                "episodes": episodes,
+                "command": f"robustcheck zoo add {name} {rel} --seeds {','.join(map(str, seeds))}",
+            },
+        }
+        if "fix" in meta:  # hardened by `robustcheck fix`: its command, and the parent's recipe
+            parent = meta.get("parent") or {}
+            entry["fix_command"] = entry.pop("train_command")
+            entry["fix_status"] = meta["fix"].get("status")
+            entry["parent"] = {k: parent.get(k) for k in ("name", "sha256", "algo")}
+            parent_entry = read_manifest(root).get(str(parent.get("name")), {})
+            entry["train_command"] = parent_entry.get("train_command")
+        self.write_entry(name, entry)
+        return entry
 
 
-def resolve(name_or_path: str) -> tuple[Path, str]:
-    """A zoo name or a checkpoint path → (file, display name)."""
-    entries = manifest()
-    if name_or_path in entries:
-        return zoo_dir() / entries[name_or_path]["file"], name_or_path
-    path = Path(name_or_path)
-    if path.suffix == ".safetensors" or path.exists():
-        return path, path.stem if path.exists() else name_or_path
-    known = ", ".join(entries) or "(the zoo is empty)"
-    raise UsageError(f"{name_or_path!r} is neither a zoo agent nor a file: zoo agents are {known}")
-
-
-def load_agent_with_meta(name_or_path: str) -> tuple[Any, dict[str, Any]]:
-    """Load a zoo agent or checkpoint file; returns ``(agent, metadata)``."""
-    from robustcheck.checkpoint import load_agent_file
-
-    path, name = resolve(name_or_path)
-    agent, meta = load_agent_file(path)
-    meta["name"] = name
-    agent.meta = meta
-    return agent, meta
-
-
-def load_agent(name_or_path: str) -> Any:
-    """Load a zoo agent (``"FetchReach-v4/ddpg"``) or a checkpoint path.
+def load_agent(name_or_path: str | Path, zoo: Zoo | None = None) -> LoadedAgent:
+    """Load a zoo agent (``"FetchReach-v4/ddpg"``) or a checkpoint path, with its metadata;
+    ``zoo`` defaults to :meth:`Zoo.discover`.
 
     Example:
         >>> import robustcheck as rc
-        >>> agent = rc.load_agent("FetchReach-v4/ddpg")  # doctest: +SKIP
+        >>> rc.load_agent("FetchReach-v4/ddpg").name
+        'FetchReach-v4/ddpg'
     """
-    return load_agent_with_meta(name_or_path)[0]
-
-
-def planned() -> dict[str, list[str]]:
-    """The zoo robustcheck sets out to ship: ``plain``, every task × algorithm (with and
-    without SimSR), and ``defended``, the paper's Table 3 pairs (``agents/make_zoo.sh`` and
-    ``agents/make_defended.sh`` build them)."""
-    from robustcheck.algos import ALGOS
-    from robustcheck.envs import FETCH_ENV_IDS
-    from robustcheck.results import paper_numbers
-
-    return {
-        "plain": [f"{env}/{algo}" for env in FETCH_ENV_IDS for algo in ALGOS],
-        "defended": sorted(paper_numbers().get("table3", {})),
-    }
-
-
-def add_to_zoo(
-    name: str, checkpoint: str | Path, *, seeds: list[int] | None = None, episodes: int = 10
-) -> dict[str, Any]:
-    """Measure a checkpoint's clean return (the paper's protocol: 5 seeds × 10 episodes)
-    and record it in the manifest with the commands that made it."""
-    from robustcheck.checkpoint import load_agent_file
-    from robustcheck.evaluation import evaluate
-
-    root = zoo_dir()
-    path = Path(checkpoint).resolve()
-    try:
-        rel = path.relative_to(root.resolve())
-    except ValueError:
-        raise UsageError(f"{checkpoint} is not inside the zoo directory {root}") from None
-    agent, meta = load_agent_file(path)
-    seeds = seeds or [0, 1, 2, 3, 4]
-    clean = evaluate(agent, meta["env_id"], None, episodes=episodes, seeds=seeds)
-    recipe = (meta.get("dataset") or {}).get("recipe") or {}
-    entry = {
-        "file": str(rel),
-        "env_id": meta["env_id"],
-        "algo": meta["algo"],
-        "seed": meta.get("train", {}).get("seed"),
-        "sha256": meta["sha256"],
-        "collect_command": recipe.get("command"),
-        "train_command": meta.get("command"),
-        "epochs": meta.get("epochs_done"),
-        "critic": meta.get("critic"),
-        "clean": {
-            "mean": clean.mean,
-            "std": clean.std,
-            "success_rate": clean.success_rate,
-            "seeds": seeds,
-            "episodes": episodes,
-            "command": f"robustcheck zoo add {name} {rel} --seeds {','.join(map(str, seeds))}",
-        },
-    }
-    if "fix" in meta:  # hardened by `robustcheck fix`: its command, and the parent's recipe
-        parent = meta.get("parent") or {}
-        entry["fix_command"] = entry.pop("train_command")
-        entry["fix_status"] = meta["fix"].get("status")
-        entry["parent"] = {k: parent.get(k) for k in ("name", "sha256", "algo")}
-        parent_entry = manifest(root).get(str(parent.get("name")), {})
-        entry["train_command"] = parent_entry.get("train_command")
-    write_manifest_entry(name, entry, root)
-    return entry
+    return (zoo or Zoo.discover()).load(name_or_path)

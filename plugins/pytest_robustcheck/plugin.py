@@ -35,7 +35,7 @@ FAST_PROFILE = {"episodes": 2, "seeds": [0]}
 @dataclass
 class _State:
     records: list[dict[str, Any]] = field(default_factory=list)
-    agents: dict[str, Any] = field(default_factory=dict)
+    agents: dict[tuple[str, str], Any] = field(default_factory=dict)
     clean: dict[tuple, Any] = field(default_factory=dict)
 
 
@@ -111,8 +111,6 @@ class Robustness:
         self._config = request.config
         self._marker = request.node.get_closest_marker("robustness")
         self.settings = {o.dest: _setting(self._config, o, self._marker) for o in EVAL_OPTIONS}
-        if self.settings["zoo"]:
-            os.environ["ROBUSTCHECK_ZOO"] = str(self.settings["zoo"])
 
     @property
     def episodes(self) -> int:
@@ -134,12 +132,14 @@ class Robustness:
     ) -> Any:
         """Evaluate (and with ``min_return``, assert); every call lands in the report."""
         __tracebackhide__ = True
+        from robustcheck.agent import LoadedAgent
         from robustcheck.assertions import RobustnessError, assert_robust, check_threshold
         from robustcheck.evaluation import evaluate
 
-        if isinstance(agent, str):
-            agent = _load(self._config, agent)
-        env_id = env_id or getattr(agent, "meta", {}).get("env_id")
+        if isinstance(agent, (str, Path)):
+            agent = _load(self._config, str(agent), self.settings["zoo"])
+        agent = LoadedAgent.of(agent)
+        env_id = env_id or agent.env_id
         if env_id is None:
             raise pytest.UsageError("robustness.evaluate: pass env_id for agents without metadata")
         if min_return is None and self._marker is not None:
@@ -184,7 +184,8 @@ class Robustness:
         from robustcheck.evaluation import evaluate
 
         state = self._config.stash[STATE]
-        key = (id(agent), env_id, kw["episodes"], tuple(kw["seeds"]), kw["device"])
+        key = (id(getattr(agent, "agent", agent)), env_id, kw["episodes"], tuple(kw["seeds"]),
+               kw["device"])  # fmt: skip
         if key not in state.clean:
             state.clean[key] = evaluate(agent, env_id, None, **kw)
         return state.clean[key]
@@ -192,11 +193,10 @@ class Robustness:
     def _record(
         self, agent: Any, result: Any, min_return: float | None, passed: bool | None, secs: float
     ) -> None:
-        meta = getattr(agent, "meta", {}) or {}
         record = {
             "test": self._request.node.nodeid,
             "agent": result.agent,
-            "agent_path": meta.get("path"),
+            "agent_path": agent.path,
             "agent_sha256": result.agent_sha256,
             "env_id": result.env_id,
             "attack": result.attack,
@@ -216,20 +216,23 @@ class Robustness:
         self._request.node.user_properties.append((PROPERTY, json.dumps(record)))
 
 
-def _load(config: pytest.Config, name: str) -> Any:
-    """Load an agent once per process; a file lock keeps xdist workers from racing."""
+def _load(config: pytest.Config, name: str, zoo_dir: str | None) -> Any:
+    """Load an agent (a :class:`~robustcheck.agent.LoadedAgent`) once per process, from
+    ``--robustcheck-zoo`` first, then the default search path; a file lock keeps xdist
+    workers from racing."""
     state = config.stash[STATE]
-    if name not in state.agents:
+    key = (name, zoo_dir or "")
+    if key not in state.agents:
         import tempfile
 
         from filelock import FileLock
 
-        from robustcheck.zoo import load_agent
+        from robustcheck.zoo import Zoo
 
         lock = Path(tempfile.gettempdir()) / "robustcheck-agent-load.lock"
         with FileLock(str(lock)):
-            state.agents[name] = load_agent(name)
-    return state.agents[name]
+            state.agents[key] = Zoo.discover(zoo_dir or None).load(name)
+    return state.agents[key]
 
 
 @pytest.fixture
@@ -247,12 +250,11 @@ def robustness(request: pytest.FixtureRequest) -> Robustness:
 
 @pytest.fixture
 def gcrl_agent(request: pytest.FixtureRequest) -> Any:
-    """Factory: ``gcrl_agent("FetchReach-v4/ddpg")`` or ``gcrl_agent("path.safetensors")``,
-    loaded once per session (and per xdist worker)."""
+    """Factory: ``gcrl_agent("FetchReach-v4/ddpg")`` or ``gcrl_agent("path.safetensors")``
+    → a :class:`~robustcheck.agent.LoadedAgent`, loaded once per session (and per xdist
+    worker)."""
     zoo = _setting(request.config, option("zoo"), request.node.get_closest_marker("robustness"))
-    if zoo:
-        os.environ["ROBUSTCHECK_ZOO"] = str(zoo)
-    return lambda name: _load(request.config, name)
+    return lambda name: _load(request.config, name, str(zoo) if zoo else None)
 
 
 @pytest.fixture

@@ -24,14 +24,12 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import torch
 
 from robustcheck.errors import UsageError
+from robustcheck.options import DEFAULT_SPACE, SPACES, TARGETS
 
 if TYPE_CHECKING:
     from robustcheck.agent import Agent
 
-TARGETS = ("state", "goal", "both")
-SPACES = ("norm", "raw")
-DEFAULT_SPACE = "norm"
-"""ε space used when a spec does not say; chosen by measurement (README, "ε space")."""
+__all__ = ["DEFAULT_SPACE", "SPACES", "TARGETS", "Attack", "GradientAttack"]
 
 
 def _check_eps(name: str, value: float) -> float:

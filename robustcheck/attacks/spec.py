@@ -6,8 +6,11 @@ reports; :func:`parse` is the inverse of ``str(attack)``.
 
 from __future__ import annotations
 
+import ast
+import inspect
 import re
-from dataclasses import fields
+import textwrap
+from dataclasses import dataclass, fields
 from typing import Any
 
 from robustcheck.attacks.base import Attack
@@ -83,3 +86,77 @@ def parse_many(specs: str | list[str]) -> list[Attack]:
     if isinstance(specs, str):
         specs = [s for s in specs.split(";") if s.strip()]
     return [parse(s) for s in specs]
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of an attack spec: its name, default and meaning."""
+
+    name: str
+    """The key as written in a spec (``eps``, ``neg``, …)."""
+    default: Any
+    """Its value when the spec leaves it out."""
+    doc: str
+    """What it means (the attack class's field docstring)."""
+
+
+@dataclass(frozen=True)
+class Kind:
+    """One attack kind of :data:`~robustcheck.attacks.KINDS`, described."""
+
+    name: str
+    """The kind as written in a spec (``scr-pgd``)."""
+    doc: str
+    """What the attack does (its class docstring's first paragraph)."""
+    keys: tuple[Key, ...]
+    """Every key it takes."""
+    needs_critic: bool
+    """Whether it needs the agent's critic Q(s, g, a)."""
+
+    @property
+    def example(self) -> str:
+        """The spec of this kind with every default: ``parse(example)`` round-trips."""
+        return str(KINDS[self.name]())
+
+
+def _field_docs(cls: type) -> dict[str, str]:
+    """The docstrings written under dataclass fields (``x: int = 0`` then ``\"\"\"…\"\"\"``),
+    read from the class source along the MRO: one definition serves the code and the
+    ``robustcheck attacks`` listing."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError):
+            continue
+        body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+        for node, after in zip(body, body[1:]):
+            if (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and isinstance(after, ast.Expr)
+                and isinstance(after.value, ast.Constant)
+                and isinstance(after.value.value, str)
+            ):
+                docs[node.target.id] = " ".join(after.value.value.split())
+    return docs
+
+
+def catalogue() -> list[Kind]:
+    """Every attack kind with its keys, defaults and meaning (from :data:`KINDS`, the
+    registry :func:`parse` and :mod:`robustcheck.strategies` use).
+
+    Example:
+        >>> [k.name for k in catalogue()][:3]
+        ['none', 'uniform', 'sa-fgsm']
+        >>> scr = next(k for k in catalogue() if k.name == "scr-pgd")
+        >>> [key.name for key in scr.keys if key.name == "neg"], scr.needs_critic
+        (['neg'], False)
+    """
+    out = []
+    for name, cls in KINDS.items():
+        docs = _field_docs(cls)
+        keys = tuple(Key(f.name, f.default, docs.get(f.name, "")) for f in fields(cls))
+        doc = (inspect.getdoc(cls) or "").split("\n\n", 1)[0]
+        out.append(Kind(name, " ".join(doc.split()), keys, bool(cls.needs_critic)))
+    return out

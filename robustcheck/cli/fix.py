@@ -10,39 +10,31 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from robustcheck.cli.common import (
+    Context,
+    add_eval_options,
+    add_outputs,
+    add_schedule_options,
+    add_threads,
+    check_output,
+    config_from_args,
+    print_wide,
+    set_threads,
+    zoo_of,
+)
 from robustcheck.errors import UsageError
 from robustcheck.fix import FixConfig, FixOutcome, Requirement, fix_agent
+from robustcheck.options import int_list, seeds_text
+
+HELP = "harden an agent that fails robustness requirements (SCAA / SAR fine-tuning)"
 
 
-def config_from_args(args: argparse.Namespace) -> FixConfig:
+def fix_config(args: argparse.Namespace) -> FixConfig:
     """The :class:`FixConfig` the command line asks for."""
-    return FixConfig(
-        defense=args.defense,
-        budget=args.budget,
-        cycles=args.cycles,
-        batches=args.batches,
-        batch_size=args.batch_size,
-        clean_tolerance=args.clean_tolerance,
-        train_attacks=tuple(args.train_attack or ()),
-        twins=args.twins,
-        beta=args.beta,
-        lr=args.lr,
-        warmup_updates=args.warmup_updates,
-        critic_updates=args.critic_updates,
-        seed=args.fix_seed,
-        select_seeds=tuple(args.select_seeds or ()),
-    )
-
-
-def _print_wide(console: Any, table: Any) -> None:
-    """Print a table without wrapping attack specs, whatever width a pipe reports."""
-    from rich.console import Console
-
-    Console(stderr=True, width=max(120, console.width)).print(table)
+    return config_from_args(FixConfig, args, train_attacks="train_attack", seed="fix_seed")
 
 
 def outcome_table(o: FixOutcome) -> Any:
@@ -56,7 +48,7 @@ def outcome_table(o: FixOutcome) -> Any:
             kept = "best" if o.why_nothing_written else "kept"
             title += f", {kept} epoch {o.selected_epoch_number}"
         if o.select_seeds:
-            title += f" chosen on seeds {_seed_text(o.select_seeds)}"
+            title += f" chosen on seeds {seeds_text(o.select_seeds)}"
         title += ")"
     table = Table(title=title)
     for col in ("evaluation", "threshold", "before", "after", ""):
@@ -80,28 +72,14 @@ def outcome_table(o: FixOutcome) -> Any:
     return table
 
 
-def _seed_text(seeds: list[int]) -> str:
-    """``[100, 101, 102]`` → ``"100-102"``; other lists comma-separated."""
-    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
-        return f"{seeds[0]}-{seeds[-1]}"
-    return ",".join(map(str, seeds))
-
-
-def run_fix(
-    args: argparse.Namespace, console: Any, progress: Callable[[], Any], command: str
-) -> int:
+def run(args: argparse.Namespace, ctx: Context) -> int:
     """Run ``robustcheck fix`` as parsed; returns the exit code."""
-    cfg = config_from_args(args)
-    workers = args.workers or None
-    for path in (args.json_path, args.plot_path):
-        if path and not Path(path).parent.exists() and not args.from_report:
-            raise UsageError(f"cannot write {path}: directory {Path(path).parent} does not exist")
-    if args.zoo:
-        import os
-
-        os.environ["ROBUSTCHECK_ZOO"] = str(args.zoo)
+    set_threads(args.threads)
+    cfg = fix_config(args)
+    check_output(args.json_path, "--json")
+    check_output(args.plot_path, "--plot")
     if args.from_report:
-        return _from_report(args, cfg, console, progress, command, workers)
+        return _from_report(args, cfg, ctx)
     if not args.agent:
         raise UsageError("give the AGENT to fix (zoo name or checkpoint), or --from-report")
     if not args.attack:
@@ -113,14 +91,16 @@ def run_fix(
     reqs = [
         Requirement(spec, args.min_return, tuple(args.seeds), args.episodes) for spec in args.attack
     ]
-    outcome = _one(args.agent, reqs, Path(args.out), cfg, args, console, progress, command, workers)
-    _print_wide(console, outcome_table(outcome))
-    _report_paths(outcome, console)
+    outcome = _one(args.agent, reqs, Path(args.out), cfg, args, ctx)
+    print_wide(outcome_table(outcome))
+    _report_paths(outcome, ctx.console)
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(outcome.to_dict(), indent=1))
     if args.plot_path and outcome.log:
+        from robustcheck.plots import plot_fix
+
         plot_fix(args.plot_path, outcome)
-        console.print(f"wrote {args.plot_path}")
+        ctx.console.print(f"wrote {args.plot_path}")
     return outcome.exit_code
 
 
@@ -130,12 +110,11 @@ def _one(
     out: Path,
     cfg: FixConfig,
     args: argparse.Namespace,
-    console: Any,
-    progress: Callable[[], Any],
-    command: str,
-    workers: int | None,
+    ctx: Context,
+    env_id: str | None = None,
 ) -> FixOutcome:
-    with progress() as bar:
+    console = ctx.console
+    with ctx.progress() as bar:
         task = bar.add_task(f"fix {agent}", total=cfg.budget, info="")
 
         def tick(done: int, total: int, row: dict[str, float]) -> None:
@@ -148,13 +127,14 @@ def _one(
             reqs,
             out,
             cfg,
-            env_id=args.env,
+            env_id=env_id or args.env,
             dataset=args.dataset,
             resume=args.resume,
             overwrite=args.overwrite,
-            workers=workers,
+            workers=args.workers or None,
             device=args.device,
-            command=command,
+            command=ctx.command,
+            zoo=zoo_of(args),
             say=lambda m: console.print(m),
             on_epoch=tick,
         )
@@ -175,16 +155,11 @@ def _report_paths(o: FixOutcome, console: Any) -> None:
         )
 
 
-def _from_report(
-    args: argparse.Namespace,
-    cfg: FixConfig,
-    console: Any,
-    progress: Callable[[], Any],
-    command: str,
-    workers: int | None,
-) -> int:
+def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
+    from robustcheck.plots import plot_fix
     from robustcheck.report import fixed_name, group_failures, read_report
 
+    console = ctx.console
     if args.agent or args.attack:
         raise UsageError("--from-report takes the agents and attacks from the report: drop them")
     failing = read_report(args.from_report, include_xfail=args.include_xfail)
@@ -203,9 +178,8 @@ def _from_report(
     outcomes = []
     for (agent, env_id), reqs in groups.items():
         out = out_dir / fixed_name(agent)
-        args.env = env_id
-        outcome = _one(agent, reqs, out, cfg, args, console, progress, command, workers)
-        _print_wide(console, outcome_table(outcome))
+        outcome = _one(agent, reqs, out, cfg, args, ctx, env_id=env_id)
+        print_wide(outcome_table(outcome))
         _report_paths(outcome, console)
         if outcome.log:
             plot_fix(out.with_suffix(".png"), outcome)
@@ -226,7 +200,7 @@ def _from_report(
             f"{worst_a:+.2f}" if worst_a is not None else "—",
             o.out or "—",
         )
-    _print_wide(console, summary)
+    print_wide(summary)
     console.print("(worst: the smallest margin over a threshold; ≥ 0 passes)")
     if args.json_path:
         doc = {"report": str(args.from_report), "fixes": [o.to_dict() for o in outcomes]}
@@ -234,47 +208,14 @@ def _from_report(
     return max(o.exit_code for o in outcomes)
 
 
-def plot_fix(path: str | Path, o: FixOutcome) -> None:
-    """PNG: clean and attacked returns per epoch (epoch 0: before), thresholds dashed, the
-    kept epoch marked."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from robustcheck.scan import _save_png
-
-    fig, ax = plt.subplots(figsize=(8, 5))
-    x = list(range(len(o.log) + 1))
-    series = [("clean", o.before[0].mean, "eval_return", o.clean_floor)]
-    series += [
-        (c.attack, c.mean, f"req{i}_return", c.min_return) for i, c in enumerate(o.before[1:])
-    ]
-    for label, start, key, thr in series:
-        (line,) = ax.plot(x, [start, *(row[key] for row in o.log)], marker="o", label=label)
-        if thr is not None:
-            ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
-    if o.selected_epoch_number is not None:
-        ax.axvline(o.selected_epoch_number, color="0.5", lw=0.8, ls=":", label="kept epoch")
-    ax.set_xlabel("fine-tuning epoch (0: the input agent)")
-    ax.set_ylabel("discounted return (max 31.8)")
-    ax.set_ylim(0, 33)
-    ax.set_title(f"robustcheck fix {o.agent}: {o.status} ({o.defense})", fontsize=10)
-    ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    _save_png(fig, str(path))
-
-
-def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser], None]) -> None:
+def add_parser(sub: Any) -> argparse.ArgumentParser:
     """The ``fix`` subcommand's arguments."""
     from robustcheck.algos import DEFENSES
-    from robustcheck.cli import _schedule_options
-    from robustcheck.options import THREADS, int_list
 
     d = FixConfig()
     fx = sub.add_parser(
         "fix",
-        help="harden an agent that fails robustness requirements (SCAA / SAR fine-tuning)",
+        help=HELP,
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -292,7 +233,7 @@ def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser
     )
     fx.add_argument("--dataset", default=None, help="training data (default: the agent's own)")
     fx.add_argument("--budget", type=int, default=d.budget, help="most epochs (default 20)")
-    _schedule_options(fx, d, epochs=False)
+    add_schedule_options(fx, d, epochs=False)
     fx.add_argument(
         "--clean-tolerance",
         type=float,
@@ -327,7 +268,7 @@ def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser
         help="GCSL/GoFAR: TD updates refitting the evaluation critic (default %(default)s)",
     )
     fx.add_argument("--fix-seed", type=int, default=d.seed, help="seed of the fine-tuning")
-    fx.add_argument("--threads", type=THREADS.type, default=THREADS.default, help=THREADS.help)
+    add_threads(fx)
     fx.add_argument(
         "--select-seeds",
         type=int_list,
@@ -348,8 +289,6 @@ def add_fix_parser(sub: Any, add_eval_options: Callable[[argparse.ArgumentParser
     )
     fx.add_argument("--resume", action="store_true", help="continue an interrupted fix")
     fx.add_argument("--overwrite", action="store_true", help="replace an existing --out")
-    fx.add_argument("--json", dest="json_path", default=None, help="write the outcome as JSON")
-    fx.add_argument(
-        "--plot", dest="plot_path", default=None, help="PNG of the returns per fine-tuning epoch"
-    )
+    add_outputs(fx, "write the outcome as JSON", "PNG of the returns per fine-tuning epoch")
     add_eval_options(fx)
+    return fx

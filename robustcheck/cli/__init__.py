@@ -1,0 +1,97 @@
+"""The ``robustcheck`` command: a thin face over the library, one module per command.
+
+``robustcheck scan | attacks | collect | train | fix | zoo | results | reproduce``. Each
+command module has ``HELP``, ``add_parser(subparsers)`` and ``run(args, ctx) -> exit
+code``. Only the command being run has its parser built and its module imported, so
+``robustcheck --help`` and ``--version`` import neither torch nor MuJoCo.
+
+User mistakes print one line naming the problem and the fix and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from collections.abc import Iterable, Sequence
+from types import ModuleType
+
+from robustcheck import __version__
+from robustcheck.cli.common import Context
+from robustcheck.errors import UsageError
+
+COMMANDS: dict[str, str] = {
+    "scan": "attack an agent with every attack and print the paper's table",
+    "attacks": "list every attack kind with its keys, defaults and meaning",
+    "collect": "collect an offline dataset (Minari format)",
+    "train": "train an agent offline on a dataset",
+    "fix": "harden an agent that fails robustness requirements (SCAA / SAR fine-tuning)",
+    "results": "scan the whole zoo and write agents/RESULTS.md",
+    "reproduce": "train and scan several seeds (the paper's protocol)",
+    "zoo": "list the agent zoo, show one entry (its commands), add a trained agent or remove one",
+}
+"""Every command and its one-line help (the module ``robustcheck.cli.<name>`` runs it)."""
+
+DEFAULT_COMMAND = "scan"
+"""What ``robustcheck`` runs with no command (the README's main job)."""
+
+RESUMABLE = ("train", "fix")
+"""Commands an interrupted run of which continues with ``--resume``."""
+
+
+def command_module(name: str) -> ModuleType:
+    """The module implementing command ``name``."""
+    return importlib.import_module(f"robustcheck.cli.{name}")
+
+
+def build_parser(full: Iterable[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser of the ``robustcheck`` command: the commands in ``full``
+    (default: all) with every option, the others as one-line entries of ``--help``."""
+    wanted = set(COMMANDS if full is None else full)
+    p = argparse.ArgumentParser(
+        prog="robustcheck",
+        description="Adversarial robustness tests for goal-conditioned RL agents (Fetch tasks).",
+    )
+    p.add_argument("--version", action="version", version=f"robustcheck {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="{" + ",".join(COMMANDS) + "}")
+    for name, help_text in COMMANDS.items():
+        if name in wanted:
+            command_module(name).add_parser(sub)
+        else:
+            sub.add_parser(name, help=help_text)
+    return p
+
+
+def _which(argv: list[str]) -> str | None:
+    """The command an argument list runs (``None`` for ``--help``/``--version`` alone)."""
+    if not argv:
+        return DEFAULT_COMMAND
+    if argv[0] in COMMANDS:
+        return argv[0]
+    if argv[0] in ("-h", "--help", "--version"):
+        return None
+    return DEFAULT_COMMAND  # `robustcheck --seeds 0-4`: options of the default command
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``robustcheck`` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    command = _which(argv)
+    if command is not None and (not argv or argv[0] not in COMMANDS):
+        argv = [command, *argv]
+    parser = build_parser(full=[command] if command else [])
+    args = parser.parse_args(argv)
+    try:
+        return int(command_module(args.command).run(args, Context(argv)))
+    except UsageError as e:
+        print(f"robustcheck: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        hint = " (continue with the same command and --resume)" if command in RESUMABLE else ""
+        print(f"robustcheck: interrupted{hint}", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # `robustcheck zoo show NAME | head`: the reader left, not an error
+        # Python would complain again when it flushes stdout at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, what a shell tool killed by the pipe reports

@@ -1,0 +1,145 @@
+"""``robustcheck scan``: attack an agent with every attack and print the paper's table."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from robustcheck.cli.common import (
+    Context,
+    add_eval_options,
+    add_outputs,
+    check_output,
+    print_wide,
+    zoo_of,
+)
+from robustcheck.errors import UsageError
+from robustcheck.options import SPACES, TARGETS
+
+HELP = "attack an agent with every attack and print the paper's table"
+
+
+def parse_eps_list(text: str) -> list[float]:
+    """``"0.05,0.1"`` → ``[0.05, 0.1]`` (validated: finite, ≥ 0).
+
+    Example:
+        >>> parse_eps_list("0.05, 0.1")
+        [0.05, 0.1]
+    """
+    out = []
+    for part in str(text).split(","):
+        if not part.strip():
+            continue
+        try:
+            v = float(part)
+        except ValueError:
+            raise UsageError(f"--eps takes numbers separated by commas, got {part!r}") from None
+        if v != v or v < 0 or v == float("inf"):
+            raise UsageError(f"--eps values must be finite and ≥ 0, got {part.strip()}")
+        out.append(v)
+    if not out:
+        raise UsageError("--eps needs at least one value")
+    return out
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    from robustcheck.zoo import DEFAULT_AGENT
+
+    sc = sub.add_parser("scan", help=HELP, description=HELP)
+    sc.add_argument(
+        "agent",
+        nargs="?",
+        default=DEFAULT_AGENT,
+        help=f"zoo name or checkpoint (default {DEFAULT_AGENT})",
+    )
+    sc.add_argument("--env", default=None, help="env id (default: the agent's)")
+    sc.add_argument("--eps", default="0.1", help="ε values, comma-separated (default 0.1)")
+    sc.add_argument("--space", choices=SPACES, default="norm", help="ε space (default %(default)s)")
+    sc.add_argument(
+        "--target", choices=TARGETS, default="state", help="perturbed input (default state)"
+    )
+    sc.add_argument(
+        "--attack",
+        action="append",
+        default=None,
+        help="attack spec(s) instead of the paper's set (repeatable; `robustcheck attacks`)",
+    )
+    add_outputs(sc, "write every number to this JSON file", "PNG of return against ε per attack")
+    add_eval_options(sc)
+    return sc
+
+
+def run(args: argparse.Namespace, ctx: Context) -> int:
+    """Evaluate, print the table, write JSON/PNG if asked."""
+    from rich.table import Table
+
+    from robustcheck.attacks import parse
+    from robustcheck.checkpoint import atomic_write_bytes
+    from robustcheck.envs import check_env_id
+    from robustcheck.evaluation import Result, check_compatible
+    from robustcheck.scan import columns, scan, scan_doc
+
+    eps_values = parse_eps_list(args.eps)
+    attacks = [parse(a) for a in args.attack] if args.attack else None
+    if args.episodes < 1:
+        raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
+    check_output(args.json_path, "--json")
+    check_output(args.plot_path, "--plot")
+    loaded = zoo_of(args).load(args.agent)
+    env_id = check_env_id(args.env or loaded.env_id)
+    check_compatible(loaded.agent, env_id)  # before the progress bar: an error is one line
+    has_critic = loaded.agent.q is not None
+    total = (1 + columns(has_critic, attacks) * len(eps_values)) * args.episodes * len(args.seeds)
+    with ctx.progress() as bar:
+        task = bar.add_task(f"scan {loaded.name}", total=total, info="")
+
+        def done(r: Result) -> None:
+            bar.advance(task, r.returns.size)
+            bar.update(task, info=f"{r.attack}: {r.mean:.2f}")
+
+        clean, table = scan(
+            loaded,
+            env_id,
+            eps_values,
+            target=args.target,
+            space=args.space,
+            attacks=attacks,
+            episodes=args.episodes,
+            seeds=args.seeds,
+            workers=args.workers or None,
+            device=args.device,
+            on_result=done,
+        )
+    space_note = (
+        f"ε in the {'normalised input' if args.space == 'norm' else 'raw observation'} space"
+    )
+    t = Table(
+        title=f"{loaded.name} on {env_id}: discounted return (γ=0.98, max 31.8), "
+        f"target={args.target}, {space_note}, {len(args.seeds)} seed(s) × {args.episodes} episodes"
+    )
+    t.add_column("ε")
+    t.add_column("Nature")
+    for label, _ in next(iter(table.values())):
+        t.add_column(label)
+    for eps, row in table.items():
+        worst = min(r.mean for _, r in row)
+        cells = []
+        for _, r in row:
+            cell = f"{r.mean:.2f} ± {r.std:.2f}"
+            cells.append(f"[bold red]{cell}[/]" if r.mean == worst else cell)
+        t.add_row(f"{eps:g}", f"{clean.mean:.2f} ± {clean.std:.2f}", *cells)
+    print_wide(t, width=200, stderr=False)
+    console = ctx.console
+    if has_critic and loaded.critic:
+        console.print(f"SA attacks used the {loaded.critic}.")
+    if args.json_path:
+        doc = scan_doc(loaded, env_id, clean, table, space=args.space, target=args.target)
+        atomic_write_bytes(args.json_path, json.dumps(doc, indent=1).encode())
+        console.print(f"wrote {args.json_path}")
+    if args.plot_path:
+        from robustcheck.plots import plot_scan
+
+        plot_scan(args.plot_path, clean, table, title=f"{loaded.name} on {env_id} ({space_note})")
+        console.print(f"wrote {args.plot_path}")
+    return 0

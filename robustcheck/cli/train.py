@@ -1,0 +1,157 @@
+"""``robustcheck train``: train an agent offline on a dataset."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from robustcheck.cli.common import (
+    Context,
+    add_early_stopping_options,
+    add_schedule_options,
+    add_threads,
+    check_output,
+    config_from_args,
+    set_threads,
+)
+from robustcheck.errors import UsageError
+
+HELP = "train an agent offline on a dataset"
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    # Defaults come from TrainConfig: one definition shared by the CLI and the library.
+    from robustcheck.algos import ALGOS
+    from robustcheck.algos.common import TrainConfig
+
+    t = TrainConfig()
+    tr = sub.add_parser("train", help=HELP, description=HELP)
+    tr.add_argument("--env", required=True, help="Fetch env id, e.g. FetchPush-v4")
+    tr.add_argument(
+        "--algo",
+        default="ddpg",
+        help=f"algorithm (default %(default)s): {', '.join(ALGOS)}, or any of them "
+        "with +scaa / -simsr+sar",
+    )
+    tr.add_argument("--dataset", required=True, help="a Minari dataset directory")
+    tr.add_argument("--out", required=True, help="checkpoint to write (.safetensors)")
+    add_schedule_options(tr, t)
+    tr.add_argument(
+        "--relabel",
+        type=float,
+        default=t.relabel,
+        help="HER relabelling probability (default: the algorithm's)",
+    )
+    tr.add_argument(
+        "--lr-actor", type=float, default=t.lr_actor, help="default: the algorithm's (GoFAR's code)"
+    )
+    tr.add_argument("--lr-critic", type=float, default=t.lr_critic, help="default: the algorithm's")
+    tr.add_argument("--seed", type=int, default=t.seed, help="training seed (default %(default)s)")
+    tr.add_argument(
+        "--simsr-weight",
+        type=float,
+        default=1.0,
+        help="weight of the SimSR loss on the encoder (-simsr algorithms; default %(default)s)",
+    )
+    tr.add_argument(
+        "--simsr-scale",
+        type=float,
+        default=1.0,
+        help="scale c of SimSR's immediate term, M ← c·|r_i − r_j| + γ·M' (default 1, the "
+        "paper's Thm. 1; 1 − γ keeps the fixed point within the cosine distance's range)",
+    )
+    tr.add_argument(
+        "--simsr-joint",
+        action="store_true",
+        help="add the SimSR loss to the actor's loss (one optimiser; --simsr-weight then "
+        "trades them off) instead of a separate Adam step on the encoder",
+    )
+    add_early_stopping_options(tr, t)
+    add_threads(tr)
+    tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
+    tr.add_argument("--plot", dest="plot_path", default=None, help="PNG of the return per epoch")
+    tr.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    return tr
+
+
+def kept_epoch_note(meta: dict[str, Any], epochs: int) -> str:
+    """Which epoch early stopping kept, counted from 1 as the progress bar counts (the
+    checkpoint's ``selected_epoch`` is the 0-based index into its log); ``""`` without
+    early stopping.
+
+    Example:
+        >>> kept_epoch_note({"selected_epoch": 25}, 36)
+        ' (kept epoch 26 of 36, early stopping)'
+        >>> kept_epoch_note({}, 3)
+        ''
+    """
+    if "selected_epoch" not in meta:
+        return ""
+    return f" (kept epoch {meta['selected_epoch'] + 1} of {epochs}, early stopping)"
+
+
+def run(args: argparse.Namespace, ctx: Context) -> int:
+    """Train, checkpoint after every epoch, print the kept epoch's clean return."""
+    from robustcheck.algos import get_algorithm
+    from robustcheck.algos.common import TrainConfig, train
+    from robustcheck.checkpoint import load_tensors
+    from robustcheck.data.dataset import dataset_info, load_dataset
+    from robustcheck.envs import check_env_id
+
+    check_env_id(args.env)
+    simsr = {"simsr_weight": args.simsr_weight, "simsr_scale": args.simsr_scale}
+    for key, value in simsr.items():
+        flag = "--" + key.replace("_", "-")
+        if value != 1.0 and "simsr" not in args.algo:
+            raise UsageError(
+                f"{flag} applies to SimSR algorithms, not {args.algo}: use {args.algo}-simsr"
+            )
+        if not value > 0:
+            raise UsageError(f"{flag} must be > 0, got {value}")
+    if args.simsr_joint and "simsr" not in args.algo:
+        raise UsageError(
+            f"--simsr-joint applies to SimSR algorithms, not {args.algo}: use {args.algo}-simsr"
+        )
+    algo = get_algorithm(args.algo, simsr_weight=args.simsr_weight)
+    set_threads(args.threads)
+    out = Path(args.out)
+    check_output(args.plot_path, "--plot")
+    if out.exists() and not (args.resume or args.overwrite):
+        raise UsageError(f"{out} already exists: choose another --out, --resume or --overwrite")
+    data = load_dataset(args.dataset, args.env)
+    # recorded only when set, so the runs before these options existed still resume
+    extra = {k: v for k, v in simsr.items() if v != 1.0}
+    extra |= {"simsr_joint": True} if args.simsr_joint else {}
+    cfg = replace(config_from_args(TrainConfig, args), extra=extra)
+    meta = {
+        "dataset": {
+            "path": str(args.dataset),
+            "recipe": dataset_info(args.dataset)["robustcheck_recipe"],
+        },
+        "command": ctx.command,
+    }
+    with ctx.progress() as bar:
+        task = bar.add_task(f"train {args.algo} on {args.env}", total=cfg.epochs, info="")
+
+        def tick(done: int, total: int, row: dict[str, float]) -> None:
+            info = f"return {row['eval_return']:.2f}  success {row['eval_success']:.2f}"
+            bar.update(task, completed=done, info=info)
+
+        outcome = train(
+            algo, data, args.env, cfg, out=out, meta=meta, resume=args.resume, progress=tick
+        )
+    saved = load_tensors(out)[1]
+    last = saved.get("final", outcome.log[-1])
+    kept = kept_epoch_note(saved, len(outcome.log))
+    ctx.console.print(
+        f"wrote {out}{kept}: clean return {last['eval_return']:.2f}, success "
+        f"{last['eval_success']:.2f} ({cfg.eval_episodes} episodes); log in {out.name}.log.csv"
+    )
+    if args.plot_path:
+        from robustcheck.plots import plot_training
+
+        plot_training(args.plot_path, outcome.log, saved.get("selected_epoch"), args.algo, args.env)
+        ctx.console.print(f"wrote {args.plot_path}")
+    return 0

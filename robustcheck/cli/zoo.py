@@ -1,0 +1,120 @@
+"""``robustcheck zoo``: list the agent zoo, show one entry, add a trained agent, remove one."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+from pathlib import Path
+from typing import Any
+
+from robustcheck.cli.common import Context, add_protocol_seeds, check_output, print_wide, zoo_of
+from robustcheck.errors import UsageError
+
+HELP = "list the agent zoo, show one entry (its commands), add a trained agent or remove one"
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    z = sub.add_parser("zoo", help=HELP, description=HELP)
+    z.add_argument(
+        "action",
+        nargs="?",
+        default="list",
+        choices=["list", "show", "add", "remove"],
+        help="default list",
+    )
+    z.add_argument("name", nargs="?", help="(show, add, remove) zoo name, e.g. FetchReach-v4/ddpg")
+    z.add_argument("checkpoint", nargs="?", help="(add) checkpoint inside the zoo directory")
+    add_protocol_seeds(z, "(add) seeds of the clean evaluation")
+    z.add_argument(
+        "--episodes", type=int, default=10, help="(add) episodes per seed (default %(default)s)"
+    )
+    z.add_argument("--json", dest="json_path", default=None, help="(list) write the manifest")
+    z.add_argument(
+        "--zoo", default="", help="zoo directory searched first (and written by add, remove)"
+    )
+    return z
+
+
+def run(args: argparse.Namespace, ctx: Context) -> int:
+    """Run one zoo action."""
+    zoo = zoo_of(args)
+    console = ctx.console
+    if args.action == "remove":
+        if not args.name:
+            raise UsageError("usage: robustcheck zoo remove NAME")
+        removed = zoo.remove(args.name)
+        console.print(
+            f"removed {args.name} from the manifest and deleted "
+            + (", ".join(str(p) for p in removed) or "no files")
+        )
+        return 0
+    if args.action == "add":
+        if not args.name or not args.checkpoint:
+            raise UsageError("usage: robustcheck zoo add NAME CHECKPOINT")
+        entry = zoo.add(args.name, args.checkpoint, seeds=args.seeds, episodes=args.episodes)
+        c = entry["clean"]
+        console.print(
+            f"added {args.name}: clean return {c['mean']:.2f} ± {c['std']:.2f}, "
+            f"success {c['success_rate']:.2f} ({len(args.seeds)} seeds × {args.episodes} episodes)"
+        )
+        return 0
+    entries = zoo.entries()
+    if args.action == "show":
+        if not args.name:
+            raise UsageError("usage: robustcheck zoo show NAME")
+        if args.name not in entries:
+            raise UsageError(f"{args.name!r} is not in the zoo: `robustcheck zoo list` names them")
+        where = zoo.source_of(args.name)
+        doc = {"name": args.name, **entries[args.name], "zoo": str(where.path)}
+        print(json.dumps(doc | {"found_in": where.source}, indent=2))
+        return 0
+    return _list(zoo, entries, args)
+
+
+def _list(zoo: Any, entries: dict[str, dict[str, Any]], args: argparse.Namespace) -> int:
+    from rich.table import Table
+
+    from robustcheck.results import paper_nature, planned
+
+    check_output(args.json_path, "--json")
+    if args.json_path:
+        Path(args.json_path).write_text(json.dumps(entries, indent=2))
+    paper = paper_nature(zoo)
+    table = Table(title="robustcheck agent zoo")
+    for col in ("name", "algo", "clean return", "paper", "success", "trained on", "from"):
+        table.add_column(col)
+    for name, e in entries.items():
+        clean = e.get("clean", {})
+        table.add_row(
+            name,
+            e.get("algo", ""),
+            f"{clean.get('mean', float('nan')):.2f} ± {clean.get('std', float('nan')):.2f}",
+            f"{paper[name]:.2f}" if name in paper else "—",
+            f"{clean.get('success_rate', float('nan')):.2f}",
+            _dataset_of(e),
+            zoo.source_of(name).source,
+        )
+    # wide enough that names are never cut, whatever the terminal (or pipe) reports
+    print_wide(table, width=150, stderr=False)
+    lines = []
+    for kind, names in planned(zoo).items():
+        missing: dict[str, list[str]] = {}
+        for n in names:
+            if n not in entries:
+                env, algo = n.split("/")
+                missing.setdefault(env, []).append(algo)
+        line = f"{kind}: {len(names) - sum(map(len, missing.values()))} of {len(names)}"
+        if missing:
+            line += " · missing " + "; ".join(f"{e}: {', '.join(a)}" for e, a in missing.items())
+        lines.append(line)
+    lines.append("search path: " + "; ".join(f"{d.path} [{d.source}]" for d in zoo.dirs))
+    for line in lines:
+        print(line)
+    return 0
+
+
+def _dataset_of(entry: dict[str, Any]) -> str:
+    """The --dataset of an entry's train command (its parent's, for a hardened agent)."""
+    words = shlex.split(entry.get("train_command") or "")
+    return Path(words[words.index("--dataset") + 1]).name if "--dataset" in words else "?"

@@ -1,0 +1,123 @@
+"""PNG plots of scans, trainings and fixes (matplotlib, the ``plot`` extra).
+
+Every plot is written atomically: a killed run never leaves half a PNG.
+"""
+
+from __future__ import annotations
+
+from io import BytesIO
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from robustcheck.checkpoint import atomic_write_bytes
+from robustcheck.errors import UsageError
+
+if TYPE_CHECKING:
+    from robustcheck.evaluation import Result
+    from robustcheck.fix import FixOutcome
+
+
+def pyplot() -> Any:
+    """matplotlib's pyplot on the file-only Agg backend, or a clear error without it."""
+    try:
+        import matplotlib
+    except ImportError:
+        raise UsageError(
+            "plots need matplotlib: pip install 'pytest-robustcheck[plot]' (or drop --plot)"
+        ) from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_png(fig: Any, path: str | Path) -> None:
+    """Write ``fig`` as a PNG at ``path`` (atomically) and close it."""
+    plt = pyplot()
+    buf = BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def plot_scan(
+    path: str | Path, clean: Result, table: dict[float, list[tuple[str, Result]]], title: str
+) -> None:
+    """Return against ε for each attack (shaded: ±std), clean return as a dashed line;
+    with a single ε, a bar per attack instead."""
+    plt = pyplot()
+    eps = sorted(table)
+    labels = [label for label, _ in table[eps[0]]]
+    fig, ax = plt.subplots(figsize=(8, 5))
+    if len(eps) == 1:
+        row = table[eps[0]]
+        names = ["Nature (clean)", *labels]
+        means = [clean.mean, *(r.mean for _, r in row)]
+        stds = [clean.std, *(r.std for _, r in row)]
+        worst = min(means[1:])
+        colors = ["0.6"] + ["tab:red" if m == worst else "tab:blue" for m in means[1:]]
+        ax.barh(names[::-1], means[::-1], xerr=stds[::-1], color=colors[::-1], capsize=3)
+        for y, (m, sd) in enumerate(zip(means[::-1], stds[::-1])):
+            ax.text(m + sd + 0.3, y, f"{m:.2f}", va="center", fontsize=8)
+        ax.set_xlabel(f"discounted return at ε = {eps[0]:g} (max 31.8)")
+        ax.set_xlim(0, 33)
+    else:
+        for i, label in enumerate(labels):
+            means = [table[e][i][1].mean for e in eps]
+            stds = [table[e][i][1].std for e in eps]
+            (line,) = ax.plot(eps, means, marker="o", label=label)
+            lo = [m - s for m, s in zip(means, stds)]
+            hi = [m + s for m, s in zip(means, stds)]
+            ax.fill_between(eps, lo, hi, alpha=0.12, color=line.get_color())
+        ax.axhline(clean.mean, ls="--", color="k", label="Nature (clean)")
+        ax.set_xlabel("ε")
+        ax.set_ylabel("discounted return")
+        ax.set_ylim(bottom=0)
+        ax.legend(fontsize=8, ncol=2)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    save_png(fig, path)
+
+
+def plot_training(
+    path: str | Path, log: list[dict[str, float]], selected: int | None, algo: str, env_id: str
+) -> None:
+    """The clean evaluation return after each epoch, the kept epoch marked (epochs counted
+    from 1, as the progress bar counts them)."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot([r["epoch"] + 1 for r in log], [r["eval_return"] for r in log], marker=".")
+    if selected is not None:
+        ax.axvline(selected + 1, color="0.5", ls=":", label=f"kept epoch {selected + 1}")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("clean evaluation return (max 31.8)")
+    ax.set_ylim(0, 33)
+    ax.set_title(f"robustcheck train {algo} on {env_id}", fontsize=10)
+    fig.tight_layout()
+    save_png(fig, path)
+
+
+def plot_fix(path: str | Path, o: FixOutcome) -> None:
+    """Clean and attacked returns per fine-tuning epoch (epoch 0: before), thresholds
+    dashed, the kept epoch marked."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8, 5))
+    x = list(range(len(o.log) + 1))
+    series = [("clean", o.before[0].mean, "eval_return", o.clean_floor)]
+    series += [
+        (str(c.attack), c.mean, f"req{i}_return", c.min_return) for i, c in enumerate(o.before[1:])
+    ]
+    for label, start, key, thr in series:
+        (line,) = ax.plot(x, [start, *(row[key] for row in o.log)], marker="o", label=label)
+        if thr is not None:
+            ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
+    if o.selected_epoch_number is not None:
+        ax.axvline(o.selected_epoch_number, color="0.5", lw=0.8, ls=":", label="kept epoch")
+    ax.set_xlabel("fine-tuning epoch (0: the input agent)")
+    ax.set_ylabel("discounted return (max 31.8)")
+    ax.set_ylim(0, 33)
+    ax.set_title(f"robustcheck fix {o.agent}: {o.status} ({o.defense})", fontsize=10)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    save_png(fig, path)
