@@ -30,7 +30,7 @@ from_scratch() {
 import shlex, sys
 import robustcheck.zoo as z
 parent, algo, out = sys.argv[1:]
-words = shlex.split(z.manifest()[parent]["train_command"])[2:]  # after "robustcheck train"
+words = shlex.split(z.Zoo.discover().entries()[parent]["train_command"])[2:]  # after "robustcheck train"
 words = [w for w in words if w not in ("--overwrite", "--resume")]  # older records had them
 for flag, value in (("--algo", algo), ("--out", out), ("--threads", "1")):
     if flag in words:
@@ -40,7 +40,7 @@ for flag, value in (("--algo", algo), ("--out", out), ("--threads", "1")):
 print(shlex.join(words))
 PY
 }
-in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.manifest() else 1)"; }
+in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
 for env in $ENVS; do
   for pair in $PAIRS; do
     algo=${pair%%:*}; defense=${pair##*:}
@@ -49,7 +49,7 @@ for env in $ENVS; do
     in_zoo "$env/$algo" || { echo "skip $name: $env/$algo is not in the zoo yet"; continue; }
     in_zoo "$name" && continue
     out="agents/$name.safetensors"
-    thr=$(python -c "import robustcheck.zoo as z; print(round(0.85 * z.manifest()['$env/$algo']['clean']['mean'], 2))")
+    thr=$(python -c "import robustcheck.zoo as z; print(round(0.85 * z.Zoo.discover().entries()['$env/$algo']['clean']['mean'], 2))")
     resume=""; [ -d "$out.fixing" ] && resume="--resume"
     code=0
     if [ ! -f "$out.state" ]; then  # (a from-scratch training of it was interrupted: resume that)

@@ -40,7 +40,7 @@ for env in $ENVS; do
     name="$env/$algo"
     out="agents/$env/$algo.safetensors"
     # the dataset the manifest's agent was trained on ("" when not in the zoo)
-    trained_on=$(python -c "import shlex, robustcheck.zoo as z; e = z.manifest().get('$name'); c = shlex.split((e or {}).get('train_command') or ''); print(c[c.index('--dataset') + 1] if '--dataset' in c else ('?' if e else ''))")
+    trained_on=$(python -c "import shlex, robustcheck.zoo as z; e = z.Zoo.discover().entries().get('$name'); c = shlex.split((e or {}).get('train_command') or ''); print(c[c.index('--dataset') + 1] if '--dataset' in c else ('?' if e else ''))")
     [ "$trained_on" = "$data" ] && continue
     [ "$trained_on" = "?" ] && continue  # no recorded dataset: keep it
     # continue an interrupted training of this run's data; replace anything else there

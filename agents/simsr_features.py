@@ -19,7 +19,7 @@ from robustcheck.algos import ALGOS
 from robustcheck.algos.simsr import cosine_distance
 from robustcheck.data.experts import EXPERTS
 from robustcheck.envs import EPISODE_STEPS, FETCH_ENV_IDS, rollout
-from robustcheck.zoo import load_agent, manifest
+from robustcheck.zoo import Zoo
 
 
 def features(env_id: str) -> list[tuple[str, float, float, float]]:
@@ -29,12 +29,13 @@ def features(env_id: str) -> list[tuple[str, float, float, float]]:
     g = torch.as_tensor(np.repeat(ep.goal, EPISODE_STEPS, axis=0), dtype=torch.float32)
     pairs = torch.randperm(len(s), generator=torch.Generator().manual_seed(0))
     rows = []
+    zoo = Zoo.discover()
     for algo in ALGOS:
         name = f"{env_id}/{algo}"
-        if name not in manifest():
+        if name not in zoo:
             continue
         with torch.no_grad():
-            z = load_agent(name).encode(s, g)
+            z = zoo.load(name).agent.encode(s, g)
         norm = z.norm(dim=-1)
         rows.append((name, cosine_distance(z, z[pairs]).mean().item(), norm.mean().item(),
                      norm.std().item()))  # fmt: skip

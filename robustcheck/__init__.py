@@ -2,6 +2,11 @@
 
 ``import robustcheck as rc`` is light: torch and MuJoCo load on first use of
 ``rc.evaluate``, ``rc.load_agent``, ``rc.attacks`` and friends.
+
+Example:
+    >>> import robustcheck as rc
+    >>> rc.__version__ == __import__("importlib.metadata").metadata.version("pytest-robustcheck")
+    True
 """
 
 from __future__ import annotations
@@ -9,13 +14,16 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+"""The one version source (``pyproject.toml`` reads it)."""
 
 _LAZY = {
-    "evaluate": ("robustcheck.evaluation", "evaluate"),
+    "evaluate": ("robustcheck.api", "evaluate"),
     "Result": ("robustcheck.evaluation", "Result"),
     "MAX_RETURN": ("robustcheck.evaluation", "MAX_RETURN"),
     "load_agent": ("robustcheck.zoo", "load_agent"),
+    "Zoo": ("robustcheck.zoo", "Zoo"),
+    "LoadedAgent": ("robustcheck.agent", "LoadedAgent"),
     "assert_robust": ("robustcheck.assertions", "assert_robust"),
     "assert_more_robust": ("robustcheck.assertions", "assert_more_robust"),
     "UsageError": ("robustcheck.errors", "UsageError"),

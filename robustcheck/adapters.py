@@ -24,6 +24,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from robustcheck.envs import check_env_id, vec_env
 from robustcheck.errors import CheckpointError, UsageError
 
 
@@ -397,8 +398,6 @@ def from_sb3(path: str | Path, env_id: str, algo: str | None = None) -> SB3Agent
         >>> agent = from_sb3("td3_her_reach.zip", "FetchReach-v4")  # doctest: +SKIP
         >>> rc.evaluate(agent, "FetchReach-v4", "scr-pgd(eps=0.1)")  # doctest: +SKIP
     """
-    from robustcheck.envs import check_env_id, vec_env
-
     check_env_id(env_id)
     path = Path(path)
     try:

@@ -18,7 +18,12 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from safetensors import SafetensorError
+from safetensors.torch import load, save
 
+from robustcheck import __version__
+from robustcheck.agent import GCAgent
+from robustcheck.envs import check_env_id
 from robustcheck.errors import CheckpointError
 
 FORMAT = "robustcheck-agent/1"
@@ -64,8 +69,6 @@ def save_tensors(
     path: str | os.PathLike[str], tensors: dict[str, torch.Tensor], meta: dict
 ) -> None:
     """Atomically write ``tensors`` and JSON ``meta`` (sha256 of the tensors added)."""
-    from safetensors.torch import save
-
     tensors = {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
     meta = {**meta, "format": FORMAT, "tensor_sha256": _tensor_digest(tensors)}
     atomic_write_bytes(path, save(tensors, metadata={"robustcheck": json.dumps(meta)}))
@@ -90,9 +93,6 @@ def _sniff(path: Path, head: bytes) -> None:
 
 def load_tensors(path: str | os.PathLike[str]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """Read and validate a checkpoint written by :func:`save_tensors`."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load
-
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist (give a zoo name or a path)")
@@ -146,8 +146,6 @@ def save_agent(
 ) -> None:
     """Save a :class:`~robustcheck.agent.GCAgent` with its metadata (and ``trainer``
     tensors, stored under :data:`TRAINER_PREFIX`)."""
-    from robustcheck import __version__
-
     meta = {
         "obs_dim": agent.obs_dim,
         "goal_dim": agent.goal_dim,
@@ -173,9 +171,6 @@ REQUIRED_META = ("env_id", "obs_dim", "goal_dim", "action_dim", "algo")
 
 def load_agent_file(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
     """Load a checkpoint into a :class:`~robustcheck.agent.GCAgent`; returns (agent, meta)."""
-    from robustcheck.agent import GCAgent
-    from robustcheck.envs import check_env_id
-
     tensors, meta = load_tensors(path)
     missing = [k for k in REQUIRED_META if k not in meta]
     if missing:

@@ -15,6 +15,8 @@ Design notes (measured on the 2-core dev machine, see ``benchmarks/README.md``):
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -61,9 +63,6 @@ def import_gym() -> Any:
     gymnasium-robotics prints a notice about its Adroit envs to stderr on import; it does
     not concern the Fetch tasks, so the import runs with stderr captured.
     """
-    import contextlib
-    import io
-
     import gymnasium as gym
 
     with contextlib.redirect_stderr(io.StringIO()):

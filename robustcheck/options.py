@@ -15,7 +15,7 @@ TARGETS = ("state", "goal", "both")
 SPACES = ("norm", "raw")
 """Where ε is measured: the agent's normalised input, or raw observation units."""
 DEFAULT_SPACE = "norm"
-"""The paper's ``o0`` space (settled by measurement against its Table 1)."""
+"""The paper's ``o0`` space, chosen by measurement against its Table 1 (docs/model.md)."""
 
 
 def int_list(text: str) -> list[int]:

@@ -57,9 +57,9 @@ def test_bad_input_exits_2_with_one_clear_line(capsys, tmp_path, argv, msg):
 
 
 def test_bad_checkpoints_exit_2(capsys, tmp_path):
-    good = (
-        __import__("robustcheck").zoo.zoo_dir() / "FetchReach-v4" / "ddpg.safetensors"
-    ).read_bytes()
+    from robustcheck.zoo import Zoo
+
+    good = Zoo.discover().resolve(ZOO)[0].read_bytes()
     truncated = tmp_path / "truncated.safetensors"
     truncated.write_bytes(good[:1000])
     tampered = tmp_path / "tampered.safetensors"
@@ -137,6 +137,7 @@ def test_train_on_a_non_dataset_is_refused(capsys, tmp_path):
     assert code == 2 and "not a Minari dataset" in err
 
 
+@pytest.mark.slow
 def test_reproduce_runs_the_protocol_over_seeds(capsys, tmp_path):
     out = tmp_path / "rep"
     code, _, err = run(
@@ -185,7 +186,7 @@ def test_progress_in_a_log_file_is_plain_lines():
 
     from rich.console import Console
 
-    from robustcheck.cli import LogProgress
+    from robustcheck.cli.common import LogProgress
 
     buf = io.StringIO()
     now = [0.0]
@@ -208,10 +209,10 @@ def test_progress_in_a_log_file_is_plain_lines():
 
 def test_recorded_command_is_the_from_scratch_recipe():
     # a resumed run equals an uninterrupted one, so --resume/--overwrite are not recipe
-    from robustcheck.cli import _command_line
+    from robustcheck.cli.common import command_line
 
     argv = ["train", "--env", "FetchPush-v4", "--resume", "--out", "a b", "--overwrite"]
-    assert _command_line(argv) == "robustcheck train --env FetchPush-v4 --out 'a b'"
+    assert command_line(argv) == "robustcheck train --env FetchPush-v4 --out 'a b'"
 
 
 def test_every_option_of_every_command_has_help():

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import pytest
+
 import json
 
 from robustcheck.checkpoint import load_agent_file
 from robustcheck.cli import main
 
 
+@pytest.mark.slow
 def test_collect_train_scan_on_real_fetch_reach(tmp_path, capsys):
     data, ckpt, report = tmp_path / "data", tmp_path / "ddpg.safetensors", tmp_path / "scan.json"
     assert (

@@ -52,10 +52,11 @@ def sequential_reference(agent, env_id, attack, seeds, episodes):
     return np.array(out_returns), np.array(out_dist)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("attack", ATTACKS)
 def test_batched_evaluation_matches_a_sequential_reference_loop(zoo_agent, attack):
     r = rc.evaluate(zoo_agent, "FetchReach-v4", attack, episodes=4, seeds=[0, 1])
-    ref_ret, ref_dist = sequential_reference(zoo_agent, "FetchReach-v4", attack, [0, 1], 4)
+    ref_ret, ref_dist = sequential_reference(zoo_agent.agent, "FetchReach-v4", attack, [0, 1], 4)
     np.testing.assert_allclose(r.returns.reshape(-1), ref_ret, atol=1e-6)
     np.testing.assert_allclose(r.final_distance.reshape(-1), ref_dist, atol=1e-4)
 

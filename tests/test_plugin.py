@@ -72,6 +72,7 @@ def run_suite(pytester):
     return run
 
 
+@pytest.mark.slow
 def test_report_summary_and_failure_table(run_suite, pytester):
     junit = pytester.path / "junit.xml"
     result, doc = run_suite("--junitxml", str(junit))
@@ -105,6 +106,7 @@ def test_report_summary_and_failure_table(run_suite, pytester):
     assert evals["uniform(eps=0.05, target=state)"]["passed"] is True
 
 
+@pytest.mark.slow
 def test_xdist_gives_the_same_report(run_suite):
     serial, doc1 = run_suite()
     serial.assert_outcomes(passed=2, failed=1)

@@ -217,6 +217,7 @@ def zoo_agent():
     return rc.load_agent("FetchReach-v4/ddpg")
 
 
+@pytest.mark.slow
 def test_shrinking_on_the_real_env_finds_the_minimal_breaking_eps(zoo_agent):
     """SCR-PGD <s,−g> on the state: the minimal ε with mean return < 20 (2 episodes).
 

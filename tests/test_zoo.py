@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 
 import pytest
@@ -10,18 +11,30 @@ import pytest
 import robustcheck as rc
 from robustcheck.checkpoint import load_agent_file, save_agent
 from robustcheck.errors import UsageError
-from robustcheck.zoo import add_to_zoo, manifest, planned, resolve
+from robustcheck.results import planned
+from robustcheck.zoo import CHECKOUT, PACKAGED, Zoo, read_manifest, scan_path
+
+ZOO = Zoo.discover()
+
+
+def manifest(root=None):
+    return read_manifest(root or CHECKOUT)
+
+
+def add_to_zoo(name, checkpoint, root, **kw):
+    return Zoo(root).add(name, checkpoint, **kw)
 
 
 @pytest.fixture
-def tmp_zoo(tmp_path, monkeypatch):
-    shutil.copy(resolve("FetchReach-v4/ddpg")[0], tmp_path / "ddpg.safetensors")
-    monkeypatch.setenv("ROBUSTCHECK_ZOO", str(tmp_path))
+def tmp_zoo(tmp_path):
+    shutil.copy(ZOO.resolve("FetchReach-v4/ddpg")[0], tmp_path / "ddpg.safetensors")
     return tmp_path
 
 
 def test_add_records_commands_and_the_measured_return(tmp_zoo):
-    entry = add_to_zoo("FetchReach-v4/ddpg", tmp_zoo / "ddpg.safetensors", seeds=[0], episodes=2)
+    entry = add_to_zoo(
+        "FetchReach-v4/ddpg", tmp_zoo / "ddpg.safetensors", tmp_zoo, seeds=[0], episodes=2
+    )
     assert entry["file"] == "ddpg.safetensors" and entry["algo"] == "ddpg"
     assert entry["train_command"].startswith("robustcheck train --env FetchReach-v4")
     assert entry["collect_command"].startswith("robustcheck collect --env FetchReach-v4")
@@ -31,7 +44,9 @@ def test_add_records_commands_and_the_measured_return(tmp_zoo):
 
 
 def test_hardened_agents_record_the_fix_and_their_parent(tmp_zoo):
-    parent = add_to_zoo("FetchReach-v4/ddpg", tmp_zoo / "ddpg.safetensors", seeds=[0], episodes=1)
+    parent = add_to_zoo(
+        "FetchReach-v4/ddpg", tmp_zoo / "ddpg.safetensors", tmp_zoo, seeds=[0], episodes=1
+    )
     agent, meta = load_agent_file(tmp_zoo / "ddpg.safetensors")
     meta = {k: v for k, v in meta.items() if k not in ("path", "sha256")}
     meta |= {
@@ -41,8 +56,8 @@ def test_hardened_agents_record_the_fix_and_their_parent(tmp_zoo):
         "fix": {"status": "fixed"},
     }
     save_agent(tmp_zoo / "hard.safetensors", agent, meta)
-    entry = add_to_zoo("FetchReach-v4/ddpg+scaa", tmp_zoo / "hard.safetensors", seeds=[0],
-                       episodes=1)  # fmt: skip
+    entry = add_to_zoo("FetchReach-v4/ddpg+scaa", tmp_zoo / "hard.safetensors", tmp_zoo,
+                       seeds=[0], episodes=1)  # fmt: skip
     assert entry["fix_command"].startswith("robustcheck fix FetchReach-v4/ddpg")
     assert entry["fix_status"] == "fixed"
     assert entry["parent"]["sha256"] == parent["sha256"]
@@ -53,11 +68,11 @@ def test_add_refuses_files_outside_the_zoo(tmp_zoo, tmp_path_factory):
     outside = tmp_path_factory.mktemp("elsewhere") / "a.safetensors"
     shutil.copy(tmp_zoo / "ddpg.safetensors", outside)
     with pytest.raises(UsageError, match="not inside the zoo directory"):
-        add_to_zoo("x/y", outside, seeds=[0], episodes=1)
+        add_to_zoo("x/y", outside, tmp_zoo, seeds=[0], episodes=1)
 
 
 def test_the_planned_zoo_is_every_task_and_algorithm_and_the_papers_defended_pairs():
-    p = planned()
+    p = planned(ZOO)
     assert len(p["plain"]) == 24 and "FetchSlide-v4/gofar-simsr" in p["plain"]
     assert len(p["defended"]) == 16 and "FetchPush-v4/ddpg+scaa" in p["defended"]
 
@@ -70,7 +85,7 @@ def test_zoo_list_and_show(capsys, tmp_path):
     assert "FetchReach-v4/ddpg" in out and "29.92" in out  # the paper's clean return beside
     assert "FetchReach-v4-random-s0" in out  # the data it was trained on
     plain = next(line for line in out.splitlines() if line.startswith("plain: "))
-    have = sum(n in manifest() for n in planned()["plain"])
+    have = sum(n in ZOO for n in planned(ZOO)["plain"])
     assert plain.startswith(f"plain: {have} of 24")  # how far the zoo is, what is missing
     assert "FetchReach-v4/ddpg" in json.loads((tmp_path / "z.json").read_text())
     assert main(["zoo", "show", "FetchReach-v4/ddpg"]) == 0
@@ -82,36 +97,71 @@ def test_zoo_list_and_show(capsys, tmp_path):
 
 def test_remove_drops_the_entry_and_its_files_and_refuses_what_others_need(tmp_zoo):
     from robustcheck.cli import main
-    from robustcheck.results import scan_path
-    from robustcheck.zoo import remove_from_zoo
 
-    add_to_zoo("FetchReach-v4/base", tmp_zoo / "ddpg.safetensors", seeds=[0], episodes=1)
+    zoo = Zoo(tmp_zoo)
+    zoo.add("FetchReach-v4/base", tmp_zoo / "ddpg.safetensors", seeds=[0], episodes=1)
     shutil.copy(tmp_zoo / "ddpg.safetensors", tmp_zoo / "child.safetensors")
     agent, meta = load_agent_file(tmp_zoo / "child.safetensors")
     meta = {k: v for k, v in meta.items() if k not in ("path", "sha256")}
     meta |= {"parent": {"name": "FetchReach-v4/base"}, "fix": {"status": "fixed"}}
     save_agent(tmp_zoo / "child.safetensors", agent, meta)
-    add_to_zoo("FetchReach-v4/child", tmp_zoo / "child.safetensors", seeds=[0], episodes=1)
+    zoo.add("FetchReach-v4/child", tmp_zoo / "child.safetensors", seeds=[0], episodes=1)
     (tmp_zoo / "child.safetensors.log.csv").write_text("epoch\n")
     scan_path("FetchReach-v4/child", tmp_zoo).parent.mkdir()
     scan_path("FetchReach-v4/child", tmp_zoo).write_text("{}")
 
     with pytest.raises(UsageError, match="parent of FetchReach-v4/child: remove that first"):
-        remove_from_zoo("FetchReach-v4/base", tmp_zoo)
-    assert main(["zoo", "remove", "FetchReach-v4/child"]) == 0
+        zoo.remove("FetchReach-v4/base")
+    assert main(["zoo", "remove", "FetchReach-v4/child", "--zoo", str(tmp_zoo)]) == 0
     assert set(manifest(tmp_zoo)) == {"FetchReach-v4/base"}
     assert sorted(p.name for p in tmp_zoo.rglob("*") if p.is_file()) == [
         "ddpg.safetensors", "manifest.json"
     ]  # fmt: skip
-    assert main(["zoo", "remove", "FetchReach-v4/child"]) == 2  # gone: a clear error
-    remove_from_zoo("FetchReach-v4/base", tmp_zoo)
+    # gone: a clear error
+    assert main(["zoo", "remove", "FetchReach-v4/child", "--zoo", str(tmp_zoo)]) == 2
+    zoo.remove("FetchReach-v4/base")
     assert manifest(tmp_zoo) == {}
 
 
 def test_the_real_zoos_default_agent_cannot_be_removed(capsys):
     from robustcheck.cli import main
 
-    before = (resolve("FetchReach-v4/ddpg")[0].parent.parent / "manifest.json").read_bytes()
+    before = (CHECKOUT / "manifest.json").read_bytes()
     assert main(["zoo", "remove", "FetchReach-v4/ddpg"]) == 2
     assert "embedded default" in capsys.readouterr().err
-    assert (resolve("FetchReach-v4/ddpg")[0].parent.parent / "manifest.json").read_bytes() == before
+    assert (CHECKOUT / "manifest.json").read_bytes() == before
+
+
+def test_the_search_path_explicit_then_env_var_then_checkout_then_package(tmp_zoo):
+    environ = {"ROBUSTCHECK_ZOO": f"{tmp_zoo / 'a'}{os.pathsep}{tmp_zoo / 'b'}"}
+    zoo = Zoo.discover(tmp_zoo, environ=environ)
+    assert [d.source for d in zoo.dirs] == [
+        "explicit", "$ROBUSTCHECK_ZOO", "$ROBUSTCHECK_ZOO", "checkout", "package"
+    ]  # fmt: skip
+    assert environ == {"ROBUSTCHECK_ZOO": f"{tmp_zoo / 'a'}{os.pathsep}{tmp_zoo / 'b'}"}
+    assert zoo.root == tmp_zoo  # writes go to the first writable directory
+    zoo.add("FetchReach-v4/ddpg", tmp_zoo / "ddpg.safetensors", seeds=[0], episodes=1)
+    assert zoo.source_of("FetchReach-v4/ddpg").source == "explicit"  # the first one wins
+    assert zoo.source_of("FetchPush-v4/gofar").source == "checkout"
+    only_package = Zoo([d for d in zoo.dirs if d.source == "package"])
+    assert set(only_package.entries()) == {"FetchReach-v4/ddpg", "FetchReach-v4/gcsl"}
+    with pytest.raises(UsageError, match="no writable zoo directory"):
+        only_package.remove("FetchReach-v4/gcsl")
+
+
+def test_the_packaged_agents_are_the_checkouts_own():
+    """The wheel carries the default agents: the same files, the same manifest entries."""
+    packaged = read_manifest(PACKAGED)
+    assert "FetchReach-v4/ddpg" in packaged
+    for name, entry in packaged.items():
+        assert entry == manifest()[name], name
+        assert (PACKAGED / entry["file"]).read_bytes() == (CHECKOUT / entry["file"]).read_bytes()
+
+
+def test_a_corrupt_manifest_is_one_clear_error(tmp_path):
+    (tmp_path / "manifest.json").write_text("{not json")
+    with pytest.raises(UsageError, match="not valid JSON"):
+        Zoo(tmp_path).entries()
+    (tmp_path / "manifest.json").write_text("[]")
+    with pytest.raises(UsageError, match='no "agents" object'):
+        Zoo(tmp_path).entries()

@@ -76,10 +76,10 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     """Run ``robustcheck fix`` as parsed; returns the exit code."""
     set_threads(args.threads)
     cfg = fix_config(args)
+    if args.from_report:  # its outputs go to --out-dir, made when something fails
+        return _from_report(args, cfg, ctx)
     check_output(args.json_path, "--json")
     check_output(args.plot_path, "--plot")
-    if args.from_report:
-        return _from_report(args, cfg, ctx)
     if not args.agent:
         raise UsageError("give the AGENT to fix (zoo name or checkpoint), or --from-report")
     if not args.attack:

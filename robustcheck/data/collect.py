@@ -7,6 +7,7 @@ from collections.abc import Callable
 import numpy as np
 
 from robustcheck import seeding
+from robustcheck.data.experts import get_expert
 from robustcheck.envs import EPISODE_STEPS, Episodes, check_env_id, rollout
 from robustcheck.errors import UsageError
 
@@ -30,8 +31,6 @@ def collect(
     n_expert = round(expert_fraction * episodes)
     expert = None
     if n_expert:
-        from robustcheck.data.experts import get_expert
-
         expert = get_expert(env_id)
     seeds = np.array([seeding.derive(seeding.DATA, seed, i) for i in range(episodes)])
     random_actions = seeding.uniform_table(seeds, seeding.NOISE, (EPISODE_STEPS, 4))

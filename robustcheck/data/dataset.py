@@ -19,7 +19,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from robustcheck.envs import Episodes
+from robustcheck.envs import Episodes, import_gym
 from robustcheck.errors import UsageError
 
 KEYS = ("observation", "achieved_goal", "desired_goal")
@@ -81,8 +81,6 @@ def save_dataset(
     path = Path(path).resolve()  # minari mis-joins relative roots
     if path.exists() and not overwrite:
         raise UsageError(f"{path} already exists: choose another --out or pass --overwrite")
-    from robustcheck.envs import import_gym
-
     gym = import_gym()
     tmp_root = path.parent / f".{path.name}.tmp"
     shutil.rmtree(tmp_root, ignore_errors=True)

@@ -21,6 +21,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from robustcheck.errors import UsageError
+
 Expert = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
@@ -266,8 +268,6 @@ EXPERTS: dict[str, Expert] = {
 
 def get_expert(env_id: str) -> Expert:
     """The scripted expert of ``env_id`` (a :class:`UsageError` if there is none yet)."""
-    from robustcheck.errors import UsageError
-
     if env_id not in EXPERTS:
         raise UsageError(
             f"no scripted expert for {env_id} yet (have: {', '.join(EXPERTS)}): "
