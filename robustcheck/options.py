@@ -9,7 +9,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-
 TARGETS = ("state", "goal", "both")
 """What an attack perturbs: the state, the goal, or both."""
 SPACES = ("norm", "raw")

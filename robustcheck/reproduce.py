@@ -183,4 +183,3 @@ def paper_row(zoo: Zoo, env_id: str, algo: str, eps: float) -> dict[str, float]:
     table = "table2" if algo.endswith("-simsr") else "table1"
     values = doc.get(table, {}).get(f"{env_id}/{algo}")
     return dict(zip(doc[f"{table}_columns"], values, strict=True)) if values else {}
-

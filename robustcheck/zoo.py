@@ -156,7 +156,9 @@ class Zoo:
 
     def _unknown(self, name: str) -> UsageError:
         known = ", ".join(self.entries()) or "(the zoo is empty)"
-        return UsageError(f"{name!r} is not in the zoo: `robustcheck zoo list` names them ({known})")
+        return UsageError(
+            f"{name!r} is not in the zoo: `robustcheck zoo list` names them ({known})"
+        )
 
     def resolve(self, name_or_path: str | Path) -> tuple[Path, str]:
         """A zoo name or a checkpoint path → ``(file, display name)``."""
@@ -208,7 +210,9 @@ class Zoo:
         root = self.root
         entries = read_manifest(root)
         if name not in entries:
-            raise UsageError(f"{name!r} is not in the zoo {root}: `robustcheck zoo list` names them")
+            raise UsageError(
+                f"{name!r} is not in the zoo {root}: `robustcheck zoo list` names them"
+            )
         if name == DEFAULT_AGENT:
             raise UsageError(
                 f"{name} is the embedded default of `robustcheck scan` and cannot be removed: "

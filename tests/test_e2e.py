@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import pytest
-
 import json
+
+import pytest
 
 from robustcheck.checkpoint import load_agent_file
 from robustcheck.cli import main

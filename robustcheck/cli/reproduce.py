@@ -87,7 +87,9 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         t.add_column(col, justify="left" if col == "attack" else "right")
     for c, s in result.summary.items():
         paper = result.paper.get(c)
-        t.add_row(c, f"{s['mean']:.2f} ± {s['std']:.2f}", f"{paper:.2f}" if paper is not None else "—")
+        t.add_row(
+            c, f"{s['mean']:.2f} ± {s['std']:.2f}", f"{paper:.2f}" if paper is not None else "—"
+        )
     console.print(t)
     console.print(f"wrote {args.out_dir}/reproduce.json")
     return 0
