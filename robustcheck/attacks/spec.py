@@ -157,7 +157,9 @@ def catalogue() -> list[Kind]:
     out = []
     for name, cls in KINDS.items():
         docs = _field_docs(cls)
+        # the clean evaluation perturbs nothing: its inherited keys mean nothing
         keys = tuple(Key(f.name, f.default, docs.get(f.name, "")) for f in fields(cls))
+        keys = () if name == "none" else keys
         doc = (inspect.getdoc(cls) or "").split("\n\n", 1)[0]
         out.append(Kind(name, " ".join(doc.split()), keys, bool(cls.needs_critic)))
     return out

@@ -109,6 +109,11 @@ def _list(zoo: Any, entries: dict[str, dict[str, Any]], args: argparse.Namespace
             line += " · missing " + "; ".join(f"{e}: {', '.join(a)}" for e, a in missing.items())
         lines.append(line)
     lines.append("search path: " + "; ".join(f"{d.path} [{d.source}]" for d in zoo.dirs))
+    if all(d.source == "package" for d in zoo.dirs):
+        lines.append(
+            "only the packaged default agents: the full zoo is the repository's agents/ "
+            "(pass --zoo DIR or set ROBUSTCHECK_ZOO to use it)"
+        )
     for line in lines:
         print(line)
     return 0
