@@ -19,7 +19,7 @@ import numpy as np
 from robustcheck.algos import get_algorithm
 from robustcheck.algos.common import TrainConfig, train
 from robustcheck.checkpoint import load_agent_file
-from robustcheck.data.collect import collect
+from robustcheck.data.collect import collect, recipe
 from robustcheck.data.dataset import Transitions, load_dataset, save_dataset
 from robustcheck.envs import check_env_id
 from robustcheck.errors import UsageError
@@ -114,14 +114,8 @@ def shared_dataset(p: Protocol, out_dir: Path) -> tuple[Path, Transitions]:
     if data_dir.exists():
         return data_dir, load_dataset(data_dir, p.env_id)
     eps = collect(p.env_id, p.data_episodes, expert_fraction=p.expert_fraction, seed=p.data_seed)
-    recipe = {
-        "env_id": p.env_id,
-        "episodes": p.data_episodes,
-        "expert_fraction": p.expert_fraction,
-        "seed": p.data_seed,
-        "policy": "random" if p.expert_fraction == 0 else f"mixed{p.expert_fraction:g}",
-    }
-    save_dataset(data_dir, eps, p.env_id, recipe=recipe)
+    how = recipe(p.env_id, p.data_episodes, p.expert_fraction, p.data_seed)
+    save_dataset(data_dir, eps, p.env_id, recipe=how)
     return data_dir, Transitions.from_episodes(eps)
 
 

@@ -245,3 +245,53 @@ def test_a_closed_pipe_ends_quietly():
     )
     os.close(write)
     assert proc.returncode == 141 and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_help_and_version_import_neither_torch_nor_mujoco():
+    """`robustcheck --help` builds only the one-line entries: no heavy import."""
+    code = (
+        "import sys\n"
+        "from robustcheck.cli import main\n"
+        "for argv in (['--help'], ['--version']):\n"
+        "    try:\n"
+        "        main(argv)\n"
+        "    except SystemExit as e:\n"
+        "        assert e.code == 0, e.code\n"
+        "heavy = sorted(m for m in ('torch', 'mujoco', 'gymnasium') if m in sys.modules)\n"
+        "print('heavy:', heavy)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "heavy: []" in proc.stdout
+    assert "robustcheck " + __import__("robustcheck").__version__ in proc.stdout
+    for name in ("scan", "attacks", "fix", "zoo"):
+        assert name in proc.stdout  # every command listed
+
+
+def test_python_dash_m_runs_the_command():
+    proc = subprocess.run(
+        [sys.executable, "-m", "robustcheck", "--version"], capture_output=True, text=True
+    )
+    assert proc.returncode == 0 and proc.stdout.startswith("robustcheck ")
+
+
+def test_attacks_lists_every_kind_from_the_spec_registry(capsys):
+    from robustcheck.attacks import KINDS, parse
+
+    code, out, _ = run(capsys, "attacks", "--json")
+    doc = json.loads(out)
+    assert code == 0 and [k["kind"] for k in doc] == list(KINDS)
+    scr = next(k for k in doc if k["kind"] == "scr-pgd")
+    keys = {k["name"]: k for k in scr["keys"]}
+    assert keys["steps"]["default"] == 10 and keys["neg"]["default"] == "-s-g"
+    assert "Negative tuple" in keys["neg"]["doc"] and not scr["needs_critic"]
+    assert all(parse(k["example"]) == parse(k["example"]).__class__() for k in doc)
+    code, out, _ = run(capsys, "attacks")
+    assert code == 0 and "scr-pgd" in out and "needs a critic" in out
+
+
+def test_output_paths_are_checked_before_any_work(capsys, tmp_path):
+    code, _, err = run(capsys, "scan", "--json", str(tmp_path))
+    assert code == 2 and "is a directory" in err
+    code, _, err = run(capsys, "scan", "--plot", str(tmp_path / "missing" / "x.png"))
+    assert code == 2 and "does not exist" in err

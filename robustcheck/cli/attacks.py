@@ -46,7 +46,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         table.add_column(col, overflow="fold")
     for k in kinds:
         keys = "\n".join(f"{x.name} ({_fmt(x.default)}): {x.doc}" for x in k.keys)
-        what = k.doc + ("\n[needs a critic]" if k.needs_critic else "")
+        what = k.doc + ("\n(needs a critic Q(s, g, a))" if k.needs_critic else "")
         table.add_row(k.name, what, keys or "—")
     print_wide(table, width=140, stderr=False)
     print("aliases: clean, nature = none; worst-of = worst. Example: " + kinds[-2].example)

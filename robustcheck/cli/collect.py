@@ -33,7 +33,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Collect and save the dataset with its recipe (the command that made it)."""
-    from robustcheck.data.collect import collect
+    from robustcheck.data.collect import collect, recipe
     from robustcheck.data.dataset import save_dataset
     from robustcheck.envs import check_env_id
 
@@ -51,15 +51,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
             workers=args.workers or None,
             progress=lambda k: bar.advance(task, k),
         )
-    recipe = {
-        "env_id": args.env,
-        "episodes": args.episodes,
-        "expert_fraction": args.expert_fraction,
-        "seed": args.seed,
-        "policy": "random" if args.expert_fraction == 0 else f"mixed{args.expert_fraction:g}",
-        "command": ctx.command,
-    }
-    save_dataset(out, eps, args.env, recipe=recipe, overwrite=args.overwrite)
+    how = recipe(args.env, args.episodes, args.expert_fraction, args.seed, ctx.command)
+    save_dataset(out, eps, args.env, recipe=how, overwrite=args.overwrite)
     succ = float(eps.final_success.mean())
     ctx.console.print(
         f"wrote {out}: {args.episodes} episodes × 50 steps, final success of the data {succ:.3f}"

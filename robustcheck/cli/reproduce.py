@@ -5,14 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from robustcheck.cli.common import (
-    Context,
-    add_early_stopping_options,
-    add_protocol_seeds,
-    add_schedule_options,
-    config_from_args,
-    zoo_of,
-)
+from robustcheck.cli import common
+from robustcheck.cli.common import Context
 
 HELP = "train and scan several seeds (the paper's protocol)"
 
@@ -24,7 +18,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     rp = sub.add_parser("reproduce", help=HELP, description=HELP)
     rp.add_argument("--env", required=True, help="Fetch env id, e.g. FetchReach-v4")
     rp.add_argument("--algo", default="ddpg", help="algorithm (default %(default)s)")
-    add_protocol_seeds(rp, "training seeds, one agent each")
+    common.add_protocol_seeds(rp, "training seeds, one agent each")
     rp.add_argument("--out-dir", required=True, help="datasets, checkpoints and reproduce.json")
     rp.add_argument("--eps", type=float, default=0.1, help="attack ε (default %(default)s)")
     rp.add_argument("--episodes", type=int, default=10, help="test episodes per trained seed")
@@ -34,14 +28,14 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     rp.add_argument(
         "--data-seed", type=int, default=0, help="seed of the shared dataset (default %(default)s)"
     )
-    add_schedule_options(rp, t)
+    common.add_schedule_options(rp, t)
     rp.add_argument(
         "--eval-critic-updates",
         type=int,
         default=t.eval_critic_updates,
         help="TD updates of the evaluation critic for GCSL/GoFAR (default %(default)s)",
     )
-    add_early_stopping_options(rp, t, "early stopping per seed, as the zoo")
+    common.add_early_stopping_options(rp, t, "early stopping per seed, as the zoo")
     rp.add_argument("--zoo", default="", help="zoo directory with the paper's numbers")
     return rp
 
@@ -61,7 +55,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         episodes=args.episodes,
         data_episodes=args.data_episodes,
         data_seed=args.data_seed,
-        train=config_from_args(TrainConfig, args),
+        train=common.config_from_args(TrainConfig, args),
     )
     console = ctx.console
     with ctx.progress() as bar:
@@ -75,7 +69,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         result = reproduce(
             protocol,
             args.out_dir,
-            zoo=zoo_of(args),
+            zoo=common.zoo_of(args),
             on_epoch=tick,
             on_seed=lambda seed, clean: console.print(f"seed {seed}: clean {clean:.2f}"),
         )

@@ -45,3 +45,23 @@ def collect(
         return a
 
     return rollout(env_id, seeds, act, workers=workers, progress=progress)
+
+
+def recipe(
+    env_id: str, episodes: int, expert_fraction: float, seed: int, command: str | None = None
+) -> dict[str, object]:
+    """What a dataset records about how it was made (``fix`` regenerates missing data
+    from it); ``command`` is the ``robustcheck collect`` line, when there was one.
+
+    Example:
+        >>> recipe("FetchPush-v4", 100, 0.1, 0)["policy"]
+        'mixed0.1'
+    """
+    out: dict[str, object] = {
+        "env_id": env_id,
+        "episodes": episodes,
+        "expert_fraction": expert_fraction,
+        "seed": seed,
+        "policy": "random" if expert_fraction == 0 else f"mixed{expert_fraction:g}",
+    }
+    return out | ({"command": command} if command is not None else {})
