@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import torch
 from torch import nn
@@ -21,6 +21,8 @@ from torch import nn
 HIDDEN = 256
 CLIP_RANGE = 5.0
 STD_EPS = 1e-2  # GoFAR's normaliser floors the std at 0.01
+OWN_NORMALISER = "own normaliser"
+"""The statistics source of an agent that normalises its input itself (the paper's o0)."""
 
 
 @runtime_checkable
@@ -31,7 +33,9 @@ class Agent(Protocol):
     ``g: (n, goal_dim)`` and must not run under ``torch.no_grad``. ``q`` may be ``None``
     for agents without a critic (they cannot be SA-attacked). ``input_stats`` gives the
     per-dimension centre and scale of the agent's own input normalisation (zeros and ones
-    for an agent that has none); attacks use it to measure ε in the normalised space.
+    for an agent that has none); attacks use it to measure ε in the normalised space. An
+    agent may also say where those statistics come from in a ``stats_source`` attribute
+    (``None``: it has none of its own); see :meth:`InputStats.own`.
     """
 
     obs_dim: int
@@ -114,6 +118,9 @@ class GCAgent(nn.Module):
         >>> agent.encode(s, g).shape, agent.act(s, g).shape, agent.q(s, g, agent.act(s, g)).shape
         (torch.Size([5, 256]), torch.Size([5, 4]), torch.Size([5, 1]))
     """
+
+    stats_source: ClassVar[str] = OWN_NORMALISER
+    """ε in the ``norm`` space is measured in this agent's own normaliser's units."""
 
     def __init__(self, obs_dim: int, goal_dim: int, action_dim: int, critic: bool = True):
         super().__init__()
@@ -217,3 +224,91 @@ class LoadedAgent:
     def renamed(self, name: str) -> LoadedAgent:
         """The same agent under another report name."""
         return LoadedAgent(self.agent, {**self.meta, "name": name})
+
+
+@dataclass(frozen=True)
+class InputStats:
+    """Per-dimension centre and scale of an agent's input, and where they came from: the
+    units of ε in the ``norm`` space (one unit of ε = one std of that dimension).
+
+    Example:
+        >>> st = InputStats.own(GCAgent(10, 3, 4))
+        >>> st.source, tuple(st.s_std.shape)
+        ('own normaliser', (10,))
+    """
+
+    s_mean: torch.Tensor
+    """Centre of each state dimension."""
+    s_std: torch.Tensor
+    """Scale of each state dimension."""
+    g_mean: torch.Tensor
+    """Centre of each goal dimension."""
+    g_std: torch.Tensor
+    """Scale of each goal dimension."""
+    source: str
+    """Where they come from (reports print it): ``own normaliser``, a VecNormalize file,
+    a dataset, or the agent's seeded clean rollouts."""
+
+    @classmethod
+    def own(cls, agent: Agent) -> InputStats | None:
+        """The agent's own statistics, or ``None`` when it has no normaliser of its own
+        (its ``stats_source`` is ``None``, or, without one, its ``input_stats`` are zeros
+        and ones): ε in ``norm`` space then needs statistics from elsewhere."""
+        s_mean, s_std, g_mean, g_std = agent.input_stats()
+        declared = getattr(agent, "stats_source", "")
+        if declared is None:
+            return None
+        if not declared:
+            identity = all(bool((t == 0).all()) for t in (s_mean, g_mean)) and all(
+                bool((t == 1).all()) for t in (s_std, g_std)
+            )
+            if identity:
+                return None
+            declared = "the agent's input_stats()"
+        return cls(s_mean, s_std, g_mean, g_std, str(declared))
+
+    @classmethod
+    def from_data(cls, s: torch.Tensor, g: torch.Tensor, source: str) -> InputStats:
+        """Mean and std (floored at the normaliser's 0.01) of observed states ``s: (n,
+        obs_dim)`` and goals ``g: (n, goal_dim)``."""
+        s, g = s.double(), g.double()
+        return cls(
+            s.mean(0).float(),
+            s.std(0, unbiased=False).clamp_min(STD_EPS).float(),
+            g.mean(0).float(),
+            g.std(0, unbiased=False).clamp_min(STD_EPS).float(),
+            source,
+        )
+
+
+class WithInputStats(nn.Module):
+    """An agent whose ``norm``-space ε is measured with ``stats`` (it has none of its own):
+    everything else is the wrapped agent's."""
+
+    def __init__(self, agent: Agent, stats: InputStats):
+        super().__init__()
+        self.inner = agent
+        self.stats = stats
+        self.obs_dim, self.goal_dim, self.action_dim = (
+            agent.obs_dim,
+            agent.goal_dim,
+            agent.action_dim,
+        )
+        self.stats_source = stats.source
+
+    def encode(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        return self.inner.encode(s, g)
+
+    def act(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        return self.inner.act(s, g)
+
+    @property
+    def q(self) -> QFunction | None:
+        return self.inner.q
+
+    def input_stats(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        st = self.stats
+        return st.s_mean, st.s_std, st.g_mean, st.g_std
+
+    def forward(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        return self.act(s, g)

@@ -44,7 +44,7 @@ def format_table(
             + (f"  (sha256 {result.agent_sha256[:12]})" if result.agent_sha256 else ""),
         ),
         ("env", result.env_id),
-        ("attack", f"{result.attack}  [ε space: {result.space}]"),
+        ("attack", f"{result.attack}  [{threat_model(result)}]"),
         ("seeds × episodes", f"{result.seeds} × {result.episodes}"),
         ("per-seed returns", ", ".join(f"{m:.2f}" for m in result.per_seed_mean)),
         ("return", f"{result.mean:.2f} ± {result.std:.2f}  (95% CI {lo:.2f}–{hi:.2f})"),
@@ -103,10 +103,38 @@ def assert_robust(
     return result
 
 
+def threat_model(result: Result) -> str:
+    """How ε was measured: its space and, in ``norm`` space, the statistics' source.
+
+    Example:
+        >>> import numpy as np
+        >>> r = Result("FetchReach-v4", "uniform(eps=0.1, target=state)", "a", [0], 1,
+        ...            np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), 0.0,
+        ...            stats_source="own normaliser")
+        >>> threat_model(r)
+        'ε space: norm, statistics: own normaliser'
+    """
+    if result.space == "norm" and result.stats_source:
+        return f"ε space: norm, statistics: {result.stats_source}"
+    return f"ε space: {result.space}"
+
+
 def assert_more_robust(a: Result, b: Result, *, clean_a: Result, clean_b: Result) -> None:
     """Fail unless agent ``a`` keeps a larger share of its clean return than ``b`` under
-    the same attack (compare agents whose clean returns differ)."""
+    the same attack (compare agents whose clean returns differ).
+
+    Both must have been attacked under one threat model: ε in the same space, measured
+    with statistics of the same source (each agent's own normaliser, or the same
+    ``stats=``); otherwise a :class:`UsageError` says what differs.
+    """
     __tracebackhide__ = True
+    attacked = "none" not in (a.attack, b.attack)
+    if attacked and threat_model(a) != threat_model(b):
+        raise UsageError(
+            f"{a.agent} and {b.agent} were attacked under different threat models "
+            f"({a.attack} [{threat_model(a)}] vs {b.attack} [{threat_model(b)}]): evaluate "
+            "both with the same attack and, for agents without a normaliser, the same stats="
+        )
     kept_a = a.mean / max(clean_a.mean, 1e-9)
     kept_b = b.mean / max(clean_b.mean, 1e-9)
     if kept_a <= kept_b:

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from robustcheck import seeding
-from robustcheck.agent import Agent, LoadedAgent
+from robustcheck import observe, seeding
+from robustcheck.agent import Agent, InputStats, LoadedAgent, WithInputStats
 from robustcheck.attacks import Attack, NoAttack, WorstOf, parse
 from robustcheck.envs import EPISODE_STEPS, GAMMA, check_env_id, rollout, vec_env
 from robustcheck.errors import UsageError
@@ -45,6 +45,10 @@ class Result:
     space: str = "norm"
     agent_sha256: str | None = None
     critic: str | None = None
+    stats_source: str | None = None
+    """Where the statistics behind ``norm``-space ε came from (``None``: clean or raw)."""
+    agent_path: str | None = None
+    """The file the agent was loaded from, if any (reports can repeat the run from it)."""
     members: list[Result] = field(default_factory=list)
     ensemble: str | None = None
 
@@ -125,6 +129,9 @@ def check_compatible(agent: Agent, env_id: str) -> None:
         )
 
 
+_depth = 0  # evaluate() calls in progress: only the outermost one is reported to observers
+
+
 def evaluate(
     agent: Agent | LoadedAgent,
     env_id: str,
@@ -137,8 +144,14 @@ def evaluate(
     progress: Callable[[int], None] | None = None,
     torch_threads: int = 1,
     device: str = "cpu",
+    stats: InputStats | None = None,
 ) -> Result:
     """Evaluate ``agent`` on ``env_id`` under ``attack`` (``None``: clean).
+
+    ε in the ``norm`` space is measured in the agent's own normaliser's units; for an
+    agent without one, in ``stats`` if given, else in statistics of its own seeded clean
+    rollouts (:func:`rollout_stats`). ``Result.stats_source`` says which, never silently
+    raw.
 
     ``agent`` is an agent object, or a :class:`~robustcheck.agent.LoadedAgent` whose
     metadata names it in the result (``rc.evaluate`` also takes zoo names and paths).
@@ -154,6 +167,34 @@ def evaluate(
         >>> r.returns.shape, r.space
         ((1, 2), 'norm')
     """
+    global _depth
+    _depth += 1
+    try:
+        result = _evaluate(
+            agent, env_id, attack, episodes=episodes, seeds=seeds, wave=wave, workers=workers,
+            progress=progress, torch_threads=torch_threads, device=device, stats=stats,
+        )  # fmt: skip
+    finally:
+        _depth -= 1
+    if _depth == 0:
+        observe.notify(result)
+    return result
+
+
+def _evaluate(
+    agent: Agent | LoadedAgent,
+    env_id: str,
+    attack: Attack | str | None,
+    *,
+    episodes: int,
+    seeds: Sequence[int],
+    wave: int,
+    workers: int | None,
+    progress: Callable[[int], None] | None,
+    torch_threads: int,
+    device: str,
+    stats: InputStats | None,
+) -> Result:
     check_env_id(env_id)
     try:
         torch.device(device)
@@ -169,6 +210,10 @@ def evaluate(
         raise UsageError("give at least one evaluation seed")
     check_compatible(agent_obj, env_id)
     critic_note = loaded.critic
+    stats_source = None
+    if attack.space == "norm" and not isinstance(attack, NoAttack):
+        loaded = with_input_stats(loaded, env_id, stats)
+        agent_obj, stats_source = loaded.agent, loaded.meta["stats_source"]
     if isinstance(attack, WorstOf):
         has_critic = agent_obj.q is not None
         members = [
@@ -237,6 +282,8 @@ def evaluate(
         space=attack.space,
         agent_sha256=sha,
         critic=critic_note if attack.needs_critic else None,
+        stats_source=stats_source,
+        agent_path=loaded.path,
     )
 
 
@@ -255,3 +302,54 @@ def do_nothing_return(env_id: str, *, episodes: int = 10, seeds: Sequence[int] =
     action_dim = vec_env(env_id, 1).action_dim
     eps = rollout(env_id, ep_seeds, lambda t, s, g, k: np.zeros((len(s), action_dim)))
     return float(eps.returns.mean())
+
+
+STATS_SEED = 9_999
+"""Evaluation seed of the clean rollouts that measure an agent's input statistics
+(disjoint from the test seeds 0-4, the selection seeds 100-104 and training's 10000+)."""
+STATS_EPISODES = 10
+"""Clean episodes behind :func:`rollout_stats` (500 states)."""
+
+
+def rollout_stats(
+    agent: Agent | LoadedAgent,
+    env_id: str,
+    *,
+    episodes: int = STATS_EPISODES,
+    seed: int = STATS_SEED,
+) -> InputStats:
+    """Per-dimension mean and std of the states and goals the agent sees in its own clean,
+    seeded rollouts: the ``norm`` space of an agent without a normaliser (deterministic)."""
+    raw = LoadedAgent.of(agent).agent
+    ep_seeds = seeding.episode_seeds(seed, episodes)
+
+    def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return raw.act(torch.as_tensor(s, dtype=torch.float32),
+                           torch.as_tensor(g, dtype=torch.float32)).numpy()  # fmt: skip
+
+    eps = rollout(env_id, ep_seeds, act)
+    s = torch.as_tensor(eps.obs.reshape(-1, eps.obs.shape[-1]))
+    g = torch.as_tensor(np.repeat(eps.goal, eps.obs.shape[1], axis=0))
+    source = f"clean rollouts of the agent ({episodes} episodes, seed {seed})"
+    return InputStats.from_data(s, g, source)
+
+
+def with_input_stats(
+    agent: Agent | LoadedAgent, env_id: str, stats: InputStats | None = None
+) -> LoadedAgent:
+    """The agent with the statistics its ``norm``-space ε is measured in, their source in
+    ``meta["stats_source"]``: its own normaliser's; else ``stats``; else
+    :func:`rollout_stats` on ``env_id``."""
+    loaded = LoadedAgent.of(agent)
+    own = InputStats.own(loaded.agent)
+    if own is not None:
+        if stats is not None and stats.source != own.source:
+            raise UsageError(
+                f"{loaded.name} normalises its input itself ({own.source}): its ε is measured "
+                f"in those units, not in {stats.source}; drop stats="
+            )
+        return LoadedAgent(loaded.agent, {**loaded.meta, "stats_source": own.source})
+    stats = stats if stats is not None else rollout_stats(loaded, env_id)
+    wrapped = WithInputStats(loaded.agent, stats)
+    return LoadedAgent(wrapped, {**loaded.meta, "stats_source": stats.source})

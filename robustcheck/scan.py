@@ -5,10 +5,10 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from robustcheck.agent import Agent, LoadedAgent
+from robustcheck.agent import Agent, InputStats, LoadedAgent
 from robustcheck.attacks import Attack, NoAttack
 from robustcheck.attacks.kinds import paper_attack_set
-from robustcheck.evaluation import Result, evaluate
+from robustcheck.evaluation import Result, evaluate, with_input_stats
 
 Table = dict[float, list[tuple[str, Result]]]
 """Per ε, ``(column label, result)`` for each attack, in the paper's column order."""
@@ -26,12 +26,17 @@ def scan(
     seeds: Sequence[int] = (0,),
     workers: int | None = None,
     device: str = "cpu",
+    stats: InputStats | None = None,
     on_result: Callable[[Result], None] | None = None,
 ) -> tuple[Result, Table]:
     """The clean result and, per ε, the result of each attack: the paper's set (Uniform,
     SA-FGSM/PGD when the agent has a critic, SCR-FGSM/PGD with every negative tuple) at
-    that ε, or ``attacks`` as given. ``on_result`` sees each result as it is measured."""
+    that ε, or ``attacks`` as given. ``on_result`` sees each result as it is measured.
+    ``stats``: for an agent without a normaliser, the statistics of ``norm``-space ε
+    (default: its seeded clean rollouts, :func:`~robustcheck.evaluation.rollout_stats`)."""
     loaded = LoadedAgent.of(agent)
+    if space == "norm":  # the statistics behind ε, measured once for every attack
+        loaded = with_input_stats(loaded, env_id, stats)
     kw: dict[str, Any] = dict(episodes=episodes, seeds=list(seeds), workers=workers, device=device)
     clean = evaluate(loaded, env_id, NoAttack(), **kw)
     if on_result:
@@ -66,6 +71,7 @@ def scan_doc(
         "agent_sha256": loaded.sha256,
         "env_id": env_id,
         "space": space,
+        "stats_source": next((r.stats_source for row in table.values() for _, r in row), None),
         "target": target,
         "clean": clean.to_dict(),
         "attacks": {

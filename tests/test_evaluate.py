@@ -148,3 +148,62 @@ def test_do_nothing_floor_is_a_frozen_agent_on_the_same_episodes():
         last.bias.zero_()
     frozen = rc.evaluate(agent, "FetchPush-v4", None, episodes=4, seeds=[3, 4])
     assert do_nothing_return("FetchPush-v4", episodes=4, seeds=[3, 4]) == frozen.mean
+
+
+def _bare_agent():
+    """A torch actor with no normaliser of its own (as a user's agent often is)."""
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(
+        torch.nn.Linear(13, 32), torch.nn.ReLU(), torch.nn.Linear(32, 4), torch.nn.Tanh()
+    )
+    return rc.agents.from_torch(net, obs_dim=10, goal_dim=3)
+
+
+def test_an_agent_without_a_normaliser_gets_rollout_statistics_never_raw():
+    from robustcheck.agent import InputStats
+    from robustcheck.evaluation import rollout_stats, with_input_stats
+
+    agent = _bare_agent()
+    assert InputStats.own(agent) is None  # zeros and ones: no statistics of its own
+    r = rc.evaluate(agent, "FetchReach-v4", "uniform(eps=0.1)", episodes=2)
+    assert r.space == "norm" and r.stats_source.startswith("clean rollouts of the agent")
+    stats = rollout_stats(agent, "FetchReach-v4")
+    assert stats.source == r.stats_source
+    assert torch.equal(stats.s_std, rollout_stats(agent, "FetchReach-v4").s_std)  # seeded
+    assert bool((stats.s_std >= 0.01).all()) and not bool((stats.s_std == 1).all())
+    # the ball is ε × those stds, not ε in raw units
+    wrapped = with_input_stats(agent, "FetchReach-v4").agent
+    radius = parse("uniform(eps=0.1, target=state)").radius(wrapped)
+    assert torch.allclose(radius[:10], 0.1 * stats.s_std)
+    raw = rc.evaluate(agent, "FetchReach-v4", "uniform(eps=0.1, space=raw)", episodes=2)
+    assert raw.stats_source is None and raw.space == "raw"
+    clean = rc.evaluate(agent, "FetchReach-v4", None, episodes=2)
+    assert clean.stats_source is None
+
+
+def test_given_statistics_are_used_and_named(zoo_agent):
+    from robustcheck.agent import InputStats
+
+    agent = _bare_agent()
+    s_mean, s_std, g_mean, g_std = zoo_agent.agent.input_stats()
+    stats = InputStats(s_mean, s_std, g_mean, g_std, "the zoo agent's normaliser")
+    r = rc.evaluate(agent, "FetchReach-v4", "uniform(eps=0.1)", episodes=2, stats=stats)
+    assert r.stats_source == "the zoo agent's normaliser"
+    own = rc.evaluate(zoo_agent, "FetchReach-v4", "uniform(eps=0.1)", episodes=2)
+    assert own.stats_source == "own normaliser"
+    with pytest.raises(UsageError, match="normalises its input itself"):
+        rc.evaluate(zoo_agent, "FetchReach-v4", "uniform(eps=0.1)", episodes=1, stats=stats)
+
+
+def test_comparing_agents_under_different_threat_models_is_refused(zoo_agent):
+    agent = _bare_agent()
+    kw = dict(episodes=2)
+    a = rc.evaluate(zoo_agent, "FetchReach-v4", "uniform(eps=0.05)", **kw)
+    b = rc.evaluate(agent, "FetchReach-v4", "uniform(eps=0.05)", **kw)
+    clean_a = rc.evaluate(zoo_agent, "FetchReach-v4", None, **kw)
+    clean_b = rc.evaluate(agent, "FetchReach-v4", None, **kw)
+    with pytest.raises(UsageError, match="different threat models"):
+        rc.assert_more_robust(a, b, clean_a=clean_a, clean_b=clean_b)
+    raw = rc.evaluate(zoo_agent, "FetchReach-v4", "uniform(eps=0.05, space=raw)", **kw)
+    with pytest.raises(UsageError, match="different threat models"):
+        rc.assert_more_robust(a, raw, clean_a=clean_a, clean_b=clean_a)

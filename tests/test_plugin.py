@@ -121,7 +121,7 @@ def test_xdist_gives_the_same_report(run_suite):
     assert key(doc1) == key(doc2)
 
 
-def test_precedence_cli_over_env_over_ini_over_marker(pytester, monkeypatch):
+def test_precedence_cli_over_env_over_ini_over_profile_over_marker(pytester, monkeypatch):
     pytester.makeini("[pytest]\nrobustcheck_episodes = 4\n")
     pytester.makepyfile(
         "import pytest\n"
@@ -136,7 +136,8 @@ def test_precedence_cli_over_env_over_ini_over_marker(pytester, monkeypatch):
     monkeypatch.delenv("ROBUSTCHECK_EPISODES")
     pytester.makeini("[pytest]\n")
     assert "EPISODES 5" in pytester.runpytest("-s").stdout.str()
-    assert "EPISODES 5" in pytester.runpytest("-s", "--robustcheck-profile", "fast").stdout.str()
+    # a profile asked for on this run beats the test's marker (the documented precedence)
+    assert "EPISODES 2" in pytester.runpytest("-s", "--robustcheck-profile", "fast").stdout.str()
 
 
 def test_impossible_threshold_is_a_clear_error(pytester):
@@ -166,6 +167,8 @@ def test_scr(attack):
     result = pytester.runpytest_subprocess()
     result.assert_outcomes(failed=1)
     result.stdout.fnmatch_lines(["*AssertionError: scr-pgd(eps=0.08, target=state, neg=s-g)*"])
+    # hypothesis' falsifying example names the attack by its spec, not a dataclass repr
+    result.stdout.fnmatch_lines(["*attack=scr-pgd(eps=0.08, target=state, neg=s-g)*"])
 
 
 def test_device_option_is_shared_with_the_cli(pytester):
@@ -199,3 +202,33 @@ def test_known(robustness):
     assert "requirement(s) failed" not in out
     (rec,) = json.loads(report.read_text())["evaluations"]
     assert rec["passed"] is False and rec["expected_failure"] is True
+
+
+def test_evaluations_outside_the_fixture_are_reported_too(pytester):
+    """rc.evaluate and a radius search inside a test land in the summary and the report."""
+    pytester.makepyfile(
+        f"""
+import robustcheck as rc
+
+def test_direct():
+    rc.evaluate("{ZOO}", "FetchReach-v4", "uniform(eps=0.05)", episodes=1)
+
+def test_fixture_and_direct(robustness):
+    robustness.assert_robust("{ZOO}", "FetchReach-v4", "uniform(eps=0.05)", min_return=1,
+                             episodes=1, seeds=[3])
+    rc.evaluate("{ZOO}", "FetchReach-v4", "worst(eps=0.05)", episodes=1)
+"""
+    )
+    report = pytester.path / "r.json"
+    result = pytester.runpytest_subprocess("--robustcheck-report", str(report))
+    result.assert_outcomes(passed=2)
+    records = json.loads(report.read_text())["evaluations"]
+    by_test = {}
+    for r in records:
+        by_test.setdefault(r["test"].split("::")[1], []).append(r)
+    assert [r["attack"] for r in by_test["test_direct"]] == ["uniform(eps=0.05, target=state)"]
+    fixture, direct = sorted(by_test["test_fixture_and_direct"], key=lambda r: r["passed"] is None)
+    assert fixture["passed"] is True and fixture["seeds"] == [3]  # assert_robust took seeds=
+    assert direct["passed"] is None and direct["ensemble"].startswith("worst")  # one, not 9
+    assert all(r["agent_path"] and r["agent_sha256"] for r in records)
+    assert all(r["stats_source"] == "own normaliser" for r in records)

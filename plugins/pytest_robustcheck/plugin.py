@@ -4,7 +4,8 @@ Light at import: only :mod:`robustcheck.options` (no torch, no MuJoCo) is import
 the fixtures import the heavy parts when a test first uses them.
 
 * options ``--robustcheck-*`` and ini keys ``robustcheck_*`` from the one option list the
-  CLI shares; precedence: command line > ``ROBUSTCHECK_*`` env var > ini > marker > default;
+  CLI shares; precedence: command line > ``ROBUSTCHECK_*`` env var > ini > profile >
+  marker > default;
 * fixtures ``fetch_env``, ``gcrl_agent``, ``robustness``;
 * marker ``@pytest.mark.robustness(episodes=..., seeds=..., min_return=...)``;
 * every evaluation travels with its test report (``user_properties``), so the terminal
@@ -82,18 +83,20 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 def _setting(config: pytest.Config, opt: Option, marker: pytest.Mark | None) -> Any:
-    """CLI > env var > ini > marker > profile > default, parsed with the option's type."""
+    """CLI > env var > ini > profile > marker > default, parsed with the option's type
+    (``--robustcheck-profile fast`` is asked for on this run, so it beats a test's marker)."""
     raw = config.getoption(f"robustcheck_{opt.dest}")
     if raw is None:
         raw = os.environ.get(f"ROBUSTCHECK_{opt.dest.upper()}") or None
     if raw is None:
         raw = config.getini(f"robustcheck_{opt.dest}") or None
-    if raw is None and marker is not None and opt.dest in marker.kwargs:
-        return marker.kwargs[opt.dest]
     if raw is None:
         profile = config.getoption("robustcheck_profile") or config.getini("robustcheck_profile")
         if profile == "fast" and opt.dest in FAST_PROFILE:
             return FAST_PROFILE[opt.dest]
+    if raw is None and marker is not None and opt.dest in marker.kwargs:
+        return marker.kwargs[opt.dest]
+    if raw is None:
         return opt.default
     try:
         return opt.type(raw) if isinstance(raw, str) else raw
@@ -162,7 +165,7 @@ class Robustness:
                 passed = True
             except RobustnessError as e:
                 passed, error = False, e
-        self._record(agent, result, min_return, passed, time.perf_counter() - t0)
+        _record(self._request.node, result, min_return, passed, time.perf_counter() - t0)
         if error is not None:
             clean = self.clean(agent, env_id, **kw)
             from robustcheck.assertions import format_table
@@ -174,10 +177,21 @@ class Robustness:
             )
         return result
 
-    def assert_robust(self, agent: Any, env_id: str | None, attack: Any, min_return: float) -> Any:
+    def assert_robust(
+        self,
+        agent: Any,
+        env_id: str | None,
+        attack: Any,
+        min_return: float,
+        *,
+        episodes: int | None = None,
+        seeds: list[int] | None = None,
+    ) -> Any:
         """``evaluate`` with a threshold: fails the test with the table if not met."""
         __tracebackhide__ = True
-        return self.evaluate(agent, env_id, attack, min_return=min_return)
+        return self.evaluate(
+            agent, env_id, attack, min_return=min_return, episodes=episodes, seeds=seeds
+        )
 
     def clean(self, agent: Any, env_id: str, **kw: Any) -> Any:
         """The clean result for contrast (cached per agent, env and protocol)."""
@@ -188,32 +202,59 @@ class Robustness:
                kw["device"])  # fmt: skip
         if key not in state.clean:
             state.clean[key] = evaluate(agent, env_id, None, **kw)
+            # a contrast for the failure table, not one of the test's evaluations
+            self._request.node.stash.setdefault(RECORDED, set()).add(id(state.clean[key]))
         return state.clean[key]
 
-    def _record(
-        self, agent: Any, result: Any, min_return: float | None, passed: bool | None, secs: float
-    ) -> None:
-        record = {
-            "test": self._request.node.nodeid,
-            "agent": result.agent,
-            "agent_path": agent.path,
-            "agent_sha256": result.agent_sha256,
-            "env_id": result.env_id,
-            "attack": result.attack,
-            "space": result.space,
-            "seeds": result.seeds,
-            "episodes": result.episodes,
-            "returns": result.returns.tolist(),
-            "final_success": result.final_success.tolist(),
-            "mean": result.mean,
-            "std": result.std,
-            "ci95": list(result.ci()),
-            "min_return": min_return,
-            "passed": passed,
-            "seconds": round(secs, 3),
-            "critic": result.critic,
-        }
-        self._request.node.user_properties.append((PROPERTY, json.dumps(record)))
+
+RECORDED = pytest.StashKey[set]()
+"""Per test item: ids of the results already in its report records (or left out)."""
+
+
+def _record(
+    item: pytest.Item, result: Any, min_return: float | None, passed: bool | None, secs: float
+) -> None:
+    """One evaluation as a report record on the test item (it travels with the test
+    report, so the summary and the JSON are the same under xdist)."""
+    item.stash.setdefault(RECORDED, set()).add(id(result))
+    record = {
+        "test": item.nodeid,
+        "agent": result.agent,
+        "agent_path": result.agent_path,
+        "agent_sha256": result.agent_sha256,
+        "env_id": result.env_id,
+        "attack": result.attack,
+        "ensemble": result.ensemble,
+        "space": result.space,
+        "stats_source": result.stats_source,
+        "seeds": result.seeds,
+        "episodes": result.episodes,
+        "returns": result.returns.tolist(),
+        "final_success": result.final_success.tolist(),
+        "mean": result.mean,
+        "std": result.std,
+        "ci95": list(result.ci()),
+        "min_return": min_return,
+        "passed": passed,
+        "seconds": round(secs, 3),
+        "critic": result.critic,
+    }
+    item.user_properties.append((PROPERTY, json.dumps(record)))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item: pytest.Item) -> Any:
+    """Evaluations a test makes without the fixture (``rc.evaluate``, a radius search, a
+    hypothesis search) are recorded too, without a threshold."""
+    from robustcheck.observe import observe
+
+    seen: list[Any] = []
+    with observe(seen.append):
+        yield
+    recorded = item.stash.get(RECORDED, set())
+    for result in seen:
+        if id(result) not in recorded:
+            _record(item, result, None, None, result.wall_s)
 
 
 def _load(config: pytest.Config, name: str, zoo_dir: str | None) -> Any:

@@ -42,7 +42,7 @@ def _check_eps(name: str, value: float) -> float:
     return value
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Attack:
     """Base of all attacks: ε, target and ε space. Subclasses define :meth:`perturb`."""
 
@@ -120,6 +120,10 @@ class Attack:
 
         return f"{self.kind}({', '.join(f'{k}={fmt(v)}' for k, v in self.spec_items())})"
 
+    def __repr__(self) -> str:
+        # the spec string, so hypothesis' "Falsifying example" and pytest print what ran
+        return str(self)
+
     @property
     def spec(self) -> str:
         """The canonical spec string (what reports print and :func:`parse` reads)."""
@@ -131,7 +135,7 @@ def split(x: torch.Tensor, obs_dim: int) -> tuple[torch.Tensor, torch.Tensor]:
     return x[..., :obs_dim], x[..., obs_dim:]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class GradientAttack(Attack):
     """ℓ∞ sign-gradient descent on a per-sample attack loss, projected on the ε-ball.
 

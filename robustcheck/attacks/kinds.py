@@ -23,7 +23,7 @@ NEG_ALIASES = {
 }  # fmt: skip
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class NoAttack(Attack):
     """The clean evaluation ("Nature" in the paper's tables)."""
 
@@ -40,7 +40,7 @@ class NoAttack(Attack):
         return s, g
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class Uniform(Attack):
     """``x + U(−ε, ε)`` on the target dims, from each episode's own noise stream."""
 
@@ -55,7 +55,7 @@ class Uniform(Attack):
         return adv[..., : s.shape[-1]], adv[..., s.shape[-1] :]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class _SA(GradientAttack):
     """Zhang et al. (2020): minimise ``Q(s, g, π(V(s), V(g)))``, Q at the clean input."""
 
@@ -71,7 +71,7 @@ class _SA(GradientAttack):
         return q(s, g, agent.act(s_adv, g_adv)).squeeze(-1)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class SAFGSM(_SA):
     """One sign-gradient step of size ε on the SA loss."""
 
@@ -82,14 +82,14 @@ class SAFGSM(_SA):
         return [(k, v) for k, v in super().spec_items() if k != "steps" or v != 1]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class SAPGD(_SA):
     """``steps`` projected sign-gradient steps on the SA loss."""
 
     kind: ClassVar[str] = "sa-pgd"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class _SCR(GradientAttack):
     """Semi-contrastive representation attack (Def. 3–4): minimise
     ``L_sim = −ψ(V(s), V(g)) · ψ(neg)``, dragging ψ toward the negated input's."""
@@ -130,7 +130,7 @@ class _SCR(GradientAttack):
         return -(agent.encode(s_adv, g_adv) * z_neg).sum(-1)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class SCRFGSM(_SCR):
     """One sign-gradient step of size ε on ``L_sim``."""
 
@@ -141,14 +141,14 @@ class SCRFGSM(_SCR):
         return [(k, v) for k, v in super().spec_items() if k != "steps" or v != 1]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class SCRPGD(_SCR):
     """``steps`` projected sign-gradient steps on ``L_sim`` (the paper: 10 × 0.01)."""
 
     kind: ClassVar[str] = "scr-pgd"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class WorstOf(Attack):
     """The paper's "worst of": every attack at this setting, the lowest return wins.
 

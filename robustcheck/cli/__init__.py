@@ -33,6 +33,9 @@ COMMANDS: dict[str, str] = {
 }
 """Every command and its one-line help (the module ``robustcheck.cli.<name>`` runs it)."""
 
+MODULES = {"import": "import_agent"}
+"""Commands whose module is not named after them (``import`` is a Python keyword)."""
+
 DEFAULT_COMMAND = "scan"
 """What ``robustcheck`` runs with no command (the README's main job)."""
 
@@ -42,7 +45,7 @@ RESUMABLE = ("train", "fix")
 
 def command_module(name: str) -> ModuleType:
     """The module implementing command ``name``."""
-    return importlib.import_module(f"robustcheck.cli.{name}")
+    return importlib.import_module(f"robustcheck.cli.{MODULES.get(name, name)}")
 
 
 def build_parser(full: Iterable[str] | None = None) -> argparse.ArgumentParser:

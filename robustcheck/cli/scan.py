@@ -111,8 +111,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
             device=args.device,
             on_result=done,
         )
+    stats = next((r.stats_source for row in table.values() for _, r in row), None)
     space_note = (
-        f"ε in the {'normalised input' if args.space == 'norm' else 'raw observation'} space"
+        f"ε in the normalised input space (statistics: {stats})"
+        if args.space == "norm"
+        else "ε in the raw observation space"
     )
     t = Table(
         title=f"{loaded.name} on {env_id}: discounted return (γ=0.98, max 31.8), "
