@@ -124,6 +124,10 @@ class Attack:
         # the spec string, so hypothesis' "Falsifying example" and pytest print what ran
         return str(self)
 
+    def _repr_pretty_(self, printer: Any, cycle: bool) -> None:
+        # hypothesis (and IPython) pretty-print dataclasses field by field unless told
+        printer.text(str(self))
+
     @property
     def spec(self) -> str:
         """The canonical spec string (what reports print and :func:`parse` reads)."""
