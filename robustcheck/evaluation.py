@@ -117,6 +117,27 @@ class Result:
         )
 
 
+MAX_EPISODES = 100_000
+"""The most episodes one evaluation runs (its per-step arrays take ~0.5 GB on FetchPush):
+a typo like ``--episodes 100000000`` is refused before anything runs."""
+
+
+def check_device(device: str) -> torch.device:
+    """``device`` as a torch device this torch can use, or a :class:`UsageError`."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise UsageError(f"unknown torch device {device!r}: use cpu, cuda or cuda:N") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise UsageError(
+            f"--device {device}: this torch has no usable CUDA device "
+            f"(torch {torch.__version__}): use --device cpu"
+        )
+    if dev.type not in ("cpu", "cuda"):
+        raise UsageError(f"--device {device}: robustcheck runs on cpu or cuda")
+    return dev
+
+
 def check_compatible(agent: Agent, env_id: str) -> None:
     """Raise a :class:`UsageError` if the agent's dims do not fit the env's."""
     vec = vec_env(env_id, 1)
@@ -196,10 +217,13 @@ def _evaluate(
     stats: InputStats | None,
 ) -> Result:
     check_env_id(env_id)
-    try:
-        torch.device(device)
-    except (RuntimeError, TypeError):
-        raise UsageError(f"unknown torch device {device!r}: use cpu, cuda or cuda:N") from None
+    check_device(device)
+    if not isinstance(wave, int) or wave < 1:
+        raise UsageError(f"wave must be an integer ≥ 1 (episodes stepped at once), got {wave!r}")
+    if workers is not None and workers < 0:
+        raise UsageError(f"workers must be ≥ 0 (0 or None: one per core), got {workers}")
+    if torch_threads < 1:
+        raise UsageError(f"torch_threads must be at least 1, got {torch_threads}")
     loaded = LoadedAgent.of(agent)
     agent_obj, name, sha = loaded.agent, loaded.name, loaded.sha256
     attack = NoAttack() if attack is None else parse(attack)
@@ -208,6 +232,13 @@ def _evaluate(
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise UsageError("give at least one evaluation seed")
+    if min(seeds) < 0:
+        raise UsageError(f"evaluation seeds must be ≥ 0, got {min(seeds)}")
+    if episodes * len(seeds) > MAX_EPISODES:
+        raise UsageError(
+            f"{episodes} episodes × {len(seeds)} seeds is more than {MAX_EPISODES} episodes in "
+            "one evaluation: ask for fewer (the paper's protocol is 5 × 10)"
+        )
     check_compatible(agent_obj, env_id)
     critic_note = loaded.critic
     stats_source = None

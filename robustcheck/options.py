@@ -5,6 +5,7 @@ This module imports nothing heavy; the pytest plugin reads it at collection time
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -17,19 +18,71 @@ DEFAULT_SPACE = "norm"
 """The paper's ``o0`` space, chosen by measurement against its Table 1 (docs/model.md)."""
 
 
+MAX_SEEDS = 10_000
+"""The most seeds one option may name: a typo like ``0-100000000`` is refused, not run."""
+
+
+class OptionError(ValueError, argparse.ArgumentTypeError):
+    """A bad option value; argparse prints its message, the plugin turns it into a usage
+    error."""
+
+
 def int_list(text: str) -> list[int]:
-    """``"0,1,2"`` or ``"0-4"`` → a list of ints."""
+    """``"0,1,2"`` or ``"0-4"`` → a list of distinct ints ≥ 0 (seeds), or an
+    :class:`OptionError` naming what is wrong.
+
+    Example:
+        >>> int_list("0-2,5")
+        [0, 1, 2, 5]
+        >>> int_list("5-1")
+        Traceback (most recent call last):
+        ...
+        robustcheck.options.OptionError: the range 5-1 is empty: write LO-HI with LO ≤ HI
+    """
     out: list[int] = []
     for part in str(text).split(","):
         part = part.strip()
         if not part:
             continue
-        if "-" in part[1:]:
-            lo, hi = part.split("-", 1) if not part.startswith("-") else (part, part)
-            out.extend(range(int(lo), int(hi) + 1))
-        else:
-            out.append(int(part))
+        lo_text, dash, hi_text = part.partition("-")
+        try:
+            lo, hi = int(lo_text), int(hi_text) if dash else int(lo_text)
+        except ValueError:
+            raise OptionError(
+                f"{part!r} is not a seed or a range: write seeds ≥ 0 as 0,1,2 or 0-4"
+            ) from None
+        if hi < lo:
+            raise OptionError(f"the range {part} is empty: write LO-HI with LO ≤ HI")
+        if len(out) + hi - lo + 1 > MAX_SEEDS:
+            raise OptionError(f"{text!r} names more than {MAX_SEEDS} seeds: name fewer")
+        out.extend(range(lo, hi + 1))
+    if not out:
+        raise OptionError(f"no seeds in {text!r}: write seeds ≥ 0 as 0,1,2 or 0-4")
+    if len(set(out)) != len(out):
+        raise OptionError(f"{text!r} names a seed twice: name each seed once")
     return out
+
+
+def positive_int(text: str) -> int:
+    """An integer ≥ 1 (episodes, sizes), or an :class:`OptionError`."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise OptionError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise OptionError(f"{value} must be at least 1")
+    return value
+
+
+def count(text: str) -> int:
+    """An integer ≥ 0 (workers, threads, ``0`` meaning the default), or an :class:`OptionError`."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise OptionError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise OptionError(f"{value} must be ≥ 0")
+    return value
 
 
 def seeds_text(seeds: Sequence[int]) -> str:
@@ -64,9 +117,9 @@ class Option:
 
 
 EVAL_OPTIONS: tuple[Option, ...] = (
-    Option("episodes", int, 10, "test episodes per evaluation seed (the paper: 10)"),
+    Option("episodes", positive_int, 10, "test episodes per evaluation seed (the paper: 10)"),
     Option("seeds", int_list, [0], "evaluation seeds, e.g. 0,1,2 or 0-4 (each gives its episodes)"),
-    Option("workers", int, 0, "threads stepping the envs (0: one per core)"),
+    Option("workers", count, 0, "threads stepping the envs (0: one per core)"),
     Option("device", str, "cpu", "torch device for the agent and the attacks (cpu, cuda, cuda:N)"),
     Option(
         "zoo",
@@ -80,7 +133,7 @@ EVAL_OPTIONS: tuple[Option, ...] = (
 
 THREADS = Option(
     "threads",
-    int,
+    count,
     0,
     "torch threads for training (0: torch's default); the same count gives the same weights",
 )

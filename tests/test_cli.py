@@ -34,7 +34,7 @@ def run(capsys, *argv):
         (["collect", "--env", "FetchFly-v4", "--out", "x"], "unknown env id"),
         (
             [*TRAIN, "--threads", "-1"],
-            "--threads must be ≥ 0",
+            "argument --threads: -1 must be ≥ 0",
         ),
         (
             [*TRAIN, "--simsr-weight", "0.1"],

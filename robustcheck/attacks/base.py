@@ -32,6 +32,10 @@ if TYPE_CHECKING:
 __all__ = ["DEFAULT_SPACE", "SPACES", "TARGETS", "Attack", "GradientAttack"]
 
 
+MAX_STEPS = 1000
+"""The most gradient steps an attack takes per environment step (the paper: 10)."""
+
+
 def _check_eps(name: str, value: float) -> float:
     try:
         value = float(value)
@@ -159,6 +163,8 @@ class GradientAttack(Attack):
         super().__post_init__()
         if not isinstance(self.steps, int) or isinstance(self.steps, bool) or self.steps < 1:
             raise UsageError(f"steps must be an integer ≥ 1, got {self.steps!r}")
+        if self.steps > MAX_STEPS:
+            raise UsageError(f"steps={self.steps} is more than {MAX_STEPS} (the paper: 10)")
         if self.step is not None:
             object.__setattr__(self, "step", _check_eps("step", self.step))
 

@@ -1,8 +1,8 @@
 """The ``robustcheck`` command: a thin face over the library, one module per command.
 
-``robustcheck scan | attacks | collect | train | fix | zoo | results | reproduce``. Each
-command module has ``HELP``, ``add_parser(subparsers)`` and ``run(args, ctx) -> exit
-code``. Only the command being run has its parser built and its module imported, so
+``robustcheck scan | attacks | collect | train | fix | zoo | results | reproduce |
+import``. Each command module has ``HELP``, ``add_parser(subparsers)`` and ``run(args,
+ctx) -> exit code``. Only the command being run has its parser built and its module imported, so
 ``robustcheck --help`` and ``--version`` import neither torch nor MuJoCo.
 
 User mistakes print one line naming the problem and the fix and exit with code 2.
@@ -16,6 +16,7 @@ import os
 import sys
 from collections.abc import Iterable, Sequence
 from types import ModuleType
+from typing import NoReturn
 
 from robustcheck import __version__
 from robustcheck.cli.common import Context
@@ -30,6 +31,7 @@ COMMANDS: dict[str, str] = {
     "results": "scan the whole zoo and write agents/RESULTS.md",
     "reproduce": "train and scan several seeds (the paper's protocol)",
     "zoo": "list the agent zoo, show one entry (its commands), add a trained agent or remove one",
+    "import": "convert a stable-baselines3 TD3/DDPG/SAC/TQC zip into a robustcheck checkpoint",
 }
 """Every command and its one-line help (the module ``robustcheck.cli.<name>`` runs it)."""
 
@@ -48,11 +50,18 @@ def command_module(name: str) -> ModuleType:
     return importlib.import_module(f"robustcheck.cli.{MODULES.get(name, name)}")
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse with robustcheck's error format: one line naming the problem, exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser(full: Iterable[str] | None = None) -> argparse.ArgumentParser:
     """The argument parser of the ``robustcheck`` command: the commands in ``full``
     (default: all) with every option, the others as one-line entries of ``--help``."""
     wanted = set(COMMANDS if full is None else full)
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="robustcheck",
         description="Adversarial robustness tests for goal-conditioned RL agents (Fetch tasks).",
     )

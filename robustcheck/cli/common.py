@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import shlex
 import time
 from collections.abc import Sequence
@@ -209,8 +210,13 @@ def add_outputs(p: argparse.ArgumentParser, json_help: str, plot_help: str | Non
         p.add_argument("--plot", dest="plot_path", default=None, help=plot_help)
 
 
+_OUTPUT_KINDS = {"--json": "json", "--plot": "png"}
+
+
 def check_output(path: str | Path | None, flag: str) -> None:
-    """Refuse an output path that cannot be written, before any work."""
+    """Refuse an output path that cannot be written, before any work: a directory, a
+    missing directory, or an existing file that is not an earlier output of the same kind
+    (a ``--json`` never replaces a checkpoint)."""
     if not path:
         return
     target = Path(path)
@@ -218,6 +224,23 @@ def check_output(path: str | Path | None, flag: str) -> None:
         raise UsageError(f"{flag} {path} is a directory: give a file path")
     if not target.parent.exists():
         raise UsageError(f"cannot write {path}: directory {target.parent} does not exist")
+    kind = _OUTPUT_KINDS.get(flag)
+    if target.exists() and kind is not None and not _is_kind(target, kind):
+        raise UsageError(
+            f"{flag} {path} exists and is not a {kind.upper()} file: robustcheck replaces only "
+            "its own earlier outputs; choose another path"
+        )
+
+
+def _is_kind(path: Path, kind: str) -> bool:
+    head = path.open("rb").read(8)
+    if kind == "png":
+        return head == b"\x89PNG\r\n\x1a\n"
+    try:
+        json.loads(path.read_text())
+    except (UnicodeDecodeError, ValueError):
+        return False
+    return True
 
 
 def set_threads(n: int) -> None:
