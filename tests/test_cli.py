@@ -253,10 +253,7 @@ def test_help_and_version_import_neither_torch_nor_mujoco():
         "import sys\n"
         "from robustcheck.cli import main\n"
         "for argv in (['--help'], ['--version']):\n"
-        "    try:\n"
-        "        main(argv)\n"
-        "    except SystemExit as e:\n"
-        "        assert e.code == 0, e.code\n"
+        "    assert main(argv) == 0\n"
         "heavy = sorted(m for m in ('torch', 'mujoco', 'gymnasium') if m in sys.modules)\n"
         "print('heavy:', heavy)\n"
     )

@@ -93,7 +93,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if command is not None and (not argv or argv[0] not in COMMANDS):
         argv = [command, *argv]
     parser = build_parser(full=[command] if command else [])
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help, --version, or a bad argument (already printed)
+        return int(e.code or 0)
     try:
         return int(command_module(args.command).run(args, Context(argv)))
     except UsageError as e:
