@@ -21,6 +21,7 @@ from pathlib import Path
 
 import torch
 
+from robustcheck.algos.rows import EpochRow
 from robustcheck.fix import FixConfig, Requirement, fix_agent
 
 AGENT = "FetchReach-v4/ddpg"
@@ -45,12 +46,13 @@ def main() -> None:
     epochs: list[float] = []
     t_epoch = [time.perf_counter()]
 
-    def on_epoch(done: int, total: int, row: dict[str, float]) -> None:
+    def on_epoch(done: int, total: int, row: EpochRow) -> None:
         now = time.perf_counter()
         epochs.append(now - t_epoch[0])
         t_epoch[0] = now
-        worst = min(v for k, v in row.items() if k.startswith("req"))
-        print(f"epoch {done}: clean {row['eval_return']:.2f}, worst attacked {worst:.2f}")
+        print(
+            f"epoch {done}: clean {row.eval_return:.2f}, worst attacked {min(row.req_returns):.2f}"
+        )
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()

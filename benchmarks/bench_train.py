@@ -23,10 +23,12 @@ import numpy as np
 import torch
 
 from robustcheck.agent import GCAgent
-from robustcheck.algos import ALGOS, BASE_ALGOS, DEFENDED, get_algorithm
-from robustcheck.algos.common import TrainConfig, fit_normalizer
+from robustcheck.algos import ALGOS, BASE_ALGOS, DEFENDED, TrainConfig
+from robustcheck.algos.spec import AlgorithmSpec
+from robustcheck.algos.training import fit_normalizer
 from robustcheck.data.dataset import Transitions
 from robustcheck.data.her import HERSampler
+from robustcheck.defenses.registry import get_algorithm
 from robustcheck.defenses.scaa import DEFAULT_ATTACK, TWINS, with_scaa
 
 
@@ -39,14 +41,14 @@ def fake_push_data(n: int = 200, T: int = 50) -> Transitions:
 
 
 def timed_updates(
-    factory: object, data: Transitions, updates: int, cfg: TrainConfig
+    spec: AlgorithmSpec, data: Transitions, updates: int, cfg: TrainConfig
 ) -> Callable[[], float]:
     """A function running ``updates`` updates of a freshly built algorithm; returns seconds."""
     torch.manual_seed(0)
-    agent = GCAgent(25, 3, 4, critic=bool(getattr(factory, "trains_critic", True)))
-    sampler = HERSampler(data, getattr(factory, "default_relabel", 0.5), seed=0)
+    agent = GCAgent(25, 3, 4, critic=spec.trains_critic)
+    sampler = HERSampler(data, spec.default_relabel, seed=0)
     fit_normalizer(agent, data, sampler, 0)
-    algo = factory(agent, cfg)  # type: ignore[operator]
+    algo = spec.build(agent, cfg)
     batches = [sampler.sample(cfg.batch_size) for _ in range(updates)]
     for b in batches[:3]:
         algo.update(b)
@@ -76,7 +78,7 @@ def main() -> None:
     # the paper's defended algorithms (SCAA on a base, SAR on a SimSR agent); the combined
     # names (ARTs) cost their parts' sum
     paper = [n for n in DEFENDED if n.count("+") == 1 and not n.endswith("-simsr+scaa")]
-    factories: dict[str, object] = {name: get_algorithm(name) for name in ALGOS + tuple(paper)}
+    factories = {name: get_algorithm(name) for name in ALGOS + tuple(paper)}
     # SCAA's two batch layouts: B/2 clean + B/2 twins (the default) and B + B twins.
     for base in BASE_ALGOS:
         for twins in TWINS:

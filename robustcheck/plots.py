@@ -13,6 +13,7 @@ from robustcheck.checkpoint import atomic_write_bytes
 from robustcheck.errors import UsageError
 
 if TYPE_CHECKING:
+    from robustcheck.algos.rows import EpochRow
     from robustcheck.evaluation import Result
     from robustcheck.fix import FixOutcome
 
@@ -80,13 +81,13 @@ def plot_scan(
 
 
 def plot_training(
-    path: str | Path, log: list[dict[str, float]], selected: int | None, algo: str, env_id: str
+    path: str | Path, log: list[EpochRow], selected: int | None, algo: str, env_id: str
 ) -> None:
     """The clean evaluation return after each epoch, the kept epoch marked (epochs counted
     from 1, as the progress bar counts them)."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot([r["epoch"] + 1 for r in log], [r["eval_return"] for r in log], marker=".")
+    ax.plot([r.epoch + 1 for r in log], [r.eval_return for r in log], marker=".")
     if selected is not None:
         ax.axvline(selected + 1, color="0.5", ls=":", label=f"kept epoch {selected + 1}")
         ax.legend(fontsize=8)
@@ -104,12 +105,13 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5))
     x = list(range(len(o.log) + 1))
-    series = [("clean", o.before[0].mean, "eval_return", o.clean_floor)]
+    series = [("clean", o.before[0].mean, [row.eval_return for row in o.log], o.clean_floor)]
     series += [
-        (str(c.attack), c.mean, f"req{i}_return", c.min_return) for i, c in enumerate(o.before[1:])
+        (str(c.attack), c.mean, [row.req_returns[i] for row in o.log], c.min_return)
+        for i, c in enumerate(o.before[1:])
     ]
-    for label, start, key, thr in series:
-        (line,) = ax.plot(x, [start, *(row[key] for row in o.log)], marker="o", label=label)
+    for label, start, returns, thr in series:
+        (line,) = ax.plot(x, [start, *returns], marker="o", label=label)
         if thr is not None:
             ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
     if o.selected_epoch_number is not None:

@@ -16,17 +16,21 @@ from typing import Any
 
 import numpy as np
 
-from robustcheck.algos import get_algorithm
-from robustcheck.algos.common import TrainConfig, train
+from robustcheck.algos import TrainConfig
+from robustcheck.algos.callbacks import Progress, default_callbacks
+from robustcheck.algos.checkpointer import Checkpointer
+from robustcheck.algos.rows import EpochRow
+from robustcheck.algos.training import train
 from robustcheck.checkpoint import load_agent_file
 from robustcheck.data.collect import collect, recipe
 from robustcheck.data.dataset import Transitions, load_dataset, save_dataset
+from robustcheck.defenses.registry import get_algorithm
 from robustcheck.envs import check_env_id
 from robustcheck.errors import UsageError
 from robustcheck.scan import scan
 from robustcheck.zoo import Zoo
 
-EpochHook = Callable[[int, int, int, dict[str, float]], None]
+EpochHook = Callable[[int, int, int, EpochRow], None]
 """``(seed, epochs done, total epochs, log row)``: called after each training epoch."""
 
 
@@ -143,7 +147,7 @@ def reproduce(
         if not (ckpt.exists() and not state.exists()):  # not finished yet
             cfg = replace(p.train, seed=seed)
 
-            def tick(done: int, total: int, row: dict[str, float], seed: int = seed) -> None:
+            def tick(done: int, total: int, row: EpochRow, seed: int = seed) -> None:
                 if on_epoch:
                     on_epoch(seed, done, total, row)
 
@@ -152,10 +156,10 @@ def reproduce(
                 data,
                 p.env_id,
                 cfg,
-                out=ckpt,
-                resume=state.exists(),
-                meta={"dataset": {"path": str(data_dir)}},
-                progress=tick,
+                callbacks=default_callbacks(p.env_id, cfg, Progress(tick)),
+                checkpoint=Checkpointer(
+                    ckpt, meta={"dataset": {"path": str(data_dir)}}, resume=state.exists()
+                ),
             )
             state.unlink(missing_ok=True)  # finished: the checkpoint is final
         agent, _ = load_agent_file(ckpt)

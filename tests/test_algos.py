@@ -1,17 +1,29 @@
-"""The training loop, DDPG/GCSL and the HER sampler."""
+"""The training loop, its callbacks and checkpointer, the algorithm names and registry,
+DDPG/GCSL and the HER sampler."""
 
 from __future__ import annotations
+
+import contextlib
+import itertools
+import re
 
 import numpy as np
 import pytest
 import torch
 
-from robustcheck.algos.common import TrainConfig, train
-from robustcheck.algos.ddpg import DDPG
+from robustcheck.algos import ALGOS, DEFENDED, AlgoName, TrainConfig
+from robustcheck.algos.callbacks import TrainCallback, default_callbacks
+from robustcheck.algos.checkpointer import Checkpointer
 from robustcheck.algos.gcsl import GCSL
+from robustcheck.algos.registry import BASE_SPECS
+from robustcheck.algos.rows import EpochRow, write_log
+from robustcheck.algos.training import train
 from robustcheck.data.dataset import Transitions
 from robustcheck.data.her import HERSampler
+from robustcheck.errors import UsageError
 
+ENV = "FetchReach-v4"
+DDPG_SPEC, GCSL_SPEC, GOFAR_SPEC = (BASE_SPECS[n] for n in ("ddpg", "gcsl", "gofar"))
 TINY = TrainConfig(
     epochs=2, cycles=2, batches=3, batch_size=64, eval_episodes=1, eval_critic_updates=12
 )
@@ -22,8 +34,16 @@ def reach_data(reach_episodes):
     return Transitions.from_episodes(reach_episodes)
 
 
-def no_eval(agent):
-    return {"eval_return": 0.0, "eval_success": 0.0}
+class NoEval(TrainCallback):
+    """Stands in for the clean evaluation (no rollouts): every epoch scores 0."""
+
+    def on_epoch_end(self, run, row):
+        row.eval_return, row.eval_success = 0.0, 0.0
+
+
+def no_eval(cfg, *extra, evaluation=None):
+    """The default callbacks (early stopping, evaluation critic) without rollouts."""
+    return default_callbacks(ENV, cfg, *extra, evaluation=evaluation or NoEval())
 
 
 def test_her_relabels_with_future_achieved_goals(reach_data):
@@ -49,74 +69,77 @@ def test_target_networks_share_the_fitted_normaliser(reach_data):
     """Regression: targets were copied before the stats were fitted and saw raw inputs."""
     captured = {}
 
-    def factory(agent, cfg):
-        algo = DDPG(agent, cfg)
-        captured["algo"] = algo
-        return algo
+    class Capture(TrainCallback):
+        def on_train_start(self, run):
+            captured["algo"] = run.algo
 
-    train(factory, reach_data, "FetchReach-v4", TINY, evaluate_fn=no_eval)
+    train(DDPG_SPEC, reach_data, ENV, TINY, callbacks=no_eval(TINY, Capture()))
     algo = captured["algo"]
     assert torch.equal(algo.target.s_norm.std, algo.agent.s_norm.std)
     assert not torch.equal(algo.agent.s_norm.std, torch.ones_like(algo.agent.s_norm.std))
 
 
-@pytest.mark.parametrize("algo", [DDPG, GCSL])
+@pytest.mark.parametrize("algo", ["ddpg", "gcsl"])
 def test_resumed_training_equals_uninterrupted(tmp_path, reach_data, algo):
+    spec = BASE_SPECS[algo]
     full = train(
-        algo,
+        spec,
         reach_data,
-        "FetchReach-v4",
+        ENV,
         TINY,
-        out=tmp_path / "full.safetensors",
-        evaluate_fn=no_eval,
+        callbacks=no_eval(TINY),
+        checkpoint=Checkpointer(tmp_path / "full.safetensors"),
     )
     half_cfg = TrainConfig(**{**TINY.__dict__, "epochs": 1})
     train(
-        algo,
+        spec,
         reach_data,
-        "FetchReach-v4",
+        ENV,
         half_cfg,
-        out=tmp_path / "part.safetensors",
-        evaluate_fn=no_eval,
+        callbacks=no_eval(half_cfg),
+        checkpoint=Checkpointer(tmp_path / "part.safetensors"),
     )
     resumed = train(
-        algo,
+        spec,
         reach_data,
-        "FetchReach-v4",
+        ENV,
         TINY,
-        out=tmp_path / "part.safetensors",
-        resume=True,
-        evaluate_fn=no_eval,
+        callbacks=no_eval(TINY),
+        checkpoint=Checkpointer(tmp_path / "part.safetensors", resume=True),
     )
     for (k, a), (_, b) in zip(full.agent.state_dict().items(), resumed.agent.state_dict().items()):
         assert torch.equal(a, b), k
-    assert [r["epoch"] for r in resumed.log] == [0, 1]
+    assert [r.epoch for r in resumed.log] == [0, 1]
 
 
 def test_resume_refuses_another_dataset_algorithm_or_settings(tmp_path, reach_data):
-    from robustcheck.errors import UsageError
-
     out = tmp_path / "a.safetensors"
     one = TrainConfig(**{**TINY.__dict__, "epochs": 1})
-    train(GCSL, reach_data, "FetchReach-v4", one, out=out, evaluate_fn=no_eval)
+    train(GCSL_SPEC, reach_data, ENV, one, callbacks=no_eval(one), checkpoint=Checkpointer(out))
     other = Transitions(*(np.ascontiguousarray(x[::-1]) for x in reach_data))  # same shapes
     cases = [
-        (GCSL, other, TINY, "another dataset"),
-        (DDPG, reach_data, TINY, "a training of gcsl"),
-        (GCSL, reach_data, TrainConfig(**{**TINY.__dict__, "batch_size": 32}), "batch_size 64"),
+        (GCSL_SPEC, other, TINY, "another dataset"),
+        (DDPG_SPEC, reach_data, TINY, "a training of gcsl"),
+        (
+            GCSL_SPEC,
+            reach_data,
+            TrainConfig(**{**TINY.__dict__, "batch_size": 32}),
+            "batch_size 64",
+        ),
     ]
-    for algo, data, cfg, msg in cases:
+    for spec, data, cfg, msg in cases:
         with pytest.raises(UsageError, match=msg):
-            train(algo, data, "FetchReach-v4", cfg, out=out, resume=True, evaluate_fn=no_eval)
+            resume = Checkpointer(out, resume=True)
+            train(spec, data, ENV, cfg, callbacks=no_eval(cfg), checkpoint=resume)
 
 
 def test_early_stopping_waits_for_min_epochs(reach_data):
     """A flat start (the do-nothing plateau of offline DDPG) must not end the training."""
     cfg = TrainConfig(**{**TINY.__dict__, "epochs": 6, "cycles": 1, "batches": 1, "patience": 1})
-    short = train(GCSL, reach_data, "FetchReach-v4", cfg, evaluate_fn=no_eval)
+    short = train(GCSL_SPEC, reach_data, ENV, cfg, callbacks=no_eval(cfg))
     assert len(short.log) == 2  # epoch 1 did not beat epoch 0: stop
     cfg = TrainConfig(**{**cfg.__dict__, "min_epochs": 4})
-    assert len(train(GCSL, reach_data, "FetchReach-v4", cfg, evaluate_fn=no_eval).log) == 4
+    assert len(train(GCSL_SPEC, reach_data, ENV, cfg, callbacks=no_eval(cfg)).log) == 4
 
 
 def test_resuming_a_stopped_run_trains_no_further(tmp_path, reach_data):
@@ -124,31 +147,31 @@ def test_resuming_a_stopped_run_trains_no_further(tmp_path, reach_data):
     train past the stop, only rewrite the same result."""
     cfg = TrainConfig(**{**TINY.__dict__, "epochs": 6, "cycles": 1, "batches": 1, "patience": 1})
     out = tmp_path / "a.safetensors"
-    first = train(GCSL, reach_data, "FetchReach-v4", cfg, out=out, evaluate_fn=no_eval)
+    first = train(
+        GCSL_SPEC, reach_data, ENV, cfg, callbacks=no_eval(cfg), checkpoint=Checkpointer(out)
+    )
     assert len(first.log) == 2
-    again = train(GCSL, reach_data, "FetchReach-v4", cfg, out=out, resume=True, evaluate_fn=no_eval)
+    resume = Checkpointer(out, resume=True)
+    again = train(GCSL_SPEC, reach_data, ENV, cfg, callbacks=no_eval(cfg), checkpoint=resume)
     assert len(again.log) == 2
     for (k, a), (_, b) in zip(first.agent.state_dict().items(), again.agent.state_dict().items()):
         assert torch.equal(a, b), k
     # a longer minimum makes the same state resumable again
     longer = TrainConfig(**{**cfg.__dict__, "min_epochs": 4})
-    more = train(
-        GCSL, reach_data, "FetchReach-v4", longer, out=out, resume=True, evaluate_fn=no_eval
-    )
+    resume = Checkpointer(out, resume=True)
+    more = train(GCSL_SPEC, reach_data, ENV, longer, callbacks=no_eval(longer), checkpoint=resume)
     assert len(more.log) == 4
 
 
 def test_training_is_deterministic(reach_data):
-    a = train(GCSL, reach_data, "FetchReach-v4", TINY, evaluate_fn=no_eval).agent
-    b = train(GCSL, reach_data, "FetchReach-v4", TINY, evaluate_fn=no_eval).agent
+    a = train(GCSL_SPEC, reach_data, ENV, TINY, callbacks=no_eval(TINY)).agent
+    b = train(GCSL_SPEC, reach_data, ENV, TINY, callbacks=no_eval(TINY)).agent
     s = torch.as_tensor(np.asarray(reach_data.obs[:5, 0]), dtype=torch.float32)
     g = torch.as_tensor(np.asarray(reach_data.g[:5, 0]), dtype=torch.float32)
     assert torch.equal(a.act(s, g), b.act(s, g))
 
 
 def test_bad_config_is_refused():
-    from robustcheck.errors import UsageError
-
     with pytest.raises(UsageError, match="epochs"):
         TrainConfig(epochs=0)
     with pytest.raises(UsageError, match="relabel"):
@@ -157,8 +180,8 @@ def test_bad_config_is_refused():
 
 def test_gofar_discriminator_separates_goal_reaching_pairs(reach_data):
     from robustcheck.agent import GCAgent
-    from robustcheck.algos.common import fit_normalizer
     from robustcheck.algos.gofar import GoFAR
+    from robustcheck.algos.training import fit_normalizer
 
     torch.manual_seed(0)
     agent = GCAgent(10, 3, 4, critic=False)
@@ -184,13 +207,13 @@ def test_simsr_loss_is_zero_for_a_fixed_point_and_trains_down(reach_data):
 
     z = torch.rand(4, 8)
     assert torch.allclose(cosine_distance(z, z), torch.zeros(4), atol=1e-6)
-    factory = with_simsr(GCSL, 1.0)
-    assert factory.default_relabel == 1.0 and not factory.trains_critic
+    spec = with_simsr(GCSL_SPEC, 1.0)
+    assert spec.default_relabel == 1.0 and not spec.trains_critic
     cfg = TrainConfig(
         epochs=3, cycles=5, batches=10, batch_size=128, eval_episodes=1, eval_critic_updates=0
     )
-    out = train(factory, reach_data, "FetchReach-v4", cfg, evaluate_fn=no_eval)
-    losses = [row["simsr_loss"] for row in out.log]
+    out = train(spec, reach_data, ENV, cfg, callbacks=no_eval(cfg))
+    losses = [row.losses["simsr_loss"] for row in out.log]
     assert losses[-1] < losses[0]
     assert simsr_loss  # exported
 
@@ -246,10 +269,8 @@ def test_simsr_weight_matters_only_in_the_joint_loss(reach_data):
 
 
 def test_gcsl_and_gofar_get_an_evaluation_critic(reach_data):
-    from robustcheck.algos.gofar import GoFAR
-
     cfg = TrainConfig(epochs=1, cycles=1, batches=2, batch_size=64, eval_critic_updates=40)
-    out = train(GoFAR, reach_data, "FetchReach-v4", cfg, evaluate_fn=no_eval)
+    out = train(GOFAR_SPEC, reach_data, ENV, cfg, callbacks=no_eval(cfg))
     assert out.agent.q is not None
     s = torch.as_tensor(np.asarray(reach_data.obs[:4, 0]), dtype=torch.float32)
     g = torch.as_tensor(np.asarray(reach_data.g[:4, 0]), dtype=torch.float32)
@@ -260,20 +281,21 @@ def test_early_stopping_keeps_the_best_epoch(tmp_path, reach_data):
     scores = iter([1.0, 5.0, 3.0, 2.0, 9.0, 9.0])
     snapshots = []
 
-    def fake_eval(agent):
-        snapshots.append({k: v.clone() for k, v in agent.state_dict().items()})
-        return {"eval_return": next(scores), "eval_success": 0.0}
+    class FakeEval(TrainCallback):
+        def on_epoch_end(self, run, row):
+            snapshots.append({k: v.clone() for k, v in run.agent.state_dict().items()})
+            row.eval_return, row.eval_success = next(scores), 0.0
 
     cfg = TrainConfig(
         epochs=6, cycles=1, batches=2, batch_size=32, patience=2, eval_critic_updates=0
     )
     out = train(
-        GCSL,
+        GCSL_SPEC,
         reach_data,
-        "FetchReach-v4",
+        ENV,
         cfg,
-        out=tmp_path / "a.safetensors",
-        evaluate_fn=fake_eval,
+        callbacks=no_eval(cfg, evaluation=FakeEval()),
+        checkpoint=Checkpointer(tmp_path / "a.safetensors"),
     )
     assert len(out.log) == 4  # best at epoch 1, no improvement at 2 and 3: stop
     for k, v in out.agent.state_dict().items():
@@ -287,17 +309,110 @@ def test_early_stopping_keeps_the_best_epoch(tmp_path, reach_data):
 
 
 def test_gofar_checkpoints_carry_the_trainer_networks_for_fine_tuning(tmp_path, reach_data):
-    from robustcheck.algos.common import _load_trainer_state
+    from robustcheck.algos.base import load_trainer_state
     from robustcheck.algos.gofar import GoFAR
     from robustcheck.checkpoint import load_agent_file, load_trainer_tensors
 
     cfg = TrainConfig(epochs=1, cycles=1, batches=3, batch_size=32, eval_critic_updates=0)
     out = tmp_path / "gofar.safetensors"
-    train(GoFAR, reach_data, "FetchReach-v4", cfg, out=out, evaluate_fn=lambda a: {})
+    nothing = TrainCallback()  # no evaluation at all
+    checkpoint = Checkpointer(out)
+    train(
+        GOFAR_SPEC,
+        reach_data,
+        ENV,
+        cfg,
+        callbacks=no_eval(cfg, evaluation=nothing),
+        checkpoint=checkpoint,
+    )
     trainer = load_trainer_tensors(out)
     assert {k.split(".")[0] for k in trainer} == {"value", "value_target", "disc"}
     agent, _ = load_agent_file(out)  # the agent ignores them
     algo = GoFAR(agent, cfg)
-    assert _load_trainer_state(algo, trainer)
+    assert load_trainer_state(algo, trainer)
     assert torch.equal(algo.value.state_dict()["0.weight"], trainer["value.0.weight"])
-    assert not _load_trainer_state(GCSL(agent, cfg), trainer)  # nothing of GCSL's to restore
+    assert not load_trainer_state(GCSL(agent, cfg), trainer)  # nothing of GCSL's to restore
+
+
+def test_algorithm_names_round_trip_and_unknown_ones_are_refused():
+    for name in ALGOS + DEFENDED:
+        parsed = AlgoName.parse(name)
+        assert str(parsed) == name and AlgoName.parse(parsed) is parsed
+    assert AlgoName.parse("gofar-simsr+sar+scaa") == AlgoName("gofar", True, ("sar", "scaa"))
+    assert AlgoName.parse("gcsl+scaa") == AlgoName("gcsl", False, ("scaa",))
+    assert AlgoName.parse("ddpg-simsr+sar").undefended == AlgoName("ddpg", True)
+    # exactly the names of ALGOS + DEFENDED: SAR needs SimSR, defences in one order, once
+    for bad in ("sac", "ddpg+sar", "ddpg-simsr+scaa+sar", "gcsl+scaa+scaa", "ddpg+", "+scaa",
+                "ddpg-simsr-simsr", "DDPG", "gofar+sar+scaa", ""):  # fmt: skip
+        msg = re.escape(f"unknown algorithm {bad!r}: choose one of ddpg, gcsl, gofar, ddpg-simsr")
+        with pytest.raises(UsageError, match=msg):
+            AlgoName.parse(bad)
+    with pytest.raises(UsageError, match="unknown defence 'sra'"):
+        AlgoName.parse("ddpg").defended("sra")
+    # over every spelling of up to two defences: exactly ALGOS + DEFENDED parse
+
+    suffixes = [""] + [
+        "".join(f"+{d}" for d in ds)
+        for n in (1, 2)
+        for ds in itertools.product(("sar", "scaa"), repeat=n)
+    ]
+    spellings = [
+        b + s + d for b in ("ddpg", "gcsl", "gofar") for s in ("", "-simsr") for d in suffixes
+    ]
+    accepted = set()
+    for name in spellings:
+        with contextlib.suppress(UsageError):
+            accepted.add(str(AlgoName.parse(name)))
+    assert accepted == set(ALGOS + DEFENDED) and len(ALGOS + DEFENDED) == 18
+
+
+def test_a_callback_stops_training_early_and_a_resume_stays_stopped(tmp_path, reach_data):
+    class StopAfter(TrainCallback):
+        def __init__(self, epochs):
+            self.epochs, self.seen = epochs, []
+
+        def on_epoch_end(self, run, row):
+            self.seen.append((row.epoch, row.eval_return))  # after NoEval: in order
+
+        def should_stop(self, run):
+            return len(run.log) >= self.epochs
+
+    cfg = TrainConfig(epochs=5, cycles=1, batches=2, batch_size=32, eval_critic_updates=0)
+    stop = StopAfter(2)
+    out = tmp_path / "a.safetensors"
+    first = train(GCSL_SPEC, reach_data, ENV, cfg, callbacks=[NoEval(), stop],
+                  checkpoint=Checkpointer(out))  # fmt: skip
+    assert [r.epoch for r in first.log] == [0, 1] and stop.seen == [(0, 0.0), (1, 0.0)]
+    again = StopAfter(2)
+    resumed = train(GCSL_SPEC, reach_data, ENV, cfg, callbacks=[NoEval(), again],
+                    checkpoint=Checkpointer(out, resume=True))  # fmt: skip
+    assert len(resumed.log) == 2 and again.seen == []  # stopped before any further epoch
+
+
+def test_epoch_rows_keep_the_log_columns():
+    row = EpochRow(3, {"critic_loss": 0.5, "actor_loss": 1.5}, train_s=2.0, eval_return=4.0,
+                   eval_success=0.5, eval_distance=0.1)  # fmt: skip
+    assert list(row.to_dict()) == ["epoch", "critic_loss", "actor_loss", "train_s",
+                                   "eval_return", "eval_success", "eval_distance"]  # fmt: skip
+    fix_row = {"epoch": 0, "actor_loss": 1.0, "train_s": 1.0, "eval_return": 9.0,
+               "eval_success": 1.0, "req0_return": 5.0, "req1_return": 6.0}  # fmt: skip
+    parsed = EpochRow.from_dict(fix_row)
+    assert parsed.req_returns == [5.0, 6.0] and parsed.losses == {"actor_loss": 1.0}
+    assert parsed.to_dict() == fix_row and list(parsed.to_dict()) == list(fix_row)
+    assert EpochRow.from_dict(row.to_dict()) == row
+
+
+def test_the_log_files_hold_one_row_per_epoch(tmp_path):
+    out = tmp_path / "a.safetensors"
+    rows = [
+        EpochRow(0, {"actor_loss": 1.0}, 0.1, 2.0, 0.0, 0.3),
+        EpochRow(1, {"actor_loss": 0.5}, 0.1, 3.0, 1.0, 0.2),
+    ]
+    write_log(out, rows)
+    csv_lines = (tmp_path / "a.safetensors.log.csv").read_text().splitlines()
+    assert csv_lines[0] == "epoch,actor_loss,train_s,eval_return,eval_success,eval_distance"
+    assert csv_lines[2] == "1,0.5,0.1,3.0,1.0,0.2"
+    import json
+
+    logged = json.loads((tmp_path / "a.safetensors.log.json").read_text())
+    assert [EpochRow.from_dict(r) for r in logged] == rows

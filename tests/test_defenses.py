@@ -5,14 +5,22 @@ from __future__ import annotations
 import pytest
 import torch
 
-from robustcheck.algos.common import TrainConfig, train
-from robustcheck.algos.ddpg import DDPG
-from robustcheck.algos.gcsl import GCSL
+from robustcheck.algos import TrainConfig
+from robustcheck.algos.callbacks import (
+    CallbackList,
+    KeepBest,
+    StopWhen,
+    TrainCallback,
+    default_callbacks,
+)
+from robustcheck.algos.registry import BASE_SPECS
+from robustcheck.algos.training import WarmStart, train
 from robustcheck.data.dataset import Transitions
 from robustcheck.data.her import HERSampler
 from robustcheck.defenses.sar import sar_term, with_sar
 from robustcheck.defenses.scaa import DEFAULT_ATTACK, augment, with_scaa
 
+ENV = "FetchReach-v4"
 CFG = TrainConfig(epochs=1, cycles=2, batches=3, batch_size=64, eval_critic_updates=0)
 
 
@@ -21,8 +29,15 @@ def reach_data(reach_episodes):
     return Transitions.from_episodes(reach_episodes)
 
 
-def no_eval(agent):
-    return {"eval_return": 0.0, "eval_success": 0.0}
+class NoEval(TrainCallback):
+    """Stands in for the clean evaluation (no rollouts): every epoch scores 0."""
+
+    def on_epoch_end(self, run, row):
+        row.eval_return, row.eval_success = 0.0, 0.0
+
+
+def no_eval(cfg):
+    return default_callbacks(ENV, cfg, evaluation=NoEval())
 
 
 def test_scaa_batch_is_clean_plus_its_scr_twin(reach_agent, reach_data):
@@ -38,11 +53,12 @@ def test_scaa_batch_is_clean_plus_its_scr_twin(reach_agent, reach_data):
     assert torch.allclose(aug.s[32:], expect)
 
 
-@pytest.mark.parametrize("base", [DDPG, GCSL])
-def test_scaa_trains_any_algorithm(reach_data, base):
-    factory = with_scaa(base)
-    out = train(factory, reach_data, "FetchReach-v4", CFG, evaluate_fn=no_eval)
-    assert out.log and factory.trains_critic == base.trains_critic
+@pytest.mark.parametrize("name", ["ddpg", "gcsl"])
+def test_scaa_trains_any_algorithm(reach_data, name):
+    base = BASE_SPECS[name]
+    spec = with_scaa(base)
+    out = train(spec, reach_data, ENV, CFG, callbacks=no_eval(CFG))
+    assert out.log and spec.trains_critic == base.trains_critic
 
 
 def test_sar_term_replaces_the_reward_difference_and_trains(reach_agent, reach_data):
@@ -55,8 +71,9 @@ def test_sar_term_replaces_the_reward_difference_and_trains(reach_agent, reach_d
     assert both.shape == (16,) and (state_only >= 0).all() and state_only.sum() > 0
     assert (both >= state_only - 1e-6).all()  # β adds the (non-negative) goal term
     # unlike |r_i − r_j|, SAR is informative when all rewards are equal (sparse rewards)
-    out = train(with_sar(DDPG, beta=0.5), reach_data, "FetchReach-v4", CFG, evaluate_fn=no_eval)
-    assert "simsr_loss" in out.log[0]
+    spec = with_sar(BASE_SPECS["ddpg"], beta=0.5)
+    out = train(spec, reach_data, ENV, CFG, callbacks=no_eval(CFG))
+    assert "simsr_loss" in out.log[0].losses
 
 
 def test_scaa_splits_the_twins_between_attacks(reach_agent, reach_data):
@@ -108,13 +125,16 @@ def test_warm_start_keeps_weights_and_stops_when_done(reach_agent, reach_data):
     cfg = TrainConfig(epochs=5, cycles=1, batches=2, batch_size=32, eval_critic_updates=0)
     calls = []
 
-    def score_eval(agent):
-        calls.append(1)
-        return {"eval_return": float(len(calls))}
+    class ScoreEval(TrainCallback):
+        def on_epoch_end(self, run, row):
+            calls.append(1)
+            row.eval_return = float(len(calls))
 
+    keep = KeepBest(lambda row: row.eval_return)
+    callbacks = CallbackList([ScoreEval(), keep, StopWhen(lambda row: row.eval_return >= 2)])
     out = train(
-        DDPG, reach_data, "FetchReach-v4", cfg, evaluate_fn=score_eval, init_agent=reach_agent,
-        select=lambda row: row["eval_return"], done=lambda row: row["eval_return"] >= 2,
+        BASE_SPECS["ddpg"], reach_data, ENV, cfg, callbacks=callbacks,
+        warm_start=WarmStart(reach_agent),
     )  # fmt: skip
     assert len(out.log) == 2  # stopped as soon as done() held
     # the normaliser is the warm agent's, not refitted
@@ -122,14 +142,14 @@ def test_warm_start_keeps_weights_and_stops_when_done(reach_agent, reach_data):
 
 
 def test_defended_algorithm_names(reach_agent):
-    from robustcheck.algos import defended_algorithm
+    from robustcheck.defenses.registry import defended_algorithm
     from robustcheck.errors import UsageError
 
-    assert defended_algorithm("ddpg", "scaa")[1] == "ddpg+scaa"
-    assert defended_algorithm("gofar-simsr", "sar")[1] == "gofar-simsr+sar"
-    assert defended_algorithm("gofar-simsr", "scaa")[1] == "gofar-simsr+scaa"
-    assert defended_algorithm("ddpg-simsr", "scaa+sar")[1] == "ddpg-simsr+sar+scaa"
-    assert defended_algorithm("ddpg+scaa", "scaa")[1] == "ddpg+scaa"
+    assert defended_algorithm("ddpg", "scaa").name == "ddpg+scaa"
+    assert defended_algorithm("gofar-simsr", "sar").name == "gofar-simsr+sar"
+    assert defended_algorithm("gofar-simsr", "scaa").name == "gofar-simsr+scaa"
+    assert defended_algorithm("ddpg-simsr", "scaa+sar").name == "ddpg-simsr+sar+scaa"
+    assert defended_algorithm("ddpg+scaa", "scaa").name == "ddpg+scaa"
     with pytest.raises(UsageError, match="cannot fine-tune"):
         defended_algorithm("sb3-td3", "scaa")
 
@@ -137,9 +157,10 @@ def test_defended_algorithm_names(reach_agent):
 @pytest.mark.parametrize("name", ["gofar-simsr+scaa", "gcsl-simsr+sar+scaa"])
 def test_every_defended_name_trains_by_name(reach_data, name):
     """What `robustcheck fix` names its agents can also be trained from scratch by name."""
-    from robustcheck.algos import DEFENDED, get_algorithm
+    from robustcheck.algos import DEFENDED
+    from robustcheck.defenses.registry import get_algorithm
 
     assert name in DEFENDED
     cfg = TrainConfig(epochs=1, cycles=1, batches=2, batch_size=32, eval_critic_updates=0)
-    out = train(get_algorithm(name), reach_data, "FetchReach-v4", cfg, evaluate_fn=no_eval)
-    assert out.log and "simsr_loss" in out.log[0]
+    out = train(get_algorithm(name), reach_data, ENV, cfg, callbacks=no_eval(cfg))
+    assert out.log and "simsr_loss" in out.log[0].losses

@@ -21,12 +21,17 @@ from robustcheck.cli import main
 from robustcheck.data.dataset import save_dataset
 from robustcheck.errors import UsageError
 from robustcheck.fix import Requirement, best_attempt_path, check_requirements, work_dir
-from robustcheck.zoo import resolve
+from robustcheck.zoo import Zoo
 
 ZOO = "FetchReach-v4/ddpg"
 SCR = "scr-pgd(eps=0.1, target=state, neg=s-g)"
 MIN_RETURN = 20.0
 SMALL = ["--cycles", "5", "--batches", "20", "--batch-size", "256", "--workers", "1"]
+
+
+def resolve(ref):
+    """A zoo name's checkpoint file (and display name), on the default search path."""
+    return Zoo.discover().resolve(ref)
 
 
 def run(capsys, *argv):
@@ -119,7 +124,7 @@ def test_out_equal_to_the_input_is_refused(capsys):
 def test_worst_of_expands_to_one_requirement_per_member():
     reqs = check_requirements([Requirement("worst(eps=0.1)", 20.0)], has_critic=False)
     assert len(reqs) == 7 and all(r.min_return == 20.0 for r in reqs)  # no SA without a critic
-    assert reqs[-1].attack == "scr-pgd(eps=0.1, target=state, neg=-s-g)"
+    assert str(reqs[-1].attack) == "scr-pgd(eps=0.1, target=state, neg=-s-g)"
     assert len(check_requirements([Requirement("worst(eps=0.1)", 20.0)])) == 9
 
 
@@ -279,7 +284,7 @@ def test_why_nothing_was_written_names_the_failing_margin():
 def test_the_table_counts_epochs_as_the_progress_bar_does():
     """Slide DDPG(SimSR)+SAR (session 7) printed "kept epoch 0" over a table whose after
     column was not the input: the title counted from 0, and said "kept" of nothing kept."""
-    from robustcheck.cli_fix import outcome_table
+    from robustcheck.cli.fix import outcome_table
     from robustcheck.fix import Check, FixOutcome
 
     checks = [Check("none", None, 30.0, 0, 1)]
@@ -293,33 +298,35 @@ def test_the_table_counts_epochs_as_the_progress_bar_does():
 def test_epochs_that_keep_the_clean_return_rank_first():
     """Push DDPG+SCAA (session 4) kept an epoch 27 % below its clean return because its
     margin under attack was better: a maximin ranking allowed it."""
+    from robustcheck.algos.rows import EpochRow
     from robustcheck.fix import score
 
     reqs = [Requirement(SCR, 9.9)]
-    kept_clean = {"eval_return": 11.3, "req0_return": 5.0}  # attack margin -4.9
-    gave_it_up = {"eval_return": 8.5, "req0_return": 7.6}  # attack -2.3, clean -2.6
+    kept_clean = EpochRow(0, eval_return=11.3, req_returns=[5.0])  # attack margin -4.9
+    gave_it_up = EpochRow(1, eval_return=8.5, req_returns=[7.6])  # attack -2.3, clean -2.6
     assert score(kept_clean, reqs, 11.06) > score(gave_it_up, reqs, 11.06)
-    assert score({"eval_return": 12, "req0_return": 10}, reqs, 11.06) >= 0  # fixed
+    assert score(EpochRow(2, eval_return=12, req_returns=[10]), reqs, 11.06) >= 0  # fixed
 
 
 def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, small_reach_data):
     """Epochs are evaluated on --select-seeds; before/after on the requirement's own seeds."""
     from robustcheck import fix
+    from robustcheck.fix.evaluator import Evaluator
 
     seen: list[tuple[str | None, tuple[int, ...]]] = []
-    real = fix._Evaluator._eval
+    real = Evaluator._eval
 
     def spy(self, agent, attack, seeds, episodes):
-        seen.append((attack, tuple(seeds)))
+        seen.append((None if attack is None else str(attack), tuple(seeds)))
         return real(self, agent, attack, seeds, episodes)
 
-    monkeypatch.setattr(fix._Evaluator, "_eval", spy)
+    monkeypatch.setattr(Evaluator, "_eval", spy)
     cfg = fix.FixConfig(budget=1, cycles=2, batches=5, batch_size=128, select_seeds=(7,))
     req = Requirement(SCR, 31.0, seeds=(0,), episodes=2)
     outcome = rc.fix_agent(ZOO, [req], tmp_path / "h.safetensors", cfg,
                            dataset=small_reach_data, workers=1, say=lambda _: None)  # fmt: skip
     assert outcome.status == "not fixed" and outcome.epochs == 1 and outcome.select_seeds == [7]
-    from robustcheck.cli_fix import outcome_table
+    from robustcheck.cli.fix import outcome_table
 
     assert "chosen on seeds 7" in outcome_table(outcome).title
     before, clean_on_select, epoch, after = seen[0:2], seen[2:3], seen[3:5], seen[5:7]
@@ -331,10 +338,10 @@ def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, sma
 
 def test_select_seeds_reach_the_config_from_the_cli():
     from robustcheck.cli import build_parser
-    from robustcheck.cli_fix import config_from_args
+    from robustcheck.cli.fix import fix_config
 
     args = build_parser().parse_args(["fix", ZOO, "--select-seeds", "100-102"])
-    assert config_from_args(args).select_seeds == (100, 101, 102)
+    assert fix_config(args).select_seeds == (100, 101, 102)
     from robustcheck.fix import FixConfig
 
     with pytest.raises(UsageError, match="--select-seeds"):
@@ -352,3 +359,28 @@ def test_known_failures_of_xfail_tests_are_left_out_unless_asked(capsys, tmp_pat
     assert read_report(report) == [] and len(read_report(report, include_xfail=True)) == 1
     code, _, err = run(capsys, "fix", "--from-report", str(report))
     assert code == 0 and "nothing to fix" in err and "--include-xfail" in err
+
+
+def test_requirements_hold_attacks_and_record_their_spec():
+    from robustcheck.attacks import SCRPGD
+
+    req = Requirement("scr-pgd(eps=0.1, neg=s-g)", 25)
+    assert req.attack == SCRPGD(eps=0.1, neg="s-g") == Requirement(req.attack, 25).attack
+    assert req.to_dict() == {"attack": SCR, "min_return": 25, "seeds": [0], "episodes": 10}
+    with pytest.raises(UsageError, match="eps"):
+        Requirement("scr-pgd(eps=-1)", 25)
+
+
+def test_fix_takes_a_loaded_agent_and_an_explicit_zoo(tmp_path, monkeypatch):
+    """Names resolve through the Zoo passed in; nothing is written to the environment."""
+    monkeypatch.delenv("ROBUSTCHECK_ZOO", raising=False)
+    zoo = Zoo.discover()
+    req = Requirement("uniform(eps=0.01)", 20.0, episodes=2)
+    for agent in (zoo.load(ZOO), ZOO):
+        out = tmp_path / "x.safetensors"
+        outcome = rc.fix_agent(agent, [req], out, zoo=zoo, say=lambda _: None)
+        assert outcome.status == "already robust" and outcome.agent == ZOO
+        assert not out.exists() and not work_dir(out).exists()
+    assert "ROBUSTCHECK_ZOO" not in os.environ  # (imported libraries set their own keys)
+    with pytest.raises(UsageError, match="never overwrites its input"):
+        rc.fix_agent(zoo.load(ZOO), [req], zoo.resolve(ZOO)[0], zoo=zoo)

@@ -12,19 +12,18 @@ import copy
 import torch
 
 from robustcheck.agent import GCAgent
-from robustcheck.algos.common import TrainConfig, soft_update
+from robustcheck.algos.base import AlgorithmBase, soft_update
+from robustcheck.algos.config import TrainConfig
 from robustcheck.data.her import Batch
 
 
-class DDPG:
+class DDPG(AlgorithmBase):
     """One DDPG+HER update per minibatch on a :class:`GCAgent` (actor and critic)."""
 
-    name = "ddpg"
-    default_relabel = 0.5
     default_lr = 1e-3
-    trains_critic = True
 
     def __init__(self, agent: GCAgent, cfg: TrainConfig):
+        super().__init__()
         assert agent.critic is not None, "DDPG needs an agent with a critic"
         self.agent, self.cfg = agent, cfg
         self.target = copy.deepcopy(agent)
@@ -60,7 +59,7 @@ class DDPG:
 
     def update(self, b: Batch) -> dict[str, float]:
         critic_loss = self.critic_step(b)
-        actor_loss = self.actor_loss(b)
+        actor_loss = self.actor_objective(b, lambda: self.actor_loss(b))
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_opt.step()

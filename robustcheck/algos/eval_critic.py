@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 from robustcheck import seeding
 from robustcheck.agent import Critic, GCAgent
-from robustcheck.algos.common import TrainConfig
+from robustcheck.algos.config import TrainConfig
 from robustcheck.algos.ddpg import DDPG
 from robustcheck.data.dataset import Transitions
 from robustcheck.data.her import HERSampler

@@ -6,19 +6,18 @@ from __future__ import annotations
 import torch
 
 from robustcheck.agent import GCAgent
-from robustcheck.algos.common import TrainConfig
+from robustcheck.algos.base import AlgorithmBase
+from robustcheck.algos.config import TrainConfig
 from robustcheck.data.her import Batch
 
 
-class GCSL:
+class GCSL(AlgorithmBase):
     """One GCSL update per minibatch (actor and encoder only)."""
 
-    name = "gcsl"
-    default_relabel = 1.0
     default_lr = 5e-4
-    trains_critic = False
 
     def __init__(self, agent: GCAgent, cfg: TrainConfig):
+        super().__init__()
         self.agent, self.cfg = agent, cfg
         params = [*agent.encoder.parameters(), *agent.actor.parameters()]
         self.actor_opt = torch.optim.Adam(params, lr=cfg.actor_lr(self.default_lr))
@@ -28,14 +27,11 @@ class GCSL:
         return (self.agent.act(b.s, b.g) - b.a).pow(2).mean()
 
     def update(self, b: Batch) -> dict[str, float]:
-        loss = self.actor_loss(b)
+        loss = self.actor_objective(b, lambda: self.actor_loss(b))
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_opt.step()
         return {"actor_loss": loss.item()}
-
-    def end_cycle(self) -> None:
-        pass
 
     def modules(self) -> dict[str, torch.nn.Module]:
         return {"agent": self.agent}

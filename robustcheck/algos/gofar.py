@@ -20,7 +20,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from robustcheck.agent import HIDDEN, GCAgent, mlp
-from robustcheck.algos.common import TrainConfig, soft_update
+from robustcheck.algos.base import AlgorithmBase, soft_update
+from robustcheck.algos.config import TrainConfig
 from robustcheck.data.her import Batch
 
 
@@ -48,17 +49,15 @@ class Discriminator(nn.Module):
             return self(ag_norm, g_norm)
 
 
-class GoFAR:
+class GoFAR(AlgorithmBase):
     """One discriminator, value and policy update per minibatch."""
 
-    name = "gofar"
-    default_relabel = 0.0
     default_lr = 1e-3
-    trains_critic = False
     disc_lr = 5e-4
     disc_grad_penalty = 0.01
 
     def __init__(self, agent: GCAgent, cfg: TrainConfig):
+        super().__init__()
         self.agent, self.cfg = agent, cfg
         in_dim = agent.obs_dim + agent.goal_dim
         self.value = mlp([in_dim, HIDDEN, HIDDEN, HIDDEN, 1])
@@ -128,7 +127,7 @@ class GoFAR:
         d_loss = self.disc_step(b)
         e = self.td_error(b)
         v_loss = self.value_loss(b, e)
-        a_loss = self.actor_loss(b, e)
+        a_loss = self.actor_objective(b, lambda: self.actor_loss(b, e))
         self.actor_opt.zero_grad(set_to_none=True)
         a_loss.backward()
         self.actor_opt.step()

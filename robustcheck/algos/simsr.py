@@ -15,14 +15,16 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from typing import Any
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from robustcheck.agent import GCAgent
-from robustcheck.algos.common import Algorithm, TrainConfig, Wrapper, soft_update
+from robustcheck.algos.base import Algorithm, Wrapper, soft_update
+from robustcheck.algos.config import TrainConfig
+from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.data.her import Batch
 
 PairTerm = Callable[[GCAgent, Batch, torch.Tensor], torch.Tensor]
@@ -60,7 +62,7 @@ def simsr_loss(
 
 
 class WithSimSR(Wrapper):
-    """Any :class:`~robustcheck.algos.common.Algorithm` plus a SimSR step on ψ per update.
+    """Any :class:`~robustcheck.algos.base.Algorithm` plus a SimSR step on ψ per update.
 
     The base algorithm updates as usual; then one extra Adam step moves the encoder along
     ``weight · L_SimSR``. ``cfg.extra["simsr_scale"]`` (default 1, the paper's Thm. 1)
@@ -69,9 +71,10 @@ class WithSimSR(Wrapper):
     fixed point stays within that range (the bisimulation convention c_R = 1 − c_T).
 
     ``cfg.extra["simsr_joint"]``: instead of its own Adam step, ``weight · L_SimSR`` is
-    added to the base algorithm's actor loss (every base steps its actor and ψ on
-    ``self.actor_loss``), so one optimiser sees both and ``weight`` is a real trade-off.
-    A separate Adam step is scale-invariant: its size does not depend on ``weight``.
+    added to the base algorithm's actor loss (:meth:`~Algorithm.add_actor_term`: every
+    base steps its actor and ψ on one loss), so one optimiser sees both and ``weight`` is
+    a real trade-off. A separate Adam step is scale-invariant: its size does not depend on
+    ``weight``.
     """
 
     def __init__(
@@ -81,29 +84,25 @@ class WithSimSR(Wrapper):
         cfg: TrainConfig,
         weight: float = 1.0,
         pair_term: PairTerm = reward_difference,
-        label: str = "simsr",
     ):
-        self.base, self.agent, self.cfg = base, agent, cfg
+        super().__init__(base)
+        self.agent, self.cfg = agent, cfg
         self.weight, self.pair_term = weight, pair_term
         self.scale = float(cfg.extra.get("simsr_scale", 1.0))
-        self.name = f"{base.name}-{label}"
-        self.default_relabel = base.default_relabel
         self.target_encoder = copy.deepcopy(agent.encoder).requires_grad_(False)
         self.joint = bool(cfg.extra.get("simsr_joint", False))
         self.encoder_opt: torch.optim.Optimizer | None = None
         self._joint_loss = 0.0
         if self.joint:
-            own = base.actor_loss  # type: ignore[attr-defined]
-
-            def actor_loss(b: Batch, *args: Any, **kwargs: Any) -> torch.Tensor:
-                sim = self.loss(b)
-                self._joint_loss = sim.item()
-                return own(b, *args, **kwargs) + sim
-
-            base.actor_loss = actor_loss  # type: ignore[attr-defined]
+            base.add_actor_term(self._joint_term)
         else:
-            lr = cfg.actor_lr(getattr(base, "default_lr", 1e-3))
+            lr = cfg.actor_lr(base.default_lr)
             self.encoder_opt = torch.optim.Adam(agent.encoder.parameters(), lr=lr)
+
+    def _joint_term(self, b: Batch) -> torch.Tensor:
+        sim = self.loss(b)
+        self._joint_loss = sim.item()
+        return sim
 
     def loss(self, b: Batch) -> torch.Tensor:
         """``weight · L_SimSR`` on the minibatch."""
@@ -133,14 +132,19 @@ class WithSimSR(Wrapper):
         return {**self.base.optimizers(), **own}
 
 
-def with_simsr(base_factory: Any, weight: float = 1.0) -> Any:
-    """A factory ``(agent, cfg) -> WithSimSR(base_factory(agent, cfg))`` carrying the base
-    algorithm's class attributes (``default_relabel``, ``trains_critic``)."""
+@dataclass(frozen=True)
+class SimSR:
+    """The :class:`WithSimSR` wrapping of an :class:`~robustcheck.algos.spec.AlgorithmSpec`."""
 
-    def factory(agent: GCAgent, cfg: TrainConfig) -> WithSimSR:
-        return WithSimSR(base_factory(agent, cfg), agent, cfg, weight=weight)
+    weight: float = 1.0
+    """Weight of the SimSR loss (matters only with ``simsr_joint``)."""
+    pair_term: PairTerm = reward_difference
+    """The immediate difference between pairs (SAR replaces it)."""
 
-    factory.default_relabel = base_factory.default_relabel  # type: ignore[attr-defined]
-    factory.trains_critic = base_factory.trains_critic  # type: ignore[attr-defined]
-    factory.name = f"{base_factory.name}-simsr"  # type: ignore[attr-defined]
-    return factory
+    def __call__(self, base: Algorithm, agent: GCAgent, cfg: TrainConfig) -> WithSimSR:
+        return WithSimSR(base, agent, cfg, weight=self.weight, pair_term=self.pair_term)
+
+
+def with_simsr(spec: AlgorithmSpec, weight: float = 1.0) -> AlgorithmSpec:
+    """``spec`` with a SimSR loss on its encoder, named ``<name>-simsr``."""
+    return spec.wrapped(f"{spec.name}-simsr", SimSR(weight))

@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from robustcheck.algos.rows import EpochRow
 from robustcheck.cli.common import (
     Context,
     add_eval_options,
@@ -117,10 +118,9 @@ def _one(
     with ctx.progress() as bar:
         task = bar.add_task(f"fix {agent}", total=cfg.budget, info="")
 
-        def tick(done: int, total: int, row: dict[str, float]) -> None:
-            reqs_ret = [v for k, v in row.items() if k.startswith("req")]
-            worst = f"  worst attacked {min(reqs_ret):.2f}" if reqs_ret else ""
-            bar.update(task, completed=done, info=f"clean {row['eval_return']:.2f}{worst}")
+        def tick(done: int, total: int, row: EpochRow) -> None:
+            worst = f"  worst attacked {min(row.req_returns):.2f}" if row.req_returns else ""
+            bar.update(task, completed=done, info=f"clean {row.eval_return:.2f}{worst}")
 
         return fix_agent(
             agent,

@@ -12,7 +12,7 @@ HELP = "train and scan several seeds (the paper's protocol)"
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
-    from robustcheck.algos.common import TrainConfig
+    from robustcheck.algos import TrainConfig
 
     t = TrainConfig()
     rp = sub.add_parser("reproduce", help=HELP, description=HELP)
@@ -44,7 +44,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     """Run the protocol; print the table; write ``<out-dir>/reproduce.json``."""
     from rich.table import Table
 
-    from robustcheck.algos.common import TrainConfig
+    from robustcheck.algos import TrainConfig
     from robustcheck.reproduce import Protocol, reproduce
 
     protocol = Protocol(
@@ -61,10 +61,10 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     with ctx.progress() as bar:
         tasks: dict[int, Any] = {}
 
-        def tick(seed: int, done: int, total: int, row: dict[str, float]) -> None:
+        def tick(seed: int, done: int, total: int, row: Any) -> None:
             if seed not in tasks:
                 tasks[seed] = bar.add_task(f"train {args.algo} seed {seed}", total=total, info="")
-            bar.update(tasks[seed], completed=done, info=f"return {row['eval_return']:.2f}")
+            bar.update(tasks[seed], completed=done, info=f"return {row.eval_return:.2f}")
 
         result = reproduce(
             protocol,

@@ -23,8 +23,7 @@ HELP = "train an agent offline on a dataset"
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     # Defaults come from TrainConfig: one definition shared by the CLI and the library.
-    from robustcheck.algos import ALGOS
-    from robustcheck.algos.common import TrainConfig
+    from robustcheck.algos import ALGOS, TrainConfig
 
     t = TrainConfig()
     tr = sub.add_parser("train", help=HELP, description=HELP)
@@ -94,27 +93,29 @@ def kept_epoch_note(meta: dict[str, Any], epochs: int) -> str:
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Train, checkpoint after every epoch, print the kept epoch's clean return."""
-    from robustcheck.algos import get_algorithm
-    from robustcheck.algos.common import TrainConfig, train
+    from robustcheck.algos import AlgoName, TrainConfig
+    from robustcheck.algos.callbacks import Progress, default_callbacks
+    from robustcheck.algos.checkpointer import Checkpointer
+    from robustcheck.algos.rows import EpochRow
+    from robustcheck.algos.training import train
     from robustcheck.checkpoint import load_tensors
     from robustcheck.data.dataset import dataset_info, load_dataset
+    from robustcheck.defenses.registry import get_algorithm
     from robustcheck.envs import check_env_id
 
     check_env_id(args.env)
+    name = AlgoName.parse(args.algo)
+    with_simsr = AlgoName(name.base, True, name.defenses)
     simsr = {"simsr_weight": args.simsr_weight, "simsr_scale": args.simsr_scale}
     for key, value in simsr.items():
         flag = "--" + key.replace("_", "-")
-        if value != 1.0 and "simsr" not in args.algo:
-            raise UsageError(
-                f"{flag} applies to SimSR algorithms, not {args.algo}: use {args.algo}-simsr"
-            )
+        if value != 1.0 and not name.simsr:
+            raise UsageError(f"{flag} applies to SimSR algorithms, not {name}: use {with_simsr}")
         if not value > 0:
             raise UsageError(f"{flag} must be > 0, got {value}")
-    if args.simsr_joint and "simsr" not in args.algo:
-        raise UsageError(
-            f"--simsr-joint applies to SimSR algorithms, not {args.algo}: use {args.algo}-simsr"
-        )
-    algo = get_algorithm(args.algo, simsr_weight=args.simsr_weight)
+    if args.simsr_joint and not name.simsr:
+        raise UsageError(f"--simsr-joint applies to SimSR algorithms, not {name}: use {with_simsr}")
+    algo = get_algorithm(name, simsr_weight=args.simsr_weight)
     set_threads(args.threads)
     out = Path(args.out)
     check_output(args.plot_path, "--plot")
@@ -135,15 +136,20 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     with ctx.progress() as bar:
         task = bar.add_task(f"train {args.algo} on {args.env}", total=cfg.epochs, info="")
 
-        def tick(done: int, total: int, row: dict[str, float]) -> None:
-            info = f"return {row['eval_return']:.2f}  success {row['eval_success']:.2f}"
+        def tick(done: int, total: int, row: EpochRow) -> None:
+            info = f"return {row.eval_return:.2f}  success {row.eval_success:.2f}"
             bar.update(task, completed=done, info=info)
 
         outcome = train(
-            algo, data, args.env, cfg, out=out, meta=meta, resume=args.resume, progress=tick
+            algo,
+            data,
+            args.env,
+            cfg,
+            callbacks=default_callbacks(args.env, cfg, Progress(tick)),
+            checkpoint=Checkpointer(out, meta=meta, resume=args.resume),
         )
     saved = load_tensors(out)[1]
-    last = saved.get("final", outcome.log[-1])
+    last = saved.get("final") or outcome.log[-1].to_dict()
     kept = kept_epoch_note(saved, len(outcome.log))
     ctx.console.print(
         f"wrote {out}{kept}: clean return {last['eval_return']:.2f}, success "

@@ -11,19 +11,27 @@ with δ drawn uniformly in the ε-ball of the normalised input (the threat model
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
 
 import torch
 
 from robustcheck.agent import GCAgent
-from robustcheck.algos.simsr import PairTerm, WithSimSR, cosine_distance
+from robustcheck.algos.simsr import SimSR, cosine_distance
+from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.data.her import Batch
 
 
-def sar_term(beta: float = 1.0, eps: float = 0.1) -> PairTerm:
-    """The SAR pair term with trade-off ``beta`` and perturbation radius ``eps``."""
+@dataclass(frozen=True)
+class SARTerm:
+    """The SAR pair term (a :data:`~robustcheck.algos.simsr.PairTerm`)."""
 
-    def term(agent: GCAgent, b: Batch, perm: torch.Tensor) -> torch.Tensor:
+    beta: float = 1.0
+    """Weight of the goal sensitivity term against the state one."""
+    eps: float = 0.1
+    """Radius of the uniform perturbations δ, in the normalised input space."""
+
+    def __call__(self, agent: GCAgent, b: Batch, perm: torch.Tensor) -> torch.Tensor:
+        eps, beta = self.eps, self.beta
         _, s_std, _, g_std = agent.input_stats()
         with torch.no_grad():
             z = agent.encode(b.s, b.g)
@@ -34,23 +42,15 @@ def sar_term(beta: float = 1.0, eps: float = 0.1) -> PairTerm:
             sens_g = cosine_distance(z, agent.encode(b.s, b.g + d_g)) / (d_g / g_std).norm(dim=-1)
         return (sens_s - sens_s[perm]).abs() + beta * (sens_g - sens_g[perm]).abs()
 
-    return term
+
+def sar_term(beta: float = 1.0, eps: float = 0.1) -> SARTerm:
+    """The SAR pair term with trade-off ``beta`` and perturbation radius ``eps``."""
+    return SARTerm(beta, eps)
 
 
-def with_sar(base_factory: Any, beta: float = 1.0, weight: float = 1.0, eps: float = 0.1) -> Any:
-    """A factory for ``base + SimSR`` whose immediate term is SAR (the hardened SimSR)."""
-
-    def factory(agent: GCAgent, cfg: Any) -> WithSimSR:
-        return WithSimSR(
-            base_factory(agent, cfg),
-            agent,
-            cfg,
-            weight=weight,
-            pair_term=sar_term(beta, eps),
-            label="simsr+sar",
-        )
-
-    for attr in ("default_relabel", "trains_critic"):
-        setattr(factory, attr, getattr(base_factory, attr))
-    factory.name = f"{getattr(base_factory, 'name', 'algo')}-simsr+sar"  # type: ignore[attr-defined]
-    return factory
+def with_sar(
+    spec: AlgorithmSpec, beta: float = 1.0, weight: float = 1.0, eps: float = 0.1
+) -> AlgorithmSpec:
+    """``spec`` plus SimSR whose immediate term is SAR (the hardened SimSR), named
+    ``<name>-simsr+sar``; ``spec`` is a base algorithm (SAR replaces SimSR's term)."""
+    return spec.wrapped(f"{spec.name}-simsr+sar", SimSR(weight, pair_term=SARTerm(beta, eps)))

@@ -19,12 +19,14 @@ Two choices Alg. 1 leaves open, made here:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import dataclass
 
 import torch
 
 from robustcheck.agent import GCAgent
-from robustcheck.algos.common import Algorithm, TrainConfig, Wrapper
+from robustcheck.algos.base import Algorithm, Wrapper
+from robustcheck.algos.config import TrainConfig
+from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.attacks import SCRPGD, Attack
 from robustcheck.data.her import Batch
 
@@ -61,7 +63,7 @@ def _head(b: Batch, n: int) -> Batch:
 
 
 class WithSCAA(Wrapper):
-    """Any :class:`~robustcheck.algos.common.Algorithm`, trained on SCR-augmented batches."""
+    """Any :class:`~robustcheck.algos.base.Algorithm`, trained on SCR-augmented batches."""
 
     def __init__(
         self,
@@ -71,11 +73,9 @@ class WithSCAA(Wrapper):
         attack: Attack | Sequence[Attack] = DEFAULT_ATTACK,
         twins: str = "same",
     ):
-        if twins not in TWINS:
-            raise ValueError(f"twins must be one of {TWINS}, got {twins!r}")
-        self.base, self.agent, self.attacks, self.twins = base, agent, _as_list(attack), twins
-        self.name = f"{base.name}+scaa"
-        self.default_relabel = base.default_relabel
+        _check_twins(twins)
+        super().__init__(base)
+        self.agent, self.attacks, self.twins = agent, _as_list(attack), twins
 
     def update(self, b: Batch) -> dict[str, float]:
         if self.twins == "same":
@@ -83,16 +83,29 @@ class WithSCAA(Wrapper):
         return self.base.update(augment(self.agent, b, self.attacks))
 
 
+def _check_twins(twins: str) -> None:
+    if twins not in TWINS:
+        raise ValueError(f"twins must be one of {TWINS}, got {twins!r}")
+
+
+@dataclass(frozen=True)
+class SCAA:
+    """The :class:`WithSCAA` wrapping of an :class:`~robustcheck.algos.spec.AlgorithmSpec`."""
+
+    attacks: tuple[Attack, ...] = (DEFAULT_ATTACK,)
+    """The attacks making the adversarial twins (their rows split evenly)."""
+    twins: str = "same"
+    """Batch layout: ``same`` (B/2 clean + B/2 twins) or ``double`` (B + B)."""
+
+    def __post_init__(self) -> None:
+        _check_twins(self.twins)
+
+    def __call__(self, base: Algorithm, agent: GCAgent, cfg: TrainConfig) -> WithSCAA:
+        return WithSCAA(base, agent, cfg, self.attacks, self.twins)
+
+
 def with_scaa(
-    base_factory: Any, attack: Attack | Sequence[Attack] = DEFAULT_ATTACK, twins: str = "same"
-) -> Any:
-    """A factory ``(agent, cfg) -> WithSCAA(base_factory(agent, cfg))`` keeping the base
-    algorithm's class attributes."""
-
-    def factory(agent: GCAgent, cfg: TrainConfig) -> WithSCAA:
-        return WithSCAA(base_factory(agent, cfg), agent, cfg, attack, twins)
-
-    for attr in ("default_relabel", "trains_critic"):
-        setattr(factory, attr, getattr(base_factory, attr))
-    factory.name = f"{getattr(base_factory, 'name', 'algo')}+scaa"  # type: ignore[attr-defined]
-    return factory
+    spec: AlgorithmSpec, attack: Attack | Sequence[Attack] = DEFAULT_ATTACK, twins: str = "same"
+) -> AlgorithmSpec:
+    """``spec`` trained on SCR-augmented batches, named ``<name>+scaa``."""
+    return spec.wrapped(f"{spec.name}+scaa", SCAA(tuple(_as_list(attack)), twins))

@@ -1,0 +1,62 @@
+"""``robustcheck fix``: harden an agent that fails robustness requirements.
+
+1. Evaluate the agent clean and under each requirement's attack. All met: nothing to do.
+2. Choose the defence (``auto``: SAR for SimSR agents, SCAA otherwise) and fine-tune the
+   agent's own weights on its own dataset (regenerated from its recipe when missing),
+   through the shared training loop (:func:`robustcheck.algos.training.train`) with the
+   fix's callbacks (:func:`robustcheck.fix.core.fix_callbacks`).
+3. After each epoch, evaluate clean and under every requirement (on ``select_seeds`` when
+   given, held out from the requirements' seeds); keep the epoch with the largest worst
+   slack; stop once every threshold holds and the clean return has not dropped more than
+   ``clean_tolerance``, or when the budget ends.
+4. Re-verify the kept agent with exactly the requirements' evaluations and write it
+   atomically with its provenance (parent sha256, defence, settings, before/after).
+
+The input is only ever read. Work in progress lives in ``<out>.fixing/`` (checkpoint,
+resume state, log); ``--out`` appears only when the fix has finished, so a kill leaves no
+partial file there and ``--resume`` continues.
+
+Modules: :mod:`~robustcheck.fix.requirements` (what must hold),
+:mod:`~robustcheck.fix.config` (settings), :mod:`~robustcheck.fix.selection` (ranking
+epochs), :mod:`~robustcheck.fix.workdir` (files and resume),
+:mod:`~robustcheck.fix.core` (:func:`fix_agent`).
+
+Example:
+    >>> import robustcheck as rc
+    >>> need = rc.Requirement("scr-pgd(eps=0.1, neg=s-g)", min_return=25, seeds=(0, 1, 2))
+    >>> str(need.attack)
+    'scr-pgd(eps=0.1, target=state, neg=s-g)'
+    >>> outcome = rc.fix_agent("FetchReach-v4/ddpg", [need], "hard.safetensors")  # doctest: +SKIP
+    >>> outcome.status, outcome.exit_code  # doctest: +SKIP
+    ('fixed', 0)
+"""
+
+from __future__ import annotations
+
+from robustcheck.fix.config import FixConfig
+from robustcheck.fix.core import fix_agent, hardened_critic
+from robustcheck.fix.outcome import FIXED, NOT_FIXED, Check, FixOutcome
+from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
+from robustcheck.fix.selection import CLEAN_FIRST, improved, score, slack, why_not_improved
+from robustcheck.fix.workdir import best_attempt_path, resolve_dataset, work_dir
+
+__all__ = [
+    "CLEAN_FIRST",
+    "FIXED",
+    "NOT_FIXED",
+    "Check",
+    "FixConfig",
+    "FixOutcome",
+    "Requirement",
+    "best_attempt_path",
+    "check_requirements",
+    "fix_agent",
+    "hardened_critic",
+    "improved",
+    "resolve_dataset",
+    "score",
+    "slack",
+    "training_attacks",
+    "why_not_improved",
+    "work_dir",
+]

@@ -1,0 +1,74 @@
+"""The settings of one fix (:class:`FixConfig`)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, fields
+from typing import Any
+
+from robustcheck.algos.names import DEFENSES
+from robustcheck.attacks import Attack, parse
+from robustcheck.errors import UsageError
+
+
+@dataclass(frozen=True)
+class FixConfig:
+    """Settings of one fix (everything that changes the hardened weights)."""
+
+    defense: str = "auto"
+    """``auto`` (SAR for SimSR agents, SCAA otherwise), ``scaa``, ``sar`` or ``scaa+sar``."""
+    budget: int = 20
+    """Most fine-tuning epochs; the fix stops earlier once every requirement holds."""
+    cycles: int = 20
+    """Cycles per epoch (as training: a target update after each)."""
+    batches: int = 20
+    """Minibatch updates per cycle."""
+    batch_size: int = 512
+    """Rows per update (with ``twins="same"``: half clean rows, half their SCR twins)."""
+    clean_tolerance: float = 0.05
+    """Largest accepted fractional drop of the clean return from the input agent's."""
+    train_attacks: tuple[Attack, ...] = ()
+    """SCAA's augmentation attacks (specs are parsed); empty: derived from the failing
+    requirements."""
+    twins: str = "same"
+    """SCAA batch layout: ``same`` (B/2 clean + B/2 twins) or ``double`` (B + B)."""
+    beta: float = 1.0
+    """SAR's trade-off between the state and the goal sensitivity terms."""
+    lr: float | None = None
+    """Learning rate of every optimiser while fine-tuning; ``None``: the algorithm's."""
+    warmup_updates: int = 2000
+    """Updates fitting the trainer-only networks (GoFAR's discriminator and value) with
+    the policy frozen, before fine-tuning, when the checkpoint does not carry them (older
+    checkpoints)."""
+    critic_updates: int = 1000
+    """Agents whose algorithm has no Q critic (GCSL, GoFAR): TD updates refitting their
+    evaluation critic to the fine-tuned policy (before each SA evaluation and at the end)."""
+    seed: int = 0
+    """Seed of minibatch sampling and the attacks' randomness."""
+    select_seeds: tuple[int, ...] = ()
+    """Evaluation seeds for choosing and stopping at an epoch (each requirement's episodes
+    per seed); empty: the requirements' own seeds. Held-out seeds keep the final
+    re-verification on the requirements' seeds an honest test, not the selection metric."""
+
+    def __post_init__(self) -> None:
+        if self.defense not in ("auto", *DEFENSES):
+            raise UsageError(
+                f"unknown --defense {self.defense!r}: choose auto, {', '.join(DEFENSES)}"
+            )
+        if self.lr is not None and not 0.0 < self.lr < 1.0:
+            raise UsageError(f"--lr must be in (0, 1), got {self.lr}")
+        if int(self.budget) < 1:
+            raise UsageError(f"--budget must be at least 1 epoch, got {self.budget}")
+        if not 0.0 <= self.clean_tolerance < 1.0:
+            raise UsageError(f"--clean-tolerance must be in [0, 1), got {self.clean_tolerance}")
+        # specs (the command line's, a plan's) become attacks here, once
+        object.__setattr__(self, "train_attacks", tuple(parse(a) for a in self.train_attacks))
+        if any(int(x) < 0 for x in self.select_seeds):
+            raise UsageError(f"--select-seeds must be non-negative, got {list(self.select_seeds)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready settings (attacks as their canonical specs): what a fix's plan and
+        its provenance record."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["train_attacks"] = [str(a) for a in self.train_attacks]
+        return dict(json.loads(json.dumps(d)))

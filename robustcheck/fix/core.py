@@ -1,0 +1,387 @@
+"""``fix_agent``: evaluate, choose the defence, fine-tune through the shared training
+loop with a fix callback, re-verify and write the result (see :mod:`robustcheck.fix`)."""
+
+from __future__ import annotations
+
+import shutil
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from robustcheck.agent import GCAgent, LoadedAgent
+from robustcheck.algos.callbacks import (
+    CallbackList,
+    EpochHook,
+    FitEvalCritic,
+    KeepBest,
+    Progress,
+    StopWhen,
+    TrainCallback,
+)
+from robustcheck.algos.checkpointer import Checkpointer
+from robustcheck.algos.config import TrainConfig
+from robustcheck.algos.eval_critic import fit_eval_critic
+from robustcheck.algos.rows import EpochRow
+from robustcheck.algos.run import TrainRun
+from robustcheck.algos.spec import AlgorithmSpec
+from robustcheck.algos.training import WarmStart, train
+from robustcheck.attacks import Attack
+from robustcheck.checkpoint import load_trainer_tensors
+from robustcheck.data.dataset import load_dataset
+from robustcheck.defenses.registry import defended_algorithm, fine_tunable
+from robustcheck.envs import check_env_id
+from robustcheck.errors import UsageError
+from robustcheck.evaluation import check_compatible
+from robustcheck.fix.config import FixConfig
+from robustcheck.fix.evaluator import Evaluator
+from robustcheck.fix.outcome import FixOutcome
+from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
+from robustcheck.fix.selection import improved, score, slack, why_not_improved
+from robustcheck.fix.workdir import (
+    WORK_CHECKPOINT,
+    best_attempt_path,
+    check_paths,
+    fix_plan,
+    resolve_dataset,
+    resumed_before,
+    write_hardened,
+    write_plan,
+)
+from robustcheck.zoo import Zoo
+
+
+def fix_agent(
+    agent: str | Path | LoadedAgent,
+    reqs: Sequence[Requirement],
+    out: str | Path,
+    cfg: FixConfig | None = None,
+    *,
+    zoo: Zoo | None = None,
+    env_id: str | None = None,
+    dataset: str | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    workers: int | None = None,
+    device: str = "cpu",
+    command: str | None = None,
+    say: Callable[[str], None] = print,
+    on_epoch: EpochHook | None = None,
+) -> FixOutcome:
+    """Harden ``agent`` (a zoo name or checkpoint path, found through ``zoo``, default
+    :meth:`Zoo.discover`; or a loaded agent) until every requirement holds.
+
+    Returns a :class:`FixOutcome`; writes the hardened agent to ``out`` when fixed, the
+    best attempt to :func:`best_attempt_path` when the budget ran out, nothing when the
+    agent already meets every requirement. ``cfg`` defaults to :class:`FixConfig`'s
+    defaults. Raises :class:`UsageError` on bad input, before
+    any training. ``on_epoch(done, total, row)`` reports each fine-tuning epoch.
+    """
+    t_start = time.perf_counter()
+    cfg = cfg or FixConfig()
+    zoo = zoo or Zoo.discover()
+    given = list(reqs)
+    check_requirements(given, expand=False)  # thresholds first: before anything runs
+    out = Path(out)
+    work = check_paths(_source_path(agent, zoo), out, dataset, resume, overwrite)
+    parent = agent if isinstance(agent, LoadedAgent) else zoo.load(agent)
+    env_id, reqs = _check_parent(parent, env_id, given)
+    meta = parent.meta
+    evaluator = Evaluator(env_id, reqs, workers, device)
+    plan = fix_plan(reqs, cfg)
+
+    # 1. Evaluate (or take the numbers of the fix being resumed).
+    if resume:
+        before = resumed_before(work, parent.sha256, plan)
+    else:
+        say(f"evaluating {parent.name} on {env_id} (clean + {len(reqs)} requirement(s))")
+        before = evaluator.checks(parent)
+    outcome = FixOutcome(parent.name, env_id, "already robust", before)
+    if all(c.passed for c in before):
+        say(f"{parent.name} already meets every requirement: nothing to fix, nothing written")
+        outcome.wall_s = time.perf_counter() - t_start
+        return outcome
+
+    # 2. Choose the defence and its training attacks; find the agent's data.
+    clean_floor = (1.0 - cfg.clean_tolerance) * before[0].mean
+    failing = [r.attack for r, c in zip(reqs, before[1:]) if not c.passed]
+    defense = choose_defense(meta, failing, cfg)
+    data_path = resolve_dataset(meta, dataset, say, zoo)
+    data = load_dataset(data_path, env_id)
+    if not resume:
+        write_plan(work, _path_of(parent), parent.sha256, plan, before, command)
+    attacks = defense.train_attacks
+    say(
+        f"hardening {parent.name} with {defense.name.upper()} ({defense.spec.name}) on "
+        f"{data_path}: up to {cfg.budget} epochs × {cfg.cycles * cfg.batches} updates"
+        + (f"; augmentation {', '.join(map(str, attacks))}" if attacks else "")
+    )
+
+    # 3. Fine-tune through the shared training loop, evaluating after each epoch.
+    provenance = _provenance(parent, data_path, defense, plan, command)
+    refresh_q = parent.agent.q is not None and not defense.spec.trains_critic
+    selector, select_floor = _selection(evaluator, parent, cfg, clean_floor, say)
+    tcfg = fine_tuning_config(cfg, defense, refresh_q)
+    sa_reqs = any(r.attack.needs_critic for r in reqs)
+    callbacks = fix_callbacks(
+        selector,
+        select_floor,
+        name=f"{parent.name} (fixing)",
+        refit_critic_updates=cfg.critic_updates if refresh_q and sa_reqs else 0,
+        eval_critic_updates=tcfg.eval_critic_updates,
+        on_epoch=on_epoch,
+    )
+    trained = train(
+        defense.spec,
+        data,
+        env_id,
+        tcfg,
+        callbacks=callbacks,
+        checkpoint=Checkpointer(work / WORK_CHECKPOINT, meta=provenance, resume=resume),
+        warm_start=WarmStart(_gc_agent(parent), _trainer_of(parent), cfg.warmup_updates),
+    )
+
+    # 4. Re-verify with the requirements' own evaluations; write the result.
+    hardened = LoadedAgent(trained.agent, {"name": f"{parent.name} (hardened)"})
+    say("re-verifying the hardened agent with the requirements' evaluations")
+    after = evaluator.checks(hardened)
+    fixed = all(c.passed for c in after) and after[0].mean >= clean_floor
+    log = trained.log
+    selected = max(range(len(log)), key=lambda i: score(log[i], reqs, select_floor))
+    outcome.status = "fixed" if fixed else "not fixed"
+    outcome.after, outcome.log = after, log
+    outcome.defense, outcome.algo = defense.name, defense.spec.name
+    outcome.epochs, outcome.selected_epoch, outcome.clean_floor = len(log), selected, clean_floor
+    outcome.select_seeds = list(cfg.select_seeds)
+    if not fixed and not improved(before, after, reqs, clean_floor):
+        # A "best attempt" worse than the input would only mislead: keep nothing.
+        outcome.why_nothing_written = why_not_improved(before, after, reqs, clean_floor)
+        say(
+            f"no fine-tuning epoch improved on {parent.name}: "
+            f"{outcome.why_nothing_written}; nothing written"
+        )
+        shutil.rmtree(work, ignore_errors=True)
+        outcome.wall_s = time.perf_counter() - t_start
+        return outcome
+    target = out if fixed else best_attempt_path(out)
+    status = "fixed" if fixed else "not fixed"
+    write_hardened(
+        target,
+        trained.agent,
+        work,
+        {
+            **provenance,
+            "env_id": env_id,
+            "algo": defense.spec.name,
+            "train": asdict(tcfg),
+            "critic": hardened_critic(meta, refresh_q, cfg),
+            "epochs_done": len(log),
+            "selected_epoch": selected,
+            "fix": {
+                **provenance["fix"],
+                "status": status,
+                "before": [asdict(c) for c in before],
+                "after": [asdict(c) for c in after],
+                "epochs": len(log),
+                "selected_epoch": selected,
+            },
+        },
+    )
+    outcome.out = str(target)
+    outcome.wall_s = time.perf_counter() - t_start
+    return outcome
+
+
+@dataclass(frozen=True)
+class Defense:
+    """The defence a fix applies and the algorithm it fine-tunes with."""
+
+    name: str
+    """``scaa``, ``sar`` or ``scaa+sar``."""
+    spec: AlgorithmSpec
+    """The fine-tuning algorithm (the parent's, defended)."""
+    train_attacks: tuple[Attack, ...]
+    """SCAA's augmentation attacks (empty without SCAA)."""
+    simsr_extra: Mapping[str, Any]
+    """The parent's SimSR settings (``simsr_weight``, ``simsr_scale``, …), kept."""
+
+
+def _provenance(
+    parent: LoadedAgent,
+    data_path: Path,
+    defense: Defense,
+    plan: dict[str, Any],
+    command: str | None,
+) -> dict[str, Any]:
+    """What the hardened agent records of how it was made (beside its training config)."""
+    meta = parent.meta
+    return {
+        "dataset": {**(meta.get("dataset") or {}), "path": str(data_path)},
+        "parent": {k: meta[k] for k in ("name", "sha256", "algo")} | {"path": parent.path},
+        "fix": {
+            "defense": defense.name,
+            "config": plan["config"],
+            "train_attacks": [str(a) for a in defense.train_attacks],
+            "requirements": plan["requirements"],
+        },
+        "command": command,
+    }
+
+
+def _selection(
+    evaluator: Evaluator,
+    parent: LoadedAgent,
+    cfg: FixConfig,
+    clean_floor: float,
+    say: Callable[[str], None],
+) -> tuple[Evaluator, float]:
+    """The evaluations epochs are chosen by and their clean floor: on ``cfg.select_seeds``
+    (held out, against the input's clean return there) when given."""
+    if not cfg.select_seeds:
+        return evaluator, clean_floor
+    selector = evaluator.on_seeds(cfg.select_seeds)
+    floor = (1.0 - cfg.clean_tolerance) * selector.clean(parent).mean
+    say(f"selecting epochs on seeds {list(cfg.select_seeds)} (clean floor {floor:.2f})")
+    return selector, floor
+
+
+def choose_defense(meta: Mapping[str, Any], failing: Sequence[Attack], cfg: FixConfig) -> Defense:
+    """``cfg.defense`` (``auto``: SAR for a SimSR agent, SCAA otherwise) on the parent's
+    algorithm, SCAA trained against the failing attacks' SCR-PGD twins."""
+    parent_algo = fine_tunable(str(meta.get("algo")))
+    name = cfg.defense if cfg.defense != "auto" else ("sar" if parent_algo.simsr else "scaa")
+    attacks = tuple(training_attacks(failing, cfg)) if "scaa" in name else ()
+    # a SimSR agent keeps the SimSR settings it was trained with
+    parent_extra = (meta.get("train") or {}).get("extra") or {}
+    simsr_extra = {k: v for k, v in parent_extra.items() if k.startswith("simsr_")}
+    spec = defended_algorithm(
+        parent_algo,
+        name,
+        attacks,
+        twins=cfg.twins,
+        beta=cfg.beta,
+        simsr_weight=float(simsr_extra.get("simsr_weight", 1.0)),
+    )
+    return Defense(name, spec, attacks, simsr_extra)
+
+
+def fine_tuning_config(cfg: FixConfig, defense: Defense, refresh_q: bool) -> TrainConfig:
+    """The training settings of the fine-tuning (recorded in the hardened agent)."""
+    return TrainConfig(
+        epochs=cfg.budget,
+        cycles=cfg.cycles,
+        batches=cfg.batches,
+        batch_size=cfg.batch_size,
+        seed=cfg.seed,
+        lr_actor=cfg.lr,
+        lr_critic=cfg.lr,
+        eval_critic_updates=cfg.critic_updates if refresh_q else 0,
+        extra={**defense.simsr_extra, "fix": defense.name},
+    )
+
+
+class FixEvaluation(TrainCallback):
+    """After each fine-tuning epoch: the clean check and every requirement (on the
+    selection seeds), recorded into the row as ``eval_return``, ``eval_success`` and
+    ``req_returns``. With ``refit_critic_updates``, the evaluation critic is refitted to
+    the policy first: SA attacks need Q of the policy being fine-tuned."""
+
+    def __init__(self, evaluator: Evaluator, name: str, refit_critic_updates: int = 0):
+        self.evaluator, self.name, self.refit = evaluator, name, refit_critic_updates
+
+    def on_epoch_end(self, run: TrainRun, row: EpochRow) -> None:
+        if self.refit:
+            fit_eval_critic(run.agent, run.data, run.cfg, self.refit, warm=True)
+        checks = self.evaluator.checks(LoadedAgent(run.agent, {"name": self.name}))
+        row.eval_return, row.eval_success = checks[0].mean, checks[0].success
+        row.req_returns = [c.mean for c in checks[1:]]
+
+
+def fix_callbacks(
+    evaluator: Evaluator,
+    clean_floor: float,
+    *,
+    name: str,
+    refit_critic_updates: int,
+    eval_critic_updates: int,
+    on_epoch: EpochHook | None,
+) -> CallbackList:
+    """A fix's callbacks: evaluate each epoch (:class:`FixEvaluation`), keep the epoch of
+    the best :func:`~robustcheck.fix.selection.score`, stop once every margin is ≥ 0,
+    report progress, refit the evaluation critic at the end."""
+    reqs = evaluator.reqs
+
+    def fix_score(row: EpochRow) -> float:
+        return score(row, reqs, clean_floor)
+
+    def done(row: EpochRow) -> bool:
+        return slack(row, reqs, clean_floor) >= 0
+
+    callbacks: list[TrainCallback] = [
+        FixEvaluation(evaluator, name, refit_critic_updates),
+        KeepBest(fix_score, label="selection score"),
+        StopWhen(done),
+    ]
+    if on_epoch is not None:
+        callbacks.append(Progress(on_epoch))
+    callbacks.append(FitEvalCritic(eval_critic_updates))
+    return CallbackList(callbacks)
+
+
+def hardened_critic(meta: Mapping[str, Any], refreshed: bool, cfg: FixConfig) -> str | None:
+    """What the hardened agent's critic is, for reports naming the critic an SA attack used."""
+    if not meta.get("critic"):
+        return None
+    if refreshed:
+        return (
+            f"{meta['critic']}; refitted to the hardened policy ({cfg.critic_updates} TD updates)"
+        )
+    return str(meta["critic"]) + " (fine-tuned with the agent)"
+
+
+def _check_parent(
+    parent: LoadedAgent, env_id: str | None, given: list[Requirement]
+) -> tuple[str, list[Requirement]]:
+    """The env to fix on and the expanded requirements, validated against the agent."""
+    agent, meta = parent.agent, parent.meta
+    reqs = check_requirements(given, has_critic=agent.q is not None)
+    env_id = check_env_id(env_id or meta["env_id"])
+    if env_id != meta["env_id"]:
+        raise UsageError(
+            f"{parent.name} was trained on {meta['env_id']}, not {env_id}: "
+            "drop --env or fix an agent of that env"
+        )
+    check_compatible(agent, env_id)
+    for r in reqs:
+        if r.attack.needs_critic and agent.q is None:
+            raise UsageError(
+                f"{r.attack} needs a critic and {parent.name} has none: fix against scr-* "
+                "or uniform attacks"
+            )
+    return env_id, reqs
+
+
+def _source_path(agent: str | Path | LoadedAgent, zoo: Zoo) -> Path | None:
+    """The input's checkpoint file (what the fixer must never overwrite)."""
+    if isinstance(agent, LoadedAgent):
+        return _path_of(agent)
+    return zoo.resolve(agent)[0]
+
+
+def _path_of(parent: LoadedAgent) -> Path | None:
+    return None if parent.path is None else Path(parent.path)
+
+
+def _gc_agent(parent: LoadedAgent) -> GCAgent:
+    if not isinstance(parent.agent, GCAgent):
+        raise UsageError(
+            f"{parent.name} is not a robustcheck agent: fine-tuning needs a checkpoint "
+            "robustcheck trained (`robustcheck train`)"
+        )
+    return parent.agent
+
+
+def _trainer_of(parent: LoadedAgent) -> dict[str, Any]:
+    """The parent checkpoint's trainer-only networks (none without a file)."""
+    return load_trainer_tensors(parent.path) if parent.path else {}

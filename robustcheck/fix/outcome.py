@@ -1,0 +1,89 @@
+"""What a fix reports: one :class:`Check` per evaluation and the :class:`FixOutcome`."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+from robustcheck.algos.rows import EpochRow
+
+FIXED, NOT_FIXED = 0, 1
+"""The CLI's exit codes: fixed (or nothing to fix), not fixed within the budget."""
+
+
+@dataclass
+class Check:
+    """One evaluation of the agent before or after the fix."""
+
+    attack: str
+    """The attack's canonical spec, as reports print it (``none``: the clean check)."""
+    min_return: float | None
+    """The requirement's threshold (``None`` for the clean check)."""
+    mean: float
+    """Mean discounted return."""
+    std: float
+    """Its standard deviation over the episodes."""
+    success: float
+    """Success rate at the final step."""
+
+    @property
+    def passed(self) -> bool:
+        """Whether the mean return meets the threshold (always, for the clean check)."""
+        return self.min_return is None or self.mean >= self.min_return
+
+
+@dataclass
+class FixOutcome:
+    """What :func:`~robustcheck.fix.fix_agent` did: before/after checks, the defence,
+    where the agent went."""
+
+    agent: str
+    """The input agent's name."""
+    env_id: str
+    """Its env."""
+    status: str
+    """``already robust``, ``fixed`` or ``not fixed``."""
+    before: list[Check]
+    """The clean check, then one per requirement, of the input agent."""
+    after: list[Check] = field(default_factory=list)
+    """The same checks of the kept agent (empty when nothing was fine-tuned)."""
+    defense: str | None = None
+    """The defence applied (``scaa``, ``sar``, ``scaa+sar``)."""
+    algo: str | None = None
+    """The fine-tuning algorithm's name (the hardened agent's ``algo``)."""
+    out: str | None = None
+    """Where the hardened agent (or the best attempt) was written."""
+    epochs: int = 0
+    """Fine-tuning epochs run."""
+    selected_epoch: int | None = None
+    """Index into ``log`` of the epoch chosen (0: the first fine-tuning epoch)."""
+    wall_s: float = 0.0
+    """Seconds the whole fix took."""
+    clean_floor: float | None = None
+    """The clean return the kept agent must keep."""
+    select_seeds: list[int] = field(default_factory=list)
+    """Seeds the epoch was chosen on (empty: the requirements' own)."""
+    log: list[EpochRow] = field(default_factory=list)
+    """Per-epoch evaluations of the fine-tuning (``eval_return``, ``req_returns``)."""
+    why_nothing_written: str | None = None
+    """Set when the fix kept no agent: why its best epoch was not better than the input."""
+
+    @property
+    def selected_epoch_number(self) -> int | None:
+        """The chosen epoch counted from 1, as the progress bar and the plot count them."""
+        return None if self.selected_epoch is None else self.selected_epoch + 1
+
+    @property
+    def exit_code(self) -> int:
+        """The CLI's exit code: 0 fixed or nothing to fix, 1 not fixed."""
+        return NOT_FIXED if self.status == "not fixed" else FIXED
+
+    def to_dict(self) -> dict[str, Any]:
+        """Everything, as JSON-ready values (what ``--json`` writes; log rows in the
+        training log's columns)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["before"] = [asdict(c) for c in self.before]
+        d["after"] = [asdict(c) for c in self.after]
+        d["select_seeds"] = list(self.select_seeds)
+        d["log"] = [row.to_dict() for row in self.log]
+        return {**d, "exit_code": self.exit_code}

@@ -1,0 +1,102 @@
+"""What a fix must achieve: :class:`Requirement` (an attack and a threshold), validated
+by :func:`check_requirements`, and the attacks SCAA trains against
+(:func:`training_attacks`)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+from robustcheck.assertions import check_threshold
+from robustcheck.attacks import SCRFGSM, SCRPGD, Attack, NoAttack, WorstOf, parse
+from robustcheck.attacks.kinds import NEGATIVES
+from robustcheck.errors import UsageError
+from robustcheck.fix.config import FixConfig
+
+
+@dataclass(frozen=True, init=False)
+class Requirement:
+    """One robustness requirement: the mean return under ``attack`` must reach ``min_return``
+    over ``seeds`` × ``episodes`` (what one failing assertion evaluated).
+
+    Example:
+        >>> need = Requirement("scr-pgd(eps=0.1, neg=s-g)", 25)
+        >>> str(need.attack), need.seeds
+        ('scr-pgd(eps=0.1, target=state, neg=s-g)', (0,))
+    """
+
+    attack: Attack
+    """The attack (given as an :class:`~robustcheck.attacks.Attack` or a spec string)."""
+    min_return: float
+    """Threshold on the mean discounted return."""
+    seeds: tuple[int, ...]
+    """Evaluation seeds."""
+    episodes: int
+    """Episodes per seed."""
+
+    def __init__(
+        self,
+        attack: Attack | str,
+        min_return: float,
+        seeds: Sequence[int] = (0,),
+        episodes: int = 10,
+    ):
+        object.__setattr__(self, "attack", parse(attack))
+        object.__setattr__(self, "min_return", min_return)
+        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        object.__setattr__(self, "episodes", episodes)
+
+    @property
+    def protocol(self) -> tuple[tuple[int, ...], int]:
+        """``(seeds, episodes)``: how the requirement is evaluated."""
+        return self.seeds, self.episodes
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready, the attack as its canonical spec (what a fix's plan records)."""
+        return {
+            "attack": str(self.attack),
+            "min_return": self.min_return,
+            "seeds": list(self.seeds),
+            "episodes": self.episodes,
+        }
+
+
+def check_requirements(
+    reqs: Sequence[Requirement], has_critic: bool = True, expand: bool = True
+) -> list[Requirement]:
+    """Valid thresholds, or a :class:`UsageError` naming the problem (an unattainable
+    threshold is refused before anything runs). ``worst(...)`` expands to one requirement
+    per member attack (SA members only with a critic)."""
+    if not reqs:
+        raise UsageError("nothing to fix against: give at least one --attack")
+    out: list[Requirement] = []
+    for r in reqs:
+        if isinstance(r.attack, NoAttack):
+            raise UsageError(
+                "--attack none is the clean evaluation: the fixer keeps the clean return "
+                "within --clean-tolerance by itself; give the attacks the agent must resist"
+            )
+        if not r.seeds or r.episodes < 1:
+            raise UsageError("each requirement needs at least one seed and one episode")
+        worst = r.attack if expand and isinstance(r.attack, WorstOf) else None
+        for a in worst.members(has_critic) if worst is not None else [r.attack]:
+            req = replace(r, attack=a, min_return=check_threshold(r.min_return))
+            if req not in out:
+                out.append(req)
+    return out
+
+
+def training_attacks(failing: Sequence[Attack], cfg: FixConfig) -> list[Attack]:
+    """SCAA's augmentation: the SCR-PGD counterpart of each failing attack (its ε, target,
+    space and negative tuple; every tuple for a non-SCR attack), unless ``cfg`` gives them."""
+    if cfg.train_attacks:
+        return list(cfg.train_attacks)
+    out: list[Attack] = []
+    for a in failing:
+        negs = [a.neg] if isinstance(a, (SCRFGSM, SCRPGD)) else list(NEGATIVES)
+        for neg in negs:
+            atk = SCRPGD(eps=a.eps, target=a.target, space=a.space, eps_goal=a.eps_goal, neg=neg)
+            if atk not in out:
+                out.append(atk)
+    return out
