@@ -63,26 +63,30 @@ def int_list(text: str) -> list[int]:
     return out
 
 
-def positive_int(text: str) -> int:
-    """An integer ≥ 1 (episodes, sizes), or an :class:`OptionError`."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise OptionError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise OptionError(f"{value} must be at least 1")
-    return value
+def int_at_least(low: int) -> Callable[[str], int]:
+    """A parser of integers ≥ ``low`` that raises an :class:`OptionError` naming the bound.
+
+    Example:
+        >>> int_at_least(1)("3")
+        3
+    """
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise OptionError(f"{text!r} is not an integer") from None
+        if value < low:
+            raise OptionError(f"{value} must be ≥ {low}")
+        return value
+
+    return parse
 
 
-def count(text: str) -> int:
-    """An integer ≥ 0 (workers, threads, ``0`` meaning the default), or an :class:`OptionError`."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise OptionError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise OptionError(f"{value} must be ≥ 0")
-    return value
+positive_int = int_at_least(1)
+"""Episodes, sizes: an integer ≥ 1."""
+count = int_at_least(0)
+"""Workers, threads (``0``: the default): an integer ≥ 0."""
 
 
 def seeds_text(seeds: Sequence[int]) -> str:
