@@ -30,7 +30,7 @@ _LAZY = {
     "attacks": ("robustcheck.attacks", None),
     "envs": ("robustcheck.envs", None),
     "zoo": ("robustcheck.zoo", None),
-    "agents": ("robustcheck.adapters", None),
+    "agents": ("robustcheck.agents", None),
     "robustness_radius": ("robustcheck.radius", "robustness_radius"),
     "fix_agent": ("robustcheck.fix", "fix_agent"),
     "Requirement": ("robustcheck.fix", "Requirement"),

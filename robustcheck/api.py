@@ -9,22 +9,59 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from robustcheck import agents
 from robustcheck.agent import Agent, LoadedAgent
 from robustcheck.attacks import Attack
+from robustcheck.errors import UsageError
 from robustcheck.evaluation import Result
 from robustcheck.evaluation import evaluate as evaluate_agent
 from robustcheck.zoo import Zoo
 
 AgentRef = Agent | LoadedAgent | str | Path
-"""What the name-taking functions accept: an agent, a loaded agent, a zoo name or a path."""
+"""What the name-taking functions accept: an agent, a loaded agent, a zoo name, a
+checkpoint path or a stable-baselines3 zip."""
 
 
-def resolve_agent(agent: AgentRef, zoo: Zoo | None = None) -> LoadedAgent:
-    """A zoo name or checkpoint path loaded (through ``zoo``, default
-    :meth:`Zoo.discover`); agent objects pass through as :class:`LoadedAgent`."""
-    if isinstance(agent, (str, Path)):
-        return (zoo or Zoo.discover()).load(agent)
-    return LoadedAgent.of(agent)
+def resolve_agent(
+    ref: AgentRef,
+    zoo: Zoo | None = None,
+    env_id: str | None = None,
+    *,
+    vecnormalize: str | Path | None = None,
+    algo: str | None = None,
+) -> LoadedAgent:
+    """Whatever names an agent, as a :class:`LoadedAgent`: the one resolver every surface
+    (CLI, plugin, ``rc.evaluate``, radius, fix) calls.
+
+    * an agent object or a :class:`LoadedAgent` passes through;
+    * a zoo name is loaded through ``zoo`` (default :meth:`Zoo.discover`);
+    * a ``.safetensors`` path loads as a checkpoint of any architecture;
+    * a stable-baselines3 ``.zip`` is converted on the fly
+      (:func:`robustcheck.agents.from_sb3`): it needs ``env_id`` and takes
+      ``vecnormalize`` and ``algo``. Its metadata records the zip's path and sha256.
+
+    Raises :class:`~robustcheck.errors.UsageError` (one line, naming the fix) for an
+    unknown name, a bad file, a zip without ``env_id``, or ``vecnormalize``/``algo``
+    given for anything but a zip.
+
+    Example:
+        >>> resolve_agent("FetchReach-v4/ddpg").env_id
+        'FetchReach-v4'
+        >>> resolve_agent("model.zip", env_id="FetchReach-v4").sha256  # doctest: +SKIP
+        '5be1…'
+    """
+    if isinstance(ref, (str, Path)):
+        z = zoo or Zoo.discover()
+        if str(ref) not in z and agents.is_sb3_zip(ref):
+            return agents.load(ref, env_id, vecnormalize=vecnormalize, algo=algo)
+        if vecnormalize is not None or algo is not None:
+            raise UsageError(
+                f"vecnormalize/algo apply to stable-baselines3 zips only, and {ref} is not one"
+            )
+        return z.load(ref)
+    if vecnormalize is not None or algo is not None:
+        raise UsageError("vecnormalize/algo apply to stable-baselines3 zips, not agent objects")
+    return LoadedAgent.of(ref)
 
 
 def evaluate(
@@ -36,7 +73,8 @@ def evaluate(
     **options: Any,
 ) -> Result:
     """:func:`robustcheck.evaluation.evaluate` (same keyword ``options``: ``episodes``,
-    ``seeds``, ``workers``, ``device``, …), taking zoo names and checkpoint paths too.
+    ``seeds``, ``workers``, ``device``, …), taking zoo names, checkpoint paths and SB3 zips
+    too (:func:`resolve_agent`; a zip is converted for ``env_id``).
 
     Example:
         >>> import robustcheck as rc
@@ -44,4 +82,4 @@ def evaluate(
         >>> r.agent, r.attack
         ('FetchReach-v4/ddpg', 'none')
     """
-    return evaluate_agent(resolve_agent(agent, zoo), env_id, attack, **options)
+    return evaluate_agent(resolve_agent(agent, zoo, env_id), env_id, attack, **options)

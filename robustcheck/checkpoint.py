@@ -5,6 +5,13 @@ document (key ``robustcheck``) with the env id, dims, algorithm, training and da
 recipes, the robustcheck version, and the sha256 of the tensor payload, so a truncated
 or edited file is refused. Nothing is ever unpickled: a pickle (or a torch ``.pt``)
 handed in as a checkpoint is recognised and refused with a clear message.
+
+Two kinds of agent share the format. A :class:`~robustcheck.agent.GCAgent` (the paper's
+fixed 256-unit architecture) is identified by the absence of an ``architecture`` entry;
+an :class:`~robustcheck.agents.mlp.MLPAgent` (any MLP policy: an imported SB3 model, a
+torch ``nn.Sequential``) records its whole architecture there as JSON (input parts,
+normaliser, actor layers, squashing and action bounds, critics), so loading it needs the
+file alone.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from safetensors.torch import load, save
 
 from robustcheck import __version__
 from robustcheck.agent import GCAgent
+from robustcheck.agents.mlp import ARCH_KIND, MLPAgent
 from robustcheck.envs import check_env_id
 from robustcheck.errors import CheckpointError
 
@@ -81,7 +89,9 @@ def _sniff(path: Path, head: bytes) -> None:
     ] == b"PK":
         kind = "a pickle" if head[:1] == b"\x80" else "a zip archive (torch.save / SB3 .zip)"
         hint = (
-            " For a stable-baselines3 policy use `robustcheck.agents.from_sb3(...)`."
+            " For a stable-baselines3 zip, convert it: `robustcheck import MODEL.zip --env "
+            "ENV_ID --out agent.safetensors` (or pass it with its env id; "
+            "`robustcheck.agents.from_sb3`)."
             if head[:2] == b"PK"
             else ""
         )
@@ -144,14 +154,23 @@ def save_agent(
     meta: dict,
     trainer: dict[str, torch.Tensor] | None = None,
 ) -> None:
-    """Save a :class:`~robustcheck.agent.GCAgent` with its metadata (and ``trainer``
-    tensors, stored under :data:`TRAINER_PREFIX`)."""
+    """Save a :class:`~robustcheck.agent.GCAgent` or an
+    :class:`~robustcheck.agents.mlp.MLPAgent` (its ``architecture`` recorded) with its
+    metadata (and ``trainer`` tensors, stored under :data:`TRAINER_PREFIX`)."""
+    if isinstance(agent, MLPAgent):
+        has_critic = len(agent.critics) > 0
+        extra: dict[str, Any] = {"architecture": agent.architecture()}
+        if agent.meta.get("critic"):
+            extra["critic"] = agent.meta["critic"]
+    else:
+        has_critic, extra = agent.critic is not None, {}
     meta = {
         "obs_dim": agent.obs_dim,
         "goal_dim": agent.goal_dim,
         "action_dim": agent.action_dim,
-        "has_critic": agent.critic is not None,
+        "has_critic": has_critic,
         "robustcheck_version": __version__,
+        **extra,
         **meta,
     }
     tensors = dict(agent.state_dict())
@@ -170,19 +189,47 @@ REQUIRED_META = ("env_id", "obs_dim", "goal_dim", "action_dim", "algo")
 
 
 def load_agent_file(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
-    """Load a checkpoint into a :class:`~robustcheck.agent.GCAgent`; returns (agent, meta)."""
+    """Load a checkpoint into a :class:`~robustcheck.agent.GCAgent` or, when it records an
+    ``architecture``, an :class:`~robustcheck.agents.mlp.MLPAgent`; returns (agent, meta)
+    with ``meta["path"]`` and ``meta["sha256"]`` (of the file) added."""
     tensors, meta = load_tensors(path)
     missing = [k for k in REQUIRED_META if k not in meta]
     if missing:
         raise CheckpointError(f"{path} metadata lacks {', '.join(missing)}: re-save it")
     check_env_id(meta["env_id"])
+    tensors = {k: v for k, v in tensors.items() if not k.startswith(TRAINER_PREFIX)}
+    if "architecture" in meta:
+        arch = meta["architecture"]
+        if not isinstance(arch, dict) or arch.get("kind") != ARCH_KIND:
+            kind = arch.get("kind") if isinstance(arch, dict) else arch
+            raise CheckpointError(
+                f"{path} describes an agent of kind {kind!r}, this robustcheck loads "
+                f"{ARCH_KIND!r} agents: upgrade robustcheck"
+            )
+        try:
+            dims = int(meta["obs_dim"]), int(meta["goal_dim"]), int(meta["action_dim"])
+        except (TypeError, ValueError):
+            raise CheckpointError(f"{path} metadata has malformed dims: re-save it") from None
+        mlp = MLPAgent.from_architecture(
+            arch,
+            tensors,
+            obs_dim=dims[0],
+            goal_dim=dims[1],
+            action_dim=dims[2],
+            algo=str(meta["algo"]),
+            meta={k: meta[k] for k in ("name", "critic") if meta.get(k)},
+            what=str(path),
+        )
+        meta["path"] = str(path)
+        meta["sha256"] = file_sha256(path)
+        mlp.meta.update(path=meta["path"], sha256=meta["sha256"], env_id=meta["env_id"])
+        return mlp, meta
     agent = GCAgent(
         int(meta["obs_dim"]),
         int(meta["goal_dim"]),
         int(meta["action_dim"]),
         critic=bool(meta.get("has_critic", True)),
     )
-    tensors = {k: v for k, v in tensors.items() if not k.startswith(TRAINER_PREFIX)}
     try:
         agent.load_state_dict(tensors, strict=True)
     except RuntimeError as e:

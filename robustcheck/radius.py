@@ -145,7 +145,8 @@ def robustness_radius(
     ``parse(r.attack).eps == r.eps``); a ``tol`` finer than that stops at the finest bracket.
 
     Args:
-        agent: an agent or a zoo name / checkpoint path (loaded once).
+        agent: an agent, a zoo name, a checkpoint path or an SB3 zip (converted for
+            ``env_id``), loaded once (:func:`robustcheck.api.resolve_agent`).
         env_id: the Fetch task.
         attack_kind: ``uniform``, ``sa-fgsm``, ``sa-pgd``, ``scr-fgsm``, ``scr-pgd`` or
             ``worst``.
@@ -205,7 +206,7 @@ def robustness_radius(
         return cls(eps=eps, **params)
 
     build(hi)  # validate the attack parameters before any episode runs
-    loaded = resolve_agent(agent, zoo)
+    loaded = resolve_agent(agent, zoo, env_id)
 
     evaluations: list[tuple[float, float]] = []
 

@@ -19,11 +19,13 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from robustcheck import agents
 from robustcheck.agent import LoadedAgent
 from robustcheck.checkpoint import atomic_write_bytes, load_agent_file
 from robustcheck.errors import UsageError
@@ -244,9 +246,17 @@ class Zoo:
         *,
         seeds: Sequence[int] = (0, 1, 2, 3, 4),
         episodes: int = 10,
+        env_id: str | None = None,
+        vecnormalize: str | Path | None = None,
     ) -> dict[str, Any]:
         """Measure a checkpoint's clean return (the paper's protocol: 5 seeds × 10
-        episodes) and record it in :attr:`root`'s manifest with the commands that made it."""
+        episodes) and record it in :attr:`root`'s manifest with the commands that made it.
+
+        A stable-baselines3 ``.zip`` inside the zoo directory is first converted (for
+        ``env_id``, with its ``vecnormalize`` file if any) into a checkpoint beside it
+        (``model.zip`` → ``model.safetensors``), which the entry names; the entry records
+        the zip's sha256 and the ``robustcheck import`` command. An existing checkpoint of
+        that name is reused if it is the conversion of the same files, else refused."""
         from robustcheck.evaluation import evaluate  # the zoo's only use of evaluation
 
         root = self.root
@@ -255,6 +265,15 @@ class Zoo:
             rel = path.relative_to(root.resolve())
         except ValueError:
             raise UsageError(f"{checkpoint} is not inside the zoo directory {root}") from None
+        converted = None
+        if agents.is_sb3_zip(path):
+            path, converted = self._import_zip(path, rel, env_id, vecnormalize)
+            rel = path.relative_to(root.resolve())
+        elif env_id is not None or vecnormalize is not None:
+            raise UsageError(
+                f"--env/--vecnormalize apply to stable-baselines3 zips only; {checkpoint} is a "
+                "checkpoint that records its env"
+            )
         agent, meta = load_agent_file(path)
         seeds = list(seeds)
         clean = evaluate(agent, meta["env_id"], None, episodes=episodes, seeds=seeds)
@@ -278,6 +297,8 @@ class Zoo:
                 "command": f"robustcheck zoo add {name} {rel} --seeds {','.join(map(str, seeds))}",
             },
         }
+        if converted is not None:
+            entry["converted_from"] = converted
         if "fix" in meta:  # hardened by `robustcheck fix`: its command, and the parent's recipe
             parent = meta.get("parent") or {}
             entry["fix_command"] = entry.pop("train_command")
@@ -287,6 +308,39 @@ class Zoo:
             entry["train_command"] = parent_entry.get("train_command")
         self.write_entry(name, entry)
         return entry
+
+    def _import_zip(
+        self, zip_path: Path, rel: Path, env_id: str | None, vecnormalize: str | Path | None
+    ) -> tuple[Path, dict[str, Any]]:
+        """Convert an SB3 zip in the zoo into the checkpoint beside it (see :meth:`add`)."""
+        if env_id is None:
+            raise UsageError(
+                f"{rel} is a stable-baselines3 zip: pass --env ENV_ID (env_id=...) to convert it"
+            )
+        agent = agents.from_sb3(zip_path, env_id, vecnormalize=vecnormalize)
+        out = zip_path.with_suffix(".safetensors")
+        vn = agent.meta.get("vecnormalize") or {}
+        converted = {
+            "file": str(rel),
+            "sha256": agent.meta["sha256"],
+            "vecnormalize": vn.get("sha256"),
+        }
+        if out.exists():
+            _, old = load_agent_file(out)
+            src = old.get("source") or {}
+            old_vn = (src.get("vecnormalize") or {}).get("sha256")
+            if (src.get("sha256"), old_vn) != (converted["sha256"], converted["vecnormalize"]):
+                raise UsageError(
+                    f"{out} already exists and is not the conversion of {rel}: move it away, or "
+                    "add that checkpoint itself"
+                )
+            return out, converted
+        words = ["robustcheck", "import", str(rel), "--env", env_id]
+        if vecnormalize is not None:
+            words += ["--vecnormalize", str(vecnormalize)]
+        words += ["--out", str(rel.with_suffix(".safetensors"))]
+        agents.save(agent, out, env_id, meta={"command": shlex.join(words)})
+        return out, converted
 
 
 def load_agent(name_or_path: str | Path, zoo: Zoo | None = None) -> LoadedAgent:

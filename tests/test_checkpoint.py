@@ -91,3 +91,70 @@ def test_header_length_with_a_pickle_like_first_byte_still_loads(tmp_path, reach
             load_agent_file(path)
             return
     pytest.fail("no padding produced a 0x80 first byte")
+
+
+# -- MLP agents share the format ---------------------------------------------------------------
+
+
+@pytest.fixture
+def mlp_ckpt(tmp_path):
+    from torch import nn
+
+    from robustcheck.agents import from_torch
+
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(13, 16), nn.Tanh(), nn.Linear(16, 4), nn.Tanh())
+    path = tmp_path / "m.safetensors"
+    save_agent(path, from_torch(net, 10, 3), {"env_id": "FetchReach-v4", "algo": "torch"})
+    return path
+
+
+def test_mlp_round_trip_through_save_agent(mlp_ckpt, reach_batch):
+    from robustcheck.agents import MLPAgent
+
+    agent, meta = load_agent_file(mlp_ckpt)
+    assert isinstance(agent, MLPAgent) and meta["architecture"]["kind"] == "mlp"
+    assert agent.meta["sha256"] == meta["sha256"] and not meta["has_critic"]
+    again, _ = load_agent_file(mlp_ckpt)
+    s, g = reach_batch
+    assert torch.equal(agent.act(s, g), again.act(s, g))
+
+
+def test_tampered_mlp_weights_are_refused(mlp_ckpt):
+    data = bytearray(mlp_ckpt.read_bytes())
+    data[-10] ^= 0xFF
+    mlp_ckpt.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="integrity"):
+        load_agent_file(mlp_ckpt)
+
+
+def test_an_unknown_architecture_kind_is_refused(mlp_ckpt):
+    from robustcheck.checkpoint import load_tensors, save_tensors
+
+    tensors, meta = load_tensors(mlp_ckpt)
+    meta["architecture"]["kind"] = "transformer"
+    save_tensors(mlp_ckpt, tensors, meta)
+    with pytest.raises(CheckpointError, match=r"kind 'transformer'.*upgrade robustcheck"):
+        load_agent_file(mlp_ckpt)
+
+
+def test_an_sb3_zip_handed_in_as_a_checkpoint_says_how_to_convert(tmp_path):
+    import zipfile
+
+    path = tmp_path / "model.safetensors"
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("policy.pth", b"")
+    with pytest.raises(CheckpointError, match=r"robustcheck import MODEL\.zip --env"):
+        load_agent_file(path)
+
+
+def test_checkpoint_and_agents_import_in_either_order():
+    """``checkpoint`` imports ``agents.mlp`` and ``agents`` imports ``checkpoint``: a fresh
+    process importing ``checkpoint`` first (the other order is every other test's)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import robustcheck.checkpoint as c, robustcheck.agents as a; assert a.save and c.MLPAgent"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

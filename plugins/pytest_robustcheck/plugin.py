@@ -36,7 +36,7 @@ FAST_PROFILE = {"episodes": 2, "seeds": [0]}
 @dataclass
 class _State:
     records: list[dict[str, Any]] = field(default_factory=list)
-    agents: dict[tuple[str, str], Any] = field(default_factory=dict)
+    agents: dict[tuple[str, ...], Any] = field(default_factory=dict)
     clean: dict[tuple, Any] = field(default_factory=dict)
 
 
@@ -139,8 +139,8 @@ class Robustness:
         from robustcheck.assertions import RobustnessError, assert_robust, check_threshold
         from robustcheck.evaluation import evaluate
 
-        if isinstance(agent, (str, Path)):
-            agent = _load(self._config, str(agent), self.settings["zoo"])
+        if isinstance(agent, (str, Path)):  # a zoo name, a checkpoint or an SB3 zip (env_id)
+            agent = _load(self._config, str(agent), self.settings["zoo"], env_id)
         agent = LoadedAgent.of(agent)
         env_id = env_id or agent.env_id
         if env_id is None:
@@ -257,22 +257,31 @@ def pytest_runtest_call(item: pytest.Item) -> Any:
             _record(item, result, None, None, result.wall_s)
 
 
-def _load(config: pytest.Config, name: str, zoo_dir: str | None) -> Any:
-    """Load an agent (a :class:`~robustcheck.agent.LoadedAgent`) once per process, from
-    ``--robustcheck-zoo`` first, then the default search path; a file lock keeps xdist
-    workers from racing."""
+def _load(
+    config: pytest.Config,
+    name: str,
+    zoo_dir: str | None,
+    env_id: str | None = None,
+    vecnormalize: str | None = None,
+) -> Any:
+    """Load an agent (a :class:`~robustcheck.agent.LoadedAgent`) once per process through
+    :func:`robustcheck.api.resolve_agent`: a zoo name (``--robustcheck-zoo`` first, then
+    the default search path), a checkpoint, or an SB3 zip converted for ``env_id``; a
+    file lock keeps xdist workers from racing."""
     state = config.stash[STATE]
-    key = (name, zoo_dir or "")
+    key = (name, zoo_dir or "", env_id or "", vecnormalize or "")
     if key not in state.agents:
         import tempfile
 
         from filelock import FileLock
 
+        from robustcheck.api import resolve_agent
         from robustcheck.zoo import Zoo
 
         lock = Path(tempfile.gettempdir()) / "robustcheck-agent-load.lock"
         with FileLock(str(lock)):
-            state.agents[key] = Zoo.discover(zoo_dir or None).load(name)
+            zoo = Zoo.discover(zoo_dir or None)
+            state.agents[key] = resolve_agent(name, zoo, env_id, vecnormalize=vecnormalize)
     return state.agents[key]
 
 
@@ -291,11 +300,17 @@ def robustness(request: pytest.FixtureRequest) -> Robustness:
 
 @pytest.fixture
 def gcrl_agent(request: pytest.FixtureRequest) -> Any:
-    """Factory: ``gcrl_agent("FetchReach-v4/ddpg")`` or ``gcrl_agent("path.safetensors")``
-    → a :class:`~robustcheck.agent.LoadedAgent`, loaded once per session (and per xdist
-    worker)."""
+    """Factory: ``gcrl_agent("FetchReach-v4/ddpg")``, ``gcrl_agent("path.safetensors")``
+    or ``gcrl_agent("model.zip", env_id="FetchReach-v4", vecnormalize=None)`` (an SB3 zip,
+    converted) → a :class:`~robustcheck.agent.LoadedAgent`, loaded once per session (and
+    per xdist worker); its path and sha256 go into the report."""
     zoo = _setting(request.config, option("zoo"), request.node.get_closest_marker("robustness"))
-    return lambda name: _load(request.config, name, str(zoo) if zoo else None)
+
+    def load(name: str, env_id: str | None = None, vecnormalize: str | None = None) -> Any:
+        vn = None if vecnormalize is None else str(vecnormalize)
+        return _load(request.config, str(name), str(zoo) if zoo else None, env_id, vn)
+
+    return load
 
 
 @pytest.fixture

@@ -51,9 +51,17 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "agent",
         nargs="?",
         default=DEFAULT_AGENT,
-        help=f"zoo name or checkpoint (default {DEFAULT_AGENT})",
+        help=f"zoo name, checkpoint or SB3 .zip (with --env) (default {DEFAULT_AGENT})",
     )
-    sc.add_argument("--env", default=None, help="env id (default: the agent's)")
+    sc.add_argument(
+        "--env", default=None, help="env id (default: the agent's; required for an SB3 zip)"
+    )
+    sc.add_argument(
+        "--vecnormalize",
+        default=None,
+        metavar="PKL",
+        help="(SB3 zip) the VecNormalize file it was trained behind (read without unpickling)",
+    )
     sc.add_argument("--eps", default="0.1", help="ε values, comma-separated (default 0.1)")
     sc.add_argument("--space", choices=SPACES, default="norm", help="ε space (default %(default)s)")
     sc.add_argument(
@@ -74,6 +82,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     """Evaluate, print the table, write JSON/PNG if asked."""
     from rich.table import Table
 
+    from robustcheck.api import resolve_agent
     from robustcheck.attacks import parse
     from robustcheck.checkpoint import atomic_write_bytes
     from robustcheck.envs import check_env_id
@@ -86,8 +95,12 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
     check_output(args.json_path, "--json")
     check_output(args.plot_path, "--plot")
-    loaded = zoo_of(args).load(args.agent)
-    env_id = check_env_id(args.env or loaded.env_id)
+    if args.env:
+        check_env_id(args.env)
+    loaded = resolve_agent(args.agent, zoo_of(args), args.env, vecnormalize=args.vecnormalize)
+    if not (args.env or loaded.env_id):
+        raise UsageError(f"{loaded.name} does not record its env: pass --env ENV_ID")
+    env_id = check_env_id(args.env or loaded.env_id or "")
     check_compatible(loaded.agent, env_id)  # before the progress bar: an error is one line
     has_critic = loaded.agent.q is not None
     total = (1 + columns(has_critic, attacks) * len(eps_values)) * args.episodes * len(args.seeds)

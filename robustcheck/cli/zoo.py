@@ -24,7 +24,16 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="default list",
     )
     z.add_argument("name", nargs="?", help="(show, add, remove) zoo name, e.g. FetchReach-v4/ddpg")
-    z.add_argument("checkpoint", nargs="?", help="(add) checkpoint inside the zoo directory")
+    z.add_argument(
+        "checkpoint",
+        nargs="?",
+        help="(add) checkpoint inside the zoo directory, or an SB3 .zip there (with --env: "
+        "converted to a checkpoint beside it)",
+    )
+    z.add_argument("--env", default=None, help="(add) env id of an SB3 zip")
+    z.add_argument(
+        "--vecnormalize", default=None, metavar="PKL", help="(add) an SB3 zip's VecNormalize file"
+    )
     add_protocol_seeds(z, "(add) seeds of the clean evaluation")
     z.add_argument(
         "--episodes", type=int, default=10, help="(add) episodes per seed (default %(default)s)"
@@ -52,8 +61,17 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     if args.action == "add":
         if not args.name or not args.checkpoint:
             raise UsageError("usage: robustcheck zoo add NAME CHECKPOINT")
-        entry = zoo.add(args.name, args.checkpoint, seeds=args.seeds, episodes=args.episodes)
+        entry = zoo.add(
+            args.name,
+            args.checkpoint,
+            seeds=args.seeds,
+            episodes=args.episodes,
+            env_id=args.env,
+            vecnormalize=args.vecnormalize,
+        )
         c = entry["clean"]
+        if "converted_from" in entry:
+            console.print(f"converted {entry['converted_from']['file']} to {entry['file']}")
         console.print(
             f"added {args.name}: clean return {c['mean']:.2f} ± {c['std']:.2f}, "
             f"success {c['success_rate']:.2f} ({len(args.seeds)} seeds × {args.episodes} episodes)"

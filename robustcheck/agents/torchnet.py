@@ -1,0 +1,172 @@
+"""Plain torch actors as agents: an MLP ``nn.Sequential`` becomes an
+:class:`~robustcheck.agents.mlp.MLPAgent` (and can be saved); anything else is wrapped
+in memory as a :class:`TorchAgent`."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import torch
+from torch import nn
+
+from robustcheck.agents.mlp import MLPAgent
+from robustcheck.errors import UsageError
+
+
+class TorchAgent(nn.Module):
+    """A torch actor that is not a plain MLP, as an :class:`~robustcheck.agent.Agent`
+    (in memory only: only MLP policies have a checkpoint format).
+
+    ``actor`` maps raw ``concat(s, g)`` to actions. The representation ψ for SCR attacks
+    is ``encoder(x)`` if given, else the output of the actor's first ``Linear`` + its
+    activation (the paper's layer 1). ``critic(concat(s, g), a)`` is optional.
+
+    Example:
+        >>> class Actor(nn.Module):
+        ...     def forward(self, x):
+        ...         return torch.tanh(x[:, :4])
+        >>> agent = TorchAgent(Actor(), 10, 3, 4, encoder=nn.Identity())
+        >>> agent.encode(torch.zeros(2, 10), torch.zeros(2, 3)).shape
+        torch.Size([2, 13])
+    """
+
+    declares_meta: ClassVar[bool] = True
+    """Its ``meta`` names it in reports (see :meth:`robustcheck.agent.LoadedAgent.of`)."""
+
+    def __init__(
+        self,
+        actor: nn.Module,
+        obs_dim: int,
+        goal_dim: int,
+        action_dim: int,
+        encoder: nn.Module | None = None,
+        critic: nn.Module | None = None,
+    ):
+        super().__init__()
+        self.actor_net, self.critic_net = actor, critic
+        self.obs_dim, self.goal_dim, self.action_dim = obs_dim, goal_dim, action_dim
+        if encoder is None:
+            encoder = _first_layer(actor)
+        self.encoder = encoder
+        self.meta: dict[str, Any] = {"name": type(actor).__name__}
+        """How reports name this agent (read through :meth:`LoadedAgent.of`)."""
+
+    def encode(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """ψ(s, g): the representation layer's output on ``concat(s, g)``."""
+        return self.encoder(torch.cat([s, g], -1))
+
+    def act(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """π(s, g) = ``actor(concat(s, g))``."""
+        return self.actor_net(torch.cat([s, g], -1))
+
+    @property
+    def q(self) -> Any:
+        """``q(s, g, a) = critic(concat(s, g), a)``, or ``None`` without a critic."""
+        critic = self.critic_net
+        if critic is None:
+            return None
+        return lambda s, g, a: critic(torch.cat([s, g], -1), a)
+
+    def input_stats(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Zeros and ones: the wrapped actor has no input normalisation of its own."""
+        z_s, z_g = torch.zeros(self.obs_dim), torch.zeros(self.goal_dim)
+        return z_s, torch.ones(self.obs_dim), z_g, torch.ones(self.goal_dim)
+
+
+def _first_layer(net: nn.Module) -> nn.Module:
+    if isinstance(net, nn.Sequential):
+        mods = list(net)
+        if mods and isinstance(mods[0], nn.Linear):
+            return nn.Sequential(*mods[:2]) if len(mods) > 1 else mods[0]
+    raise UsageError(
+        "cannot find the representation layer of this actor (it is not an nn.Sequential "
+        "starting with nn.Linear): pass encoder=... explicitly"
+    )
+
+
+def from_torch(
+    actor: nn.Module,
+    obs_dim: int,
+    goal_dim: int,
+    action_dim: int = 4,
+    *,
+    encoder: nn.Module | None = None,
+    critic: nn.Module | None = None,
+) -> MLPAgent | TorchAgent:
+    """Wrap a torch actor on raw ``concat(s, g)``.
+
+    An ``nn.Sequential`` of ``Linear`` layers and activations (a trailing ``Tanh``
+    squashes) becomes an :class:`~robustcheck.agents.mlp.MLPAgent`, which
+    :func:`robustcheck.agents.save` can write; so does ``critic`` when it is such an
+    ``nn.Sequential`` on ``concat(s, g, a)``. Anything else (another module, an explicit
+    ``encoder``, a ``critic(concat(s, g), a)`` module) is wrapped in memory as a
+    :class:`TorchAgent`.
+
+    Example:
+        >>> net = nn.Sequential(nn.Linear(13, 64), nn.ReLU(), nn.Linear(64, 4), nn.Tanh())
+        >>> agent = from_torch(net, obs_dim=10, goal_dim=3)
+        >>> type(agent).__name__, agent.encode(torch.zeros(2, 10), torch.zeros(2, 3)).shape
+        ('MLPAgent', torch.Size([2, 64]))
+    """
+    plain_critic = critic is None or isinstance(critic, nn.Sequential)
+    if isinstance(actor, nn.Sequential) and encoder is None and plain_critic:
+        try:
+            agent = MLPAgent(
+                obs_dim,
+                goal_dim,
+                actor,
+                critics=[critic] if isinstance(critic, nn.Sequential) else (),
+                algo="torch",
+                meta={"name": type(actor).__name__},
+            )
+        except UsageError:
+            if isinstance(critic, nn.Sequential):
+                raise
+        else:
+            if agent.action_dim != action_dim:
+                raise UsageError(
+                    f"the actor gives {agent.action_dim} actions, action_dim is {action_dim}"
+                )
+            return agent
+    return TorchAgent(actor, obs_dim, goal_dim, action_dim, encoder, critic)
+
+
+def to_mlp(agent: Any) -> MLPAgent:
+    """``agent`` as an :class:`~robustcheck.agents.mlp.MLPAgent` (the same weights), or a
+    :class:`~robustcheck.errors.UsageError` saying why it has no MLP checkpoint form."""
+    if isinstance(agent, MLPAgent):
+        return agent
+    if isinstance(agent, TorchAgent):
+        if agent.critic_net is not None:
+            raise UsageError(
+                "this agent's critic is a module critic(concat(s, g), a), which robustcheck "
+                "cannot record: pass the critic as an nn.Sequential on concat(s, g, a)"
+            )
+        actor = agent.actor_net
+        if not isinstance(actor, nn.Sequential):
+            raise UsageError(
+                f"cannot save this agent: its actor is a {type(actor).__name__}, not an "
+                "nn.Sequential of Linear layers and activations"
+            )
+        mods, enc = list(actor), agent.encoder
+        enc_mods = list(enc) if isinstance(enc, nn.Sequential) else [enc]
+        if enc_mods != mods[: len(enc_mods)]:
+            raise UsageError(
+                "cannot save this agent: its encoder is not the first layers of its actor, "
+                "and an MLP checkpoint takes ψ from the actor"
+            )
+        try:
+            return MLPAgent(
+                agent.obs_dim,
+                agent.goal_dim,
+                actor,
+                encoder_layers=len(enc_mods),
+                algo="torch",
+                meta=dict(agent.meta),
+            )
+        except UsageError as e:
+            raise UsageError(f"cannot save this agent: {e}") from None
+    raise UsageError(
+        f"cannot save a {type(agent).__name__}: robustcheck saves its own agents (GCAgent), "
+        "MLP agents and plain torch nn.Sequential actors (robustcheck.agents.from_torch)"
+    )

@@ -1,0 +1,306 @@
+"""Every surface takes every agent: ``robustcheck import``, ``scan``, ``zoo add``, the
+plugin, ``rc.evaluate`` and ``rc.robustness_radius`` on a stable-baselines3 zip made by
+the test itself (random weights, the real FetchReach env), and the import's refusals."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+import robustcheck as rc
+from robustcheck import agents
+from robustcheck.api import resolve_agent
+from robustcheck.cli import main
+from robustcheck.envs import import_gym
+from robustcheck.errors import UsageError
+from robustcheck.zoo import Zoo, read_manifest
+
+pytest_plugins = ["pytester"]
+
+ENV = "FetchReach-v4"
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def sb3(tmp_path_factory) -> dict[str, Any]:
+    """A SAC model zip, a TD3 model zip and a VecNormalize file of FetchReach."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    tmp = tmp_path_factory.mktemp("import")
+    out: dict[str, Any] = {}
+    gen = torch.Generator().manual_seed(7)
+    for algo, cls in (("sac", sb3.SAC), ("td3", sb3.TD3)):
+        model = cls(
+            "MultiInputPolicy",
+            import_gym().make(ENV),
+            policy_kwargs={"net_arch": [32, 32]},
+            buffer_size=100,
+            device="cpu",
+            seed=0,
+        )
+        with torch.no_grad():
+            for p in model.policy.parameters():
+                p.add_(0.3 * torch.randn(p.shape, generator=gen))
+        model.save(tmp / f"{algo}.zip")
+        out[algo] = (model, tmp / f"{algo}.zip")
+    venv = VecNormalize(DummyVecEnv([lambda: import_gym().make(ENV)]))
+    venv.seed(0)
+    venv.action_space.seed(0)
+    venv.reset()
+    for _ in range(150):
+        venv.step(np.array([venv.action_space.sample()]))
+    venv.save(str(tmp / "vecnormalize.pkl"))
+    out["venv"] = (venv, tmp / "vecnormalize.pkl")
+    return out
+
+
+def run(capsys, *argv: Any) -> tuple[int, str, str]:
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _obs(n: int = 32) -> dict[str, np.ndarray]:
+    env = import_gym().make(ENV)
+    env.action_space.seed(1)
+    obs, _ = env.reset(seed=1)
+    out = []
+    for t in range(n):
+        if t % 8 == 0:
+            obs, _ = env.reset(seed=1 + t)
+        out.append(obs)
+        obs, *_ = env.step(env.action_space.sample())
+    return {k: np.stack([o[k] for o in out]) for k in out[0]}
+
+
+# -- robustcheck import ----------------------------------------------------------------------
+
+
+def test_import_converts_and_prints_what_it_read(sb3, tmp_path, capsys):
+    model, zip_path = sb3["sac"]
+    venv, vn = sb3["venv"]
+    out = tmp_path / "agent.safetensors"
+    code, text, err = run(
+        capsys, "import", zip_path, "--env", ENV, "--vecnormalize", vn, "--out", out
+    )
+    assert code == 0, err
+    for line in (
+        "algorithm:",
+        "sac",
+        "actor:",
+        "16→32→32→4",
+        "critics:",
+        "2 × 20→32→32→1",
+        "stats source:",
+        "VecNormalize file vecnormalize.pkl (sha256",
+        "stable-baselines3:",
+        f"wrote:             {out}",
+    ):
+        assert line in text
+    la = agents.load(out)
+    obs = _obs()
+    want, _ = model.predict(venv.normalize_obs(obs), deterministic=True)
+    s, g = torch.as_tensor(obs["observation"]), torch.as_tensor(obs["desired_goal"])
+    np.testing.assert_allclose(la.agent.act(s, g).detach().numpy(), want, atol=1e-5, rtol=0)
+    assert la.meta["source"]["sha256"] == _sha(zip_path)
+    assert la.meta["command"].startswith("robustcheck import ")
+
+    before = out.read_bytes()
+    code, _, err = run(capsys, "import", zip_path, "--env", ENV, "--out", out)
+    assert code == 2 and "already exists" in err and "--overwrite" in err
+    assert len(err.strip().splitlines()) == 1 and out.read_bytes() == before
+    code, _, err = run(capsys, "import", zip_path, "--env", ENV, "--out", out, "--overwrite")
+    assert code == 0 and out.read_bytes() != before  # now without the VecNormalize
+    assert agents.load(out).agent.stats_source is None
+
+
+def _mark(path: str) -> None:  # pragma: no cover - must never run
+    Path(path).write_text("executed")
+
+
+class _Payload:
+    def __init__(self, marker: Path):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (_mark, (self.marker,))
+
+
+def _zip(path: Path, entries: dict[str, bytes]) -> Path:
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for name, raw in entries.items():
+            z.writestr(name, raw)
+    return path
+
+
+def test_import_refuses_bad_input_with_one_line_and_writes_nothing(
+    sb3, tmp_path, capsys, monkeypatch
+):
+    marker = tmp_path / "marker"
+    buf = io.BytesIO()
+    torch.save({"actor.mu.0.weight": _Payload(marker)}, buf)
+    evil = _zip(tmp_path / "evil.zip", {"policy.pth": buf.getvalue(), "data": b"{}"})
+    no_policy = _zip(tmp_path / "nopolicy.zip", {"data": b"{}"})
+    bomb = _zip(tmp_path / "bomb.zip", {"policy.pth": b"\0" * (3 << 20)})
+    monkeypatch.setattr(agents.sb3, "MAX_ENTRY_BYTES", 1 << 20)
+    bad_vn = tmp_path / "bad.pkl"
+    bad_vn.write_bytes(b"\x80\x04" + b"\xff" * 64)
+    _, good = sb3["sac"]
+    out = tmp_path / "out" / "a.safetensors"
+    out.parent.mkdir()
+    cases = [
+        ([evil], "not a plain weights file"),
+        ([no_policy], "has no policy.pth"),
+        ([bomb], "zip bomb"),
+        ([good, "--vecnormalize", bad_vn], "is not a readable pickle"),
+        ([good, "--vecnormalize", tmp_path / "none.pkl"], "does not exist"),
+        ([tmp_path / "absent.zip"], "does not exist"),
+        ([good, "--algo", "td3"], "weights are those of a SAC/TQC policy"),
+    ]
+    for args, message in cases:
+        code, text, err = run(capsys, "import", args[0], "--env", ENV, *args[1:], "--out", out)
+        assert code == 2, (args, err)
+        assert message in err, (message, err)
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+        assert not text
+    assert not list(out.parent.iterdir()) and not marker.exists()
+    # the output is checked before the input is read
+    code, _, err = run(capsys, "import", evil, "--env", ENV, "--out", tmp_path / "no/a.safetensors")
+    assert code == 2 and "directory" in err and "does not exist" in err
+    code, _, err = run(capsys, "import", good, "--env", ENV, "--out", tmp_path / "a.pt")
+    assert code == 2 and ".safetensors" in err
+    code, _, err = run(capsys, "import", good, "--env", "FetchReach-v9", "--out", out)
+    assert code == 2 and "unknown env id" in err
+
+
+# -- scan, evaluate, radius ------------------------------------------------------------------
+
+
+def test_scan_of_a_zip_equals_scan_of_its_import(sb3, tmp_path, capsys):
+    _, zip_path = sb3["td3"]
+    ckpt = tmp_path / "td3.safetensors"
+    assert run(capsys, "import", zip_path, "--env", ENV, "--out", ckpt)[0] == 0
+    docs = []
+    for ref, extra in ((zip_path, ["--env", ENV]), (ckpt, [])):
+        path = tmp_path / f"{Path(ref).suffix[1:]}.json"
+        code, _, err = run(capsys, "scan", ref, *extra, "--episodes", 2, "--json", path)
+        assert code == 0, err
+        docs.append(json.loads(path.read_text()))
+    a, b = docs
+    assert a["agent_sha256"] == _sha(zip_path) and b["agent_sha256"] == _sha(ckpt)
+    assert a["stats_source"] == b["stats_source"]
+
+    def numbers(result: dict[str, Any]) -> dict[str, Any]:
+        return {
+            k: v for k, v in result.items() if k not in ("wall_s", "agent_sha256", "agent_path")
+        }
+
+    assert numbers(a["clean"]) == numbers(b["clean"])
+    rows_a, rows_b = a["attacks"]["0.1"], b["attacks"]["0.1"]
+    assert len(rows_a) == len(rows_b) == 9  # the paper's set, SA attacks included (a critic)
+    for ra, rb in zip(rows_a, rows_b, strict=True):
+        assert numbers(ra) == numbers(rb)
+    assert len({tuple(r["final_distance"][0]) for r in rows_a}) > 1  # the attacks differ
+    code, _, err = run(capsys, "scan", zip_path, "--episodes", 1)
+    assert code == 2 and "give the env id" in err and len(err.strip().splitlines()) == 1
+
+
+def test_library_faces_take_a_zip(sb3):
+    _, zip_path = sb3["sac"]
+    r = rc.evaluate(str(zip_path), ENV, "uniform(eps=0.1)", episodes=2)
+    direct = rc.evaluate(agents.from_sb3(zip_path, ENV), ENV, "uniform(eps=0.1)", episodes=2)
+    assert r.agent_sha256 == direct.agent_sha256 == _sha(zip_path)
+    assert r.agent_path == str(zip_path)
+    np.testing.assert_array_equal(r.returns, direct.returns)
+    radius = rc.robustness_radius(
+        zip_path, ENV, "uniform", min_return=0.0, hi=0.05, episodes=1, tol=0.05
+    )
+    assert radius.status == "above_range"  # min_return 0 always holds
+    loaded = resolve_agent(zip_path, env_id=ENV, vecnormalize=sb3["venv"][1])
+    assert loaded.meta["vecnormalize"]["sha256"] == _sha(sb3["venv"][1])
+    assert resolve_agent(loaded) is loaded
+    with pytest.raises(UsageError, match="stable-baselines3 zip: give the env id"):
+        resolve_agent(zip_path)
+    with pytest.raises(UsageError, match="zips only"):
+        resolve_agent("FetchReach-v4/ddpg", vecnormalize=sb3["venv"][1])
+
+
+# -- zoo add ---------------------------------------------------------------------------------
+
+
+def test_zoo_add_converts_a_zip_beside_it(sb3, tmp_path, capsys):
+    zoo_dir = tmp_path / "zoo"
+    (zoo_dir / "sb3").mkdir(parents=True)
+    zip_path = zoo_dir / "sb3" / "sac.zip"
+    zip_path.write_bytes(sb3["sac"][1].read_bytes())
+    argv = ["zoo", "add", "mine/sac", zip_path, "--zoo", zoo_dir, "--seeds", "0"]
+    code, _, err = run(capsys, *argv, "--episodes", 1)
+    assert code == 2 and "pass --env" in err and not (zoo_dir / "sb3" / "sac.safetensors").exists()
+    code, _, err = run(capsys, *argv, "--episodes", 1, "--env", ENV)
+    assert code == 0, err
+    assert "converted sb3/sac.zip to sb3/sac.safetensors" in err
+    entry = read_manifest(zoo_dir)["mine/sac"]
+    assert entry["file"] == "sb3/sac.safetensors" and entry["algo"] == "sac"
+    assert entry["converted_from"] == {
+        "file": "sb3/sac.zip",
+        "sha256": _sha(zip_path),
+        "vecnormalize": None,
+    }
+    assert entry["train_command"].startswith("robustcheck import sb3/sac.zip --env FetchReach-v4")
+    assert Zoo(zoo_dir).load("mine/sac").sha256 == entry["sha256"]
+    # again: the conversion is reused; a different checkpoint in its place is refused
+    assert run(capsys, *argv, "--episodes", 1, "--env", ENV)[0] == 0
+    other = agents.from_torch(torch.nn.Sequential(torch.nn.Linear(13, 8), torch.nn.ReLU(),
+                                                  torch.nn.Linear(8, 4)), 10, 3)  # fmt: skip
+    agents.save(other, zoo_dir / "sb3" / "sac.safetensors", ENV, overwrite=True)
+    code, _, err = run(capsys, *argv, "--episodes", 1, "--env", ENV)
+    assert code == 2 and "is not the conversion of sb3/sac.zip" in err
+
+
+# -- the pytest plugin -----------------------------------------------------------------------
+
+
+def test_plugin_records_path_and_sha256_of_a_zip_agent(sb3, pytester):
+    _, zip_path = sb3["td3"]
+    pytester.makepyfile(
+        test_zip=f"""
+import robustcheck as rc
+
+ZIP = {str(zip_path)!r}
+
+def test_fixture(robustness):
+    robustness.evaluate(ZIP, "FetchReach-v4", "uniform(eps=0.05)")
+
+def test_factory(gcrl_agent, robustness):
+    agent = gcrl_agent(ZIP, env_id="FetchReach-v4")
+    assert gcrl_agent(ZIP, env_id="FetchReach-v4") is agent
+    assert agent.sha256 and agent.path == ZIP
+    robustness.evaluate(agent, None, "uniform(eps=0.05)")
+
+def test_object(robustness):
+    robustness.evaluate(rc.agents.from_sb3(ZIP, "FetchReach-v4"), "FetchReach-v4")
+"""
+    )
+    report = pytester.path / "report.json"
+    result = pytester.runpytest(
+        "-p", "no:xdist", "--robustcheck-episodes", "1", f"--robustcheck-report={report}"
+    )
+    result.assert_outcomes(passed=3)
+    records = json.loads(report.read_text())["evaluations"]
+    assert len(records) == 3
+    for r in records:
+        assert r["agent_path"] == str(zip_path)
+        assert r["agent_sha256"] == _sha(zip_path)
+        assert r["agent"] == "td3"
