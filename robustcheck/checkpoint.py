@@ -8,7 +8,7 @@ handed in as a checkpoint is recognised and refused with a clear message.
 
 Two kinds of agent share the format. A :class:`~robustcheck.agent.GCAgent` (the paper's
 fixed 256-unit architecture) is identified by the absence of an ``architecture`` entry;
-an :class:`~robustcheck.agents.mlp.MLPAgent` (any MLP policy: an imported SB3 model, a
+an :class:`~robustcheck.mlp.MLPAgent` (any MLP policy: an imported SB3 model, a
 torch ``nn.Sequential``) records its whole architecture there as JSON (input parts,
 normaliser, actor layers, squashing and action bounds, critics), so loading it needs the
 file alone.
@@ -30,7 +30,7 @@ from safetensors.torch import load, save
 
 from robustcheck import __version__
 from robustcheck.agent import GCAgent
-from robustcheck.agents.mlp import ARCH_KIND, MLPAgent
+from robustcheck.mlp import ARCH_KIND, MLPAgent
 from robustcheck.envs import check_env_id
 from robustcheck.errors import CheckpointError
 
@@ -155,7 +155,7 @@ def save_agent(
     trainer: dict[str, torch.Tensor] | None = None,
 ) -> None:
     """Save a :class:`~robustcheck.agent.GCAgent` or an
-    :class:`~robustcheck.agents.mlp.MLPAgent` (its ``architecture`` recorded) with its
+    :class:`~robustcheck.mlp.MLPAgent` (its ``architecture`` recorded) with its
     metadata (and ``trainer`` tensors, stored under :data:`TRAINER_PREFIX`)."""
     if isinstance(agent, MLPAgent):
         has_critic = len(agent.critics) > 0
@@ -190,7 +190,7 @@ REQUIRED_META = ("env_id", "obs_dim", "goal_dim", "action_dim", "algo")
 
 def load_agent_file(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
     """Load a checkpoint into a :class:`~robustcheck.agent.GCAgent` or, when it records an
-    ``architecture``, an :class:`~robustcheck.agents.mlp.MLPAgent`; returns (agent, meta)
+    ``architecture``, an :class:`~robustcheck.mlp.MLPAgent`; returns (agent, meta)
     with ``meta["path"]`` and ``meta["sha256"]`` (of the file) added."""
     tensors, meta = load_tensors(path)
     missing = [k for k in REQUIRED_META if k not in meta]

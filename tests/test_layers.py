@@ -16,7 +16,7 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "robustcheck"
 CORE = {
     "envs", "agent", "checkpoint", "attacks", "evaluation", "data", "algos", "defenses",
-    "errors", "seeding", "options", "adapters",
+    "errors", "seeding", "options", "adapters", "agents", "safepickle", "observe", "mlp",
 }  # fmt: skip
 UPPER = {
     "zoo", "api", "scan", "results", "radius", "reproduce", "fix", "assertions",
@@ -118,10 +118,17 @@ def test_the_import_graph_has_no_cycles():
         m: {t for name, _, _ in imports(f, m) if (t := internal(name)) and t != m}
         for m, f in MODULES.items()
     }
-    # a package's __init__ re-exporting its submodules is not a cycle through them
     for m in graph:
+        # a package's __init__ re-exporting its submodules is not a cycle through them
         graph[m] = {t for t in graph[m] if not (m.startswith(t + ".") and t != "robustcheck")}
         graph[m].discard("robustcheck")  # the package root is lazy (importlib), never a cycle
+    for m in list(graph):
+        # importing a.b.c runs a.b's __init__ first: an edge to every module imported
+        # runs that package's imports too
+        for t in list(graph[m]):
+            pkg = t.rpartition(".")[0]
+            if pkg not in ("", "robustcheck") and pkg in MODULES and not m.startswith(pkg):
+                graph[m].add(pkg)
     state: dict[str, int] = {}
     stack: list[str] = []
 
@@ -130,7 +137,7 @@ def test_the_import_graph_has_no_cycles():
         stack.append(m)
         for t in sorted(graph.get(m, ())):
             if state.get(t) == 1:
-                cycle = [*stack[stack.index(t):], t]
+                cycle = [*stack[stack.index(t) :], t]
                 raise AssertionError("import cycle: " + " -> ".join(cycle))
             if t not in state:
                 visit(t)

@@ -1,7 +1,7 @@
 """Train the stable-baselines3 agent that robustcheck's "bring your own agent" path is
 measured on: SAC + HER on FetchReach-v4, as a user would train it (not robustcheck code).
 
-    python agents/sb3/train_sac_her.py --steps 10000 --seed 0 --out agents/sb3/FetchReach-v4-sac-her.zip
+    python agents/sb3/train_sac_her.py --steps 10000 --seed 0  # default --out: see below
 
 Prints SB3's own evaluation (success rate and discounted 0/1 return over 50 episodes) and
 writes it beside the zip as JSON.

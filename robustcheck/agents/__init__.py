@@ -32,11 +32,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-# checkpoint imports robustcheck.agents.mlp: import the module (not names from it) so
-# either may be imported first
 from robustcheck import checkpoint as _checkpoint
 from robustcheck.agent import GCAgent, LoadedAgent
-from robustcheck.agents.mlp import (
+from robustcheck.mlp import (
     ACTIVATIONS,
     InputPart,
     MLPAgent,

@@ -1,5 +1,5 @@
 """stable-baselines3 TD3/DDPG/SAC (and sb3-contrib TQC) ``MultiInputPolicy`` zips as
-:class:`~robustcheck.agents.mlp.MLPAgent`, read without unpickling anything.
+:class:`~robustcheck.mlp.MLPAgent`, read without unpickling anything.
 
 * The weights come from the zip's ``policy.pth`` through ``torch.load(weights_only=True)``
   (tensors and plain containers only) and the networks are rebuilt from their shapes.
@@ -34,7 +34,7 @@ import torch
 from torch import nn
 
 from robustcheck import safepickle
-from robustcheck.agents.mlp import ACTIVATIONS, InputPart, MLPAgent, PartNormalizer
+from robustcheck.mlp import ACTIVATIONS, InputPart, MLPAgent, PartNormalizer
 from robustcheck.envs import check_env_id, vec_env
 from robustcheck.errors import CheckpointError, UsageError
 
@@ -453,7 +453,7 @@ def from_sb3(
     vecnormalize: str | Path | None = None,
 ) -> MLPAgent:
     """Convert an SB3 TD3/DDPG/SAC/TQC ``MultiInputPolicy`` zip into an
-    :class:`~robustcheck.agents.mlp.MLPAgent`, without unpickling.
+    :class:`~robustcheck.mlp.MLPAgent`, without unpickling.
 
     ``algo`` is inferred when not given (SAC/TQC have ``actor.latent_pi``; TQC's critics
     output quantiles; DDPG is TD3 with ``policy_delay=1`` and no target noise).

@@ -1,5 +1,5 @@
 """Plain torch actors as agents: an MLP ``nn.Sequential`` becomes an
-:class:`~robustcheck.agents.mlp.MLPAgent` (and can be saved); anything else is wrapped
+:class:`~robustcheck.mlp.MLPAgent` (and can be saved); anything else is wrapped
 in memory as a :class:`TorchAgent`."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
-from robustcheck.agents.mlp import MLPAgent
+from robustcheck.mlp import MLPAgent
 from robustcheck.errors import UsageError
 
 
@@ -96,7 +96,7 @@ def from_torch(
     """Wrap a torch actor on raw ``concat(s, g)``.
 
     An ``nn.Sequential`` of ``Linear`` layers and activations (a trailing ``Tanh``
-    squashes) becomes an :class:`~robustcheck.agents.mlp.MLPAgent`, which
+    squashes) becomes an :class:`~robustcheck.mlp.MLPAgent`, which
     :func:`robustcheck.agents.save` can write; so does ``critic`` when it is such an
     ``nn.Sequential`` on ``concat(s, g, a)``. Anything else (another module, an explicit
     ``encoder``, a ``critic(concat(s, g), a)`` module) is wrapped in memory as a
@@ -132,7 +132,7 @@ def from_torch(
 
 
 def to_mlp(agent: Any) -> MLPAgent:
-    """``agent`` as an :class:`~robustcheck.agents.mlp.MLPAgent` (the same weights), or a
+    """``agent`` as an :class:`~robustcheck.mlp.MLPAgent` (the same weights), or a
     :class:`~robustcheck.errors.UsageError` saying why it has no MLP checkpoint form."""
     if isinstance(agent, MLPAgent):
         return agent
