@@ -30,9 +30,9 @@ from safetensors.torch import load, save
 
 from robustcheck import __version__
 from robustcheck.agent import GCAgent
-from robustcheck.mlp import ARCH_KIND, MLPAgent
 from robustcheck.envs import check_env_id
 from robustcheck.errors import CheckpointError
+from robustcheck.mlp import ARCH_KIND, MLPAgent
 
 FORMAT = "robustcheck-agent/1"
 

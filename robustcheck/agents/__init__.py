@@ -34,13 +34,6 @@ from typing import Any
 
 from robustcheck import checkpoint as _checkpoint
 from robustcheck.agent import GCAgent, LoadedAgent
-from robustcheck.mlp import (
-    ACTIVATIONS,
-    InputPart,
-    MLPAgent,
-    PartNormalizer,
-    default_inputs,
-)
 from robustcheck.agents.sb3 import (
     ACHIEVED_GOAL_START,
     ALGOS,
@@ -54,6 +47,13 @@ from robustcheck.agents.sb3 import (
 from robustcheck.agents.torchnet import TorchAgent, from_torch, to_mlp
 from robustcheck.envs import check_env_id, vec_env
 from robustcheck.errors import UsageError
+from robustcheck.mlp import (
+    ACTIVATIONS,
+    InputPart,
+    MLPAgent,
+    PartNormalizer,
+    default_inputs,
+)
 
 __all__ = [
     "ACHIEVED_GOAL_START",

@@ -34,9 +34,9 @@ import torch
 from torch import nn
 
 from robustcheck import safepickle
-from robustcheck.mlp import ACTIVATIONS, InputPart, MLPAgent, PartNormalizer
 from robustcheck.envs import check_env_id, vec_env
 from robustcheck.errors import CheckpointError, UsageError
+from robustcheck.mlp import ACTIVATIONS, InputPart, MLPAgent, PartNormalizer
 
 SB3_KEYS = ("achieved_goal", "desired_goal", "observation")
 """The keys of a Fetch dict observation in gymnasium's (sorted) ``Dict`` order, which is

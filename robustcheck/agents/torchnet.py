@@ -9,8 +9,8 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
-from robustcheck.mlp import MLPAgent
 from robustcheck.errors import UsageError
+from robustcheck.mlp import MLPAgent
 
 
 class TorchAgent(nn.Module):
