@@ -9,6 +9,7 @@ resume, so an interrupted reproduction continues where it stopped.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -57,6 +58,8 @@ class Protocol:
 
     def __post_init__(self) -> None:
         check_env_id(self.env_id)
+        if not math.isfinite(self.eps) or self.eps < 0:
+            raise UsageError(f"--eps must be a finite number ≥ 0, got {self.eps} (ε)")
         if not self.seeds:
             raise UsageError("a reproduction needs at least one training seed")
         if any(s < 0 for s in self.seeds):

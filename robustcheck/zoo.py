@@ -157,7 +157,7 @@ class Zoo:
         return out
 
     def _unknown(self, name: str) -> UsageError:
-        known = ", ".join(self.entries()) or "(the zoo is empty)"
+        known = _some(self.entries())
         return UsageError(
             f"{name!r} is not in the zoo: `robustcheck zoo list` names them ({known})"
         )
@@ -172,7 +172,7 @@ class Zoo:
         path = Path(ref)
         if path.suffix == ".safetensors" or path.exists():
             return path, path.stem if path.exists() else ref
-        known = ", ".join(located) or "(the zoo is empty)"
+        known = _some(located)
         raise UsageError(f"{ref!r} is neither a zoo agent nor a file: zoo agents are {known}")
 
     def load(self, name_or_path: str | Path) -> LoadedAgent:
@@ -341,6 +341,20 @@ class Zoo:
         words += ["--out", str(rel.with_suffix(".safetensors"))]
         agents.save(agent, out, env_id, meta={"command": shlex.join(words)})
         return out, converted
+
+
+def _some(names: Iterable[str], most: int = 6) -> str:
+    """A few names for an error message (``zoo list`` has them all).
+
+    Example:
+        >>> _some(["a", "b"]), _some([]), _some("abcdefgh", most=2)
+        ('a, b', '(the zoo is empty)', 'a, b and 6 more')
+    """
+    names = list(names)
+    if not names:
+        return "(the zoo is empty)"
+    more = f" and {len(names) - most} more" if len(names) > most else ""
+    return ", ".join(names[:most]) + more
 
 
 def load_agent(name_or_path: str | Path, zoo: Zoo | None = None) -> LoadedAgent:

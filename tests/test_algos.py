@@ -178,6 +178,7 @@ def test_bad_config_is_refused():
         TrainConfig(relabel=1.5)
 
 
+@pytest.mark.slow
 def test_gofar_discriminator_separates_goal_reaching_pairs(reach_data):
     from robustcheck.agent import GCAgent
     from robustcheck.algos.gofar import GoFAR
@@ -202,6 +203,7 @@ def test_gofar_discriminator_separates_goal_reaching_pairs(reach_data):
     assert at_goal > 0 > elsewhere[far].mean().item()
 
 
+@pytest.mark.slow
 def test_simsr_loss_is_zero_for_a_fixed_point_and_trains_down(reach_data):
     from robustcheck.algos.simsr import cosine_distance, simsr_loss, with_simsr
 

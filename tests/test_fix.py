@@ -48,6 +48,7 @@ def small_reach_data(tmp_path_factory, reach_episodes):
     return str(path)
 
 
+@pytest.mark.slow
 def test_failing_scr_assertion_is_fixed_and_then_passes(capsys, tmp_path, small_reach_data):
     before = rc.evaluate(ZOO, "FetchReach-v4", SCR, episodes=10, seeds=[0])
     with pytest.raises(AssertionError):
@@ -146,6 +147,7 @@ def _agent_with_missing_dataset(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_kill_leaves_input_intact_and_no_out_then_resume_finishes(tmp_path):
     parent = _agent_with_missing_dataset(tmp_path)
     sha = file_sha256(parent)
@@ -188,6 +190,7 @@ def test_reach_resists_noise(robustness):
 """
 
 
+@pytest.mark.slow
 def test_fix_from_a_real_pytest_report(capsys, tmp_path, small_reach_data):
     (tmp_path / "test_agent.py").write_text(TEST_FILE)
     report = tmp_path / "report.json"

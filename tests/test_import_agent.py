@@ -188,6 +188,7 @@ def test_import_refuses_bad_input_with_one_line_and_writes_nothing(
 # -- scan, evaluate, radius ------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_scan_of_a_zip_equals_scan_of_its_import(sb3, tmp_path, capsys):
     _, zip_path = sb3["td3"]
     ckpt = tmp_path / "td3.safetensors"

@@ -150,6 +150,7 @@ def test_impossible_threshold_is_a_clear_error(pytester):
     assert "can never be met" in result.stdout.str() and "31.8" in result.stdout.str()
 
 
+@pytest.mark.slow
 def test_hypothesis_shrink_reports_the_minimal_breaking_attack(pytester):
     pytester.makepyfile(
         f"""
@@ -181,6 +182,7 @@ def test_device_option_is_shared_with_the_cli(pytester):
     pytester.runpytest("--robustcheck-device", "cpu").assert_outcomes(passed=1)
 
 
+@pytest.mark.slow
 def test_xfail_failures_are_known_not_counted(pytester):
     pytester.makepyfile(
         f"""
@@ -204,6 +206,7 @@ def test_known(robustness):
     assert rec["passed"] is False and rec["expected_failure"] is True
 
 
+@pytest.mark.slow
 def test_evaluations_outside_the_fixture_are_reported_too(pytester):
     """rc.evaluate and a radius search inside a test land in the summary and the report."""
     pytester.makepyfile(

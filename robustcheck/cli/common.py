@@ -78,7 +78,7 @@ def progress() -> Any:
     out = console()
     if not out.is_terminal:
         return LogProgress(out)
-    return Progress(
+    bar = Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
@@ -87,6 +87,38 @@ def progress() -> Any:
         console=out,
         transient=False,
     )
+    return LazyProgress(bar)
+
+
+class LazyProgress:
+    """A rich progress bar that appears with the first step of work: a command that
+    stops on bad input before any work (the library validates first) shows no bar."""
+
+    def __init__(self, bar: Any):
+        self.bar, self.started = bar, False
+
+    def __enter__(self) -> LazyProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.started:
+            self.bar.stop()
+
+    def add_task(self, description: str, total: float | None = None, **fields: Any) -> int:
+        return int(self.bar.add_task(description, total=total, **fields))
+
+    def _start(self) -> None:
+        if not self.started:
+            self.bar.start()
+            self.started = True
+
+    def advance(self, task_id: int, advance: float = 1) -> None:
+        self._start()
+        self.bar.advance(task_id, advance)
+
+    def update(self, task_id: int, completed: float | None = None, **fields: Any) -> None:
+        self._start()
+        self.bar.update(task_id, completed=completed, **fields)
 
 
 class LogProgress:
@@ -102,7 +134,8 @@ class LogProgress:
 
     def __exit__(self, *exc: object) -> None:
         for task_id, t in self.tasks.items():
-            if t["printed"] != t["completed"]:
+            # a task that never moved (bad input, stopped before any work) prints nothing
+            if t["printed"] != t["completed"] and t["completed"]:
                 self._line(task_id)
 
     def add_task(self, description: str, total: float | None = None, **fields: Any) -> int:

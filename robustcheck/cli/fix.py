@@ -75,6 +75,9 @@ def outcome_table(o: FixOutcome) -> Any:
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Run ``robustcheck fix`` as parsed; returns the exit code."""
+    from robustcheck.evaluation import check_device
+
+    check_device(args.device)  # before anything is evaluated
     set_threads(args.threads)
     cfg = fix_config(args)
     if args.from_report:  # its outputs go to --out-dir, made when something fails

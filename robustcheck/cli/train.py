@@ -121,11 +121,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     check_output(args.plot_path, "--plot")
     if out.exists() and not (args.resume or args.overwrite):
         raise UsageError(f"{out} already exists: choose another --out, --resume or --overwrite")
-    data = load_dataset(args.dataset, args.env)
     # recorded only when set, so the runs before these options existed still resume
     extra = {k: v for k, v in simsr.items() if v != 1.0}
     extra |= {"simsr_joint": True} if args.simsr_joint else {}
-    cfg = replace(config_from_args(TrainConfig, args), extra=extra)
+    cfg = replace(config_from_args(TrainConfig, args), extra=extra)  # validated before the data
+    data = load_dataset(args.dataset, args.env)
     meta = {
         "dataset": {
             "path": str(args.dataset),

@@ -10,6 +10,7 @@ from typing import Any
 
 from robustcheck.cli.common import Context, add_protocol_seeds, check_output, print_wide, zoo_of
 from robustcheck.errors import UsageError
+from robustcheck.options import positive_int
 
 HELP = "list the agent zoo, show one entry (its commands), add a trained agent or remove one"
 
@@ -36,7 +37,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     )
     add_protocol_seeds(z, "(add) seeds of the clean evaluation")
     z.add_argument(
-        "--episodes", type=int, default=10, help="(add) episodes per seed (default %(default)s)"
+        "--episodes",
+        type=positive_int,
+        default=10,
+        help="(add) episodes per seed (default %(default)s)",
     )
     z.add_argument("--json", dest="json_path", default=None, help="(list) write the manifest")
     z.add_argument(
