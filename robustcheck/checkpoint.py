@@ -36,6 +36,16 @@ from robustcheck.mlp import ARCH_KIND, MLPAgent
 
 FORMAT = "robustcheck-agent/1"
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)  # read once: files are written with the user's usual permissions
+
+
+def _meta_digest(meta: dict[str, Any]) -> str:
+    """sha256 of the metadata (canonical JSON, without its own digest): with
+    ``tensor_sha256`` inside it, one check covers weights and metadata alike."""
+    body = {k: v for k, v in meta.items() if k != "meta_sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
 
 def _tensor_digest(tensors: dict[str, torch.Tensor]) -> str:
     h = hashlib.sha256()
@@ -67,6 +77,7 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; an output is an ordinary file
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -79,6 +90,7 @@ def save_tensors(
     """Atomically write ``tensors`` and JSON ``meta`` (sha256 of the tensors added)."""
     tensors = {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
     meta = {**meta, "format": FORMAT, "tensor_sha256": _tensor_digest(tensors)}
+    meta["meta_sha256"] = _meta_digest(meta)
     atomic_write_bytes(path, save(tensors, metadata={"robustcheck": json.dumps(meta)}))
 
 
@@ -133,6 +145,8 @@ def load_tensors(path: str | os.PathLike[str]) -> tuple[dict[str, torch.Tensor],
         meta = json.loads(raw_meta)
     except ValueError:
         raise CheckpointError(f"{path} has malformed robustcheck metadata: re-save it") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{path} has robustcheck metadata that is not an object: re-save it")
     if meta.get("format") != FORMAT:
         raise CheckpointError(f"{path} has format {meta.get('format')!r}, expected {FORMAT!r}")
     if _tensor_digest(tensors) != meta.get("tensor_sha256"):
@@ -140,7 +154,40 @@ def load_tensors(path: str | os.PathLike[str]) -> tuple[dict[str, torch.Tensor],
             f"{path} failed its integrity check (weights do not match the recorded sha256): "
             "the file was modified or corrupted; re-train or re-download it"
         )
+    # files written before the metadata digest existed carry none: their metadata is
+    # marked unverified, and nothing is written where it points (see fix's dataset lookup)
+    if "meta_sha256" in meta:
+        if meta["meta_sha256"] != _meta_digest(meta):
+            raise CheckpointError(
+                f"{path} failed its integrity check (its metadata was edited after it was "
+                "saved): re-train or re-download it"
+            )
+        meta["meta_verified"] = True
+    else:
+        meta["meta_verified"] = False
     return tensors, meta
+
+
+def check_meta(meta: dict[str, Any], path: str | os.PathLike[str]) -> None:
+    """The fields an agent is built from, checked for type and range (a
+    :class:`CheckpointError` naming the field)."""
+    missing = [k for k in REQUIRED_META if k not in meta]
+    if missing:
+        raise CheckpointError(f"{path} metadata lacks {', '.join(missing)}: re-save it")
+    for key in ("env_id", "algo"):
+        if not isinstance(meta[key], str) or not meta[key]:
+            raise CheckpointError(f"{path} metadata {key} must be a name, got {meta[key]!r}")
+    for key in ("obs_dim", "goal_dim", "action_dim"):
+        value = meta[key]
+        if not isinstance(value, int) or isinstance(value, bool) or not 0 < value <= 100_000:
+            raise CheckpointError(
+                f"{path} metadata {key} must be a positive integer, got {value!r}: re-save it"
+            )
+    if meta.get("finished") is False:
+        raise CheckpointError(
+            f"{path} is an unfinished training (stopped after {meta.get('epochs_done')} "
+            "epoch(s)): continue it with the same `robustcheck train` command and --resume"
+        )
 
 
 TRAINER_PREFIX = "trainer."
@@ -193,9 +240,7 @@ def load_agent_file(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
     ``architecture``, an :class:`~robustcheck.mlp.MLPAgent`; returns (agent, meta)
     with ``meta["path"]`` and ``meta["sha256"]`` (of the file) added."""
     tensors, meta = load_tensors(path)
-    missing = [k for k in REQUIRED_META if k not in meta]
-    if missing:
-        raise CheckpointError(f"{path} metadata lacks {', '.join(missing)}: re-save it")
+    check_meta(meta, path)
     check_env_id(meta["env_id"])
     tensors = {k: v for k, v in tensors.items() if not k.startswith(TRAINER_PREFIX)}
     if "architecture" in meta:

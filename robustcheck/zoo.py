@@ -17,13 +17,17 @@ order (the first directory naming an agent wins):
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shlex
+import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from filelock import FileLock
 
 from robustcheck import agents
 from robustcheck.agent import LoadedAgent
@@ -192,10 +196,18 @@ class Zoo:
 
     # -- writing ------------------------------------------------------------------------------
     def write_entry(self, name: str, entry: dict[str, Any]) -> None:
-        """Add or replace one manifest entry of :attr:`root` (atomically)."""
-        entries = read_manifest(self.root)
-        entries[name] = entry
-        self._write(entries)
+        """Add or replace one manifest entry of :attr:`root` (atomically, under the
+        manifest's lock: concurrent writers lose no entry)."""
+        with self._locked():
+            entries = read_manifest(self.root)
+            entries[name] = entry
+            self._write(entries)
+
+    def _locked(self) -> FileLock:
+        """The lock every read-modify-write of :attr:`root`'s manifest holds."""
+        # beside the temp files, not in the zoo: a lock file left behind clutters nothing
+        key = hashlib.sha256(str(self.root.resolve()).encode()).hexdigest()[:16]
+        return FileLock(str(Path(tempfile.gettempdir()) / f"robustcheck-manifest-{key}.lock"))
 
     def _write(self, entries: dict[str, dict[str, Any]]) -> None:
         doc = {"agents": dict(sorted(entries.items()))}
@@ -209,6 +221,10 @@ class Zoo:
         that a hardened agent in the zoo was fixed from (its Table 3 baseline): remove
         that first.
         """
+        with self._locked():
+            return self._remove(name)
+
+    def _remove(self, name: str) -> list[Path]:
         root = self.root
         entries = read_manifest(root)
         if name not in entries:

@@ -358,7 +358,11 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
     if hasattr(config, "workerinput"):
         return
     records = sorted(_records(terminalreporter), key=lambda r: (r["test"], r["attack"]))
+    path = config.getoption("robustcheck_report") or config.getini("robustcheck_report")
     if not records:
+        if path:  # asked for: an empty report says the run evaluated nothing (all errored)
+            _write_report(path, records)
+            terminalreporter.write_line(f"robustcheck report: {path} (no evaluations)")
         return
     tr = terminalreporter
     tr.section("robustcheck")
@@ -383,11 +387,8 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
             yellow=bool(known),
             green=r["passed"] is True,
         )
-    path = config.getoption("robustcheck_report") or config.getini("robustcheck_report")
     if path:
-        doc = {"version": 1, "evaluations": records}
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps(doc, indent=1))
+        _write_report(path, records)
         tr.write_line(f"robustcheck report: {path}")
     failed = sum(r["passed"] is False and not r.get("expected_failure") for r in records)
     known = sum(r["passed"] is False and bool(r.get("expected_failure")) for r in records)
@@ -404,6 +405,18 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
             f"{known} known failure(s) in xfail tests (not counted; "
             "robustcheck fix --from-report --include-xfail hardens them too)"
         )
+
+
+def _write_report(path: str, records: list[dict[str, Any]]) -> None:
+    """The JSON report, written whole (a reader never sees half of it)."""
+    import tempfile
+
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    doc = json.dumps({"version": 1, "evaluations": records}, indent=1)
+    with tempfile.NamedTemporaryFile("w", dir=target.parent, delete=False, suffix=".tmp") as f:
+        f.write(doc)
+    os.replace(f.name, target)
 
 
 def _cut(text: str, n: int) -> str:

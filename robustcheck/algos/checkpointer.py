@@ -80,7 +80,14 @@ class Checkpointer:
         """The checkpoint of the finished training (``run.final`` as its ``final``)."""
         self._save_agent(run, len(run.log), run.final)
 
-    def _save_agent(self, run: TrainRun, epochs_done: int, final: EpochRow | None) -> None:
+    def finish(self, run: TrainRun) -> None:
+        """Mark the checkpoint finished: until then it is an epoch's snapshot, which a kill
+        may leave behind and which loading refuses outside ``--resume``."""
+        self._save_agent(run, len(run.log), run.final, finished=True)
+
+    def _save_agent(
+        self, run: TrainRun, epochs_done: int, final: EpochRow | None, finished: bool = False
+    ) -> None:
         save_agent(
             self.out,
             run.agent,
@@ -89,6 +96,7 @@ class Checkpointer:
                 **run.meta,
                 "epochs_done": epochs_done,
                 "final": final.to_dict() if final else {},
+                "finished": finished,
             },
         )
 

@@ -121,6 +121,8 @@ def train(
         stopped = cbs.should_stop(run)
     run.final = run.log[-1] if run.log else None
     cbs.on_train_end(run)
+    if checkpoint is not None:
+        checkpoint.finish(run)
     agent.eval()
     return TrainOutcome(agent, run.log, checkpoint.out if checkpoint else None)
 
