@@ -215,3 +215,23 @@ def test_sa_attack_without_critic_is_refused(reach_batch):
 def test_default_pgd_schedule_is_the_papers():
     atk = SCRPGD()
     assert atk.steps == 10 and math.isclose(atk.eps / atk.steps, 0.01)
+
+
+def test_plain_gradient_steps_descend_stay_in_the_ball_and_round_trip(reach_agent, reach_batch):
+    """update=grad: the paper's Def. 4 as written (V ← V − α·∇L), projected like PGD."""
+    s, g = reach_batch
+    atk = parse("scr-pgd(eps=0.1, neg=-s+g, update=grad)")
+    assert str(atk) == "scr-pgd(eps=0.1, target=state, neg=-s+g, update=grad)"
+    assert parse(str(atk)) == atk
+    adv, _ = atk.perturb(reach_agent, s, g)
+    r = atk.radius(reach_agent)[:10]
+    assert bool(((adv - s).abs() <= r + 1e-6).all())
+    ctx = atk.prepare(reach_agent, s, g)
+    before = atk.loss(reach_agent, s, g, s, g, ctx).mean()
+    after = atk.loss(reach_agent, s, g, adv, g, ctx).mean()
+    assert after < before  # it descends L_sim, as the sign version does
+    signed = parse("scr-pgd(eps=0.1, neg=-s+g)").perturb(reach_agent, s, g)[0]
+    # plain steps of 0.01 × ∇ use less of the ball than sign steps of 0.01
+    assert (adv - s).abs().mean() < (signed - s).abs().mean()
+    with pytest.raises(UsageError, match="update"):
+        parse("scr-pgd(update=adam)")

@@ -32,6 +32,9 @@ if TYPE_CHECKING:
 __all__ = ["DEFAULT_SPACE", "SPACES", "TARGETS", "Attack", "GradientAttack"]
 
 
+UPDATES = ("sign", "grad")
+"""How a gradient attack steps: sign of the gradient (ℓ∞ steepest descent) or the gradient."""
+
 MAX_STEPS = 1000
 """The most gradient steps an attack takes per environment step (the paper: 10)."""
 
@@ -158,9 +161,15 @@ class GradientAttack(Attack):
     """Step size α (in ε's space); default ``eps / steps``."""
     random_start: bool = False
     """Start from a uniform point of the ball instead of the clean input."""
+    update: str = "sign"
+    """``sign``: ℓ∞ sign-gradient steps (Zhang et al.; the default, the stronger threat
+    model); ``grad``: the plain gradient step ``V ← V − α·∇L`` as the paper's Def. 4 writes
+    it (gradient taken in ε's space), projected onto the ball the same way."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.update not in UPDATES:
+            raise UsageError(f"update must be one of {', '.join(UPDATES)}, got {self.update!r}")
         if not isinstance(self.steps, int) or isinstance(self.steps, bool) or self.steps < 1:
             raise UsageError(f"steps must be an integer ≥ 1, got {self.steps!r}")
         if self.steps > MAX_STEPS:
@@ -198,7 +207,8 @@ class GradientAttack(Attack):
         s_scale, g_scale = self.scales(agent)
         alpha = self.step if self.step is not None else self.eps / self.steps
         # Step α in ε's space, on the perturbed dims only (r > 0).
-        a_vec = torch.cat([s_scale, g_scale]) * alpha * (r > 0)
+        scale = torch.cat([s_scale, g_scale])
+        a_vec = scale * alpha * (r > 0)
         if self.target == "both" and self.eps_goal is not None and self.eps > 0:
             a_vec[obs_dim:] *= self.eps_goal / self.eps
         adv = x.clone()
@@ -213,5 +223,7 @@ class GradientAttack(Attack):
                 s_adv, g_adv = split(adv, obs_dim)
                 loss = self.loss(agent, s, g, s_adv, g_adv, ctx).sum()
                 (grad,) = torch.autograd.grad(loss, adv)
-                adv = x + torch.clamp(adv.detach() - a_vec * grad.sign() - x, -r, r)
+                # the gradient in ε's space is ∂L/∂x · scale (x = centre + scale · z)
+                step = grad.sign() if self.update == "sign" else grad * scale
+                adv = x + torch.clamp(adv.detach() - a_vec * step - x, -r, r)
         return split(adv.detach(), obs_dim)
