@@ -3,11 +3,13 @@ FetchPush-v4-shaped random data, measured side by side in one run.
 
 Every configuration is built once; then ``--rounds`` rounds each time ``--updates``
 updates of every configuration at every torch thread count in turn, and the median round
-counts. Interleaving keeps the machine's drift out of the ratios (SCAA step time over the
-plain step time; 2 torch threads over 1).
+counts. Interleaving keeps the machine's drift out of the ratios (SCAA and SAReg step
+time over the plain step time; 2 torch threads over 1). SAReg is timed at its full ε
+(no ramp), the most it costs.
 
 Run:  python benchmarks/bench_train.py [--updates 50] [--rounds 5] [--threads 1,2]
-Writes benchmarks/results/bench_train.json.
+                                       [--only ddpg,gcsl,gofar,ddpg+sareg,...]
+Writes benchmarks/results/bench_train.json (``--out`` elsewhere).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from robustcheck.algos.training import fit_normalizer
 from robustcheck.data.dataset import Transitions
 from robustcheck.data.her import HERSampler
 from robustcheck.defenses.registry import get_algorithm
+from robustcheck.defenses.sareg import SAReg
 from robustcheck.defenses.scaa import DEFAULT_ATTACK, TWINS, with_scaa
 
 
@@ -71,13 +74,23 @@ def main() -> None:
     p.add_argument(
         "--threads", default="1,2", help="torch thread counts, comma-separated (default 1,2)"
     )
+    p.add_argument(
+        "--only",
+        default=None,
+        help="comma-separated configurations to time (default: all; e.g. "
+        "ddpg,gcsl,gofar,ddpg+sareg,gcsl+sareg,gofar+sareg for the SAReg ratios alone)",
+    )
     p.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_train.json"))
     args = p.parse_args()
     threads = [int(t) for t in args.threads.split(",")]
     data, cfg = fake_push_data(), TrainConfig()
     # the paper's defended algorithms (SCAA on a base, SAR on a SimSR agent); the combined
     # names (ARTs) cost their parts' sum
-    paper = [n for n in DEFENDED if n.count("+") == 1 and not n.endswith("-simsr+scaa")]
+    paper = [
+        n
+        for n in DEFENDED
+        if n.count("+") == 1 and not n.endswith("-simsr+scaa") and "sareg" not in n
+    ]
     factories = {name: get_algorithm(name) for name in ALGOS + tuple(paper)}
     # SCAA's two batch layouts: B/2 clean + B/2 twins (the default) and B + B twins.
     for base in BASE_ALGOS:
@@ -85,6 +98,16 @@ def main() -> None:
             factories[f"{base}+scaa[{twins}]"] = with_scaa(
                 get_algorithm(base), DEFAULT_ATTACK, twins
             )
+    # SAReg at its full ε from the first update (its default ramp would leave it off for
+    # the first half of a 40,000-update training: nothing to time)
+    for base in BASE_ALGOS:
+        factories[f"{base}+sareg"] = get_algorithm(f"{base}+sareg", sareg=SAReg(ramp=(0.0, 0.0)))
+    if args.only:
+        keep = [n.strip() for n in args.only.split(",") if n.strip()]
+        unknown = [n for n in keep if n not in factories]
+        if unknown:
+            p.error(f"unknown configuration(s) {unknown}: choose from {', '.join(factories)}")
+        factories = {n: factories[n] for n in keep}
     runs = {name: timed_updates(f, data, args.updates, cfg) for name, f in factories.items()}
     times: dict[int, dict[str, list[float]]] = {t: {name: [] for name in runs} for t in threads}
     for _ in range(args.rounds):
@@ -100,22 +123,35 @@ def main() -> None:
         cells = "  ".join(f"{rates[t][name]:6.1f} ({t} thr)" for t in threads)
         print(f"{name:>20}: {cells} updates/s (batch {cfg.batch_size})")
     ratios: dict[str, dict[str, float]] = {}
+    sareg_ratios: dict[str, dict[str, float]] = {}
     for t in threads:
         ratios[str(t)] = {}
+        sareg_ratios[str(t)] = {}
         for base in BASE_ALGOS:
             for twins in TWINS:
-                ratio = rates[t][base] / rates[t][f"{base}+scaa[{twins}]"]
-                ratios[str(t)][f"{base}+scaa[{twins}]"] = ratio
+                name = f"{base}+scaa[{twins}]"
+                if base not in runs or name not in runs:
+                    continue
+                ratio = rates[t][base] / rates[t][name]
+                ratios[str(t)][name] = ratio
                 print(
                     f"{t} thread(s): SCAA ({twins:>6} batch) step time / plain step time, "
                     f"{base:>5}: {ratio:.2f}x  (target ≤ 2.5x)"
+                )
+            if base in runs and f"{base}+sareg" in runs:
+                ratio = rates[t][base] / rates[t][f"{base}+sareg"]
+                sareg_ratios[str(t)][f"{base}+sareg"] = ratio
+                print(
+                    f"{t} thread(s): SAReg step time / plain step time, {base:>5}: "
+                    f"{ratio:.2f}x  (target ≤ 2.5x)"
                 )
     speedup = {}
     if len(threads) > 1:
         lo, hi = min(threads), max(threads)
         speedup = {name: rates[hi][name] / rates[lo][name] for name in runs}
         for name in ALGOS:
-            print(f"{name:>20}: {hi} threads / {lo}: {speedup[name]:.2f}x updates/s")
+            if name in runs:
+                print(f"{name:>20}: {hi} threads / {lo}: {speedup[name]:.2f}x updates/s")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(
         json.dumps(
@@ -126,9 +162,11 @@ def main() -> None:
                 "rounds": args.rounds,
                 "updates_per_s": {str(t): r for t, r in rates.items()},
                 "scaa_step_time_ratio": ratios,
+                "sareg_step_time_ratio": sareg_ratios,
                 "thread_speedup": speedup,
                 "command": "python benchmarks/bench_train.py "
-                f"--updates {args.updates} --rounds {args.rounds} --threads {args.threads}",
+                f"--updates {args.updates} --rounds {args.rounds} --threads {args.threads}"
+                + (f" --only {args.only}" if args.only else ""),
             },
             indent=1,
         )

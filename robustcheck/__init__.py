@@ -26,6 +26,7 @@ _LAZY = {
     "LoadedAgent": ("robustcheck.agent", "LoadedAgent"),
     "assert_robust": ("robustcheck.assertions", "assert_robust"),
     "assert_more_robust": ("robustcheck.assertions", "assert_more_robust"),
+    "assert_certified": ("robustcheck.assertions", "assert_certified"),
     "UsageError": ("robustcheck.errors", "UsageError"),
     "attacks": ("robustcheck.attacks", None),
     "envs": ("robustcheck.envs", None),

@@ -1,11 +1,17 @@
-"""Robustness assertions whose failure message is a small table a reviewer can act on."""
+"""Robustness assertions whose failure message is a small table a reviewer can act on:
+returns under attack (:func:`assert_robust`, :func:`assert_more_robust`) and certified
+bounds on the action change (:func:`assert_certified`)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
+from robustcheck.api import AgentRef, resolve_agent
 from robustcheck.errors import UsageError
 from robustcheck.evaluation import MAX_RETURN, Result
+from robustcheck.scan import STATISTICS, Certification, certify
+from robustcheck.zoo import Zoo
 
 
 class RobustnessError(AssertionError):
@@ -16,18 +22,19 @@ class RobustnessError(AssertionError):
         self.result, self.min_return = result, min_return
 
 
-def check_threshold(min_return: float) -> float:
-    """A valid ``min_return``: a number in ``[0, MAX_RETURN]`` (else :class:`UsageError`)."""
+def check_threshold(min_return: float, max_return: float = MAX_RETURN, horizon: int = 50) -> float:
+    """A valid ``min_return``: a number in ``[0, max_return]`` (else :class:`UsageError`);
+    ``max_return`` is the env's (:attr:`Result.max_return`, default the 50 Fetch steps')."""
     try:
         value = float(min_return)
     except (TypeError, ValueError):
         raise UsageError(f"min_return must be a number, got {min_return!r}") from None
     if math.isnan(value) or value < 0:
         raise UsageError(f"min_return must be ≥ 0, got {min_return}")
-    if value > MAX_RETURN:
+    if value > max_return:
         raise UsageError(
             f"min_return={value:g} can never be met: the largest attainable discounted return "
-            f"over 50 steps with γ=0.98 is {MAX_RETURN:.1f} (reward 1 at every step)"
+            f"over {horizon} steps with γ=0.98 is {max_return:.1f} (reward 1 at every step)"
         )
     return value
 
@@ -81,7 +88,7 @@ def assert_robust(
         >>> rc.assert_robust(r, min_return=25)  # doctest: +SKIP
     """
     __tracebackhide__ = True
-    min_return = check_threshold(min_return)
+    min_return = check_threshold(min_return, result.max_return, result.horizon)
     problems = []
     if result.mean < min_return:
         problems.append(f"mean return {result.mean:.2f} < min_return {min_return:g}")
@@ -147,3 +154,111 @@ def assert_more_robust(a: Result, b: Result, *, clean_a: Result, clean_b: Result
             a,
             0.0,
         )
+
+
+# -- certified bounds ----------------------------------------------------------------------------
+
+
+class CertificationError(AssertionError):
+    """An agent's certified bound on the action change exceeds its threshold."""
+
+    def __init__(self, message: str, certification: Certification, max_action_change: float):
+        super().__init__(message)
+        self.certification, self.max_action_change = certification, max_action_change
+
+
+def check_action_change(value: float) -> float:
+    """A valid ``max_action_change``: a finite number ≥ 0 (else :class:`UsageError`)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise UsageError(f"max_action_change must be a number, got {value!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise UsageError(f"max_action_change must be a finite number ≥ 0, got {value}")
+    return v
+
+
+def format_certification(cert: Certification, max_action_change: float | None = None) -> str:
+    """The failure table of a certified assertion: agent, env, ball, states, bound, PGD."""
+    rows = [
+        (
+            "agent",
+            cert.agent + (f"  (sha256 {cert.agent_sha256[:12]})" if cert.agent_sha256 else ""),
+        ),
+        ("env", cert.env_id),
+        (
+            "ε-ball",
+            cert.ball + (f"  (statistics: {cert.stats_source})" if cert.space == "norm" else ""),
+        ),
+        ("states", f"{cert.n_states} ({cert.seeds} × {cert.episodes} clean episodes)"),
+        (f"bound ({cert.method})", f"mean {cert.bound_mean:.4f}, max {cert.bound_max:.4f}"),
+    ]
+    if cert.empirical is not None:
+        rows.append(
+            (
+                "PGD's largest change",
+                f"mean {cert.empirical_mean:.4f}, max {cert.empirical_max:.4f}  "
+                "(a lower bound of the true maximum)",
+            )
+        )
+    if max_action_change is not None:
+        rows.append(("threshold", f"max_action_change = {max_action_change:g}"))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}} │ {v}" for k, v in rows)
+
+
+def check_certified(
+    cert: Certification, max_action_change: float, *, statistic: str = "max"
+) -> Certification:
+    """Fail unless ``cert``'s bound (its ``statistic``: the ``max`` over the states, every
+    state certified; or the ``mean``) is at most ``max_action_change``."""
+    __tracebackhide__ = True
+    thr = check_action_change(max_action_change)
+    value = cert.statistic(statistic)
+    if value > thr:
+        raise CertificationError(
+            f"not certified: {statistic} bound on ‖π(x̃) − π(x)‖∞ {value:.4f} > "
+            f"max_action_change {thr:g}\n" + format_certification(cert, thr),
+            cert,
+            thr,
+        )
+    return cert
+
+
+def assert_certified(
+    agent: AgentRef,
+    env_id: str,
+    *,
+    eps: float,
+    max_action_change: float,
+    target: str = "state",
+    space: str = "norm",
+    eps_goal: float | None = None,
+    statistic: str = "max",
+    method: str = "crown",
+    episodes: int = 10,
+    seeds: Sequence[int] = (0,),
+    zoo: Zoo | None = None,
+) -> Certification:
+    """Fail unless no observation in the ε-ball of any state of the agent's clean test
+    episodes can move its action by more than ``max_action_change`` (ℓ∞, a certified
+    bound: :mod:`robustcheck.certify`). ``statistic="mean"`` bounds the mean over the
+    states instead. The ball is the attacks' (``target``, ε in ``space``). Returns the
+    :class:`~robustcheck.scan.Certification` (with PGD's largest change beside the bound).
+
+    Example:
+        >>> import robustcheck as rc
+        >>> rc.assert_certified("FetchReach-v4/ddpg", "FetchReach-v4", eps=0.01,
+        ...                     max_action_change=2.0, episodes=1).bound_max <= 2.0
+        True
+    """
+    __tracebackhide__ = True
+    thr = check_action_change(max_action_change)
+    if statistic not in STATISTICS:
+        raise UsageError(f"statistic must be one of {', '.join(STATISTICS)}, got {statistic!r}")
+    loaded = resolve_agent(agent, zoo, env_id)
+    cert = certify(
+        loaded, env_id, eps, target=target, space=space, eps_goal=eps_goal,
+        episodes=episodes, seeds=seeds, method=method,
+    )  # fmt: skip
+    return check_certified(cert, thr, statistic=statistic)

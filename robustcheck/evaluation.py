@@ -19,11 +19,19 @@ import torch
 from robustcheck import observe, seeding
 from robustcheck.agent import Agent, InputStats, LoadedAgent, WithInputStats
 from robustcheck.attacks import Attack, NoAttack, WorstOf, parse
-from robustcheck.envs import EPISODE_STEPS, GAMMA, check_env_id, rollout, vec_env
+from robustcheck.envs import (
+    EPISODE_STEPS,
+    EnvLike,
+    GoalTask,
+    goal_task,
+    max_return,
+    rollout,
+)
 from robustcheck.errors import UsageError
 
-MAX_RETURN = float((GAMMA ** np.arange(EPISODE_STEPS)).sum())
-"""The largest attainable discounted return (reward 1 at every one of the 50 steps): ≈ 31.8."""
+MAX_RETURN = max_return(EPISODE_STEPS)
+"""The largest attainable discounted return of the 50-step Fetch tasks (reward 1 at every
+step): ≈ 31.8. Other horizons: :func:`robustcheck.envs.max_return`, ``Result.max_return``."""
 
 
 @dataclass
@@ -51,6 +59,17 @@ class Result:
     """The file the agent was loaded from, if any (reports can repeat the run from it)."""
     members: list[Result] = field(default_factory=list)
     ensemble: str | None = None
+    horizon: int = EPISODE_STEPS
+    """Steps per episode (the env spec's ``max_episode_steps``)."""
+    env_kwargs: dict[str, Any] | None = None
+    """The ``make`` kwargs the env was built with (``None``: the registered defaults)."""
+    reward: str | None = None
+    """Which reward the metric used (:attr:`robustcheck.envs.GoalTask.reward_note`)."""
+
+    @property
+    def max_return(self) -> float:
+        """The largest attainable discounted return over :attr:`horizon` steps."""
+        return max_return(self.horizon)
 
     @property
     def per_seed_mean(self) -> np.ndarray:
@@ -98,6 +117,7 @@ class Result:
             per_seed_mean=self.per_seed_mean.tolist(),
             success_rate=self.success_rate,
             final_distance_mean=float(self.final_distance.mean()),
+            max_return=self.max_return,
         )
         return d
 
@@ -138,16 +158,20 @@ def check_device(device: str) -> torch.device:
     return dev
 
 
-def check_compatible(agent: Agent, env_id: str) -> None:
-    """Raise a :class:`UsageError` if the agent's dims do not fit the env's."""
-    vec = vec_env(env_id, 1)
-    want = (vec.obs_dim, vec.goal_dim, vec.action_dim)
+def check_compatible(
+    agent: Agent, env_id: EnvLike, env_kwargs: dict[str, Any] | None = None
+) -> GoalTask:
+    """The env's :class:`~robustcheck.envs.GoalTask`, or a :class:`UsageError` if the
+    agent's dims do not fit the env's."""
+    task = goal_task(env_id, env_kwargs)
+    want = (task.obs_dim, task.goal_dim, task.action_dim)
     have = (agent.obs_dim, agent.goal_dim, agent.action_dim)
     if want != have:
         raise UsageError(
-            f"agent does not fit {env_id}: agent (obs, goal, action) dims are {have}, the env's "
-            f"are {want}; evaluate it on the env it was trained for"
+            f"agent does not fit {task.label}: agent (obs, goal, action) dims are {have}, the "
+            f"env's are {want}; evaluate it on the env it was trained for"
         )
+    return task
 
 
 _depth = 0  # evaluate() calls in progress: only the outermost one is reported to observers
@@ -155,7 +179,7 @@ _depth = 0  # evaluate() calls in progress: only the outermost one is reported t
 
 def evaluate(
     agent: Agent | LoadedAgent,
-    env_id: str,
+    env_id: EnvLike,
     attack: Attack | str | None = None,
     *,
     episodes: int = 10,
@@ -166,8 +190,15 @@ def evaluate(
     torch_threads: int = 1,
     device: str = "cpu",
     stats: InputStats | None = None,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> Result:
     """Evaluate ``agent`` on ``env_id`` under ``attack`` (``None``: clean).
+
+    ``env_id``: any Gymnasium goal env (:func:`robustcheck.envs.goal_task`): a registered
+    id made with ``env_kwargs``, a :class:`~robustcheck.envs.GoalTask`, a factory or an
+    env object. Episodes last the env's ``max_episode_steps``; the metric's reward is
+    1 where the env's sparse ``compute_reward`` says the goal is reached
+    (``Result.reward`` says which reward that was).
 
     ε in the ``norm`` space is measured in the agent's own normaliser's units; for an
     agent without one, in ``stats`` if given, else in statistics of its own seeded clean
@@ -194,6 +225,7 @@ def evaluate(
         result = _evaluate(
             agent, env_id, attack, episodes=episodes, seeds=seeds, wave=wave, workers=workers,
             progress=progress, torch_threads=torch_threads, device=device, stats=stats,
+            env_kwargs=env_kwargs,
         )  # fmt: skip
     finally:
         _depth -= 1
@@ -204,7 +236,7 @@ def evaluate(
 
 def _evaluate(
     agent: Agent | LoadedAgent,
-    env_id: str,
+    env_id: EnvLike,
     attack: Attack | str | None,
     *,
     episodes: int,
@@ -215,8 +247,9 @@ def _evaluate(
     torch_threads: int,
     device: str,
     stats: InputStats | None,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> Result:
-    check_env_id(env_id)
+    task = goal_task(env_id, env_kwargs)
     check_device(device)
     if not isinstance(wave, int) or wave < 1:
         raise UsageError(f"wave must be an integer ≥ 1 (episodes stepped at once), got {wave!r}")
@@ -239,18 +272,18 @@ def _evaluate(
             f"{episodes} episodes × {len(seeds)} seeds is more than {MAX_EPISODES} episodes in "
             "one evaluation: ask for fewer (the paper's protocol is 5 × 10)"
         )
-    check_compatible(agent_obj, env_id)
+    check_compatible(agent_obj, task)
     critic_note = loaded.critic
     stats_source = None
     if attack.space == "norm" and not isinstance(attack, NoAttack):
-        loaded = with_input_stats(loaded, env_id, stats)
+        loaded = with_input_stats(loaded, task, stats)
         agent_obj, stats_source = loaded.agent, loaded.meta["stats_source"]
     if isinstance(attack, WorstOf):
         has_critic = agent_obj.q is not None
         members = [
             evaluate(
                 loaded,
-                env_id,
+                task,
                 a,
                 episodes=episodes,
                 seeds=seeds,
@@ -271,7 +304,7 @@ def _evaluate(
     ep_seeds = np.concatenate([seeding.episode_seeds(s, episodes) for s in seeds])
     in_dim = agent_obj.obs_dim + agent_obj.goal_dim
     noise = (
-        seeding.uniform_table(ep_seeds, seeding.NOISE, (EPISODE_STEPS, in_dim))
+        seeding.uniform_table(ep_seeds, seeding.NOISE, (task.horizon, in_dim))
         if attack.needs_noise
         else None
     )
@@ -295,13 +328,13 @@ def _evaluate(
     # evaluation 3.8x slower on 2 cores).
     torch.set_num_threads(torch_threads)
     try:
-        eps = rollout(env_id, ep_seeds, act, wave=wave, workers=workers, progress=progress)
+        eps = rollout(task, ep_seeds, act, wave=wave, workers=workers, progress=progress)
     finally:
         torch.set_num_threads(threads)
     wall = time.perf_counter() - t0
     shape = (len(seeds), episodes)
     return Result(
-        env_id=env_id,
+        env_id=task.env_id,
         attack=str(attack),
         agent=name,
         seeds=seeds,
@@ -315,10 +348,13 @@ def _evaluate(
         critic=critic_note if attack.needs_critic else None,
         stats_source=stats_source,
         agent_path=loaded.path,
+        horizon=task.horizon,
+        env_kwargs=dict(task.env_kwargs) if task.env_kwargs else None,
+        reward=task.reward_note,
     )
 
 
-def do_nothing_return(env_id: str, *, episodes: int = 10, seeds: Sequence[int] = (0,)) -> float:
+def do_nothing_return(env_id: EnvLike, *, episodes: int = 10, seeds: Sequence[int] = (0,)) -> float:
     """Mean discounted return of zero actions on the same test episodes as
     :func:`evaluate`: the floor an attack can push an agent down to without making it
     undo luck (object tasks start some episodes with the object already at its goal).
@@ -328,10 +364,9 @@ def do_nothing_return(env_id: str, *, episodes: int = 10, seeds: Sequence[int] =
         >>> rc.evaluation.do_nothing_return("FetchPush-v4", seeds=[0, 1, 2, 3, 4])  # doctest: +SKIP
         3.179...
     """
-    check_env_id(env_id)
+    task = goal_task(env_id)
     ep_seeds = np.concatenate([seeding.episode_seeds(s, episodes) for s in seeds])
-    action_dim = vec_env(env_id, 1).action_dim
-    eps = rollout(env_id, ep_seeds, lambda t, s, g, k: np.zeros((len(s), action_dim)))
+    eps = rollout(task, ep_seeds, lambda t, s, g, k: np.zeros((len(s), task.action_dim)))
     return float(eps.returns.mean())
 
 
@@ -344,7 +379,7 @@ STATS_EPISODES = 10
 
 def rollout_stats(
     agent: Agent | LoadedAgent,
-    env_id: str,
+    env_id: EnvLike,
     *,
     episodes: int = STATS_EPISODES,
     seed: int = STATS_SEED,
@@ -360,14 +395,14 @@ def rollout_stats(
                            torch.as_tensor(g, dtype=torch.float32)).numpy()  # fmt: skip
 
     eps = rollout(env_id, ep_seeds, act)
-    s = torch.as_tensor(eps.obs.reshape(-1, eps.obs.shape[-1]))
-    g = torch.as_tensor(np.repeat(eps.goal, eps.obs.shape[1], axis=0))
+    states, goals = eps.states_and_goals()
+    s, g = torch.as_tensor(states), torch.as_tensor(goals)
     source = f"clean rollouts of the agent ({episodes} episodes, seed {seed})"
     return InputStats.from_data(s, g, source)
 
 
 def with_input_stats(
-    agent: Agent | LoadedAgent, env_id: str, stats: InputStats | None = None
+    agent: Agent | LoadedAgent, env_id: EnvLike, stats: InputStats | None = None
 ) -> LoadedAgent:
     """The agent with the statistics its ``norm``-space ε is measured in, their source in
     ``meta["stats_source"]``: its own normaliser's; else ``stats``; else

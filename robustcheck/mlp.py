@@ -31,7 +31,7 @@ import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar, cast
+from typing import Any, ClassVar, Protocol, cast
 
 import torch
 from torch import nn
@@ -230,6 +230,50 @@ def _sizes(net: nn.Sequential) -> list[int]:
     return [lins[0].in_features, *(lin.out_features for lin in lins)]
 
 
+class ThreatStats(Protocol):
+    """Per-dimension centre and scale of the input (:class:`robustcheck.agent.InputStats`
+    has them): the units of ``norm``-space ε."""
+
+    s_mean: torch.Tensor
+    s_std: torch.Tensor
+    g_mean: torch.Tensor
+    g_std: torch.Tensor
+
+
+EVAL_CRITIC_HIDDEN = (256, 256, 256)
+"""Hidden widths of the evaluation critic :meth:`MLPAgent.fresh_critics` gives an agent
+without one (the paper's critic ϱ)."""
+
+
+def policy_parameters(agent: Any) -> list[nn.Parameter]:
+    """The parameters an actor optimiser steps, each once: ψ's then the rest of the
+    actor's. A :class:`~robustcheck.agent.GCAgent` keeps them apart (``encoder``,
+    ``actor``); an :class:`MLPAgent`'s ``actor`` holds both (:meth:`MLPAgent.policy_parameters`)."""
+    if isinstance(agent, MLPAgent):
+        return agent.policy_parameters()
+    return [*agent.encoder.parameters(), *agent.actor.parameters()]
+
+
+class MLPCritic(nn.Module):
+    """An :class:`MLPAgent`'s critics as the training algorithms see one critic: called as
+    ``critic(s, g, a)`` it is critic 0's Q-value (what attacks and the actor's loss use);
+    its parameters are every critic's (what the critic optimiser steps); :meth:`all` gives
+    each critic's Q. A view: it shares the agent's critic modules."""
+
+    def __init__(self, agent: MLPAgent):
+        super().__init__()
+        self.nets = agent.critics
+        self._agent = [agent]  # a list: not a submodule (no cycle in modules())
+
+    def forward(self, s: torch.Tensor, g: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """Critic 0's ``Q(s, g, a)``, ``(n, 1)``."""
+        return self._agent[0].q_all(s, g, a, first_only=True)[0]
+
+    def all(self, s: torch.Tensor, g: torch.Tensor, a: torch.Tensor) -> list[torch.Tensor]:
+        """Every critic's ``Q(s, g, a)``."""
+        return self._agent[0].q_all(s, g, a)
+
+
 # -- the agent -------------------------------------------------------------------------------
 
 
@@ -370,6 +414,11 @@ class MLPAgent(nn.Module):
         self.meta.setdefault("name", f"mlp-{self.algo}")
         if len(self.critics):
             self.meta.setdefault("critic", f"{self.algo} critic 0 of {len(self.critics)}")
+        self.threat_stats: ThreatStats | None = None
+        """For an agent without a normaliser: the statistics :meth:`input_stats` reports,
+        so the attacks of a fine-tuning (SCAA's twins, SAReg's balls) measure ε in the same
+        ``norm`` space as the evaluation (the fixer sets the evaluation's statistics).
+        Never saved: a checkpoint records normalisers only."""
 
     # -- the Agent protocol ----------------------------------------------------------------
     def features(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
@@ -411,10 +460,14 @@ class MLPAgent(nn.Module):
             return 2.0 * (a - self._low) / (self._high - self._low) - 1.0
         return a
 
-    def q_all(self, s: torch.Tensor, g: torch.Tensor, a: torch.Tensor) -> list[torch.Tensor]:
-        """Every critic's Q-value ``(n, 1)`` (quantile outputs averaged)."""
+    def q_all(
+        self, s: torch.Tensor, g: torch.Tensor, a: torch.Tensor, *, first_only: bool = False
+    ) -> list[torch.Tensor]:
+        """Every critic's Q-value ``(n, 1)`` (quantile outputs averaged); with
+        ``first_only``, critic 0's alone."""
         x = torch.cat([self.features(s, g), self._critic_action(a)], -1)
-        return [c(x).mean(-1, keepdim=True) for c in self.critics]
+        critics = list(self.critics)[:1] if first_only else list(self.critics)
+        return [c(x).mean(-1, keepdim=True) for c in critics]
 
     @property
     def q(self) -> Any:
@@ -432,7 +485,11 @@ class MLPAgent(nn.Module):
     def input_stats(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Per-dimension ``(s_mean, s_std, g_mean, g_std)`` of the normaliser (zeros and
         ones where a dimension is not normalised; the widest part covering a dimension
-        wins, so ``observation`` beats an ``achieved_goal`` slice of it)."""
+        wins, so ``observation`` beats an ``achieved_goal`` slice of it). An agent without
+        a normaliser reports its :attr:`threat_stats` when they are set (fine-tuning)."""
+        if self.threat_stats is not None and not len(self.norms):
+            st = self.threat_stats
+            return st.s_mean, st.s_std, st.g_mean, st.g_std
         s_mean, s_std = torch.zeros(self.obs_dim), torch.ones(self.obs_dim)
         g_mean, g_std = torch.zeros(self.goal_dim), torch.ones(self.goal_dim)
         order = sorted(range(len(self.inputs)), key=lambda i: self.inputs[i].width)
@@ -449,6 +506,64 @@ class MLPAgent(nn.Module):
     def forward(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
         """Same as :meth:`act`."""
         return self.act(s, g)
+
+    # -- the training surface (what robustcheck's algorithms fine-tune) ----------------------
+    @property
+    def encoder(self) -> nn.Sequential:
+        """ψ's modules: the actor's first :attr:`encoder_layers` modules (the first hidden
+        layer and its activation), **shared**, not copied, in a fresh ``nn.Sequential``
+        (not a submodule: the weights stay under ``actor.*``). SimSR trains these and copies
+        them into its target encoder, which takes :meth:`normalize`'s output."""
+        return nn.Sequential(*list(self.actor)[: self.encoder_layers])
+
+    @property
+    def head(self) -> nn.Sequential:
+        """The rest of the actor after :attr:`encoder` (shared modules, as ``encoder``);
+        ``head(encoder(normalize(s, g)))`` is the actor's output before squashing."""
+        return nn.Sequential(*list(self.actor)[self.encoder_layers :])
+
+    def policy_parameters(self) -> list[nn.Parameter]:
+        """The parameters of ψ and the rest of the actor, each once: what an actor
+        optimiser steps (``encoder`` and ``head`` together are ``actor``)."""
+        return list(self.actor.parameters())
+
+    @property
+    def critic(self) -> MLPCritic | None:
+        """Every critic as one module (``critic(s, g, a)`` is critic 0's Q, its parameters
+        are all critics'), or ``None`` without critics: the DDPG-style fine-tuning trains
+        them all toward one clipped double-Q target (:meth:`q_all`)."""
+        return MLPCritic(self) if len(self.critics) else None
+
+    def normalize(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """The encoder's input, :meth:`features` (the normalised parts, or the raw ones
+        without a normaliser): what ``GCAgent.normalize`` is to a GCAgent."""
+        return self.features(s, g)
+
+    def g_norm(self, x: torch.Tensor) -> torch.Tensor:
+        """Goal-space vectors (desired or achieved goals) through the desired goal's
+        normaliser, as GoFAR's discriminator takes them; unchanged without one."""
+        dtype = next(self.actor.parameters()).dtype
+        for i, p in enumerate(self.inputs):
+            full = p.source == "desired_goal" and p.start == 0 and p.stop == self.goal_dim
+            if full and str(i) in self.norms:
+                return self._norm(i)(x).to(dtype)
+        return x.to(dtype)
+
+    def fresh_critics(self) -> None:
+        """Re-initialise every critic in place (same layers), or give an agent without one
+        a 3×256 ReLU Q-network on ``concat(features, action)``: the start of an evaluation
+        critic ``Q^π`` fitted from scratch (:mod:`robustcheck.algos.eval_critic`)."""
+        if not len(self.critics):
+            width = self.in_dim + self.action_dim
+            layers: list[nn.Module] = []
+            for a, b in itertools.pairwise([width, *EVAL_CRITIC_HIDDEN, 1]):
+                layers += [nn.Linear(a, b), nn.ReLU()]
+            self.critics.append(nn.Sequential(*layers[:-1]))
+            return
+        for c in self.critics:
+            for m in c.modules():
+                if isinstance(m, nn.Linear):
+                    m.reset_parameters()
 
     # -- description -------------------------------------------------------------------------
     @property

@@ -6,6 +6,7 @@ This module imports nothing heavy; the pytest plugin reads it at collection time
 from __future__ import annotations
 
 import argparse
+import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -87,6 +88,40 @@ positive_int = int_at_least(1)
 """Episodes, sizes: an integer ≥ 1."""
 count = int_at_least(0)
 """Workers, threads (``0``: the default): an integer ≥ 0."""
+
+
+def env_kwargs(text: str) -> dict[str, Any]:
+    """``--env-kwargs``: a JSON object of ``gym.make`` keyword arguments, or an
+    :class:`OptionError` naming what is wrong.
+
+    Example:
+        >>> env_kwargs('{"continuing_task": false}')
+        {'continuing_task': False}
+        >>> env_kwargs("continuing_task=false")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        robustcheck.options.OptionError: --env-kwargs takes a JSON object ... (not JSON)
+    """
+    try:
+        value = json.loads(text)
+    except (TypeError, ValueError):
+        value = None
+        why = "not JSON"
+    else:
+        why = f"a JSON {type(value).__name__}, not an object"
+    if not isinstance(value, dict):
+        raise OptionError(
+            "--env-kwargs takes a JSON object of make() keyword arguments, e.g. "
+            f"'{{\"continuing_task\": false}}'; got {text!r} ({why})"
+        )
+    return value
+
+
+ENV_KWARGS_HELP = (
+    "JSON object of gym.make keyword arguments for --env, e.g. "
+    "'{\"continuing_task\": false}' (default: the registered ones)"
+)
+"""Help text of ``--env-kwargs`` (every command that makes an env)."""
 
 
 def seeds_text(seeds: Sequence[int]) -> str:

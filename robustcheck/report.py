@@ -39,6 +39,8 @@ def read_report(path: str | Path, include_xfail: bool = False) -> list[dict[str,
     for i, rec in enumerate(doc["evaluations"]):
         if not isinstance(rec, dict) or any(k not in rec for k in need):
             raise UsageError(f"{p}: evaluation #{i} lacks one of {', '.join(need)}")
+        if rec.get("kind") == "certified":
+            continue  # a bound on the action change, not a return the fixer can harden for
         if rec["passed"] is False and (include_xfail or not rec.get("expected_failure")):
             failing.append(rec)
     return failing

@@ -1,14 +1,26 @@
-"""Scans: an agent × every attack of the paper × ε values → the paper's table."""
+"""Scans: an agent × every attack of the paper × ε values → the paper's table; and the
+certified bound on the action change over the states of its clean test episodes
+(:func:`certify`, :func:`certify_scan`)."""
 
 from __future__ import annotations
 
+import math
+import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+import torch
+
+from robustcheck import seeding
 from robustcheck.agent import Agent, InputStats, LoadedAgent
-from robustcheck.attacks import Attack, NoAttack
+from robustcheck.attacks import Attack, NoAttack, Uniform
 from robustcheck.attacks.kinds import paper_attack_set
-from robustcheck.evaluation import Result, evaluate, with_input_stats
+from robustcheck.certify import METHODS, action_bounds, empirical_change
+from robustcheck.envs import EPISODE_STEPS, rollout
+from robustcheck.errors import UsageError
+from robustcheck.evaluation import Result, check_compatible, evaluate, with_input_stats
 
 Table = dict[float, list[tuple[str, Result]]]
 """Per ε, ``(column label, result)`` for each attack, in the paper's column order."""
@@ -79,3 +91,268 @@ def scan_doc(
             for eps, row in table.items()
         },
     }
+
+
+# -- certified bounds on the action change -----------------------------------------------------
+
+
+@dataclass
+class Certification:
+    """A certified bound on how far an ε-ball attack can move the agent's action, over the
+    states of its clean test episodes, beside the largest change PGD finds there."""
+
+    agent: str
+    """The agent's report name."""
+    agent_sha256: str | None
+    """sha256 of its checkpoint, if any."""
+    agent_path: str | None
+    """Its checkpoint file, if any."""
+    env_id: str
+    """The env of the test episodes."""
+    eps: float
+    """ℓ∞ radius of the ball."""
+    target: str
+    """Perturbed input: ``state``, ``goal`` or ``both``."""
+    space: str
+    """Where ε is measured: ``norm`` or ``raw``."""
+    eps_goal: float | None
+    """Radius on the goal when it differs from ``eps``."""
+    stats_source: str | None
+    """Where the ``norm`` space's statistics come from."""
+    method: str
+    """The bound propagation used (``crown`` or ``ibp``)."""
+    seeds: list[int]
+    """Evaluation seeds of the clean test episodes."""
+    episodes: int
+    """Episodes per seed."""
+    bound: np.ndarray
+    """Per state, an upper bound on ``‖π(x̃) − π(x)‖∞`` over the ball."""
+    empirical: np.ndarray | None
+    """Per state, the largest ``‖π(x̃) − π(x)‖∞`` PGD found (≤ the bound); ``None`` if not
+    measured."""
+    wall_s: float = 0.0
+    """Seconds it took (rollouts, bounds and PGD)."""
+
+    @property
+    def ball(self) -> str:
+        """The ball, as a spec fragment: ``eps=0.1, target=state, space=norm``."""
+        goal = "" if self.eps_goal is None else f", eps_goal={self.eps_goal:g}"
+        return f"eps={self.eps:g}, target={self.target}, space={self.space}{goal}"
+
+    @property
+    def n_states(self) -> int:
+        """How many states were bounded."""
+        return len(self.bound)
+
+    @property
+    def bound_mean(self) -> float:
+        """Mean of the bound over the states."""
+        return float(self.bound.mean()) if len(self.bound) else 0.0
+
+    @property
+    def bound_max(self) -> float:
+        """Largest bound over the states (every state's action change is at most this)."""
+        return float(self.bound.max()) if len(self.bound) else 0.0
+
+    @property
+    def empirical_mean(self) -> float | None:
+        """Mean over the states of PGD's largest change."""
+        return None if self.empirical is None else float(self.empirical.mean())
+
+    @property
+    def empirical_max(self) -> float | None:
+        """PGD's largest change over all the states."""
+        return None if self.empirical is None else float(self.empirical.max())
+
+    def statistic(self, which: str) -> float:
+        """``max`` or ``mean`` of the bound (what an assertion compares with its threshold)."""
+        if which not in STATISTICS:
+            raise UsageError(f"statistic must be one of {', '.join(STATISTICS)}, got {which!r}")
+        return self.bound_max if which == "max" else self.bound_mean
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every number, JSON-ready (per-state values included)."""
+        return {
+            "agent": self.agent,
+            "agent_sha256": self.agent_sha256,
+            "env_id": self.env_id,
+            "eps": self.eps,
+            "target": self.target,
+            "space": self.space,
+            "eps_goal": self.eps_goal,
+            "stats_source": self.stats_source,
+            "method": self.method,
+            "seeds": list(self.seeds),
+            "episodes": self.episodes,
+            "states": self.n_states,
+            "bound_mean": self.bound_mean,
+            "bound_max": self.bound_max,
+            "pgd_mean": self.empirical_mean,
+            "pgd_max": self.empirical_max,
+            "bound": self.bound.tolist(),
+            "pgd": None if self.empirical is None else self.empirical.tolist(),
+            "wall_s": self.wall_s,
+        }
+
+    def report_record(self, max_action_change: float, statistic: str) -> dict[str, Any]:
+        """The pytest report's record of an assertion on this bound: the keys every record
+        has (``mean``/``std`` are the bound's statistic and spread; ``min_return`` is
+        ``None``) and ``kind: "certified"``, which ``fix --from-report`` leaves out."""
+        return {
+            "kind": "certified",
+            "agent": self.agent,
+            "agent_path": self.agent_path,
+            "agent_sha256": self.agent_sha256,
+            "env_id": self.env_id,
+            # short: the summary table cuts this column at 52 characters
+            "attack": f"certified({self.ball}) {'' if statistic == 'max' else 'mean '}"
+            f"≤ {max_action_change:g}",
+            "ensemble": None,
+            "space": self.space,
+            "stats_source": self.stats_source,
+            "seeds": list(self.seeds),
+            "episodes": self.episodes,
+            "returns": [],
+            "final_success": [],
+            "mean": self.statistic(statistic),
+            "std": float(self.bound.std()) if len(self.bound) else 0.0,
+            "ci95": [],
+            "min_return": None,
+            "max_action_change": max_action_change,
+            "statistic": statistic,
+            "method": self.method,
+            "states": self.n_states,
+            "bound_mean": self.bound_mean,
+            "bound_max": self.bound_max,
+            "pgd_max": self.empirical_max,
+            "critic": None,
+        }
+
+
+STATISTICS = ("max", "mean")
+"""What a certified assertion bounds: the largest bound over the states, or their mean."""
+
+
+def clean_states(
+    agent: Agent | LoadedAgent, env_id: str, *, episodes: int = 10, seeds: Sequence[int] = (0,)
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The ``(s, g)`` the agent acts on in its clean test episodes (the reset seeds of
+    :func:`~robustcheck.evaluation.evaluate`): ``(seeds × episodes × 50, dim)``."""
+    raw = LoadedAgent.of(agent).agent
+    ep_seeds = np.concatenate([seeding.episode_seeds(int(x), episodes) for x in seeds])
+
+    def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return raw.act(torch.as_tensor(s, dtype=torch.float32),
+                           torch.as_tensor(g, dtype=torch.float32)).numpy()  # fmt: skip
+
+    eps = rollout(env_id, ep_seeds, act)
+    s = eps.obs[:, :EPISODE_STEPS].reshape(-1, eps.obs.shape[-1])
+    g = np.repeat(eps.goal, EPISODE_STEPS, axis=0)
+    return torch.as_tensor(s, dtype=torch.float32), torch.as_tensor(g, dtype=torch.float32)
+
+
+def certify_scan(
+    agent: Agent | LoadedAgent,
+    env_id: str,
+    eps_values: Sequence[float],
+    *,
+    target: str = "state",
+    space: str = "norm",
+    eps_goal: float | None = None,
+    episodes: int = 10,
+    seeds: Sequence[int] = (0,),
+    method: str = "crown",
+    empirical: bool = True,
+    stats: InputStats | None = None,
+) -> list[Certification]:
+    """Per ε, the certified bound on ``‖π(x̃) − π(x)‖∞`` over the ε-ball (the attacks'
+    ball: ``target``, ε in ``space``) of every state of the agent's clean test episodes
+    (``seeds`` × ``episodes``), and with ``empirical`` PGD's largest change there
+    (:mod:`robustcheck.certify`). ``stats``: as :func:`scan`."""
+    if method not in METHODS:
+        raise UsageError(f"unknown bound method {method!r}: choose one of {', '.join(METHODS)}")
+    if episodes < 1 or not seeds:
+        raise UsageError("certify needs at least one seed and one episode")
+    for e in [*eps_values, *([] if eps_goal is None else [eps_goal])]:
+        if not (isinstance(e, (int, float)) and math.isfinite(e) and e >= 0):
+            raise UsageError(f"eps must be a finite number ≥ 0, got {e!r}")
+    loaded = LoadedAgent.of(agent)
+    check_compatible(loaded.agent, env_id)
+    stats_source = None
+    if space == "norm":
+        loaded = with_input_stats(loaded, env_id, stats)
+        stats_source = loaded.meta["stats_source"]
+    t0 = time.perf_counter()
+    s, g = clean_states(loaded, env_id, episodes=episodes, seeds=seeds)
+    t_states = time.perf_counter() - t0
+    out = []
+    for eps in eps_values:
+        t1 = time.perf_counter()
+        ball = Uniform(eps=eps, target=target, space=space, eps_goal=eps_goal)
+        centre, lo, hi, used = action_bounds(loaded.agent, s, g, ball, method=method)
+        # (CROWN needs ReLU hidden layers: for others the bound is IBP's, and says so)
+        bound = torch.maximum(hi - centre, centre - lo).clamp_min(0).amax(-1).numpy()
+        pgd = empirical_change(loaded.agent, s, g, ball).numpy() if empirical else None
+        out.append(
+            Certification(
+                loaded.name,
+                loaded.sha256,
+                loaded.path,
+                env_id,
+                float(eps),
+                target,
+                space,
+                eps_goal,
+                stats_source,
+                used,
+                [int(x) for x in seeds],
+                episodes,
+                bound,
+                pgd,
+                wall_s=t_states + time.perf_counter() - t1,
+            )
+        )
+    return out
+
+
+def certify(
+    agent: Agent | LoadedAgent,
+    env_id: str,
+    eps: float,
+    **options: Any,
+) -> Certification:
+    """:func:`certify_scan` at one ε (same keyword ``options``).
+
+    Example:
+        >>> import robustcheck as rc
+        >>> c = certify(rc.load_agent("FetchReach-v4/ddpg"), "FetchReach-v4", 0.1, episodes=1)
+        >>> c.n_states, c.bound_max >= c.empirical_max
+        (50, True)
+    """
+    return certify_scan(agent, env_id, [eps], **options)[0]
+
+
+def certify_table(certs: Sequence[Certification]) -> Any:
+    """A rich table of certifications (one row per ε): what ``scan --certify`` prints."""
+    from rich.table import Table
+
+    first = certs[0]
+    note = (
+        f"ε in the normalised input space (statistics: {first.stats_source})"
+        if first.space == "norm"
+        else "ε in the raw observation space"
+    )
+    t = Table(
+        title=f"{first.agent} on {first.env_id}: certified bound ({first.method}) on "
+        f"‖π(x̃) − π(x)‖∞ over the ε-ball vs PGD's largest change, target={first.target}, "
+        f"{note}, {first.n_states} states of {len(first.seeds)} seed(s) × {first.episodes} "
+        "clean episodes"
+    )
+    for col in ("ε", "bound mean", "bound max", "PGD mean", "PGD max"):
+        t.add_column(col, justify="right")
+    for c in certs:
+        pgd_mean = "—" if c.empirical_mean is None else f"{c.empirical_mean:.4f}"
+        pgd_max = "—" if c.empirical_max is None else f"{c.empirical_max:.4f}"
+        t.add_row(f"{c.eps:g}", f"{c.bound_mean:.4f}", f"{c.bound_max:.4f}", pgd_mean, pgd_max)
+    return t

@@ -28,11 +28,10 @@ Example:
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from typing import Any
 
-from hypothesis import HealthCheck, settings
+from hypothesis import settings
 from hypothesis import strategies as st
 
 from robustcheck.attacks import (
@@ -48,6 +47,7 @@ from robustcheck.attacks import (
 )
 from robustcheck.attacks.kinds import NEG_ALIASES
 from robustcheck.errors import UsageError
+from robustcheck.profiles import PROFILES, register_profiles
 
 __all__ = [
     "DEFAULT_STEP",
@@ -73,17 +73,7 @@ _SCR_KINDS = ("scr-fgsm", "scr-pgd")
 DEFAULT_STEP = 0.005
 """Default ε grid step of :func:`attacks` and :func:`eps_values`."""
 
-PROFILES: tuple[str, ...] = ("robustcheck", "robustcheck-fast")
-"""The settings profiles registered at import of this module."""
-
-_COMMON: dict[str, Any] = dict(
-    deadline=None,
-    derandomize=bool(os.environ.get("CI")),
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
-    print_blob=True,
-)
-settings.register_profile("robustcheck", max_examples=12, **_COMMON)
-settings.register_profile("robustcheck-fast", max_examples=4, **_COMMON)
+register_profiles()  # PROFILES: robustcheck (12 examples) and robustcheck-fast (4)
 
 
 def load_profile(name: str = "robustcheck") -> settings:

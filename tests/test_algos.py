@@ -351,12 +351,12 @@ def test_algorithm_names_round_trip_and_unknown_ones_are_refused():
             AlgoName.parse(bad)
     with pytest.raises(UsageError, match="unknown defence 'sra'"):
         AlgoName.parse("ddpg").defended("sra")
-    # over every spelling of up to two defences: exactly ALGOS + DEFENDED parse
+    # over every spelling of up to three defences: exactly ALGOS + DEFENDED parse
 
     suffixes = [""] + [
         "".join(f"+{d}" for d in ds)
-        for n in (1, 2)
-        for ds in itertools.product(("sar", "scaa"), repeat=n)
+        for n in (1, 2, 3)
+        for ds in itertools.product(("sar", "sareg", "scaa"), repeat=n)
     ]
     spellings = [
         b + s + d for b in ("ddpg", "gcsl", "gofar") for s in ("", "-simsr") for d in suffixes
@@ -365,7 +365,7 @@ def test_algorithm_names_round_trip_and_unknown_ones_are_refused():
     for name in spellings:
         with contextlib.suppress(UsageError):
             accepted.add(str(AlgoName.parse(name)))
-    assert accepted == set(ALGOS + DEFENDED) and len(ALGOS + DEFENDED) == 18
+    assert accepted == set(ALGOS + DEFENDED) and len(ALGOS + DEFENDED) == 36
 
 
 def test_a_callback_stops_training_early_and_a_resume_stays_stopped(tmp_path, reach_data):

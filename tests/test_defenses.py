@@ -164,3 +164,115 @@ def test_every_defended_name_trains_by_name(reach_data, name):
     cfg = TrainConfig(epochs=1, cycles=1, batches=2, batch_size=32, eval_critic_updates=0)
     out = train(get_algorithm(name), reach_data, ENV, cfg, callbacks=no_eval(cfg))
     assert out.log and "simsr_loss" in out.log[0].losses
+
+
+# -- the state-adversarial smoothness regulariser (SAReg, SA-DDPG's) ------------------------
+
+
+@pytest.mark.parametrize(
+    "threat",
+    ["uniform(eps=0.1, target=state)", "uniform(eps=0.05, target=both, eps_goal=0.2)",
+     "sa-pgd(eps=0.1, target=goal, space=raw)"],
+)  # fmt: skip
+def test_sareg_inner_max_stays_in_the_ball_and_beats_a_random_point(
+    reach_agent, reach_batch, threat
+):
+    from robustcheck.attacks import parse
+    from robustcheck.defenses.sareg import threat_ball
+
+    atk = parse(threat)
+    ball = threat_ball(atk)
+    assert (ball.eps, ball.target, ball.space, ball.eps_goal) == (
+        atk.eps, atk.target, atk.space, atk.eps_goal
+    ) and ball.random_start and ball.steps == 5  # fmt: skip
+    s, g = reach_batch
+    x = torch.cat([s, g], -1)
+    r = ball.radius(reach_agent)
+    noise = torch.rand(x.shape, generator=torch.Generator().manual_seed(1)) * 2 - 1
+    s_adv, g_adv = ball.perturb(reach_agent, s, g, noise)
+    delta = (torch.cat([s_adv, g_adv], -1) - x).abs()
+    assert (delta <= r + 1e-5).all()  # in the ball, on the target dims only
+    assert ((r == 0) <= (delta == 0)).all()
+    with torch.no_grad():
+        a0 = reach_agent.act(s, g)
+        start = x + noise * r  # where the maximisation starts: a random point of the ball
+        gap_start = (reach_agent.act(start[:, :10], start[:, 10:]) - a0).pow(2).sum(-1)
+        gap_adv = (reach_agent.act(s_adv, g_adv) - a0).pow(2).sum(-1)
+    assert gap_adv.mean() > 1.5 * gap_start.mean()
+    assert (gap_adv >= gap_start).float().mean() > 0.9
+
+
+@pytest.mark.parametrize(
+    "name", ["ddpg+sareg", "gcsl+sareg", "gofar+sareg", "ddpg-simsr+sar+sareg", "gcsl+sareg+scaa"]
+)
+def test_sareg_composes_onto_every_algorithm(reach_data, name):
+    from robustcheck.algos import DEFENDED
+    from robustcheck.defenses.registry import get_algorithm
+
+    assert name in DEFENDED
+    spec = get_algorithm(name)
+    assert spec.name == name
+    out = train(spec, reach_data, ENV, CFG, callbacks=no_eval(CFG))
+    losses = out.log[0].losses
+    # SA-DDPG's schedule: no regulariser for the first half, ε ramps up over the next
+    # quarter, then holds; the epoch's mean ε is between 0 and the target
+    assert losses["sareg_loss"] > 0 and 0 < losses["sareg_eps"] < 0.1
+
+
+def test_sareg_schedule_resumes_where_it_stopped(tmp_path, reach_data):
+    """The update count behind the ε ramp is saved with the resume state: a killed and
+    resumed training equals an uninterrupted one."""
+    from robustcheck.algos.checkpointer import Checkpointer
+    from robustcheck.checkpoint import load_agent_file
+    from robustcheck.defenses.registry import get_algorithm
+
+    class Killed(Exception):
+        pass
+
+    class KillAfterFirstEpoch(TrainCallback):
+        def should_stop(self, run):  # called once the epoch is saved
+            raise Killed
+
+    cfg = TrainConfig(epochs=2, cycles=1, batches=3, batch_size=32, eval_critic_updates=0)
+    spec = get_algorithm("gcsl+sareg")
+    whole, part = tmp_path / "whole.safetensors", tmp_path / "part.safetensors"
+    full = train(spec, reach_data, ENV, cfg, callbacks=no_eval(cfg),
+                 checkpoint=Checkpointer(whole))  # fmt: skip
+    with pytest.raises(Killed):
+        train(spec, reach_data, ENV, cfg, checkpoint=Checkpointer(part),
+              callbacks=CallbackList([no_eval(cfg), KillAfterFirstEpoch()]))  # fmt: skip
+    out = train(spec, reach_data, ENV, cfg, callbacks=no_eval(cfg),
+                checkpoint=Checkpointer(part, resume=True))  # fmt: skip
+    # 6 updates, ε off for the first half, then 2/3 and all of the target ε = 0.1
+    expect = [0.0, 0.1 * (0 + 2 / 3 + 1) / 3]
+    assert [r.losses["sareg_eps"] for r in full.log] == pytest.approx(expect)
+    assert [r.losses["sareg_eps"] for r in out.log] == pytest.approx(expect)
+    a, _ = load_agent_file(whole)
+    b, _ = load_agent_file(part)
+    assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
+
+
+def test_sareg_makes_the_policy_smoother_than_the_plain_update(reach_agent, reach_data):
+    """The same fine-tuning steps with and without the regulariser: with it, the action
+    moves less under the worst perturbation PGD finds (the quantity it penalises)."""
+    import copy
+
+    from robustcheck.certify import empirical_change
+    from robustcheck.defenses.sareg import SAReg
+
+    cfg = TrainConfig(epochs=1, cycles=1, batches=100, batch_size=64, eval_critic_updates=0)
+    b = HERSampler(reach_data, 1.0, seed=3).sample(128)
+    ball = DEFAULT_ATTACK  # ε = 0.1 on the state, normalised space
+    changes = {}
+    for label, spec in (
+        ("plain", BASE_SPECS["gcsl"]),
+        ("sareg", BASE_SPECS["gcsl"].wrapped("gcsl+sareg", SAReg(kappa=30.0, ramp=(0.0, 0.0)))),
+    ):
+        torch.manual_seed(0)
+        agent = copy.deepcopy(reach_agent)
+        algo = spec.build(agent, cfg)
+        sampler = HERSampler(reach_data, 1.0, seed=0)
+        for _ in range(100):
+            algo.update(sampler.sample(64))
+        changes[label] = empirical_change(agent, b.s, b.g, ball, steps=10).mean().item()
+    assert changes["sareg"] < 0.7 * changes["plain"], changes

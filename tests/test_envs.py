@@ -1,4 +1,5 @@
-"""The env factory, the fast observation path, and the lockstep rollout."""
+"""The env factory, the Fetch fast paths (proven bit-identical to the generic path), and
+the lockstep rollout."""
 
 from __future__ import annotations
 
@@ -8,10 +9,11 @@ import numpy as np
 import pytest
 
 from robustcheck.envs import (
-    FETCH_ENV_IDS,
+    FAST_OBS_IDS,
     VecFetch,
     check_env_id,
     discounted_return,
+    goal_task,
     import_gym,
     make_env,
     rollout,
@@ -20,7 +22,7 @@ from robustcheck.envs import (
 from robustcheck.errors import UsageError
 
 
-@pytest.mark.parametrize("env_id", FETCH_ENV_IDS)
+@pytest.mark.parametrize("env_id", FAST_OBS_IDS)
 def test_fast_observations_are_bit_identical_to_the_stock_env(env_id):
     stock = import_gym().make(env_id)  # the full wrapper stack, stock observation code
     fast = make_env(env_id, fast=True)
@@ -74,11 +76,51 @@ def test_discounted_return_maximum():
     assert discounted_return(np.ones(50)) == pytest.approx((1 - 0.98**50) / (1 - 0.98))
 
 
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
 def test_unknown_env_id_is_a_usage_error_with_a_hint():
     with pytest.raises(UsageError, match="FetchReach-v4"):
-        check_env_id("FetchReach-v1")
-    with pytest.raises(UsageError, match="unknown env id"):
+        check_env_id("FetchReach-v1")  # registered, but needs mujoco-py
+    with pytest.raises(UsageError, match=r"unknown env id 'fetchreach-v4'.*'FetchReach-v4'"):
+        check_env_id("fetchreach-v4")
+    with pytest.raises(UsageError, match="not a goal-conditioned env"):
         make_env("CartPole-v1")
+    with pytest.raises(UsageError, match="does not take the kwargs"):
+        check_env_id("PointMaze_UMaze-v3", {"no_such_kwarg": 1})
+
+
+@pytest.mark.parametrize("env_id", ["FetchReach-v4", "FetchPush-v4", "FetchReachDense-v4"])
+def test_fetch_threshold_reward_is_the_generic_success_test(env_id):
+    """The fast reward 1[‖ag − g‖ ≤ 0.05] equals the generic definition, the sparse
+    compute_reward at its value for a reached goal, on points around the threshold."""
+    task = goal_task(env_id)
+    assert task.uses_threshold and task.reached_reward == 0.0
+    rng = np.random.default_rng(0)
+    g = rng.normal(size=(2000, 3))
+    direction = rng.normal(size=(2000, 3))
+    direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
+    ag = g + direction * rng.uniform(0.0, 0.1, (2000, 1))
+    generic = (task.reward_env.compute_reward(ag, g, {}) == task.reached_reward).astype(np.float32)
+    assert np.array_equal(success_reward(ag, g), generic)
+    assert 0.2 < generic.mean() < 0.8
+
+
+def _stock_fetch_reach():
+    return import_gym().make("FetchReach-v4")  # every wrapper, the stock observations
+
+
+def test_fetch_fast_rollout_equals_the_generic_path():
+    """A rollout of the id (bare envs, fast observations, the threshold reward, the
+    distance test) equals one of a factory of stock envs (all wrappers, stock
+    observations, the generic success test and info['is_success'])."""
+    seeds = list(range(5))
+    fast = rollout("FetchReach-v4", seeds, _random_act, wave=5, workers=1)
+    generic = rollout(_stock_fetch_reach, seeds, _random_act, wave=5, workers=1)
+    assert goal_task(_stock_fetch_reach).fast is False
+    assert np.array_equal(fast.obs, generic.obs)
+    assert np.array_equal(fast.achieved_goal, generic.achieved_goal)
+    assert np.array_equal(fast.returns, generic.returns)
+    assert np.array_equal(fast.final_success, generic.final_success)
+    assert np.array_equal(fast.final_distance, generic.final_distance)
 
 
 def test_dataset_round_trip_with_expert_mix(tmp_path):

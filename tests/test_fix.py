@@ -387,3 +387,93 @@ def test_fix_takes_a_loaded_agent_and_an_explicit_zoo(tmp_path, monkeypatch):
     assert "ROBUSTCHECK_ZOO" not in os.environ  # (imported libraries set their own keys)
     with pytest.raises(UsageError, match="never overwrites its input"):
         rc.fix_agent(zoo.load(ZOO), [req], zoo.resolve(ZOO)[0], zoo=zoo)
+
+
+# -- --defense auto, matched to the failing attacks; the smoothness regulariser --------------
+
+
+@pytest.mark.parametrize(
+    ("algo", "failing", "name", "why"),
+    [
+        ("ddpg", ["scr-pgd(neg=s-g)"], "scaa", "SCR-PGD <s,−g> failed (scaa)"),
+        ("gcsl", ["sa-pgd", "sa-fgsm"], "sareg", "SA-PGD and SA-FGSM failed (sareg)"),
+        ("gofar", ["uniform"], "sareg", "Uniform failed (sareg)"),
+        ("ddpg", ["sa-pgd", "uniform", "scr-pgd(neg=s-g)"], "sareg+scaa",
+         "SA-PGD and Uniform failed (sareg), SCR-PGD <s,−g> failed (scaa)"),
+        ("gofar-simsr", ["scr-fgsm(neg=-s+g)"], "scaa+sar",
+         "SimSR agent (sar), SCR-FGSM <−s,g> failed (scaa)"),
+        ("ddpg-simsr", ["sa-fgsm"], "sar+sareg", "SimSR agent (sar), SA-FGSM failed (sareg)"),
+        ("gcsl-simsr+sar", ["uniform", "scr-pgd(neg=-s-g)", "scr-fgsm(neg=-s-g)"],
+         "sar+sareg+scaa",
+         "SimSR agent (sar), Uniform failed (sareg), SCR-PGD <−s,−g> and SCR-FGSM <−s,−g> "
+         "failed (scaa)"),
+        ("ddpg+scaa", ["sa-pgd"], "sareg", "SA-PGD failed (sareg)"),  # the rule, not the past
+    ],
+)  # fmt: skip
+def test_auto_matches_the_defence_to_the_failing_attacks(algo, failing, name, why):
+    from robustcheck.algos import DEFENSES, AlgoName
+    from robustcheck.attacks import parse
+    from robustcheck.fix import FixConfig, auto_defense, choose_defense
+
+    attacks = [parse(a) for a in failing]
+    assert auto_defense(AlgoName.parse(algo), attacks) == (name, why)
+    assert name in DEFENSES
+    chosen = choose_defense({"algo": algo}, attacks, FixConfig())
+    assert (chosen.name, chosen.reason) == (name, why)
+    assert ("scaa" in name) == bool(chosen.train_attacks)
+    assert ("sareg" in name) == (chosen.sareg is not None)
+    # an explicit --defense is taken as given, with no reason
+    explicit = choose_defense({"algo": algo}, attacks, FixConfig(defense="sareg"))
+    assert explicit.name == "sareg" and explicit.reason == "" and explicit.sareg is not None
+
+
+def test_sareg_trains_in_the_failing_attacks_threat_model():
+    from robustcheck.attacks import parse
+    from robustcheck.fix import FixConfig, choose_defense
+
+    failing = [parse("sa-pgd(eps=0.05, target=both, eps_goal=0.2)"), parse("uniform(eps=0.05,"
+               " target=both, eps_goal=0.2)"), parse("sa-fgsm(eps=0.1, space=raw)")]  # fmt: skip
+    d = choose_defense({"algo": "gofar"}, failing, FixConfig(kappa=1.5, sareg_ramp=0.25))
+    assert d.spec.name == "gofar+sareg" and d.sareg is not None
+    balls = [(b.eps, b.target, b.space, b.eps_goal) for b in d.sareg.threats]
+    assert balls == [(0.05, "both", "norm", 0.2), (0.1, "state", "raw", None)]
+    assert d.sareg.kappa == 1.5 and d.sareg.ramp == (0.0, 0.25)
+    with pytest.raises(UsageError, match="--kappa"):
+        FixConfig(kappa=-1)
+    with pytest.raises(UsageError, match="--sareg-ramp"):
+        FixConfig(sareg_ramp=2)
+
+
+SA = "sa-pgd(eps=0.1, target=state)"
+
+
+@pytest.mark.parametrize("defense", ["sareg", "auto"])
+def test_failing_sa_requirement_is_fixed_by_the_smoothness_regulariser(
+    capsys, tmp_path, small_reach_data, defense
+):
+    """End to end on the zoo agent and real FetchReach, with a tiny budget: SA-PGD at
+    ε = 0.1 fails (28.70 on seed 0 × 5 episodes); one epoch of 100 SAReg updates fixes it."""
+    out = tmp_path / "hardened.safetensors"
+    code, _, err = run(
+        capsys, "fix", ZOO, "--attack", SA, "--min-return", "29.2", "--seeds", "0",
+        "--episodes", "5", "--defense", defense, "--dataset", small_reach_data, "--budget",
+        "3", "--cycles", "5", "--batches", "20", "--batch-size", "256", "--workers", "1",
+        "--threads", "1", "--out", str(out), "--json", str(tmp_path / "fix.json"),
+    )  # fmt: skip
+    assert code == 0, err
+    doc = json.loads((tmp_path / "fix.json").read_text())
+    assert doc["status"] == "fixed" and doc["defense"] == "sareg" and doc["algo"] == "ddpg+sareg"
+    assert doc["before"][1]["mean"] < 29.2 <= doc["after"][1]["mean"] and doc["epochs"] == 1
+    assert doc["log"][0]["sareg_loss"] > 0
+    meta = load_tensors(out)[1]
+    assert meta["algo"] == "ddpg+sareg" and meta["fix"]["defense"] == "sareg"
+    assert meta["fix"]["sareg"] == {
+        "balls": ["action-pgd(eps=0.1, target=state, steps=5, random_start=true)"],
+        "kappa": 3.0, "ramp": [0.0, 0.5], "rows": 32,
+    }  # fmt: skip
+    if defense == "auto":
+        assert "defence auto → sareg: SA-PGD failed (sareg)" in err
+        assert doc["defense_reason"] == meta["fix"]["defense_reason"] == "SA-PGD failed (sareg)"
+    else:
+        assert "defence auto" not in err and doc["defense_reason"] is None
+        assert "defense_reason" not in meta["fix"]

@@ -6,16 +6,24 @@ the fixtures import the heavy parts when a test first uses them.
 * options ``--robustcheck-*`` and ini keys ``robustcheck_*`` from the one option list the
   CLI shares; precedence: command line > ``ROBUSTCHECK_*`` env var > ini > profile >
   marker > default;
-* fixtures ``fetch_env``, ``gcrl_agent``, ``robustness``;
+* fixtures ``goal_env`` (``fetch_env``), ``gcrl_agent``, ``robustness``;
 * marker ``@pytest.mark.robustness(episodes=..., seeds=..., min_return=...)``;
 * every evaluation travels with its test report (``user_properties``), so the terminal
-  summary, the ``--robustcheck-report`` JSON and junit-xml are the same under xdist.
+  summary, the ``--robustcheck-report`` JSON and junit-xml are the same under xdist;
+* hypothesis profiles ``robustcheck`` and ``robustcheck-fast`` registered at start-up
+  (``--hypothesis-profile robustcheck`` works with nothing imported first);
+* a report-header line: robustcheck, torch, mujoco and gymnasium-robotics versions (read
+  from the installed metadata: nothing imported) and the zoo search path.
 """
 
 from __future__ import annotations
 
+import getpass
+import importlib.util
 import json
 import os
+import re
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,7 +80,13 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addini("robustcheck_profile", "'fast' for quick local runs", default=None)
 
 
+@pytest.hookimpl(tryfirst=True)
 def pytest_configure(config: pytest.Config) -> None:
+    # before hypothesis' own pytest_configure loads --hypothesis-profile
+    if importlib.util.find_spec("hypothesis") is not None:
+        from robustcheck.profiles import register_profiles
+
+        register_profiles()
     config.addinivalue_line(
         "markers",
         "robustness(episodes=None, seeds=None, min_return=None, workers=None): per-test "
@@ -132,8 +146,10 @@ class Robustness:
         min_return: float | None = None,
         episodes: int | None = None,
         seeds: list[int] | None = None,
+        env_kwargs: dict[str, Any] | None = None,
     ) -> Any:
-        """Evaluate (and with ``min_return``, assert); every call lands in the report."""
+        """Evaluate (and with ``min_return``, assert); every call lands in the report.
+        ``env_id`` is any goal env id (made with ``env_kwargs``), a factory or an env."""
         __tracebackhide__ = True
         from robustcheck.agent import LoadedAgent
         from robustcheck.assertions import RobustnessError, assert_robust, check_threshold
@@ -147,14 +163,19 @@ class Robustness:
             raise pytest.UsageError("robustness.evaluate: pass env_id for agents without metadata")
         if min_return is None and self._marker is not None:
             min_return = self._marker.kwargs.get("min_return")
-        if min_return is not None:
-            min_return = check_threshold(min_return)
+        if min_return is not None:  # checked against this env's attainable maximum
+            from robustcheck.envs import goal_task
+
+            task = goal_task(env_id, env_kwargs)
+            min_return = check_threshold(min_return, task.max_return, task.horizon)
         kw: dict[str, Any] = dict(
             episodes=episodes or self.episodes,
             seeds=seeds or self.seeds,
             workers=int(self.settings["workers"]) or None,
             device=str(self.settings["device"]),
         )
+        if env_kwargs:
+            kw["env_kwargs"] = env_kwargs
         t0 = time.perf_counter()
         result = evaluate(agent, env_id, attack, **kw)
         passed: bool | None = None
@@ -186,20 +207,74 @@ class Robustness:
         *,
         episodes: int | None = None,
         seeds: list[int] | None = None,
+        env_kwargs: dict[str, Any] | None = None,
     ) -> Any:
         """``evaluate`` with a threshold: fails the test with the table if not met."""
         __tracebackhide__ = True
         return self.evaluate(
-            agent, env_id, attack, min_return=min_return, episodes=episodes, seeds=seeds
-        )
+            agent, env_id, attack, min_return=min_return, episodes=episodes, seeds=seeds,
+            env_kwargs=env_kwargs,
+        )  # fmt: skip
+
+    def assert_certified(
+        self,
+        agent: Any,
+        env_id: str | None = None,
+        *,
+        eps: float,
+        max_action_change: float,
+        target: str = "state",
+        space: str = "norm",
+        eps_goal: float | None = None,
+        statistic: str = "max",
+        method: str = "crown",
+        episodes: int | None = None,
+        seeds: list[int] | None = None,
+    ) -> Any:
+        """Fail unless the certified bound on ``‖π(x̃) − π(x)‖∞`` over the ε-ball of the
+        agent's clean test states (:func:`robustcheck.assertions.assert_certified`) is at
+        most ``max_action_change``; the certification lands in the report like every
+        evaluation (``kind: "certified"``)."""
+        __tracebackhide__ = True
+        from robustcheck.agent import LoadedAgent
+        from robustcheck.assertions import CertificationError, check_action_change, check_certified
+        from robustcheck.scan import certify
+
+        if isinstance(agent, (str, Path)):
+            agent = _load(self._config, str(agent), self.settings["zoo"], env_id)
+        agent = LoadedAgent.of(agent)
+        env_id = env_id or agent.env_id
+        if env_id is None:
+            raise pytest.UsageError("robustness.assert_certified: pass env_id for this agent")
+        thr = check_action_change(max_action_change)
+        t0 = time.perf_counter()
+        cert = certify(
+            agent, env_id, eps, target=target, space=space, eps_goal=eps_goal,
+            episodes=episodes or self.episodes, seeds=seeds or self.seeds, method=method,
+        )  # fmt: skip
+        error: CertificationError | None = None
+        try:
+            check_certified(cert, thr, statistic=statistic)
+        except CertificationError as e:
+            error = e
+        record = {
+            "test": self._request.node.nodeid,
+            **cert.report_record(thr, statistic),
+            "passed": error is None,
+            "seconds": round(time.perf_counter() - t0, 3),
+        }
+        self._request.node.user_properties.append((PROPERTY, json.dumps(record)))
+        if error is not None:
+            raise error
+        return cert
 
     def clean(self, agent: Any, env_id: str, **kw: Any) -> Any:
         """The clean result for contrast (cached per agent, env and protocol)."""
         from robustcheck.evaluation import evaluate
 
         state = self._config.stash[STATE]
-        key = (id(getattr(agent, "agent", agent)), env_id, kw["episodes"], tuple(kw["seeds"]),
-               kw["device"])  # fmt: skip
+        key = (id(getattr(agent, "agent", agent)), str(env_id), kw["episodes"], tuple(kw["seeds"]),
+               kw["device"], json.dumps(kw.get("env_kwargs"), sort_keys=True))  # fmt: skip
         if key not in state.clean:
             state.clean[key] = evaluate(agent, env_id, None, **kw)
             # a contrast for the failure table, not one of the test's evaluations
@@ -271,18 +346,71 @@ def _load(
     state = config.stash[STATE]
     key = (name, zoo_dir or "", env_id or "", vecnormalize or "")
     if key not in state.agents:
-        import tempfile
-
         from filelock import FileLock
 
         from robustcheck.api import resolve_agent
         from robustcheck.zoo import Zoo
 
-        lock = Path(tempfile.gettempdir()) / "robustcheck-agent-load.lock"
-        with FileLock(str(lock)):
+        with FileLock(str(lock_path(config))):
             zoo = Zoo.discover(zoo_dir or None)
             state.agents[key] = resolve_agent(name, zoo, env_id, vecnormalize=vecnormalize)
     return state.agents[key]
+
+
+def lock_path(config: pytest.Config | None = None) -> Path:
+    """The file lock xdist workers of one user share while loading agents:
+    ``<tmp>/robustcheck-<user>/agent-load.lock`` (a directory of that user's own, mode
+    0700; another user's runs never contend for it). Should that directory belong to
+    someone else, the lock moves into the run's pytest cache directory."""
+    try:
+        user = getpass.getuser()
+    except Exception:  # no login name (a container without passwd entry): the uid
+        user = str(os.getuid()) if hasattr(os, "getuid") else "user"
+    folder = Path(tempfile.gettempdir()) / ("robustcheck-" + re.sub(r"[^A-Za-z0-9_.-]", "_", user))
+    try:
+        folder.mkdir(mode=0o700, exist_ok=True)
+        owned = not hasattr(os, "getuid") or folder.stat().st_uid == os.getuid()
+    except OSError:
+        owned = False
+    if not owned and config is not None and getattr(config, "cache", None) is not None:
+        folder = Path(config.cache.mkdir("robustcheck"))
+    return folder / "agent-load.lock"
+
+
+def _version(dist: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return "not installed"
+
+
+def zoo_search_path(config: pytest.Config) -> list[str]:
+    """The zoo directories agents are looked up in, in order (as
+    :meth:`robustcheck.zoo.Zoo.discover` finds them), without importing the zoo."""
+    import robustcheck
+
+    explicit = _setting(config, option("zoo"), None)
+    dirs = [f"{explicit} [explicit]"] if explicit else []
+    for part in os.environ.get("ROBUSTCHECK_ZOO", "").split(os.pathsep):
+        if part.strip():
+            dirs.append(f"{part} [$ROBUSTCHECK_ZOO]")
+    pkg = Path(robustcheck.__file__).resolve().parent
+    if (pkg.parent / "agents" / "manifest.json").exists():
+        dirs.append(f"{pkg.parent / 'agents'} [checkout]")
+    dirs.append(f"{pkg / '_agents'} [package]")
+    return dirs
+
+
+def pytest_report_header(config: pytest.Config) -> list[str]:
+    """``robustcheck 0.2.0 (torch …, mujoco …, gymnasium-robotics …); zoo: …``."""
+    from robustcheck import __version__
+
+    versions = ", ".join(
+        f"{d} {_version(d)}" for d in ("torch", "mujoco", "gymnasium-robotics", "minari")
+    )
+    return [f"robustcheck {__version__} ({versions}); zoo: {', '.join(zoo_search_path(config))}"]
 
 
 @pytest.fixture
@@ -315,13 +443,25 @@ def gcrl_agent(request: pytest.FixtureRequest) -> Any:
 
 @pytest.fixture
 def fetch_env() -> Any:
-    """Factory: ``fetch_env("FetchPush-v4", seed=0)`` → a reset, seeded bare Fetch env."""
+    """Factory: ``fetch_env("FetchPush-v4", seed=0)`` → a reset, seeded bare Fetch env
+    (any goal env id works: :func:`goal_env`)."""
+    yield from _env_factory()
+
+
+@pytest.fixture
+def goal_env() -> Any:
+    """Factory: ``goal_env("PointMaze_UMaze-v3", seed=0, continuing_task=False)`` → a
+    reset, seeded bare goal env made with those kwargs (closed after the test)."""
+    yield from _env_factory()
+
+
+def _env_factory() -> Any:
     made: list[Any] = []
 
-    def make(env_id: str, seed: int = 0) -> Any:
+    def make(env_id: str, seed: int = 0, **env_kwargs: Any) -> Any:
         from robustcheck.envs import make_env
 
-        env = make_env(env_id)
+        env = make_env(env_id, env_kwargs=env_kwargs or None)
         env.reset(seed=seed)
         made.append(env)
         return env

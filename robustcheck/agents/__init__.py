@@ -11,6 +11,8 @@ only the ``.safetensors`` file: no code, no pickle.
   agent.safetensors``).
 * :func:`from_torch` wraps a torch actor on ``concat(s, g)``: an ``nn.Sequential`` MLP
   becomes an :class:`MLPAgent`.
+* :func:`export_sb3` hands a fine-tuned SB3 conversion back as an SB3 zip: a copy of
+  the original archive in which only the trained policy weights are replaced.
 * :func:`save` writes any of these (and robustcheck's own :class:`~robustcheck.agent.GCAgent`)
   as a checkpoint; :func:`load` reads a checkpoint of either kind, or converts an SB3 zip.
 
@@ -34,6 +36,7 @@ from typing import Any
 
 from robustcheck import checkpoint as _checkpoint
 from robustcheck.agent import GCAgent, LoadedAgent
+from robustcheck.agents.export import export_sb3
 from robustcheck.agents.sb3 import (
     ACHIEVED_GOAL_START,
     ALGOS,
@@ -42,10 +45,11 @@ from robustcheck.agents.sb3 import (
     from_sb3,
     read_vecnormalize,
     read_zip,
+    sb3_layout,
     sb3_policy_tensors,
 )
 from robustcheck.agents.torchnet import TorchAgent, from_torch, to_mlp
-from robustcheck.envs import check_env_id, vec_env
+from robustcheck.envs import check_env_id, goal_task
 from robustcheck.errors import UsageError
 from robustcheck.mlp import (
     ACTIVATIONS,
@@ -66,6 +70,7 @@ __all__ = [
     "TorchAgent",
     "VecNormalizeStats",
     "default_inputs",
+    "export_sb3",
     "from_sb3",
     "from_torch",
     "is_sb3_zip",
@@ -73,6 +78,7 @@ __all__ = [
     "read_vecnormalize",
     "read_zip",
     "save",
+    "sb3_layout",
     "sb3_policy_tensors",
     "to_mlp",
 ]
@@ -154,7 +160,7 @@ def save(
     out = check_out_path(path, overwrite=overwrite)
     if not isinstance(raw, GCAgent):
         raw = to_mlp(raw)
-    vec = vec_env(str(env_id), 1)
+    vec = goal_task(str(env_id))
     want, have = (
         (vec.obs_dim, vec.goal_dim, vec.action_dim),
         (raw.obs_dim, raw.goal_dim, raw.action_dim),

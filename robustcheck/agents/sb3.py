@@ -34,7 +34,7 @@ import torch
 from torch import nn
 
 from robustcheck import safepickle
-from robustcheck.envs import check_env_id, vec_env
+from robustcheck.envs import EnvLike, goal_task
 from robustcheck.errors import CheckpointError, UsageError
 from robustcheck.mlp import ACTIVATIONS, InputPart, MLPAgent, PartNormalizer
 
@@ -337,6 +337,19 @@ def _check_supported(data: dict[str, Any], state: dict[str, torch.Tensor], path:
         )
 
 
+def sb3_layout(state: dict[str, torch.Tensor]) -> str:
+    """``sac`` (SAC/TQC: ``actor.latent_pi``) or ``td3`` (TD3/DDPG: ``actor.mu.<i>``):
+    how a ``policy.pth`` names its actor's layers."""
+    if any(k.startswith("actor.latent_pi.") for k in state):
+        return "sac"
+    if any(k.startswith("actor.mu.") for k in state):
+        return "td3"
+    raise CheckpointError(
+        "policy.pth holds no TD3/DDPG/SAC actor (nor TQC's, which is SAC's): no "
+        "'actor.mu' or 'actor.latent_pi' weights"
+    )
+
+
 def _infer_algo(zipped: SB3Zip, algo: str | None) -> str:
     state, data, path = zipped.state, zipped.data, zipped.path
     if any(k.startswith("actor.latent_pi.") for k in state):
@@ -440,14 +453,29 @@ def _input_parts(
     return [where[k] for k in keys]
 
 
-def achieved_goal_start(env_id: str) -> int:
-    """Where ``achieved_goal`` sits inside ``observation`` for ``env_id``."""
-    return ACHIEVED_GOAL_START[check_env_id(env_id)]
+def achieved_goal_start(env_id: EnvLike) -> int:
+    """Where ``achieved_goal`` sits inside ``observation`` for ``env_id``: the Fetch table
+    (:data:`ACHIEVED_GOAL_START`), else where the env's own observations show it
+    (:attr:`robustcheck.envs.GoalTask.achieved_goal_start`: PointMaze 0, HandReach 48).
+
+    Raises :class:`~robustcheck.errors.UsageError` for an env whose achieved goal is not
+    part of its observation vector (AntMaze: the torso's x, y are left out)."""
+    name = getattr(env_id, "env_id", env_id)
+    if isinstance(name, str) and name in ACHIEVED_GOAL_START:
+        return ACHIEVED_GOAL_START[name]
+    task = goal_task(env_id)
+    if task.achieved_goal_start is None:
+        raise UsageError(
+            f"in {task.label} achieved_goal is not a slice of observation: an SB3 policy that "
+            "reads achieved_goal cannot run on robustcheck's (observation, desired_goal) "
+            "inputs; train it without achieved_goal in its observation, or on another env"
+        )
+    return task.achieved_goal_start
 
 
 def from_sb3(
     path: str | Path,
-    env_id: str,
+    env_id: EnvLike,
     algo: str | None = None,
     *,
     vecnormalize: str | Path | None = None,
@@ -471,7 +499,8 @@ def from_sb3(
         >>> agent = from_sb3("sac_her_reach.zip", "FetchReach-v4")  # doctest: +SKIP
         >>> rc.evaluate(agent, "FetchReach-v4", "scr-pgd(eps=0.1)")  # doctest: +SKIP
     """
-    check_env_id(env_id)
+    task = goal_task(env_id)
+    env_id = task.env_id
     if algo is not None and algo.lower() not in ALGOS:
         raise UsageError(f"unsupported SB3 algorithm {algo!r}: {', '.join(ALGOS)}")
     stats = read_vecnormalize(vecnormalize) if vecnormalize is not None else None
@@ -482,7 +511,7 @@ def from_sb3(
     _check_supported(data, state, path)
     activation = _activation(data, path)
     keys = _key_order(data, path)
-    vec = vec_env(env_id, 1)
+    vec = task
     obs_dim, goal_dim = vec.obs_dim, vec.goal_dim
     if _FAMILY[algo] == "sac":
         # latent_pi = [Linear, act] * k (an activation after every layer), mu = Linear
@@ -521,7 +550,7 @@ def from_sb3(
                 f"{c_out.out_features} outputs; expected {want + action_dim} to 1"
             )
         critics.append(c)
-    parts = _input_parts(keys, obs_dim, goal_dim, achieved_goal_start(env_id))
+    parts = _input_parts(keys, obs_dim, goal_dim, achieved_goal_start(task))
     norms = None
     if stats is not None:
         for p in parts:
@@ -541,6 +570,9 @@ def from_sb3(
         "algo": algo,
         "vecnormalize": None if stats is None else stats.to_json(),
     }
+    gamma = data.get("gamma")
+    if isinstance(gamma, (int, float)) and not isinstance(gamma, bool) and 0 < gamma < 1:
+        source["gamma"] = float(gamma)  # its critics' discount: fine-tuning keeps it
     critic_note = None
     if critics:
         kind = "quantile critic" if algo == "tqc" else "critic"
@@ -577,7 +609,7 @@ def from_sb3(
     return agent.eval()
 
 
-def sb3_policy_tensors(agent: MLPAgent) -> dict[str, torch.Tensor]:
+def sb3_policy_tensors(agent: MLPAgent, algo: str | None = None) -> dict[str, torch.Tensor]:
     """The agent's actor and critic weights under the names of SB3's ``policy.pth``
     (``actor.latent_pi.<i>``/``actor.mu`` for SAC and TQC, ``actor.mu.<i>`` for TD3 and
     DDPG, ``critic.qf<j>.<i>``): what an exporter writes back into a copy of the original
@@ -585,13 +617,15 @@ def sb3_policy_tensors(agent: MLPAgent) -> dict[str, torch.Tensor]:
     TQC's ``actor.log_std`` head (the exploration noise, not the deterministic policy) and
     the target networks are not part of the agent: an exporter keeps the zip's own.
 
+    ``algo`` (default ``agent.algo``) names the SB3 layout; the exporter takes it from
+    the zip the agent is written back into.
+
     Raises :class:`~robustcheck.errors.UsageError` for an agent that is not an SB3
-    conversion (``agent.algo`` not one of :data:`ALGOS`)."""
-    family = _FAMILY.get(agent.algo)
+    conversion (``algo`` not one of :data:`ALGOS`)."""
+    algo = agent.algo if algo is None else algo
+    family = _FAMILY.get(algo)
     if family is None:
-        raise UsageError(
-            f"a {agent.algo!r} agent has no stable-baselines3 form: only SB3 conversions do"
-        )
+        raise UsageError(f"a {algo!r} agent has no stable-baselines3 form: only SB3 conversions do")
     out: dict[str, torch.Tensor] = {}
 
     def put(prefix: str, lin: nn.Linear) -> None:

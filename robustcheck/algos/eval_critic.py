@@ -16,10 +16,11 @@ from robustcheck.algos.config import TrainConfig
 from robustcheck.algos.ddpg import DDPG
 from robustcheck.data.dataset import Transitions
 from robustcheck.data.her import HERSampler
+from robustcheck.mlp import MLPAgent
 
 
 def fit_eval_critic(
-    agent: GCAgent,
+    agent: GCAgent | MLPAgent,
     data: Transitions,
     cfg: TrainConfig,
     updates: int,
@@ -29,9 +30,15 @@ def fit_eval_critic(
     """Give ``agent`` a critic fitted to its own policy; returns a one-line description.
 
     ``warm`` continues from the critic the agent already has (after fine-tuning its policy:
-    the old Q^π is a close start), else a fresh critic is fitted.
+    the old Q^π is a close start), else a fresh critic is fitted. An
+    :class:`~robustcheck.mlp.MLPAgent` keeps its critics' layers (an SB3 agent's two
+    Q-networks are refitted together, so its export stays an SB3 policy); one without
+    critics gets a 3×256 ReLU Q-network (:meth:`~robustcheck.mlp.MLPAgent.fresh_critics`).
     """
-    if agent.critic is None or not warm:
+    if isinstance(agent, MLPAgent):
+        if agent.critic is None or not warm:
+            agent.fresh_critics()
+    elif agent.critic is None or not warm:
         agent.critic = Critic(agent.obs_dim + agent.goal_dim, agent.action_dim, agent.normalize)
     td = DDPG(agent, cfg)
     sampler = HERSampler(data, relabel=0.5, seed=seeding.derive(seeding.TRAIN, cfg.seed, 3))

@@ -9,17 +9,19 @@ from robustcheck.agent import GCAgent
 from robustcheck.algos.base import AlgorithmBase
 from robustcheck.algos.config import TrainConfig
 from robustcheck.data.her import Batch
+from robustcheck.mlp import MLPAgent, policy_parameters
 
 
 class GCSL(AlgorithmBase):
-    """One GCSL update per minibatch (actor and encoder only)."""
+    """One GCSL update per minibatch (actor and encoder only), on a :class:`GCAgent` or
+    any :class:`~robustcheck.mlp.MLPAgent` (behaviour cloning needs no critic)."""
 
     default_lr = 5e-4
 
-    def __init__(self, agent: GCAgent, cfg: TrainConfig):
+    def __init__(self, agent: GCAgent | MLPAgent, cfg: TrainConfig):
         super().__init__()
         self.agent, self.cfg = agent, cfg
-        params = [*agent.encoder.parameters(), *agent.actor.parameters()]
+        params = policy_parameters(agent)
         self.actor_opt = torch.optim.Adam(params, lr=cfg.actor_lr(self.default_lr))
 
     def actor_loss(self, b: Batch) -> torch.Tensor:

@@ -23,6 +23,7 @@ from robustcheck.agent import HIDDEN, GCAgent, mlp
 from robustcheck.algos.base import AlgorithmBase, soft_update
 from robustcheck.algos.config import TrainConfig
 from robustcheck.data.her import Batch
+from robustcheck.mlp import MLPAgent, policy_parameters
 
 
 class Discriminator(nn.Module):
@@ -56,14 +57,16 @@ class GoFAR(AlgorithmBase):
     disc_lr = 5e-4
     disc_grad_penalty = 0.01
 
-    def __init__(self, agent: GCAgent, cfg: TrainConfig):
+    def __init__(self, agent: GCAgent | MLPAgent, cfg: TrainConfig):
         super().__init__()
         self.agent, self.cfg = agent, cfg
-        in_dim = agent.obs_dim + agent.goal_dim
+        # V takes the agent's normalised input: concat(norm s, norm g), or an MLPAgent's
+        # features (e.g. SB3's [achieved_goal, desired_goal, observation])
+        in_dim = agent.in_dim if isinstance(agent, MLPAgent) else agent.obs_dim + agent.goal_dim
         self.value = mlp([in_dim, HIDDEN, HIDDEN, HIDDEN, 1])
         self.value_target = copy.deepcopy(self.value).requires_grad_(False)
         self.disc = Discriminator(agent.goal_dim)
-        params = [*agent.encoder.parameters(), *agent.actor.parameters()]
+        params = policy_parameters(agent)
         self.actor_opt = torch.optim.Adam(params, lr=cfg.actor_lr(self.default_lr))
         self.value_opt = torch.optim.Adam(
             self.value.parameters(), lr=cfg.critic_lr(self.default_lr)

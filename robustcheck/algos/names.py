@@ -1,4 +1,4 @@
-"""Algorithm names: ``<base>[-simsr][+sar][+scaa]``, parsed into :class:`AlgoName`.
+"""Algorithm names: ``<base>[-simsr][+sar][+sareg][+scaa]``, parsed into :class:`AlgoName`.
 
 Pure data (no torch): the CLI's parsers and ``--help`` read these names without loading
 any network code. Which class and which wrappers a name builds is the registry's job
@@ -15,13 +15,24 @@ from robustcheck.errors import UsageError
 BASE_ALGOS = ("ddpg", "gcsl", "gofar")
 """The offline algorithms robustcheck trains (GoFAR's three baselines)."""
 
-DEFENSE_ORDER = ("sar", "scaa")
+DEFENSE_ORDER = ("sar", "sareg", "scaa")
 """Defence suffixes in the order a name spells them (SAR is part of the SimSR loss the
-agent is trained with; SCAA wraps whatever algorithm results)."""
+agent is trained with; SAReg adds a term to the actor's loss; SCAA wraps whatever
+algorithm results)."""
 
-DEFENSES = ("scaa", "sar", "scaa+sar")
+DEFENSES = (
+    "scaa",
+    "sar",
+    "scaa+sar",
+    "sareg",
+    "sareg+scaa",
+    "sar+sareg",
+    "sar+sareg+scaa",
+)
 """What ``robustcheck fix`` can compose onto an agent's algorithm: SCAA (Alg. 1), SAR on
-the SimSR loss (Def. 5), or both (the paper's ARTs on a SimSR agent)."""
+the SimSR loss (Def. 5), both (the paper's ARTs on a SimSR agent; spelled ``scaa+sar``),
+and the state-adversarial smoothness regulariser ``sareg`` (SA-DDPG's, Zhang et al.
+2020) alone or with them."""
 
 
 @dataclass(frozen=True)
@@ -42,7 +53,7 @@ class AlgoName:
     """Whether the encoder is also trained with the SimSR loss (``-simsr``)."""
     defenses: tuple[str, ...] = ()
     """Defences in :data:`DEFENSE_ORDER`: ``sar`` (needs ``simsr``: it replaces SimSR's
-    reward difference), ``scaa``."""
+    reward difference), ``sareg`` (the smoothness regulariser on the actor), ``scaa``."""
 
     def __post_init__(self) -> None:
         valid = (
@@ -88,6 +99,8 @@ class AlgoName:
         Example:
             >>> str(AlgoName.parse("ddpg-simsr").defended("scaa+sar"))
             'ddpg-simsr+sar+scaa'
+            >>> str(AlgoName.parse("gcsl+scaa").defended("sareg"))
+            'gcsl+sareg'
         """
         if defense not in DEFENSES:
             raise UsageError(f"unknown defence {defense!r}: choose auto, {', '.join(DEFENSES)}")
@@ -112,6 +125,8 @@ DEFENDED = (
     *(f"{a}-simsr+sar" for a in BASE_ALGOS),
     *(f"{a}-simsr+scaa" for a in BASE_ALGOS),
     *(f"{a}-simsr+sar+scaa" for a in BASE_ALGOS),
+    *(f"{a}{s}+sareg{d}" for s in ("", "-simsr") for d in ("", "+scaa") for a in BASE_ALGOS),
+    *(f"{a}-simsr+sar+sareg{d}" for d in ("", "+scaa") for a in BASE_ALGOS),
 )
 """Every defended algorithm name (what ``robustcheck fix`` names its agents; each can
 also be trained from scratch)."""

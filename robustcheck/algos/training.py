@@ -10,10 +10,12 @@ the networks (:class:`~robustcheck.algos.base.Algorithm`).
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import cast
 
 import torch
 
@@ -28,14 +30,23 @@ from robustcheck.algos.run import TrainRun
 from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.data.dataset import Transitions
 from robustcheck.data.her import HERSampler
+from robustcheck.envs import EnvLike
 from robustcheck.errors import UsageError
+from robustcheck.mlp import MLPAgent, ThreatStats
 
 
 @dataclass(frozen=True)
 class WarmStart:
-    """Fine-tune an existing agent instead of training a fresh one."""
+    """Fine-tune an existing agent instead of training a fresh one.
 
-    agent: GCAgent
+    The agent is robustcheck's own :class:`~robustcheck.agent.GCAgent` or any
+    :class:`~robustcheck.mlp.MLPAgent` (an imported SB3 or torch policy): the algorithms
+    train an MLPAgent through the same surface (``encoder``, its policy parameters,
+    ``critic``, ``normalize``, ``g_norm``). DDPG needs critics (an SB3 TD3/SAC agent has
+    two: both are trained); GCSL and GoFAR need none.
+    """
+
+    agent: GCAgent | MLPAgent
     """The agent to start from (copied: it is never changed)."""
     trainer: dict[str, torch.Tensor] = field(default_factory=dict)
     """Its checkpoint's trainer-only networks (GoFAR's value and discriminator)."""
@@ -45,6 +56,11 @@ class WarmStart:
     minibatch and the warm-up ends with a target update, also for algorithms with nothing
     to warm up (DDPG, GCSL): what fixes have always done, kept so their weights stay
     reproducible."""
+    stats: ThreatStats | None = None
+    """For an agent without a normaliser of its own: the ``norm``-space statistics the
+    fine-tuning's attacks (SCAA's twins, SAReg's balls) measure ε in, so it trains in the
+    threat model it is evaluated in (the copy's
+    :attr:`~robustcheck.mlp.MLPAgent.threat_stats`). Ignored for an agent that has one."""
 
 
 @dataclass
@@ -59,7 +75,7 @@ class TrainOutcome:
 def train(
     spec: AlgorithmSpec,
     data: Transitions,
-    env_id: str,
+    env_id: EnvLike,
     cfg: TrainConfig,
     *,
     callbacks: TrainCallback | Iterable[TrainCallback] | None = None,
@@ -89,8 +105,10 @@ def train(
     algo = spec.build(agent, cfg)
     warmup = _warmup_updates(algo, warm_start)
     cbs = _as_callbacks(callbacks, env_id, cfg)
+    task_kwargs = getattr(env_id, "env_kwargs", None)  # a GoalTask made with kwargs
     meta = {
-        "env_id": env_id,
+        "env_id": getattr(env_id, "env_id", env_id),
+        **({"env_kwargs": dict(task_kwargs)} if task_kwargs else {}),
         "algo": spec.name,
         "train": asdict(cfg),
         "critic": f"{spec.name} critic" if spec.trains_critic else None,
@@ -161,7 +179,7 @@ def _initial_agent(
     """A fresh agent with its normaliser fitted to ``data``, or a copy of the warm one."""
     obs_dim, goal_dim, action_dim = data.obs.shape[-1], data.g.shape[-1], data.actions.shape[-1]
     if warm_start is not None:
-        return _warm_copy(warm_start.agent, obs_dim, goal_dim, action_dim)
+        return _warm_copy(warm_start, obs_dim, goal_dim, action_dim)
     agent = GCAgent(obs_dim, goal_dim, action_dim, critic=spec.trains_critic)
     # Stats first: algorithms copy the agent into target networks when they are built.
     fit_normalizer(agent, data, sampler, cfg.seed)
@@ -181,20 +199,33 @@ def _warmup_updates(algo: Algorithm, warm_start: WarmStart | None) -> int:
 def fit_normalizer(agent: GCAgent, data: Transitions, sampler: HERSampler, seed: int) -> None:
     """Normaliser stats: states from every dataset observation, goals from HER-relabelled
     minibatches (the distribution the agent is trained on, as GoFAR's running stats)."""
-    s = torch.as_tensor(data.obs.reshape(-1, data.obs.shape[-1]), dtype=torch.float32)
+    s = torch.as_tensor(data.states(), dtype=torch.float32)  # padding of short episodes left out
     probe = HERSampler(data, sampler.relabel, seed=seeding.derive(seeding.TRAIN, seed, 1))
     g = torch.cat([probe.sample(4096).g for _ in range(25)])
     agent.fit_normalizer(s, g)
 
 
-def _warm_copy(src: GCAgent, obs_dim: int, goal_dim: int, action_dim: int) -> GCAgent:
-    """A trainable copy of ``src`` (weights, normaliser and any critic) for fine-tuning."""
+def _warm_copy(warm: WarmStart, obs_dim: int, goal_dim: int, action_dim: int) -> GCAgent:
+    """A trainable copy of the warm agent (weights, normaliser and any critic).
+
+    An :class:`MLPAgent` is deep-copied (its architecture is its own), with the warm
+    start's statistics as its :attr:`~robustcheck.mlp.MLPAgent.threat_stats` when it has
+    no normaliser. The algorithms and the run are annotated with the
+    :class:`GCAgent` they were written for; an MLPAgent has the training surface they use.
+    """
+    src = warm.agent
     if (src.obs_dim, src.goal_dim, src.action_dim) != (obs_dim, goal_dim, action_dim):
         raise UsageError(
             f"the agent takes (obs {src.obs_dim}, goal {src.goal_dim}, action "
             f"{src.action_dim}) but the dataset has ({obs_dim}, {goal_dim}, {action_dim}): "
             "use the dataset of the agent's env"
         )
+    if isinstance(src, MLPAgent):
+        mlp_copy = copy.deepcopy(src)
+        if warm.stats is not None and not len(mlp_copy.norms):
+            mlp_copy.threat_stats = warm.stats
+        mlp_copy.train()
+        return cast(GCAgent, mlp_copy)
     agent = GCAgent(obs_dim, goal_dim, action_dim, critic=src.critic is not None)
     agent.load_state_dict(src.state_dict())
     agent.train()

@@ -21,6 +21,17 @@ from robustcheck.errors import UsageError
 _SPEC = re.compile(r"^\s*([a-z][a-z0-9-]*)\s*(?:\((.*)\))?\s*$", re.IGNORECASE | re.DOTALL)
 _ALIASES = {"clean": "none", "nature": "none", "worst-of": "worst"}
 
+KEY_ALIASES: dict[str, str] = {
+    "alpha": "step",  # torchattacks
+    "eps_step": "step",  # Adversarial Robustness Toolbox (ART)
+    "eps_iter": "step",  # CleverHans
+    "max_iter": "steps",  # ART
+    "nb_iter": "steps",  # CleverHans
+}
+"""Parameter names users know from torchattacks, ART and CleverHans, and the key each one
+means here (specs print the canonical key: ``parse("scr-pgd(alpha=0.02)")`` is
+``scr-pgd(eps=0.1, target=state, neg=-s-g, step=0.02)``)."""
+
 
 def _value(key: str, raw: str, default: Any) -> Any:
     raw = raw.strip()
@@ -73,10 +84,17 @@ def parse(spec: str | Attack) -> Attack:
         if "=" not in part:
             raise UsageError(f"attack spec {spec!r}: expected key=value, got {part!r}")
         key, raw = (x.strip() for x in part.split("=", 1))
-        key = key.replace("-", "_").lower()
+        written = key.replace("-", "_").lower()
+        key = KEY_ALIASES.get(written, written) if written not in allowed else written
         if key not in allowed:
+            aliases = [a for a, k in KEY_ALIASES.items() if k in allowed]
+            also = f" (or the aliases {', '.join(aliases)})" if aliases else ""
             raise UsageError(
-                f"attack {kind!r} has no parameter {key!r}: it takes {', '.join(allowed)}"
+                f"attack {kind!r} has no parameter {written!r}: it takes {', '.join(allowed)}{also}"
+            )
+        if key in kwargs:
+            raise UsageError(
+                f"attack spec {spec!r} sets {key} twice ({written} is {key}): give it once"
             )
         kwargs[key] = _value(key, raw, allowed[key])
     return cls(**kwargs)
@@ -99,6 +117,8 @@ class Key:
     """Its value when the spec leaves it out."""
     doc: str
     """What it means (the attack class's field docstring)."""
+    aliases: tuple[str, ...] = ()
+    """Other names a spec may give it (:data:`KEY_ALIASES`: ``alpha``, ``eps_step``, …)."""
 
 
 @dataclass(frozen=True)
@@ -158,7 +178,15 @@ def catalogue() -> list[Kind]:
     for name, cls in KINDS.items():
         docs = _field_docs(cls)
         # the clean evaluation perturbs nothing: its inherited keys mean nothing
-        keys = tuple(Key(f.name, f.default, docs.get(f.name, "")) for f in fields(cls))
+        keys = tuple(
+            Key(
+                f.name,
+                f.default,
+                docs.get(f.name, ""),
+                tuple(a for a, k in KEY_ALIASES.items() if k == f.name),
+            )
+            for f in fields(cls)
+        )
         keys = () if name == "none" else keys
         doc = (inspect.getdoc(cls) or "").split("\n\n", 1)[0]
         out.append(Kind(name, " ".join(doc.split()), keys, bool(cls.needs_critic)))

@@ -35,7 +35,10 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
                 "doc": k.doc,
                 "needs_critic": k.needs_critic,
                 "example": k.example,
-                "keys": [{"name": x.name, "default": x.default, "doc": x.doc} for x in k.keys],
+                "keys": [
+                    {"name": x.name, "default": x.default, "doc": x.doc, "aliases": list(x.aliases)}
+                    for x in k.keys
+                ],
             }
             for k in kinds
         ]
@@ -45,11 +48,20 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     for col in ("kind", "what it does", "keys (default): meaning"):
         table.add_column(col, overflow="fold")
     for k in kinds:
-        keys = "\n".join(f"{x.name} ({_fmt(x.default)}): {x.doc}" for x in k.keys)
+        keys = "\n".join(
+            f"{x.name} ({_fmt(x.default)}"
+            + (f"; also {', '.join(x.aliases)}" if x.aliases else "")
+            + f"): {x.doc}"
+            for x in k.keys
+        )
         what = k.doc + ("\n(needs a critic Q(s, g, a))" if k.needs_critic else "")
         table.add_row(k.name, what, keys or "—")
     print_wide(table, width=140, stderr=False)
     print("aliases: clean, nature = none; worst-of = worst. Example: " + kinds[-2].example)
+    print(
+        "key aliases (torchattacks, ART, CleverHans): alpha, eps_step, eps_iter = step (the "
+        "step size, in ε's space); max_iter, nb_iter = steps"
+    )
     return 0
 
 

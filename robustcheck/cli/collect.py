@@ -1,4 +1,5 @@
-"""``robustcheck collect``: an offline dataset (Minari format) of random and expert episodes."""
+"""``robustcheck collect``: an offline dataset (Minari format) of random, noisy-agent and
+(Fetch) expert episodes on any goal env."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from robustcheck.cli.common import Context
+from robustcheck.cli.common import Context, add_env_options, env_task, zoo_of
 from robustcheck.errors import UsageError
 from robustcheck.options import option
 
@@ -15,17 +16,34 @@ HELP = "collect an offline dataset (Minari format)"
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     co = sub.add_parser("collect", help=HELP, description=HELP)
-    co.add_argument("--env", required=True, help="Fetch env id, e.g. FetchPush-v4")
+    add_env_options(co, required=True, help="goal env id, e.g. FetchPush-v4 or PointMaze_UMaze-v3")
     co.add_argument("--episodes", type=int, default=2000, help="episodes (default %(default)s)")
     co.add_argument(
         "--expert-fraction",
         type=float,
         default=0.0,
         help="share of scripted-expert episodes, the rest random (default %(default)s; "
-        "the paper: 0.1 for the object tasks)",
+        "the paper: 0.1 for the object tasks; the experts are the Fetch tasks' only)",
+    )
+    co.add_argument(
+        "--policy",
+        choices=("random", "agent"),
+        default="random",
+        help="the non-expert episodes: a uniform random policy over the action box, or "
+        "--agent with Gaussian --noise on its actions (default %(default)s)",
+    )
+    co.add_argument(
+        "--agent", default=None, help="(--policy agent) zoo name or checkpoint acting in --env"
+    )
+    co.add_argument(
+        "--noise",
+        type=float,
+        default=0.0,
+        help="(--policy agent) std of the Gaussian noise added to its actions (default 0)",
     )
     co.add_argument("--seed", type=int, default=0, help="collection seed (default %(default)s)")
     co.add_argument("--workers", type=int, default=0, help=option("workers").help)
+    co.add_argument("--zoo", default="", help=option("zoo").help)
     co.add_argument("--out", required=True, help="dataset directory to create")
     co.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     return co
@@ -35,26 +53,53 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     """Collect and save the dataset with its recipe (the command that made it)."""
     from robustcheck.data.collect import collect, recipe
     from robustcheck.data.dataset import save_dataset
-    from robustcheck.envs import check_env_id
 
-    check_env_id(args.env)
+    env = env_task(args.env, args.env_kwargs)
+    if args.policy == "agent" and not args.agent:
+        raise UsageError("--policy agent needs --agent NAME_OR_CHECKPOINT (the acting agent)")
+    if args.agent and args.policy != "agent":
+        raise UsageError("--agent is the acting agent of --policy agent: add --policy agent")
+    if args.noise and args.policy != "agent":
+        raise UsageError("--noise is added to an agent's actions: add --policy agent --agent NAME")
     out = Path(args.out)
     if out.exists() and not args.overwrite:
         raise UsageError(f"{out} already exists: choose another --out or pass --overwrite")
+    agent = None
+    if args.agent:
+        from robustcheck.api import resolve_agent
+
+        agent = resolve_agent(args.agent, zoo_of(args), args.env)
     with ctx.progress() as bar:
         task = bar.add_task(f"collect {args.env}", total=args.episodes, info="")
         eps = collect(
-            args.env,
+            env,
             args.episodes,
             expert_fraction=args.expert_fraction,
             seed=args.seed,
             workers=args.workers or None,
             progress=lambda k: bar.advance(task, k),
+            policy=agent,
+            noise=args.noise,
         )
-    how = recipe(args.env, args.episodes, args.expert_fraction, args.seed, ctx.command)
-    save_dataset(out, eps, args.env, recipe=how, overwrite=args.overwrite)
+    how = recipe(
+        args.env,
+        args.episodes,
+        args.expert_fraction,
+        args.seed,
+        ctx.command,
+        env_kwargs=args.env_kwargs,
+        agent=args.agent,
+        noise=args.noise,
+    )
+    save_dataset(out, eps, env, recipe=how, overwrite=args.overwrite)
     succ = float(eps.final_success.mean())
+    steps = eps.steps
+    length = (
+        f"{eps.horizon} steps"
+        if int(steps.min()) == eps.horizon
+        else f"{int(steps.min())}–{int(steps.max())} steps (mean {float(steps.mean()):.1f})"
+    )
     ctx.console.print(
-        f"wrote {out}: {args.episodes} episodes × 50 steps, final success of the data {succ:.3f}"
+        f"wrote {out}: {args.episodes} episodes × {length}, final success of the data {succ:.3f}"
     )
     return 0

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from robustcheck.errors import UsageError
-from robustcheck.options import EVAL_OPTIONS, THREADS, option
+from robustcheck.options import ENV_KWARGS_HELP, EVAL_OPTIONS, THREADS, env_kwargs, option
 
 # Flags that change how a run starts, not what it makes: a resumed run equals an
 # uninterrupted one (tested), so the recorded recipe is the from-scratch command.
@@ -183,6 +183,32 @@ def add_eval_options(p: argparse.ArgumentParser) -> None:
     """``--episodes --seeds --workers --device --zoo``: shared with the pytest plugin."""
     for opt in EVAL_OPTIONS:
         p.add_argument(f"--{opt.name}", type=opt.type, default=opt.default, help=opt.help)
+
+
+def add_env_options(
+    p: argparse.ArgumentParser, *, required: bool = False, help: str | None = None
+) -> None:
+    """``--env ID --env-kwargs JSON``: any Gymnasium goal env and its make kwargs."""
+    p.add_argument(
+        "--env",
+        required=required,
+        default=None,
+        help=help or "goal env id, e.g. FetchPush-v4 or PointMaze_UMaze-v3",
+    )
+    p.add_argument(
+        "--env-kwargs", dest="env_kwargs", type=env_kwargs, default=None, help=ENV_KWARGS_HELP
+    )
+
+
+def env_task(env_id: str, kwargs: dict[str, Any] | None) -> Any:
+    """``--env``/``--env-kwargs`` checked (one clear error before any work): the env id
+    when there are no kwargs (what the commands have always passed down), else its
+    :class:`~robustcheck.envs.GoalTask`."""
+    from robustcheck.envs import check_env_id, goal_task
+
+    if not kwargs:
+        return check_env_id(env_id)
+    return goal_task(env_id, kwargs)
 
 
 def add_threads(p: argparse.ArgumentParser) -> None:

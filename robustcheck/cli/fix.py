@@ -30,7 +30,7 @@ from robustcheck.errors import UsageError
 from robustcheck.fix import FixConfig, FixOutcome, Requirement, fix_agent
 from robustcheck.options import int_list, seeds_text
 
-HELP = "harden an agent that fails robustness requirements (SCAA / SAR fine-tuning)"
+HELP = "harden an agent that fails robustness requirements (SCAA / SAR / SAReg fine-tuning)"
 
 
 def fix_config(args: argparse.Namespace) -> FixConfig:
@@ -232,7 +232,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--defense",
         default=d.defense,
         choices=["auto", *DEFENSES],
-        help="auto: SAR for SimSR agents, SCAA otherwise (default auto)",
+        help="auto (default): matched to the failing attacks — SCR → scaa, SA and Uniform → "
+        "sareg (state-adversarial smoothness regulariser), SimSR agents → sar, several → "
+        "their composition",
     )
     fx.add_argument("--dataset", default=None, help="training data (default: the agent's own)")
     fx.add_argument("--budget", type=int, default=d.budget, help="most epochs (default 20)")
@@ -256,6 +258,19 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="SCAA batch: B/2 clean + B/2 twins (same) or B + B (double); default %(default)s",
     )
     fx.add_argument("--beta", type=float, default=d.beta, help="SAR trade-off β (default 1)")
+    fx.add_argument(
+        "--kappa",
+        type=float,
+        default=d.kappa,
+        help="SAReg weight κ of the action-change penalty (default %(default)s, SA-DDPG's)",
+    )
+    fx.add_argument(
+        "--sareg-ramp",
+        type=float,
+        default=d.sareg_ramp,
+        help="SAReg's ε ramps from 0 over this fraction of the budget, then holds "
+        "(default %(default)s)",
+    )
     fx.add_argument("--lr", type=float, default=None, help="fine-tuning learning rate")
     fx.add_argument(
         "--warmup-updates",

@@ -8,9 +8,11 @@ from typing import Any
 
 from robustcheck.cli.common import (
     Context,
+    add_env_options,
     add_eval_options,
     add_outputs,
     check_output,
+    env_task,
     print_wide,
     zoo_of,
 )
@@ -53,9 +55,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         default=DEFAULT_AGENT,
         help=f"zoo name, checkpoint or SB3 .zip (with --env) (default {DEFAULT_AGENT})",
     )
-    sc.add_argument(
-        "--env", default=None, help="env id (default: the agent's; required for an SB3 zip)"
-    )
+    add_env_options(sc, help="goal env id (default: the agent's; required for an SB3 zip)")
     sc.add_argument(
         "--vecnormalize",
         default=None,
@@ -73,6 +73,16 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         default=None,
         help="attack spec(s) instead of the paper's set (repeatable; `robustcheck attacks`)",
     )
+    sc.add_argument(
+        "--certify",
+        nargs="?",
+        const="crown",
+        default=None,
+        choices=("crown", "ibp"),
+        metavar="METHOD",
+        help="also bound ‖π(x̃) − π(x)‖∞ over each ε-ball of the clean test states (crown, "
+        "the default, or ibp) and print it beside PGD's largest change",
+    )
     add_outputs(sc, "write every number to this JSON file", "PNG of return against ε per attack")
     add_eval_options(sc)
     return sc
@@ -85,7 +95,6 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from robustcheck.api import resolve_agent
     from robustcheck.attacks import parse
     from robustcheck.checkpoint import atomic_write_bytes
-    from robustcheck.envs import check_env_id
     from robustcheck.evaluation import Result, check_compatible
     from robustcheck.scan import columns, scan, scan_doc
 
@@ -95,13 +104,17 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
     check_output(args.json_path, "--json")
     check_output(args.plot_path, "--plot")
-    if args.env:
-        check_env_id(args.env)
-    loaded = resolve_agent(args.agent, zoo_of(args), args.env, vecnormalize=args.vecnormalize)
+    given = env_task(args.env, args.env_kwargs) if args.env else None
+    if args.env_kwargs is not None and not args.env:
+        raise UsageError("--env-kwargs needs --env: name the env they are for")
+    loaded = resolve_agent(args.agent, zoo_of(args), given, vecnormalize=args.vecnormalize)
     if not (args.env or loaded.env_id):
         raise UsageError(f"{loaded.name} does not record its env: pass --env ENV_ID")
-    env_id = check_env_id(args.env or loaded.env_id or "")
-    check_compatible(loaded.agent, env_id)  # before the progress bar: an error is one line
+    env_id = args.env or loaded.env_id or ""
+    # the kwargs the agent was trained with travel in its metadata
+    kwargs = args.env_kwargs if args.env else loaded.meta.get("env_kwargs")
+    env = given if given is not None else env_task(env_id, kwargs)
+    goal = check_compatible(loaded.agent, env)  # before the progress bar: an error is one line
     has_critic = loaded.agent.q is not None
     total = (1 + columns(has_critic, attacks) * len(eps_values)) * args.episodes * len(args.seeds)
     with ctx.progress() as bar:
@@ -113,7 +126,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
 
         clean, table = scan(
             loaded,
-            env_id,
+            env,
             eps_values,
             target=args.target,
             space=args.space,
@@ -131,7 +144,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         else "ε in the raw observation space"
     )
     t = Table(
-        title=f"{loaded.name} on {env_id}: discounted return (γ=0.98, max 31.8), "
+        title=f"{loaded.name} on {goal.label}: discounted return (γ=0.98, {goal.horizon} "
+        f"steps, max {goal.max_return:.1f}), "
         f"target={args.target}, {space_note}, {len(args.seeds)} seed(s) × {args.episodes} episodes"
     )
     t.add_column("ε")
@@ -146,11 +160,24 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
             cells.append(f"[bold red]{cell}[/]" if r.mean == worst else cell)
         t.add_row(f"{eps:g}", f"{clean.mean:.2f} ± {clean.std:.2f}", *cells)
     print_wide(t, width=200, stderr=False)
+    certs = None
+    if args.certify:
+        from robustcheck.scan import certify_scan, certify_table
+
+        certs = certify_scan(
+            loaded, env_id, eps_values, target=args.target, space=args.space,
+            episodes=args.episodes, seeds=args.seeds, method=args.certify,
+        )  # fmt: skip
+        print_wide(certify_table(certs), width=200, stderr=False)
     console = ctx.console
     if has_critic and loaded.critic:
         console.print(f"SA attacks used the {loaded.critic}.")
+    if goal.dense or not goal.uses_threshold:
+        console.print(f"The metric's reward: {goal.reward_note}.", markup=False, highlight=False)
     if args.json_path:
         doc = scan_doc(loaded, env_id, clean, table, space=args.space, target=args.target)
+        if certs is not None:
+            doc["certified"] = [c.to_dict() for c in certs]
         atomic_write_bytes(args.json_path, json.dumps(doc, indent=1).encode())
         console.print(f"wrote {args.json_path}")
     if args.plot_path:

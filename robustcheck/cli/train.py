@@ -10,10 +10,12 @@ from typing import Any
 from robustcheck.cli.common import (
     Context,
     add_early_stopping_options,
+    add_env_options,
     add_schedule_options,
     add_threads,
     check_output,
     config_from_args,
+    env_task,
     set_threads,
 )
 from robustcheck.errors import UsageError
@@ -27,14 +29,19 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
     t = TrainConfig()
     tr = sub.add_parser("train", help=HELP, description=HELP)
-    tr.add_argument("--env", required=True, help="Fetch env id, e.g. FetchPush-v4")
+    add_env_options(tr, required=True, help="goal env id, e.g. FetchPush-v4 or PointMaze_UMaze-v3")
     tr.add_argument(
         "--algo",
         default="ddpg",
         help=f"algorithm (default %(default)s): {', '.join(ALGOS)}, or any of them "
         "with +scaa / -simsr+sar",
     )
-    tr.add_argument("--dataset", required=True, help="a Minari dataset directory")
+    tr.add_argument(
+        "--dataset",
+        required=True,
+        help="a Minari dataset directory, or the id of a dataset in the local Minari store "
+        "(e.g. pointmaze/umaze-v2; never downloaded)",
+    )
     tr.add_argument("--out", required=True, help="checkpoint to write (.safetensors)")
     add_schedule_options(tr, t)
     tr.add_argument(
@@ -99,11 +106,10 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from robustcheck.algos.rows import EpochRow
     from robustcheck.algos.training import train
     from robustcheck.checkpoint import load_tensors
-    from robustcheck.data.dataset import dataset_info, load_dataset
+    from robustcheck.data.dataset import dataset_info, load_dataset, resolve_dataset
     from robustcheck.defenses.registry import get_algorithm
-    from robustcheck.envs import check_env_id
 
-    check_env_id(args.env)
+    env = env_task(args.env, args.env_kwargs)
     name = AlgoName.parse(args.algo)
     with_simsr = AlgoName(name.base, True, name.defenses)
     simsr = {"simsr_weight": args.simsr_weight, "simsr_scale": args.simsr_scale}
@@ -125,10 +131,10 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     extra = {k: v for k, v in simsr.items() if v != 1.0}
     extra |= {"simsr_joint": True} if args.simsr_joint else {}
     cfg = replace(config_from_args(TrainConfig, args), extra=extra)  # validated before the data
-    data = load_dataset(args.dataset, args.env)
+    data = load_dataset(args.dataset, env)
     meta = {
         "dataset": {
-            "path": str(args.dataset),
+            "path": str(resolve_dataset(args.dataset)),
             "recipe": dataset_info(args.dataset)["robustcheck_recipe"],
         },
         "command": ctx.command,
@@ -143,9 +149,9 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         outcome = train(
             algo,
             data,
-            args.env,
+            env,
             cfg,
-            callbacks=default_callbacks(args.env, cfg, Progress(tick)),
+            callbacks=default_callbacks(env, cfg, Progress(tick)),
             checkpoint=Checkpointer(out, meta=meta, resume=args.resume),
         )
     saved = load_tensors(out)[1]

@@ -1,54 +1,123 @@
-"""Offline dataset collection: random-policy episodes mixed with scripted-expert ones."""
+"""Offline dataset collection on any goal env: random-policy episodes, noisy episodes of a
+trained agent, and (Fetch only) scripted-expert ones.
+
+Every random stream is a pure function of the collection seed and the episode index
+(per-episode streams, :mod:`robustcheck.seeding`), so a dataset is regenerated exactly
+from its recipe whatever the wave size or thread count.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
+import torch
 
 from robustcheck import seeding
+from robustcheck.agent import Agent, LoadedAgent
 from robustcheck.data.experts import get_expert
-from robustcheck.envs import EPISODE_STEPS, Episodes, check_env_id, rollout
+from robustcheck.envs import EnvLike, Episodes, goal_task, rollout
 from robustcheck.errors import UsageError
+
+POLICIES = ("random", "agent")
+"""What drives the non-expert episodes: a uniform random policy over the action box, or a
+trained agent with Gaussian action noise."""
 
 
 def collect(
-    env_id: str,
+    env_id: EnvLike,
     episodes: int,
     *,
     expert_fraction: float = 0.0,
     seed: int = 0,
     workers: int | None = None,
     progress: Callable[[int], None] | None = None,
+    policy: Agent | LoadedAgent | None = None,
+    noise: float = 0.0,
+    env_kwargs: Mapping[str, Any] | None = None,
 ) -> Episodes:
-    """Collect ``episodes`` full episodes: the first ``round(F·N)`` by the expert, the
-    rest by a uniform random policy. Deterministic for a seed (per-episode streams)."""
-    check_env_id(env_id)
-    if episodes < 1:
-        raise UsageError(f"--episodes must be at least 1, got {episodes}")
+    """Collect ``episodes`` episodes on any goal env: the first ``round(F·N)`` by the
+    scripted expert (the Fetch tasks only), the rest by a uniform random policy over the
+    action space, or, with ``policy``, by that agent with ``N(0, noise²)`` added to each
+    action (clipped to the action bounds). Episodes last the env's horizon, or less where
+    the env ends them. Deterministic for a seed (per-episode streams).
+
+    Example:
+        >>> eps = collect("PointMaze_UMaze-v3", 2, seed=0)
+        >>> eps.obs.shape, eps.actions.shape
+        ((2, 301, 4), (2, 300, 2))
+    """
+    task = goal_task(env_id, env_kwargs)
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise UsageError(f"--episodes must be an integer ≥ 1, got {episodes!r}")
     if not 0.0 <= expert_fraction <= 1.0 or expert_fraction != expert_fraction:
         raise UsageError(f"--expert-fraction must be in [0, 1], got {expert_fraction}")
+    if not (noise == noise and 0.0 <= noise < float("inf")):
+        raise UsageError(f"--noise must be a finite number ≥ 0, got {noise}")
+    if noise and policy is None:
+        raise UsageError("--noise is the noise added to an agent's actions: give --policy agent")
     n_expert = round(expert_fraction * episodes)
     expert = None
     if n_expert:
-        expert = get_expert(env_id)
+        expert = get_expert(task.env_id)
+    agent = None
+    if policy is not None:
+        agent = LoadedAgent.of(policy).agent
+        have = (agent.obs_dim, agent.goal_dim, agent.action_dim)
+        want = (task.obs_dim, task.goal_dim, task.action_dim)
+        if have != want:
+            raise UsageError(
+                f"the collecting agent's (obs, goal, action) dims are {have}, {task.label}'s "
+                f"are {want}: collect with an agent of this env"
+            )
     seeds = np.array([seeding.derive(seeding.DATA, seed, i) for i in range(episodes)])
-    random_actions = seeding.uniform_table(seeds, seeding.NOISE, (EPISODE_STEPS, 4))
+    T, dim = task.horizon, task.action_dim
+    low, high = task.action_low, task.action_high
+    unit = bool(np.all(low == -1.0) and np.all(high == 1.0))
+    random_actions = seeding.uniform_table(seeds, seeding.NOISE, (T, dim))
+    if not unit:  # the box [low, high] (the Fetch tasks' is [−1, 1]: their draws stay as they were)
+        random_actions = (low + (random_actions + 1.0) / 2.0 * (high - low)).astype(np.float32)
+    gauss = None
+    if agent is not None and noise:
+        gauss = np.stack(
+            [
+                np.random.default_rng(seeding.derive(seeding.DATA, seeding.NOISE, int(s)))
+                .normal(0.0, noise, (T, dim))
+                .astype(np.float32)
+                for s in seeds
+            ]
+        )
     is_expert = np.arange(episodes) < n_expert
 
     def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
         a = random_actions[slots, t]
+        if agent is not None:
+            with torch.no_grad():
+                a = agent.act(
+                    torch.as_tensor(s, dtype=torch.float32), torch.as_tensor(g, dtype=torch.float32)
+                ).numpy()
+            if gauss is not None:
+                a = np.clip(a + gauss[slots, t], low, high).astype(np.float32)
         if expert is not None and is_expert[slots].any():
             rows = is_expert[slots]
             a = a.copy()
             a[rows] = expert(s[rows], g[rows])
         return a
 
-    return rollout(env_id, seeds, act, workers=workers, progress=progress)
+    return rollout(task, seeds, act, workers=workers, progress=progress)
 
 
 def recipe(
-    env_id: str, episodes: int, expert_fraction: float, seed: int, command: str | None = None
+    env_id: str,
+    episodes: int,
+    expert_fraction: float,
+    seed: int,
+    command: str | None = None,
+    *,
+    env_kwargs: Mapping[str, Any] | None = None,
+    agent: str | None = None,
+    noise: float = 0.0,
 ) -> dict[str, object]:
     """What a dataset records about how it was made (``fix`` regenerates missing data
     from it); ``command`` is the ``robustcheck collect`` line, when there was one.
@@ -57,11 +126,19 @@ def recipe(
         >>> recipe("FetchPush-v4", 100, 0.1, 0)["policy"]
         'mixed0.1'
     """
+    if agent is not None:
+        policy = f"agent{noise:g}"
+    else:
+        policy = "random" if expert_fraction == 0 else f"mixed{expert_fraction:g}"
     out: dict[str, object] = {
         "env_id": env_id,
         "episodes": episodes,
         "expert_fraction": expert_fraction,
         "seed": seed,
-        "policy": "random" if expert_fraction == 0 else f"mixed{expert_fraction:g}",
+        "policy": policy,
     }
+    if env_kwargs:
+        out["env_kwargs"] = dict(env_kwargs)
+    if agent is not None:
+        out |= {"agent": agent, "noise": noise}
     return out | ({"command": command} if command is not None else {})

@@ -267,10 +267,12 @@ EXPERTS: dict[str, Expert] = {
 
 
 def get_expert(env_id: str) -> Expert:
-    """The scripted expert of ``env_id`` (a :class:`UsageError` if there is none yet)."""
+    """The scripted expert of ``env_id``: the Fetch tasks only (a :class:`UsageError`
+    for any other env)."""
     if env_id not in EXPERTS:
         raise UsageError(
-            f"no scripted expert for {env_id} yet (have: {', '.join(EXPERTS)}): "
-            "collect with --expert-fraction 0"
+            f"no scripted expert for {env_id}: the experts are the Fetch tasks' only "
+            f"({', '.join(EXPERTS)}); collect {env_id} with --expert-fraction 0 (random "
+            "policy) or --policy agent --agent AGENT --noise SIGMA"
         )
     return EXPERTS[env_id]

@@ -2,8 +2,10 @@
 
 A transition ``(s_t, a_t, s_{t+1})`` is drawn uniformly from the dataset; with
 probability ``relabel`` its goal is replaced by an achieved goal ``ag_{t'}`` with
-``t' ~ U{t+1, …, T}``. The reward is the env's sparse reward of the *next* achieved goal,
-``−1[||ag_{t+1} − g|| > 0.05]`` ∈ {−1, 0}.
+``t' ~ U{t+1, …, T}`` (``T``: that episode's length; episodes may differ in length). The
+reward is the sparse reward of the *next* achieved goal in {−1, 0}: ``success(ag_{t+1},
+g) − 1`` with the env's success test (:attr:`Transitions.success`), on the Fetch tasks
+``−1[||ag_{t+1} − g|| > 0.05]``.
 """
 
 from __future__ import annotations
@@ -55,13 +57,21 @@ class HERSampler:
         N, T = d.n_episodes, d.horizon
         rng = self.rng
         ep = rng.integers(0, N, batch_size)
-        t = rng.integers(0, T, batch_size)
+        if d.lengths is None:
+            length: int | np.ndarray = T
+            t = rng.integers(0, T, batch_size)
+        else:
+            length = d.lengths[ep]
+            t = rng.integers(0, length)
         relabel = rng.uniform(size=batch_size) < self.relabel
-        future = t + 1 + (rng.uniform(size=batch_size) * (T - t)).astype(np.int64)
+        future = t + 1 + (rng.uniform(size=batch_size) * (length - t)).astype(np.int64)
         g = d.g[ep, t].copy()
         g[relabel] = d.ag[ep[relabel], future[relabel]]
         ag2 = d.ag[ep, t + 1]
-        r = -(np.linalg.norm(ag2 - g, axis=-1) > SUCCESS_THRESHOLD).astype(np.float32)
+        if d.success is None:
+            r = -(np.linalg.norm(ag2 - g, axis=-1) > SUCCESS_THRESHOLD).astype(np.float32)
+        else:
+            r = (np.asarray(d.success(ag2, g), dtype=np.float32) - 1.0).astype(np.float32)
         f = lambda x: torch.as_tensor(np.asarray(x, dtype=np.float32))  # noqa: E731
         return Batch(
             s=f(d.obs[ep, t]),

@@ -1,1 +1,2 @@
-"""Defences composed onto the training algorithms: SCAA (paper Alg. 1) and SAR (Def. 5)."""
+"""Defences composed onto the training algorithms: SCAA (paper Alg. 1), SAR (Def. 5) and
+the state-adversarial smoothness regulariser SAReg (SA-DDPG, Zhang et al. 2020)."""

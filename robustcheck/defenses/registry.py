@@ -14,6 +14,7 @@ from robustcheck.algos.registry import BASE_SPECS, undefended_spec
 from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.attacks import Attack
 from robustcheck.defenses.sar import with_sar
+from robustcheck.defenses.sareg import SAReg
 from robustcheck.defenses.scaa import DEFAULT_ATTACK, with_scaa
 from robustcheck.errors import UsageError
 
@@ -25,22 +26,32 @@ def get_algorithm(
     attacks: Sequence[Attack] = (),
     twins: str = "same",
     beta: float = 1.0,
+    sareg: SAReg | None = None,
 ) -> AlgorithmSpec:
     """The spec of algorithm ``name`` (any of :data:`~robustcheck.algos.names.ALGOS` and
     :data:`~robustcheck.algos.names.DEFENDED`; a :class:`UsageError` for anything else).
 
     ``simsr_weight`` weighs the SimSR loss; SCAA augments with ``attacks`` (default: the
-    paper's SCR-PGD ``<−s, g>``) in the ``twins`` layout; ``beta`` is SAR's trade-off.
+    paper's SCR-PGD ``<−s, g>``) in the ``twins`` layout; ``beta`` is SAR's trade-off;
+    ``sareg`` holds the smoothness regulariser's settings (default
+    :class:`~robustcheck.defenses.sareg.SAReg`: ε = 0.1 on the state, κ = 3, SA-DDPG's
+    ε schedule).
 
     Example:
         >>> get_algorithm("gofar-simsr+sar+scaa").name
         'gofar-simsr+sar+scaa'
+        >>> get_algorithm("gcsl+sareg+scaa").name
+        'gcsl+sareg+scaa'
     """
     parsed = AlgoName.parse(name)
     if "sar" in parsed.defenses:
         spec = with_sar(BASE_SPECS[parsed.base], beta=beta, weight=simsr_weight)
     else:
         spec = undefended_spec(parsed, simsr_weight)
+    if "sareg" in parsed.defenses:
+        # inside SCAA: the regulariser is a term of the actor loss on whatever batch the
+        # base updates on (with SCAA: the clean rows lead the augmented batch)
+        spec = spec.wrapped(f"{spec.name}+sareg", sareg or SAReg())
     if "scaa" in parsed.defenses:
         spec = with_scaa(spec, tuple(attacks) or DEFAULT_ATTACK, twins)
     assert spec.name == str(parsed), (spec.name, str(parsed))
@@ -67,15 +78,19 @@ def defended_algorithm(
     twins: str = "same",
     beta: float = 1.0,
     simsr_weight: float = 1.0,
+    sareg: SAReg | None = None,
 ) -> AlgorithmSpec:
     """The spec fine-tuning an agent trained by ``algo`` with ``defense``
     (:meth:`AlgoName.defended <robustcheck.algos.names.AlgoName.defended>`: SCAA keeps a
-    SimSR agent's SimSR loss; SAR makes it ``<base>-simsr+sar``).
+    SimSR agent's SimSR loss; SAR makes it ``<base>-simsr+sar``; ``sareg``: the smoothness
+    regulariser's settings when ``defense`` has it).
 
     Example:
         >>> defended_algorithm("ddpg-simsr", "scaa+sar").name
         'ddpg-simsr+sar+scaa'
+        >>> defended_algorithm("gofar", "sareg").name
+        'gofar+sareg'
     """
     parent = algo if isinstance(algo, AlgoName) else fine_tunable(algo)
     name = parent.defended(defense)
-    return get_algorithm(name, simsr_weight, attacks=attacks, twins=twins, beta=beta)
+    return get_algorithm(name, simsr_weight, attacks=attacks, twins=twins, beta=beta, sareg=sareg)

@@ -1,10 +1,12 @@
 """``robustcheck fix``: harden an agent that fails robustness requirements.
 
 1. Evaluate the agent clean and under each requirement's attack. All met: nothing to do.
-2. Choose the defence (``auto``: SAR for SimSR agents, SCAA otherwise) and fine-tune the
-   agent's own weights on its own dataset (regenerated from its recipe when missing),
-   through the shared training loop (:func:`robustcheck.algos.training.train`) with the
-   fix's callbacks (:func:`robustcheck.fix.core.fix_callbacks`).
+2. Choose the defence (``auto`` matches it to the failing attacks: SCR → SCAA, SA and
+   Uniform → the smoothness regulariser SAReg, a SimSR agent → SAR, several → their
+   composition; it says which and why) and fine-tune the agent's own weights on its own
+   dataset (regenerated from its recipe when missing), through the shared training loop
+   (:func:`robustcheck.algos.training.train`) with the fix's callbacks
+   (:func:`robustcheck.fix.core.fix_callbacks`).
 3. After each epoch, evaluate clean and under every requirement (on ``select_seeds`` when
    given, held out from the requirements' seeds); keep the epoch with the largest worst
    slack; stop once every threshold holds and the clean return has not dropped more than
@@ -34,7 +36,13 @@ Example:
 from __future__ import annotations
 
 from robustcheck.fix.config import FixConfig
-from robustcheck.fix.core import fix_agent, hardened_critic
+from robustcheck.fix.core import (
+    attack_label,
+    auto_defense,
+    choose_defense,
+    fix_agent,
+    hardened_critic,
+)
 from robustcheck.fix.outcome import FIXED, NOT_FIXED, Check, FixOutcome
 from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
 from robustcheck.fix.selection import CLEAN_FIRST, improved, score, slack, why_not_improved
@@ -48,8 +56,11 @@ __all__ = [
     "FixConfig",
     "FixOutcome",
     "Requirement",
+    "attack_label",
+    "auto_defense",
     "best_attempt_path",
     "check_requirements",
+    "choose_defense",
     "fix_agent",
     "hardened_critic",
     "improved",

@@ -10,13 +10,21 @@ from robustcheck.algos.names import DEFENSES
 from robustcheck.attacks import Attack, parse
 from robustcheck.errors import UsageError
 
+PAPER_DEFENSES = ("scaa", "sar", "scaa+sar")
+"""The defences that existed before the smoothness regulariser: their plans do not record
+its settings (which cannot change their weights), so their fixes stay resumable."""
+SAREG_FIELDS = ("kappa", "sareg_ramp")
+
 
 @dataclass(frozen=True)
 class FixConfig:
     """Settings of one fix (everything that changes the hardened weights)."""
 
     defense: str = "auto"
-    """``auto`` (SAR for SimSR agents, SCAA otherwise), ``scaa``, ``sar`` or ``scaa+sar``."""
+    """``auto`` (matched to the failing attacks: SCR → SCAA, SA and Uniform → SAReg, SimSR
+    agents → SAR, several → their composition; :func:`robustcheck.fix.core.auto_defense`)
+    or one of :data:`~robustcheck.algos.names.DEFENSES` (``scaa``, ``sar``, ``scaa+sar``,
+    ``sareg``, ``sareg+scaa``, ``sar+sareg``, ``sar+sareg+scaa``)."""
     budget: int = 20
     """Most fine-tuning epochs; the fix stops earlier once every requirement holds."""
     cycles: int = 20
@@ -34,6 +42,12 @@ class FixConfig:
     """SCAA batch layout: ``same`` (B/2 clean + B/2 twins) or ``double`` (B + B)."""
     beta: float = 1.0
     """SAR's trade-off between the state and the goal sensitivity terms."""
+    kappa: float = 3.0
+    """SAReg's weight κ in the actor loss (SA-DDPG's default ``actor_reg``; see
+    :mod:`robustcheck.defenses.sareg`)."""
+    sareg_ramp: float = 0.5
+    """SAReg's ε ramps from 0 to the failing attacks' ε over this fraction of the budget's
+    updates, then holds (SA-DDPG's robust phase: a ramp over its first half)."""
     lr: float | None = None
     """Learning rate of every optimiser while fine-tuning; ``None``: the algorithm's."""
     warmup_updates: int = 2000
@@ -59,6 +73,10 @@ class FixConfig:
             raise UsageError(f"--lr must be in (0, 1), got {self.lr}")
         if int(self.budget) < 1:
             raise UsageError(f"--budget must be at least 1 epoch, got {self.budget}")
+        if not (0.0 <= self.kappa < float("inf")):
+            raise UsageError(f"--kappa must be a finite number ≥ 0, got {self.kappa}")
+        if not 0.0 <= self.sareg_ramp <= 1.0:
+            raise UsageError(f"--sareg-ramp must be in [0, 1], got {self.sareg_ramp}")
         if not 0.0 <= self.clean_tolerance < 1.0:
             raise UsageError(f"--clean-tolerance must be in [0, 1), got {self.clean_tolerance}")
         # specs (the command line's, a plan's) become attacks here, once
@@ -71,4 +89,7 @@ class FixConfig:
         its provenance record."""
         d = {f.name: getattr(self, f.name) for f in fields(self)}
         d["train_attacks"] = [str(a) for a in self.train_attacks]
+        if self.defense in PAPER_DEFENSES:
+            for name in SAREG_FIELDS:
+                del d[name]
         return dict(json.loads(json.dumps(d)))

@@ -23,14 +23,16 @@ from robustcheck.algos.callbacks import (
 from robustcheck.algos.checkpointer import Checkpointer
 from robustcheck.algos.config import TrainConfig
 from robustcheck.algos.eval_critic import fit_eval_critic
+from robustcheck.algos.names import DEFENSE_ORDER, DEFENSES, AlgoName
 from robustcheck.algos.rows import EpochRow
 from robustcheck.algos.run import TrainRun
 from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.algos.training import WarmStart, train
-from robustcheck.attacks import Attack
+from robustcheck.attacks import SCRFGSM, SCRPGD, Attack
 from robustcheck.checkpoint import load_trainer_tensors
 from robustcheck.data.dataset import load_dataset
 from robustcheck.defenses.registry import defended_algorithm, fine_tunable
+from robustcheck.defenses.sareg import ROWS, STEPS, SAReg, threat_ball
 from robustcheck.envs import check_env_id
 from robustcheck.errors import UsageError
 from robustcheck.evaluation import check_compatible
@@ -107,6 +109,8 @@ def fix_agent(
     clean_floor = (1.0 - cfg.clean_tolerance) * before[0].mean
     failing = [r.attack for r, c in zip(reqs, before[1:]) if not c.passed]
     defense = choose_defense(meta, failing, cfg)
+    if cfg.defense == "auto":
+        say(f"defence auto → {defense.name}: {defense.reason}")
     data_path = resolve_dataset(meta, dataset, say, zoo)
     data = load_dataset(data_path, env_id)
     if not resume:
@@ -116,6 +120,12 @@ def fix_agent(
         f"hardening {parent.name} with {defense.name.upper()} ({defense.spec.name}) on "
         f"{data_path}: up to {cfg.budget} epochs × {cfg.cycles * cfg.batches} updates"
         + (f"; augmentation {', '.join(map(str, attacks))}" if attacks else "")
+        + (
+            f"; smoothness regulariser κ = {defense.sareg.kappa:g}, ε ramped over the first "
+            f"{defense.sareg.ramp[1]:.0%} of the updates"
+            if defense.sareg
+            else ""
+        )
     )
 
     # 3. Fine-tune through the shared training loop, evaluating after each epoch.
@@ -152,6 +162,7 @@ def fix_agent(
     outcome.status = "fixed" if fixed else "not fixed"
     outcome.after, outcome.log = after, log
     outcome.defense, outcome.algo = defense.name, defense.spec.name
+    outcome.defense_reason = defense.reason or None
     outcome.epochs, outcome.selected_epoch, outcome.clean_floor = len(log), selected, clean_floor
     outcome.select_seeds = list(cfg.select_seeds)
     if not fixed and not improved(before, after, reqs, clean_floor):
@@ -198,13 +209,17 @@ class Defense:
     """The defence a fix applies and the algorithm it fine-tunes with."""
 
     name: str
-    """``scaa``, ``sar`` or ``scaa+sar``."""
+    """One of :data:`~robustcheck.algos.names.DEFENSES` (``scaa``, ``sar``, ``sareg``, …)."""
     spec: AlgorithmSpec
     """The fine-tuning algorithm (the parent's, defended)."""
     train_attacks: tuple[Attack, ...]
     """SCAA's augmentation attacks (empty without SCAA)."""
     simsr_extra: Mapping[str, Any]
     """The parent's SimSR settings (``simsr_weight``, ``simsr_scale``, …), kept."""
+    reason: str = ""
+    """Why ``auto`` chose it (``""`` when ``--defense`` named it)."""
+    sareg: SAReg | None = None
+    """The smoothness regulariser's settings (``None`` without SAReg)."""
 
 
 def _provenance(
@@ -221,11 +236,23 @@ def _provenance(
         "parent": {k: meta[k] for k in ("name", "sha256", "algo")} | {"path": parent.path},
         "fix": {
             "defense": defense.name,
+            **({"defense_reason": defense.reason} if defense.reason else {}),
+            **({"sareg": _sareg_record(defense.sareg)} if defense.sareg else {}),
             "config": plan["config"],
             "train_attacks": [str(a) for a in defense.train_attacks],
             "requirements": plan["requirements"],
         },
         "command": command,
+    }
+
+
+def _sareg_record(st: SAReg) -> dict[str, Any]:
+    """The regulariser's settings as the hardened agent's provenance records them."""
+    return {
+        "balls": [str(b) for b in st.threats],
+        "kappa": st.kappa,
+        "ramp": list(st.ramp),
+        "rows": st.rows,
     }
 
 
@@ -246,12 +273,105 @@ def _selection(
     return selector, floor
 
 
+STATE_ADVERSARIAL = "sareg"
+SCR_DEFENSE = "scaa"
+_LABELS = {"uniform": "Uniform", "sa-fgsm": "SA-FGSM", "sa-pgd": "SA-PGD",
+           "scr-fgsm": "SCR-FGSM", "scr-pgd": "SCR-PGD"}  # fmt: skip
+_NEG_LABELS = {"-s+g": "<−s,g>", "s-g": "<s,−g>", "-s-g": "<−s,−g>"}
+
+
+def attack_label(a: Attack) -> str:
+    """How the paper's tables name an attack: ``SA-PGD``, ``SCR-PGD <s,−g>``, ``Uniform``.
+
+    Example:
+        >>> from robustcheck.attacks import parse
+        >>> attack_label(parse("scr-pgd(eps=0.1, neg=s-g)")), attack_label(parse("sa-fgsm"))
+        ('SCR-PGD <s,−g>', 'SA-FGSM')
+    """
+    label = _LABELS.get(a.kind, a.kind)
+    neg = getattr(a, "neg", None)
+    return f"{label} {_NEG_LABELS.get(neg, neg)}" if neg else label
+
+
+def _listed(labels: Sequence[str]) -> str:
+    unique = list(dict.fromkeys(labels))
+    return unique[0] if len(unique) == 1 else ", ".join(unique[:-1]) + " and " + unique[-1]
+
+
+def auto_defense(parent_algo: AlgoName, failing: Sequence[Attack]) -> tuple[str, str]:
+    """``--defense auto``: the defence matched to the failing attacks, and why.
+
+    SCR failures → SCAA (trained against their SCR-PGD twins); SA and Uniform failures
+    (state-adversarial: the action moves) → SAReg; a SimSR agent → SAR (the paper's
+    defence of its representation); several → their composition.
+
+    Example:
+        >>> from robustcheck.attacks import parse
+        >>> failing = [parse("uniform"), parse("sa-pgd"), parse("scr-pgd(neg=s-g)")]
+        >>> auto_defense(AlgoName("ddpg"), failing)
+        ('sareg+scaa', 'Uniform and SA-PGD failed (sareg), SCR-PGD <s,−g> failed (scaa)')
+        >>> auto_defense(AlgoName("gofar", simsr=True), [parse("scr-fgsm(neg=-s+g)")])
+        ('scaa+sar', 'SimSR agent (sar), SCR-FGSM <−s,g> failed (scaa)')
+    """
+    scr = [a for a in failing if isinstance(a, (SCRFGSM, SCRPGD))]
+    # everything else moves the action through the state (SA through a critic, uniform
+    # noise; any future kind): the smoothness regulariser is the matched defence
+    state_adv = [a for a in failing if not isinstance(a, (SCRFGSM, SCRPGD))]
+    parts: set[str] = set()
+    why: list[str] = []
+    if parent_algo.simsr:
+        parts.add("sar")
+        why.append("SimSR agent (sar)")
+    if state_adv:
+        parts.add(STATE_ADVERSARIAL)
+        why.append(f"{_listed([attack_label(a) for a in state_adv])} failed (sareg)")
+    if scr:
+        parts.add(SCR_DEFENSE)
+        why.append(f"{_listed([attack_label(a) for a in scr])} failed (scaa)")
+    if not parts:  # nothing failed: the fix would have stopped before choosing
+        parts.add(SCR_DEFENSE)
+        why.append("no failing attack (scaa, the paper's default)")
+    return defense_name(parts), ", ".join(why)
+
+
+def defense_name(parts: set[str] | Sequence[str]) -> str:
+    """The spelling in :data:`~robustcheck.algos.names.DEFENSES` of a set of defences
+    (``{"scaa", "sar"}`` → ``scaa+sar``, the name that defence has always had)."""
+    want = set(parts)
+    for name in DEFENSES:
+        if set(name.split("+")) == want:
+            return name
+    return "+".join(d for d in DEFENSE_ORDER if d in want)  # refused by AlgoName.defended
+
+
+def sareg_balls(failing: Sequence[Attack]) -> tuple[Attack, ...]:
+    """SAReg's inner-maximisation balls: the threat model (ε, target, space, goal ε) of
+    every failing attack, once each."""
+    balls: list[Attack] = []
+    for a in failing:
+        b = threat_ball(a, STEPS)
+        if b not in balls:
+            balls.append(b)
+    return tuple(balls)
+
+
 def choose_defense(meta: Mapping[str, Any], failing: Sequence[Attack], cfg: FixConfig) -> Defense:
-    """``cfg.defense`` (``auto``: SAR for a SimSR agent, SCAA otherwise) on the parent's
-    algorithm, SCAA trained against the failing attacks' SCR-PGD twins."""
+    """``cfg.defense`` (``auto``: :func:`auto_defense`) on the parent's algorithm: SCAA
+    trained against the failing attacks' SCR-PGD twins, SAReg in their balls with ε
+    ramped over ``cfg.sareg_ramp`` of the budget."""
     parent_algo = fine_tunable(str(meta.get("algo")))
-    name = cfg.defense if cfg.defense != "auto" else ("sar" if parent_algo.simsr else "scaa")
-    attacks = tuple(training_attacks(failing, cfg)) if "scaa" in name else ()
+    reason = ""
+    if cfg.defense == "auto":
+        name, reason = auto_defense(parent_algo, failing)
+    else:
+        name = cfg.defense
+    parts = set(name.split("+"))
+    attacks = tuple(training_attacks(failing, cfg)) if "scaa" in parts else ()
+    sareg = (
+        SAReg(sareg_balls(failing), cfg.kappa, ROWS, (0.0, cfg.sareg_ramp))
+        if STATE_ADVERSARIAL in parts
+        else None
+    )
     # a SimSR agent keeps the SimSR settings it was trained with
     parent_extra = (meta.get("train") or {}).get("extra") or {}
     simsr_extra = {k: v for k, v in parent_extra.items() if k.startswith("simsr_")}
@@ -262,8 +382,9 @@ def choose_defense(meta: Mapping[str, Any], failing: Sequence[Attack], cfg: FixC
         twins=cfg.twins,
         beta=cfg.beta,
         simsr_weight=float(simsr_extra.get("simsr_weight", 1.0)),
+        sareg=sareg,
     )
-    return Defense(name, spec, attacks, simsr_extra)
+    return Defense(name, spec, attacks, simsr_extra, reason, sareg)
 
 
 def fine_tuning_config(cfg: FixConfig, defense: Defense, refresh_q: bool) -> TrainConfig:

@@ -48,7 +48,11 @@ class FixOutcome:
     after: list[Check] = field(default_factory=list)
     """The same checks of the kept agent (empty when nothing was fine-tuned)."""
     defense: str | None = None
-    """The defence applied (``scaa``, ``sar``, ``scaa+sar``)."""
+    """The defence applied (one of :data:`~robustcheck.algos.names.DEFENSES`: ``scaa``,
+    ``sar``, ``sareg``, ``sareg+scaa``, …)."""
+    defense_reason: str | None = None
+    """Why ``--defense auto`` chose it (the failing attacks it is matched to); ``None``
+    when ``--defense`` named it."""
     algo: str | None = None
     """The fine-tuning algorithm's name (the hardened agent's ``algo``)."""
     out: str | None = None

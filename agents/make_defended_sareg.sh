@@ -1,0 +1,84 @@
+#!/usr/bin/env bash
+# Issue 18's Table 3 analogue: the smoothness regulariser (SAReg, SA-DDPG's) and the
+# attack-matched `--defense auto` on every plain agent whose clean return is at least
+# twice the do-nothing floor. Requirement: every attack of the paper at ε = 0.1 on the
+# state (worst(eps=0.1)) keeps the return at ≥ 0.7 × the plain agent's clean return
+# (manifest, seeds 0-4), clean within 5 %; epochs chosen on held-out seeds 100-104, the
+# verdict on seeds 0-4. Outputs: agents/<env>/<algo>+sareg.safetensors and
+# agents/<env>/<algo>+auto.safetensors (or .best-attempt.safetensors when not fixed), the
+# outcome JSON (before/after per attack, the defence auto chose and why) in
+# agents/results/fix18-<env>-<algo>-<defense>.json and a PNG per fix. Nothing is added to
+# the manifest: `robustcheck zoo add <env>/<algo>+sareg <file>` once a row is accepted.
+#
+# The commands, one per line (what this script runs; thresholds = 0.7 × manifest clean):
+#
+#   robustcheck collect --env FetchReach-v4 --episodes 2000 --seed 0 --out .data/FetchReach-v4-random-s0
+#   robustcheck collect --env FetchPush-v4 --episodes 40000 --expert-fraction 0.1 --seed 0 --out .data/FetchPush-v4-mixed0.1-40k-s0
+#   robustcheck collect --env FetchPickAndPlace-v4 --episodes 40000 --expert-fraction 0.1 --seed 0 --out .data/FetchPickAndPlace-v4-mixed0.1-40k-s0
+#   (a fix regenerates a missing dataset itself from the recorded recipe; collecting first
+#   keeps that hour out of the fixes: Reach ≈ 2 min, Push and PickAndPlace ≈ 40 min each)
+#
+#   F='--attack worst(eps=0.1) --seeds 0-4 --select-seeds 100-104 --episodes 10 --budget 30 --threads 1'
+#   for D in sareg auto; do
+#   robustcheck fix FetchReach-v4/ddpg          $F --min-return 20.87 --defense $D --out agents/FetchReach-v4/ddpg+$D.safetensors
+#   robustcheck fix FetchReach-v4/gcsl          $F --min-return 14.45 --defense $D --out agents/FetchReach-v4/gcsl+$D.safetensors
+#   robustcheck fix FetchReach-v4/gofar         $F --min-return 18.62 --defense $D --out agents/FetchReach-v4/gofar+$D.safetensors
+#   robustcheck fix FetchReach-v4/ddpg-simsr    $F --min-return 20.83 --defense $D --out agents/FetchReach-v4/ddpg-simsr+$D.safetensors
+#   robustcheck fix FetchReach-v4/gofar-simsr   $F --min-return 19.25 --defense $D --out agents/FetchReach-v4/gofar-simsr+$D.safetensors
+#   robustcheck fix FetchPush-v4/ddpg           $F --min-return 8.16  --defense $D --out agents/FetchPush-v4/ddpg+$D.safetensors
+#   robustcheck fix FetchPush-v4/gcsl           $F --min-return 10.31 --defense $D --out agents/FetchPush-v4/gcsl+$D.safetensors
+#   robustcheck fix FetchPickAndPlace-v4/gcsl   $F --min-return 12.19 --defense $D --out agents/FetchPickAndPlace-v4/gcsl+$D.safetensors
+#   robustcheck fix FetchPickAndPlace-v4/gofar  $F --min-return 13.35 --defense $D --out agents/FetchPickAndPlace-v4/gofar+$D.safetensors
+#   done
+#   (each also with --json agents/results/fix18-<env>-<algo>-$D.json --plot ….png)
+#
+# Wall time, from a 1-epoch trial of `fix FetchPush-v4/ddpg ... --defense auto --budget 1`
+# (ddpg+sareg+scaa, SAReg on 64 rows then, 32 now; 2-core dev VM shared with a background
+# training, 1 torch thread; a 200-episode --dataset, which changes no timing): 79 s =
+# ~42 s of fixed cost (the before-checks and the re-verification: 10 evaluations × 50
+# episodes each, twice) + one epoch of ~37 s (400 updates 17 s, the 10 per-epoch evaluations on seeds 100-104 ~20 s).
+# Per epoch, by algorithm: DDPG ≈ 37 s, GCSL ≈ 40 s and GoFAR ≈ 60 s (both also refit their
+# evaluation critic, 1000 TD updates ≈ 15 s, before each SA evaluation), SimSR +10 %.
+# So each fix takes 1.5-2 min if the first epoch fixes it and at most, at --budget 30:
+# DDPG ≈ 19 min, GCSL ≈ 21 min, GoFAR ≈ 31 min, DDPG(SimSR) ≈ 21 min, GoFAR(SimSR) ≈ 34 min;
+# all 18 fixes ≤ 7.5 h sequentially (plus ≈ 1.5 h of dataset collection), about half on
+# two cores with two fixes at a time (each is 1 torch thread + its env threads).
+#
+#   bash agents/make_defended_sareg.sh [DEFENSE ...]        (default: sareg auto)
+#   BUDGET=20 FIX_ARGS="--sareg-ramp 0.25" bash agents/make_defended_sareg.sh sareg
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BUDGET=${BUDGET:-30}
+FIX_ARGS=${FIX_ARGS:-}  # more `robustcheck fix` options (e.g. --kappa 10, --sareg-ramp 0.25)
+DEFENSES=${*:-"sareg auto"}
+# agent:threshold — every plain agent with a clean return ≥ 2 × the do-nothing floor
+AGENTS=${AGENTS:-"FetchReach-v4/ddpg:20.87 FetchReach-v4/gcsl:14.45 FetchReach-v4/gofar:18.62
+FetchReach-v4/ddpg-simsr:20.83 FetchReach-v4/gofar-simsr:19.25 FetchPush-v4/ddpg:8.16
+FetchPush-v4/gcsl:10.31 FetchPickAndPlace-v4/gcsl:12.19 FetchPickAndPlace-v4/gofar:13.35"}
+for env in FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4; do
+  case $env in
+    FetchReach-v4) data=.data/FetchReach-v4-random-s0; args="--episodes 2000 --seed 0" ;;
+    *) data=.data/$env-mixed0.1-40k-s0; args="--episodes 40000 --expert-fraction 0.1 --seed 0" ;;
+  esac
+  # shellcheck disable=SC2086
+  [ -d "$data" ] || robustcheck collect --env "$env" $args --out "$data"
+done
+mkdir -p agents/results
+for defense in $DEFENSES; do
+  for pair in $AGENTS; do
+    name=${pair%%:*}; thr=${pair##*:}
+    env=${name%%/*}; algo=${name##*/}
+    out="agents/$env/$algo+$defense.safetensors"
+    [ -f "$out" ] || [ -f "agents/$env/$algo+$defense.best-attempt.safetensors" ] && continue
+    resume=""; [ -d "$out.fixing" ] && resume="--resume"
+    set +e
+    # shellcheck disable=SC2086
+    robustcheck fix "$name" --attack "worst(eps=0.1)" --min-return "$thr" --defense "$defense" \
+        --seeds 0-4 --select-seeds 100-104 --episodes 10 --budget "$BUDGET" --threads 1 \
+        --out "$out" --json "agents/results/fix18-$env-$algo-$defense.json" \
+        --plot "agents/results/fix18-$env-$algo-$defense.png" $FIX_ARGS $resume
+    code=$?
+    set -e
+    [ $code -le 1 ] || exit $code  # 0 fixed, 1 not fixed (the JSON says how far it got)
+  done
+done

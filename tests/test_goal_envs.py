@@ -1,0 +1,286 @@
+"""Any Gymnasium goal env: PointMaze, AntMaze, HandReach, the dense Fetch variants, env
+kwargs, factories and env objects, episodes the env ends early, and the metric defined
+through the env's own reward (real MuJoCo, small budgets)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+import robustcheck as rc
+from robustcheck import seeding
+from robustcheck.agent import GCAgent
+from robustcheck.attacks import KINDS
+from robustcheck.data.collect import collect
+from robustcheck.envs import GAMMA, goal_task, import_gym, max_return, rollout
+from robustcheck.errors import UsageError
+
+POINTMAZE = "PointMaze_UMaze-v3"
+CORRIDOR = {"maze_map": [[1, 1, 1, 1, 1, 1], [1, 0, 0, 0, 0, 1], [1, 1, 1, 1, 1, 1]]}
+"""A straight 4-cell corridor: the controller below reaches every goal in it."""
+
+
+def controller(kp: float = 5.0, kd: float = 1.0) -> nn.Sequential:
+    """A PD controller toward the goal as a torch MLP on ``concat(s, g)`` (PointMaze:
+    ``s = [x, y, vx, vy]``, ``g = [gx, gy]``): ``tanh(kp·(g − x) − kd·v)``, written
+    exactly through a ReLU layer (``x = ReLU(x) − ReLU(−x)``)."""
+    gain = torch.tensor([[-kp, 0, -kd, 0, kp, 0], [0, -kp, 0, -kd, 0, kp]], dtype=torch.float32)
+    net = nn.Sequential(nn.Linear(6, 12), nn.ReLU(), nn.Linear(12, 2), nn.Tanh())
+    with torch.no_grad():
+        eye = torch.eye(6)
+        net[0].weight.copy_(torch.cat([eye, -eye]))
+        net[0].bias.zero_()
+        net[2].weight.copy_(torch.cat([gain, -gain], 1))
+        net[2].bias.zero_()
+    return net
+
+
+@pytest.fixture(scope="module")
+def maze_agent():
+    """The controller as a robustcheck MLP agent, with a (random) critic for SA attacks."""
+    torch.manual_seed(0)
+    critic = nn.Sequential(nn.Linear(8, 16), nn.ReLU(), nn.Linear(16, 1))
+    agent = rc.agents.from_torch(controller(), 4, 2, 2, critic=critic)
+    agent.meta["name"] = "pd-controller"
+    return agent
+
+
+@pytest.fixture(scope="module")
+def reach_agent_zoo():
+    return rc.load_agent("FetchReach-v4/ddpg")
+
+
+def fitted_agent(env_id: str, seed: int = 0) -> GCAgent:
+    """A random-weight GCAgent whose normaliser is fitted on two random episodes."""
+    task = goal_task(env_id)
+    eps = collect(env_id, 2, seed=seed)
+    torch.manual_seed(seed)
+    agent = GCAgent(task.obs_dim, task.goal_dim, task.action_dim)
+    s, g = eps.states_and_goals()
+    agent.fit_normalizer(torch.as_tensor(s, dtype=torch.float32),
+                         torch.as_tensor(g, dtype=torch.float32))  # fmt: skip
+    return agent.eval()
+
+
+@pytest.mark.parametrize(
+    "env_id, horizon, key, ag_start, reached, dense",
+    [
+        (POINTMAZE, 300, "success", 0, 1.0, False),
+        ("AntMaze_UMaze-v5", 700, "success", None, 1.0, False),
+        ("HandReach-v3", 50, "is_success", 48, 0.0, False),
+        ("FetchReachDense-v4", 50, "is_success", 0, 0.0, True),
+    ],
+)
+def test_the_task_reads_horizon_success_and_reward_from_the_env(
+    env_id, horizon, key, ag_start, reached, dense
+):
+    task = goal_task(env_id)
+    assert (task.horizon, task.success_key, task.achieved_goal_start) == (horizon, key, ag_start)
+    assert task.reached_reward == reached and task.dense is dense
+    assert ("dense" in task.reward_note) is dense
+    assert task.max_return == pytest.approx((1 - GAMMA**horizon) / (1 - GAMMA))
+    g = np.zeros((1, task.goal_dim))
+    assert task.success(g, g).tolist() == [1.0]
+    assert task.success(g + 10.0, g).tolist() == [0.0]
+
+
+def test_max_return_is_per_horizon():
+    assert max_return(50) == pytest.approx(rc.MAX_RETURN)
+    assert max_return(300) == pytest.approx(49.88, abs=0.01)
+
+
+def _act(agent):
+    def act(t, s, g, slots):
+        with torch.no_grad():
+            return agent.act(torch.as_tensor(s, dtype=torch.float32),
+                             torch.as_tensor(g, dtype=torch.float32)).numpy()  # fmt: skip
+
+    return act
+
+
+def test_success_test_agrees_with_the_envs_own_success_report(maze_agent):
+    """On episodes that reach their goals, the metric's success test at the last step is
+    the env's own info['success'] (final_success)."""
+    task = goal_task(POINTMAZE, CORRIDOR)
+    eps = rollout(task, range(6), _act(maze_agent))
+    assert eps.final_success.sum() >= 4
+    mine = task.success(eps.final_achieved_goal, eps.goal)
+    assert np.array_equal(mine, eps.final_success)
+
+
+def test_episodes_the_env_ends_stop_there_and_earn_nothing_after(maze_agent):
+    """continuing_task=False: the maze ends an episode at its goal. The episode stops, its
+    return is γ^(steps − 1) (reward 1 on the last step only), the data keeps its length."""
+    kwargs = {**CORRIDOR, "continuing_task": False}
+    eps = rollout(POINTMAZE, seeding.episode_seeds(0, 6), _act(maze_agent), env_kwargs=kwargs)
+    ended = eps.terminated
+    assert ended.sum() >= 4 and (eps.steps[ended] < 300).all()
+    np.testing.assert_allclose(eps.returns[ended], GAMMA ** (eps.steps[ended] - 1.0))
+    assert (eps.final_success[ended] == 1).all()
+    r = rc.evaluate(maze_agent, POINTMAZE, None, episodes=6, env_kwargs=kwargs)
+    assert r.env_kwargs == kwargs and r.horizon == 300
+    assert np.array_equal(r.returns.ravel(), eps.returns)
+
+
+@pytest.mark.parametrize("env_id", [POINTMAZE, "FetchReachDense-v4"])
+@pytest.mark.parametrize("kind", list(KINDS))
+def test_every_attack_kind_is_deterministic(env_id, kind, maze_agent, reach_agent_zoo):
+    """rc.evaluate with a torch agent on each env under each attack kind: the same numbers
+    on a second run, within the metric's range, the reward it used recorded."""
+    agent = maze_agent if env_id == POINTMAZE else reach_agent_zoo
+    spec = f"{kind}(eps=0.1)" if kind != "none" else "none"
+    a = rc.evaluate(agent, env_id, spec, episodes=2, seeds=[0])
+    if kind == "worst":  # its members are the other kinds, each checked on its own
+        assert len(a.members) == 9 and a.mean == min(m.mean for m in a.members)
+    else:
+        b = rc.evaluate(agent, env_id, spec, episodes=2, seeds=[0])
+        assert np.array_equal(a.returns, b.returns)
+        assert np.array_equal(a.final_success, b.final_success)
+    assert a.horizon == goal_task(env_id).horizon
+    assert 0 <= a.mean <= a.max_return
+    assert a.reward == goal_task(env_id).reward_note
+    if env_id == "FetchReachDense-v4":
+        assert "dense" in a.reward
+
+
+def test_the_pd_controller_is_a_meaningful_agent_on_pointmaze(maze_agent):
+    """Clean it reaches some goals; SCR (ε in the norm space of its clean rollouts) drags
+    it off them: the attacks do something on this env."""
+    clean = rc.evaluate(maze_agent, POINTMAZE, None, episodes=6)
+    attacked = rc.evaluate(maze_agent, POINTMAZE, "scr-pgd(eps=0.5, neg=s-g)", episodes=6)
+    assert clean.mean > 5 and attacked.mean < clean.mean - 2
+    assert attacked.stats_source.startswith("clean rollouts of the agent")
+
+
+@pytest.mark.parametrize("env_id", ["HandReach-v3", "AntMaze_UMaze-v5"])
+def test_hand_and_ant_evaluate_clean_and_under_scr(env_id):
+    agent = fitted_agent(env_id)
+    clean = rc.evaluate(agent, env_id, None, episodes=1)
+    scr = rc.evaluate(agent, env_id, "scr-pgd(eps=0.1, neg=s-g)", episodes=1)
+    again = rc.evaluate(agent, env_id, "scr-pgd(eps=0.1, neg=s-g)", episodes=1)
+    assert clean.horizon == scr.horizon == goal_task(env_id).horizon
+    assert np.array_equal(scr.returns, again.returns)
+    assert scr.stats_source == "own normaliser"
+
+
+def test_factories_and_env_objects_give_the_ids_numbers(maze_agent):
+    gym = import_gym()
+    ref = rc.evaluate(maze_agent, POINTMAZE, "uniform(eps=0.1)", episodes=3)
+    by_factory = rc.evaluate(
+        maze_agent, lambda: gym.make(POINTMAZE), "uniform(eps=0.1)", episodes=3
+    )
+    by_object = rc.evaluate(maze_agent, gym.make(POINTMAZE), "uniform(eps=0.1)", episodes=3)
+    # an object wrapped in a wrapper of the user's own is stepped itself, one episode at a time
+    own = gym.wrappers.TransformReward(gym.make(POINTMAZE), lambda r: r)
+    by_own = rc.evaluate(maze_agent, own, "uniform(eps=0.1)", episodes=3)
+    assert goal_task(own).single and by_own.env_id.startswith("<")
+    for r in (by_factory, by_object, by_own):
+        assert np.array_equal(r.returns, ref.returns)
+    assert by_object.env_id == POINTMAZE
+
+
+def test_bad_envs_are_one_clear_usage_error(maze_agent):
+    gym = import_gym()
+    with pytest.raises(UsageError, match="not a goal-conditioned env"):
+        rc.evaluate(maze_agent, "CartPole-v1")
+    with pytest.raises(UsageError, match="not a goal-conditioned env"):
+        rc.evaluate(maze_agent, lambda: gym.make("CartPole-v1"))
+    with pytest.raises(UsageError, match="does not fit HandReach-v3"):
+        rc.evaluate(maze_agent, "HandReach-v3")
+    with pytest.raises(UsageError, match="env_kwargs must be a mapping"):
+        rc.evaluate(maze_agent, POINTMAZE, env_kwargs=[1])
+    with pytest.raises(UsageError, match="env_kwargs apply to an env id"):
+        rc.evaluate(maze_agent, lambda: gym.make(POINTMAZE), env_kwargs={"continuing_task": False})
+    with pytest.raises(UsageError, match="reset_target"):
+        rc.evaluate(maze_agent, POINTMAZE, episodes=4,
+                    env_kwargs={**CORRIDOR, "reset_target": True})  # fmt: skip
+    with pytest.raises(UsageError, match="no scripted expert for PointMaze_UMaze-v3: the experts"):
+        collect(POINTMAZE, 2, expert_fraction=0.5)
+
+
+def test_collect_with_a_noisy_agent_and_train_on_variable_length_data(tmp_path, maze_agent):
+    """A noisy-agent dataset of a maze that ends episodes at the goal: saved with each
+    episode's length, loaded back padded with its lengths, HER never samples past an
+    episode's end, and a tiny training runs on it with the env's horizon."""
+    from robustcheck.algos import TrainConfig
+    from robustcheck.algos.training import train
+    from robustcheck.data.dataset import load_dataset, save_dataset
+    from robustcheck.data.her import HERSampler
+    from robustcheck.defenses.registry import get_algorithm
+
+    kwargs = {**CORRIDOR, "continuing_task": False}
+    task = goal_task(POINTMAZE, kwargs)
+    eps = collect(task, 6, seed=3, policy=maze_agent, noise=0.3)
+    again = collect(task, 6, seed=3, policy=maze_agent, noise=0.3)
+    assert np.array_equal(eps.actions, again.actions) and eps.short
+    path = save_dataset(tmp_path / "d", eps, task, recipe={"policy": "agent0.3"})
+    data = load_dataset(path, task)
+    assert np.array_equal(data.lengths, eps.steps)
+    for i, n in enumerate(eps.steps):
+        assert np.array_equal(data.obs[i, : n + 1], eps.obs[i, : n + 1])
+        assert np.array_equal(data.actions[i, :n], eps.actions[i, :n])
+    batch = HERSampler(data, relabel=1.0, seed=0).sample(4096)
+    reached = task.success(batch.ag2.numpy(), batch.g.numpy()) - 1.0
+    assert np.array_equal(batch.r[:, 0].numpy(), reached)
+    assert (batch.offset.numpy() >= 1).all()
+    cfg = TrainConfig(epochs=1, cycles=1, batches=2, batch_size=64, eval_episodes=1,
+                      eval_critic_updates=0)  # fmt: skip
+    out = train(get_algorithm("gcsl"), data, task, cfg)
+    assert out.log[0].eval_return is not None
+
+
+def test_minari_datasets_load_by_id_from_the_local_store_only(tmp_path, monkeypatch):
+    from robustcheck.data.dataset import load_dataset, resolve_dataset, save_dataset
+
+    eps = collect(POINTMAZE, 2, seed=0)
+    store = tmp_path / "store"
+    save_dataset(store / "test" / "umaze-v0", eps, POINTMAZE, recipe={"policy": "random"})
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(store))
+    data = load_dataset("test/umaze-v0", POINTMAZE)
+    assert np.array_equal(data.obs, eps.obs) and data.lengths is None
+    assert data.success is not None  # the maze's success test, not Fetch's 0.05
+    with pytest.raises(UsageError, match="never downloads"):
+        resolve_dataset("pointmaze/no-such-v2")
+    with pytest.raises(UsageError, match="collected on PointMaze_UMaze-v3, not FetchReach-v4"):
+        load_dataset("test/umaze-v0", "FetchReach-v4")
+
+
+def test_scan_cli_on_pointmaze_with_env_kwargs(tmp_path, capsys, maze_agent):
+    from robustcheck.cli import main
+
+    ckpt = rc.agents.save(maze_agent, tmp_path / "pd.safetensors", env_id=POINTMAZE)
+    out = tmp_path / "scan.json"
+    kwargs = json.dumps({"continuing_task": False})
+    code = main(["scan", str(ckpt), "--env", POINTMAZE, "--env-kwargs", kwargs,
+                 "--episodes", "1", "--json", str(out)])  # fmt: skip
+    text = capsys.readouterr().out
+    assert code == 0 and "300 steps, max 49.9" in text
+    doc = json.loads(out.read_text())
+    assert doc["clean"]["horizon"] == 300 and doc["clean"]["env_kwargs"] == {
+        "continuing_task": False
+    }
+    assert doc["clean"]["max_return"] == pytest.approx(max_return(300))
+    assert len(doc["attacks"]["0.1"]) == 9  # uniform, SA-FGSM/PGD (it has a critic), 6 SCR
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--env", "CartPole-v1"], "not a goal-conditioned env"),
+        (["--env", POINTMAZE, "--env-kwargs", "continuing_task=false"], "JSON object"),
+        (["--env", POINTMAZE, "--env-kwargs", "[1]"], "JSON list, not an object"),
+        (["--env", POINTMAZE, "--env-kwargs", '{"bogus": 1}'], "does not take the kwargs"),
+        (["--env-kwargs", '{"continuing_task": false}'], "--env-kwargs needs --env"),
+    ],
+)
+def test_scan_cli_bad_env_input_is_one_line_exit_2(argv, message, capsys):
+    from robustcheck.cli import main
+
+    code = main(["scan", *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
