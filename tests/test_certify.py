@@ -104,6 +104,7 @@ def test_the_bound_is_never_below_the_empirical_maximum_on_random_mlps(
     assert (bound <= certified_bound(agent, s, g, ball, method="ibp") + 1e-12).all()
 
 
+@pytest.mark.slow
 def test_the_bound_is_zero_at_zero_eps_and_grows_with_eps(reach_agent, reach_batch):
     s, g = (x[:96] for x in reach_batch)
     for method in ("crown", "ibp"):
@@ -135,6 +136,7 @@ def test_action_bounds_contain_every_action_of_the_ball(reach_agent, reach_batch
             assert (a >= lo - ROUNDING).all() and (a <= hi + ROUNDING).all()
 
 
+@pytest.mark.slow
 def test_crown_is_tighter_than_ibp_on_the_zoo_agent_and_above_pgd():
     """The zoo's FetchReach DDPG agent on the states of its clean test episodes: the bound
     is never below PGD's largest change; CROWN is much tighter than IBP here."""
@@ -192,6 +194,7 @@ def test_what_cannot_be_bounded_is_refused_clearly(reach_batch):
     assert used == "ibp"
 
 
+@pytest.mark.slow
 def test_assert_certified_passes_and_fails_with_the_table():
     cert = rc.assert_certified(ZOO, "FetchReach-v4", eps=0.0, max_action_change=0.0, episodes=1)
     assert cert.bound_max == 0.0 and cert.n_states == 50
@@ -203,6 +206,7 @@ def test_assert_certified_passes_and_fails_with_the_table():
         rc.assert_certified(ZOO, "FetchReach-v4", eps=0.1, max_action_change=-1, episodes=1)
 
 
+@pytest.mark.slow
 def test_the_plugin_records_certifications_in_the_report(pytester):
     pytester.makepyfile(
         test_cert=f"""

@@ -252,6 +252,7 @@ def test_sareg_schedule_resumes_where_it_stopped(tmp_path, reach_data):
     assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
 
 
+@pytest.mark.slow
 def test_sareg_makes_the_policy_smoother_than_the_plain_update(reach_agent, reach_data):
     """The same fine-tuning steps with and without the regulariser: with it, the action
     moves less under the worst perturbation PGD finds (the quantity it penalises)."""

@@ -249,6 +249,7 @@ def test_minari_datasets_load_by_id_from_the_local_store_only(tmp_path, monkeypa
         load_dataset("test/umaze-v0", "FetchReach-v4")
 
 
+@pytest.mark.slow
 def test_scan_cli_on_pointmaze_with_env_kwargs(tmp_path, capsys, maze_agent):
     from robustcheck.cli import main
 
