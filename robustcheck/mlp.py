@@ -31,7 +31,7 @@ import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar, Protocol, cast
+from typing import Any, ClassVar, NamedTuple, Protocol, cast
 
 import torch
 from torch import nn
@@ -234,6 +234,20 @@ class ThreatStats(Protocol):
     """Per-dimension centre and scale of the input (:class:`robustcheck.agent.InputStats`
     has them): the units of ``norm``-space ε."""
 
+    @property
+    def s_mean(self) -> torch.Tensor: ...
+    @property
+    def s_std(self) -> torch.Tensor: ...
+    @property
+    def g_mean(self) -> torch.Tensor: ...
+    @property
+    def g_std(self) -> torch.Tensor: ...
+
+
+_STAT_NAMES = ("s_mean", "s_std", "g_mean", "g_std")
+
+
+class _Stats(NamedTuple):
     s_mean: torch.Tensor
     s_std: torch.Tensor
     g_mean: torch.Tensor
@@ -414,11 +428,33 @@ class MLPAgent(nn.Module):
         self.meta.setdefault("name", f"mlp-{self.algo}")
         if len(self.critics):
             self.meta.setdefault("critic", f"{self.algo} critic 0 of {len(self.critics)}")
-        self.threat_stats: ThreatStats | None = None
-        """For an agent without a normaliser: the statistics :meth:`input_stats` reports,
-        so the attacks of a fine-tuning (SCAA's twins, SAReg's balls) measure ε in the same
-        ``norm`` space as the evaluation (the fixer sets the evaluation's statistics).
-        Never saved: a checkpoint records normalisers only."""
+
+    @property
+    def threat_stats(self) -> ThreatStats | None:
+        """For an agent without a normaliser: the statistics :meth:`input_stats` reports
+        (set by :meth:`set_threat_stats`), so a fine-tuning's attacks (SCAA's twins,
+        SAReg's balls) and every later evaluation measure ε in the ``norm`` space the
+        fix was verified in. Saved in the checkpoint with their source."""
+        if not hasattr(self, "threat_s_mean"):
+            return None
+        return _Stats(*(cast(torch.Tensor, getattr(self, f"threat_{n}")) for n in _STAT_NAMES))
+
+    def set_threat_stats(self, stats: ThreatStats, source: str) -> None:
+        """Measure this agent's ``norm``-space ε in ``stats`` (it has no normaliser; the
+        actions do not change): what a fix of a foreign agent records, so the hardened
+        agent is scanned later in the threat model it was verified in, not in statistics
+        of its own new rollouts. ``source`` says where they came from."""
+        if len(self.norms):
+            raise UsageError("the agent has a normaliser: its ε is measured in its statistics")
+        for name in _STAT_NAMES:
+            t = getattr(stats, name)
+            want = self.obs_dim if name.startswith("s") else self.goal_dim
+            if tuple(t.shape) != (want,):
+                raise UsageError(
+                    f"threat statistics {name} have shape {tuple(t.shape)}, not ({want},)"
+                )
+            self.register_buffer(f"threat_{name}", t.detach().clone().float())
+        self.stats_source = str(source)
 
     # -- the Agent protocol ----------------------------------------------------------------
     def features(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
@@ -615,6 +651,7 @@ class MLPAgent(nn.Module):
             "version": ARCH_VERSION,
             "inputs": parts,
             "stats_source": self.stats_source or "none",
+            **({"threat_stats": True} if self.threat_stats is not None else {}),
             "actor": {
                 "layers": layers_spec(self.actor),
                 "sizes": _sizes(self.actor),
@@ -707,6 +744,14 @@ class MLPAgent(nn.Module):
             raise CheckpointError(
                 f"{what}: the actor gives {agent.action_dim} actions, its metadata {action_dim}"
             )
+        if arch.get("threat_stats"):
+            found = [tensors.get(f"threat_{n}") for n in _STAT_NAMES]
+            if any(t is None for t in found) or len(agent.norms):
+                raise CheckpointError(f"{what}: its threat statistics are missing or misplaced")
+            try:
+                agent.set_threat_stats(_Stats(*cast(list[torch.Tensor], found)), str(source))
+            except UsageError as e:
+                raise CheckpointError(f"{what}: {e}") from None
         try:
             agent.load_state_dict(dict(tensors), strict=True)
         except RuntimeError as e:

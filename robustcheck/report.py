@@ -7,6 +7,7 @@ it is parsed as JSON only, never unpickled. ``robustcheck fix --from-report`` us
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -46,33 +47,54 @@ def read_report(path: str | Path, include_xfail: bool = False) -> list[dict[str,
     return failing
 
 
-def group_failures(records: list[dict[str, Any]]) -> dict[tuple[str, str], list[Requirement]]:
-    """Failing records → ``{(agent ref, env id): requirements}`` (duplicates merged)."""
+@dataclass(frozen=True)
+class FailureGroup:
+    """One agent's failing requirements in a report, and how to load it."""
+
+    agent: str
+    """The agent's name in the report."""
+    env_id: str
+    """The env its tests ran on."""
+    ref: str
+    """What loads it: its recorded file when that still exists, else its name."""
+    reqs: list[Requirement]
+    """Its failing requirements (duplicates merged)."""
+    problem: str | None = None
+    """Why it cannot be fixed from this report (its file changed since), if so."""
+
+
+def group_failures(records: list[dict[str, Any]]) -> list[FailureGroup]:
+    """Failing records, grouped per (agent, env), in report order. An agent whose
+    recorded file changed since the report is kept with a ``problem``, not raised, so a
+    mixed report still fixes the others."""
     from robustcheck.checkpoint import file_sha256
 
-    groups: dict[tuple[str, str], list[Requirement]] = {}
+    groups: dict[tuple[str, str], FailureGroup] = {}
     for rec in records:
-        ref = rec["agent"]
+        ref, problem = rec["agent"], None
         path = rec.get("agent_path")
         if path and Path(path).exists():
             ref = path
             sha = rec.get("agent_sha256")
             if sha and file_sha256(path) != sha:
-                raise UsageError(
+                problem = (
                     f"{path} has changed since the report was written (sha256 differs): "
                     "re-run the tests to get a fresh report"
                 )
         req = Requirement(
             rec["attack"], float(rec["min_return"]), tuple(rec["seeds"]), int(rec["episodes"])
         )
-        reqs = groups.setdefault((ref, rec["env_id"]), [])
-        if req not in reqs:
-            reqs.append(req)
-    return groups
+        key = (ref, rec["env_id"])
+        group = groups.setdefault(key, FailureGroup(rec["agent"], rec["env_id"], ref, [], problem))
+        if req not in group.reqs:
+            group.reqs.append(req)
+    return list(groups.values())
 
 
 def fixed_name(agent_ref: str) -> str:
     """File name of a hardened agent: ``FetchReach-v4/ddpg`` →
-    ``FetchReach-v4__ddpg.hardened.safetensors``."""
-    stem = Path(agent_ref).stem if agent_ref.endswith(".safetensors") else agent_ref
+    ``FetchReach-v4__ddpg.hardened.safetensors``, ``models/sac.zip`` →
+    ``sac.hardened.safetensors``."""
+    is_file = agent_ref.endswith((".safetensors", ".zip"))
+    stem = Path(agent_ref).stem if is_file else agent_ref
     return stem.replace("/", "__").replace("\\", "__") + ".hardened.safetensors"

@@ -11,6 +11,18 @@ from robustcheck.data.collect import collect
 
 
 @pytest.fixture(scope="session")
+def _session_cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("robustcheck-cache")
+
+
+@pytest.fixture(autouse=True)
+def _robustcheck_cache(_session_cache, monkeypatch):
+    """Every test (and its subprocesses) caches into a session temp dir, never ~/.cache."""
+    monkeypatch.setenv("ROBUSTCHECK_CACHE", str(_session_cache))
+    return _session_cache
+
+
+@pytest.fixture(scope="session")
 def reach_episodes():
     """40 random-policy FetchReach episodes (real MuJoCo)."""
     return collect("FetchReach-v4", 40, seed=123)

@@ -167,7 +167,9 @@ def test_kill_leaves_input_intact_and_no_out_then_resume_finishes(tmp_path):
     proc.wait(timeout=30)
     assert file_sha256(parent) == sha
     assert not out.exists() and not best_attempt_path(out).exists()
-    assert (tmp_path / "gone").exists()  # the dataset was regenerated from the recipe
+    # regenerated from the recipe into robustcheck's cache, never where the file says
+    assert not (tmp_path / "gone").exists()
+    assert list((Path(os.environ["ROBUSTCHECK_CACHE"]) / "datasets").glob("FetchReach-v4-*"))
     # a fresh start is refused while the unfinished fix is there
     again = subprocess.run(argv, capture_output=True, text=True, timeout=120)
     assert again.returncode == 2 and "--resume" in again.stderr
@@ -251,8 +253,10 @@ def test_report_of_an_agent_that_changed_since_is_refused(capsys, tmp_path):
            "min_return": 20.0, "passed": False}  # fmt: skip
     report = tmp_path / "r.json"
     report.write_text(json.dumps({"version": 1, "evaluations": [rec]}))
-    code, _, err = run(capsys, "fix", "--from-report", str(report), "--out-dir", str(tmp_path))
-    assert code == 2 and "has changed since the report" in err
+    out_dir = tmp_path / "hardened"
+    code, out, err = run(capsys, "fix", "--from-report", str(report), "--out-dir", str(out_dir))
+    assert code == 1 and "has changed since the report" in out + err
+    assert "cannot fix a" in out + err and not out_dir.exists()
 
 
 def test_a_best_attempt_must_beat_the_input():

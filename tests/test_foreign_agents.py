@@ -256,8 +256,9 @@ def test_defended_algorithms_train_an_mlp_agent(zips, reach_data):
             warm_start=WarmStart(parent, warmup_updates=2, stats=stats),
         )
         assert isinstance(out.agent, MLPAgent), name
-        assert out.agent.threat_stats is stats  # the training attacks' ε units
-        assert torch.equal(out.agent.input_stats()[1], stats.s_std)
+        own = InputStats.own(out.agent)  # the training attacks' ε units, with their source
+        assert own is not None and own.source == "test", name
+        assert torch.equal(own.s_std, stats.s_std) and torch.equal(own.g_mean, stats.g_mean)
         assert parent.threat_stats is None
         assert np.isfinite(out.log[-1].losses["actor_loss"]), name
 

@@ -17,7 +17,7 @@ PKG = Path(__file__).resolve().parents[1] / "robustcheck"
 CORE = {
     "envs", "agent", "checkpoint", "attacks", "evaluation", "data", "algos", "defenses",
     "errors", "seeding", "options", "adapters", "agents", "safepickle", "observe", "mlp",
-    "certify",
+    "certify", "cache",
 }  # fmt: skip
 UPPER = {
     "zoo", "api", "scan", "results", "radius", "reproduce", "fix", "assertions",

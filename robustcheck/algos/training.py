@@ -223,7 +223,8 @@ def _warm_copy(warm: WarmStart, obs_dim: int, goal_dim: int, action_dim: int) ->
     if isinstance(src, MLPAgent):
         mlp_copy = copy.deepcopy(src)
         if warm.stats is not None and not len(mlp_copy.norms):
-            mlp_copy.threat_stats = warm.stats
+            source = getattr(warm.stats, "source", "the statistics the fine-tuning was given")
+            mlp_copy.set_threat_stats(warm.stats, str(source))
         mlp_copy.train()
         return cast(GCAgent, mlp_copy)
     agent = GCAgent(obs_dim, goal_dim, action_dim, critic=src.critic is not None)

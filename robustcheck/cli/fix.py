@@ -2,8 +2,15 @@
 
 ``robustcheck fix AGENT --attack SPEC --min-return R --out PATH`` hardens one agent;
 ``robustcheck fix --from-report robustcheck-report.json`` hardens every agent whose
-robustness tests failed in that pytest run and re-runs exactly those evaluations.
-Exit codes: 0 fixed (or nothing to fix), 1 not fixed within the budget, 2 bad input.
+robustness tests failed in that pytest run and re-runs exactly those evaluations; an
+agent it cannot fix is reported with the reason and the others are still hardened.
+
+AGENT is a zoo name, a checkpoint, or a stable-baselines3 zip (with --env; --export sb3
+hands the hardened agent back as an SB3 zip too). An agent that records no training data
+is fine-tuned on its own noisy rollouts (collected once, cached), or on --dataset.
+
+Exit codes: 0 fixed (or nothing to fix), 1 not fixed within the budget (or, with
+--from-report, some agent could not be fixed), 2 bad input.
 """
 
 from __future__ import annotations
@@ -85,7 +92,9 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     check_output(args.json_path, "--json")
     check_output(args.plot_path, "--plot")
     if not args.agent:
-        raise UsageError("give the AGENT to fix (zoo name or checkpoint), or --from-report")
+        raise UsageError(
+            "give the AGENT to fix (zoo name, checkpoint or SB3 zip), or --from-report"
+        )
     if not args.attack:
         raise UsageError("give the attack(s) the agent must resist: --attack SPEC (repeatable)")
     if args.min_return is None:
@@ -95,7 +104,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     reqs = [
         Requirement(spec, args.min_return, tuple(args.seeds), args.episodes) for spec in args.attack
     ]
-    outcome = _one(args.agent, reqs, Path(args.out), cfg, args, ctx)
+    outcome = _one(args.agent, reqs, Path(args.out), cfg, args, ctx, export=args.export)
     print_wide(outcome_table(outcome))
     _report_paths(outcome, ctx.console)
     if args.json_path:
@@ -116,14 +125,23 @@ def _one(
     args: argparse.Namespace,
     ctx: Context,
     env_id: str | None = None,
+    export: str | None = None,
 ) -> FixOutcome:
     console = ctx.console
     with ctx.progress() as bar:
-        task = bar.add_task(f"fix {agent}", total=cfg.budget, info="")
+        task = bar.add_task(f"fix {agent}", total=cfg.budget, info="", visible=False)
+        data_task = None
 
         def tick(done: int, total: int, row: EpochRow) -> None:
             worst = f"  worst attacked {min(row.req_returns):.2f}" if row.req_returns else ""
-            bar.update(task, completed=done, info=f"clean {row.eval_return:.2f}{worst}")
+            bar.update(task, completed=done, info=f"clean {row.eval_return:.2f}{worst}",
+                       visible=True)  # fmt: skip
+
+        def collecting(done: int, total: int) -> None:
+            nonlocal data_task
+            if data_task is None:
+                data_task = bar.add_task("collect rollouts", total=total, info="episodes")
+            bar.update(data_task, completed=done)
 
         return fix_agent(
             agent,
@@ -132,6 +150,10 @@ def _one(
             cfg,
             env_id=env_id or args.env,
             dataset=args.dataset,
+            rollouts=args.rollouts,
+            rollout_noise=args.rollout_noise,
+            export=export,
+            vecnormalize=args.vecnormalize,
             resume=args.resume,
             overwrite=args.overwrite,
             workers=args.workers or None,
@@ -140,12 +162,15 @@ def _one(
             zoo=zoo_of(args),
             say=lambda m: console.print(m),
             on_epoch=tick,
+            on_collect=collecting,
         )
 
 
 def _report_paths(o: FixOutcome, console: Any) -> None:
     if o.status == "fixed":
         console.print(f"wrote {o.out} (log in {Path(o.out or '').name}.log.csv)")
+    if o.exported:
+        console.print(f"wrote {o.exported} (stable-baselines3: SAC.load / TD3.load it)")
     elif o.status == "not fixed":
         saved = (
             f"best attempt saved as {o.out}"
@@ -159,6 +184,9 @@ def _report_paths(o: FixOutcome, console: Any) -> None:
 
 
 def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
+    from robustcheck import agents
+    from robustcheck.errors import CheckpointError
+    from robustcheck.fix.outcome import CANNOT_FIX
     from robustcheck.plots import plot_fix
     from robustcheck.report import fixed_name, group_failures, read_report
 
@@ -175,24 +203,40 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         )
         console.print(f"{args.from_report}: no robustness test failed; nothing to fix{hint}")
         return 0
-    groups = group_failures(failing)
     out_dir = Path(args.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UsageError(f"--out-dir {out_dir} is a file: give a directory")
+    made = not out_dir.exists()
     outcomes = []
-    for (agent, env_id), reqs in groups.items():
-        out = out_dir / fixed_name(agent)
-        outcome = _one(agent, reqs, out, cfg, args, ctx, env_id=env_id)
+    for group in group_failures(failing):
+        out = out_dir / fixed_name(group.ref)
+        export = args.export if agents.is_sb3_zip(group.ref) else None
+        try:
+            if group.problem:
+                raise UsageError(group.problem)
+            out_dir.mkdir(parents=True, exist_ok=True)
+            outcome = _one(group.ref, group.reqs, out, cfg, args, ctx, group.env_id, export)
+        except (UsageError, CheckpointError) as e:  # this agent only: the others still run
+            outcome = FixOutcome(group.agent, group.env_id, CANNOT_FIX, [], error=str(e))
+            console.print(f"[red]cannot fix {group.agent}[/]: {e}")
+            outcomes.append(outcome)
+            continue
         print_wide(outcome_table(outcome))
         _report_paths(outcome, console)
         if outcome.log:
             plot_fix(out.with_suffix(".png"), outcome)
         outcomes.append(outcome)
+    if made and out_dir.is_dir() and not any(out_dir.iterdir()):
+        out_dir.rmdir()  # nothing was written: leave no empty directory behind
     from rich.table import Table
 
     summary = Table(title=f"robustcheck fix --from-report {args.from_report}")
     for col in ("agent", "env", "status", "worst before", "worst after", "hardened agent"):
         summary.add_column(col)
     for o in outcomes:
+        if o.status == CANNOT_FIX:
+            summary.add_row(o.agent, o.env_id, f"[red]{o.status}[/]", "—", "—", o.error or "")
+            continue
         worst_b = min(c.mean - (c.min_return or 0) for c in o.before[1:])
         worst_a = min(c.mean - (c.min_return or 0) for c in o.after[1:]) if o.after else None
         summary.add_row(
@@ -201,7 +245,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
             o.status,
             f"{worst_b:+.2f}",
             f"{worst_a:+.2f}" if worst_a is not None else "—",
-            o.out or "—",
+            ", ".join(p for p in (o.out, o.exported) if p) or "—",
         )
     print_wide(summary)
     console.print("(worst: the smallest margin over a threshold; ≥ 0 passes)")
@@ -214,6 +258,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """The ``fix`` subcommand's arguments."""
     from robustcheck.algos import DEFENSES
+    from robustcheck.fix.data import ROLLOUT_EPISODES, ROLLOUT_NOISE
 
     d = FixConfig()
     fx = sub.add_parser(
@@ -222,8 +267,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    fx.add_argument("agent", nargs="?", help="zoo name or checkpoint to harden")
-    fx.add_argument("--env", default=None, help="env id (default: the agent's)")
+    fx.add_argument("agent", nargs="?", help="zoo name, checkpoint or SB3 zip to harden")
+    fx.add_argument(
+        "--env", default=None, help="env id (default: the agent's; needed for an SB3 zip)"
+    )
+    fx.add_argument(
+        "--vecnormalize", default=None, metavar="PKL", help="an SB3 zip's VecNormalize file"
+    )
     fx.add_argument(
         "--attack", action="append", default=None, help="attack spec to resist (repeatable)"
     )
@@ -236,7 +286,39 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "sareg (state-adversarial smoothness regulariser), SimSR agents → sar, several → "
         "their composition",
     )
-    fx.add_argument("--dataset", default=None, help="training data (default: the agent's own)")
+    fx.add_argument(
+        "--dataset",
+        default=None,
+        help="fine-tuning data: a dataset directory or a Minari id (default: the agent's "
+        "recorded data, else its own rollouts)",
+    )
+    fx.add_argument(
+        "--rollouts",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"fine-tune on N noisy rollouts of the agent itself, relabelled with HER "
+        f"(collected once and cached; the default for an agent without data: {ROLLOUT_EPISODES})",
+    )
+    fx.add_argument(
+        "--rollout-noise",
+        type=float,
+        default=ROLLOUT_NOISE,
+        help="std of the Gaussian noise on the rollouts' actions (default %(default)s)",
+    )
+    fx.add_argument(
+        "--algo",
+        default=None,
+        help="fine-tuning algorithm: ddpg, gcsl or gofar (±-simsr); default: the agent's own, "
+        "or for an agent another tool trained ddpg with critics, gcsl without",
+    )
+    fx.add_argument(
+        "--export",
+        choices=["sb3"],
+        default=None,
+        help="also write the hardened agent as a stable-baselines3 zip beside --out (an SB3 "
+        "zip input: a copy of it with the new policy weights)",
+    )
     fx.add_argument("--budget", type=int, default=d.budget, help="most epochs (default 20)")
     add_schedule_options(fx, d, epochs=False)
     fx.add_argument(

@@ -3,10 +3,14 @@
 1. Evaluate the agent clean and under each requirement's attack. All met: nothing to do.
 2. Choose the defence (``auto`` matches it to the failing attacks: SCR → SCAA, SA and
    Uniform → the smoothness regulariser SAReg, a SimSR agent → SAR, several → their
-   composition; it says which and why) and fine-tune the agent's own weights on its own
-   dataset (regenerated from its recipe when missing), through the shared training loop
+   composition; it says which and why) and fine-tune the agent's own weights, through the
+   shared training loop
    (:func:`robustcheck.algos.training.train`) with the fix's callbacks
-   (:func:`robustcheck.fix.core.fix_callbacks`).
+   (:func:`robustcheck.fix.core.fix_callbacks`), on the data
+   :func:`~robustcheck.fix.data.fine_tuning_data` finds: a dataset the user names, the
+   agent's recorded one (regenerated into the cache when missing), or its own noisy
+   rollouts. Any agent: robustcheck's own, an SB3 zip (its actor and critics, and
+   ``export="sb3"`` hands the result back as an SB3 zip), a torch MLP actor.
 3. After each epoch, evaluate clean and under every requirement (on ``select_seeds`` when
    given, held out from the requirements' seeds); keep the epoch with the largest worst
    slack; stop once every threshold holds and the clean return has not dropped more than
@@ -20,7 +24,8 @@ partial file there and ``--resume`` continues.
 
 Modules: :mod:`~robustcheck.fix.requirements` (what must hold),
 :mod:`~robustcheck.fix.config` (settings), :mod:`~robustcheck.fix.selection` (ranking
-epochs), :mod:`~robustcheck.fix.workdir` (files and resume),
+epochs), :mod:`~robustcheck.fix.workdir` (files and resume), :mod:`~robustcheck.fix.data`
+(the fine-tuning data),
 :mod:`~robustcheck.fix.core` (:func:`fix_agent`).
 
 Example:
@@ -43,10 +48,11 @@ from robustcheck.fix.core import (
     fix_agent,
     hardened_critic,
 )
+from robustcheck.fix.data import FixData, fine_tuning_data
 from robustcheck.fix.outcome import FIXED, NOT_FIXED, Check, FixOutcome
 from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
 from robustcheck.fix.selection import CLEAN_FIRST, improved, score, slack, why_not_improved
-from robustcheck.fix.workdir import best_attempt_path, resolve_dataset, work_dir
+from robustcheck.fix.workdir import best_attempt_path, work_dir
 
 __all__ = [
     "CLEAN_FIRST",
@@ -54,6 +60,7 @@ __all__ = [
     "NOT_FIXED",
     "Check",
     "FixConfig",
+    "FixData",
     "FixOutcome",
     "Requirement",
     "attack_label",
@@ -61,10 +68,10 @@ __all__ = [
     "best_attempt_path",
     "check_requirements",
     "choose_defense",
+    "fine_tuning_data",
     "fix_agent",
     "hardened_critic",
     "improved",
-    "resolve_dataset",
     "score",
     "slack",
     "training_attacks",

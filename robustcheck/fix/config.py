@@ -6,7 +6,7 @@ import json
 from dataclasses import dataclass, fields
 from typing import Any
 
-from robustcheck.algos.names import DEFENSES
+from robustcheck.algos.names import DEFENSES, AlgoName
 from robustcheck.attacks import Attack, parse
 from robustcheck.errors import UsageError
 
@@ -58,7 +58,11 @@ class FixConfig:
     """Agents whose algorithm has no Q critic (GCSL, GoFAR): TD updates refitting their
     evaluation critic to the fine-tuned policy (before each SA evaluation and at the end)."""
     seed: int = 0
-    """Seed of minibatch sampling and the attacks' randomness."""
+    """Seed of minibatch sampling, the attacks' randomness and any rollout collection."""
+    algo: str | None = None
+    """The fine-tuning algorithm (``ddpg``, ``gcsl``, ``gofar``, with ``-simsr``);
+    ``None``: the agent's own when robustcheck trained it, else DDPG+HER for an agent with
+    critics and GCSL for one without (:func:`robustcheck.fix.core.fine_tuning_algorithm`)."""
     select_seeds: tuple[int, ...] = ()
     """Evaluation seeds for choosing and stopping at an epoch (each requirement's episodes
     per seed); empty: the requirements' own seeds. Held-out seeds keep the final
@@ -81,6 +85,12 @@ class FixConfig:
             raise UsageError(f"--clean-tolerance must be in [0, 1), got {self.clean_tolerance}")
         # specs (the command line's, a plan's) become attacks here, once
         object.__setattr__(self, "train_attacks", tuple(parse(a) for a in self.train_attacks))
+        if self.algo is not None:
+            AlgoName.parse(self.algo)  # a one-line error naming the algorithms
+            if "+" in self.algo:
+                raise UsageError(
+                    f"--algo {self.algo}: name the algorithm only; the defence is --defense"
+                )
         if any(int(x) < 0 for x in self.select_seeds):
             raise UsageError(f"--select-seeds must be non-negative, got {list(self.select_seeds)}")
 
@@ -92,4 +102,6 @@ class FixConfig:
         if self.defense in PAPER_DEFENSES:
             for name in SAREG_FIELDS:
                 del d[name]
+        if self.algo is None:  # plans from before the field stay resumable
+            del d["algo"]
         return dict(json.loads(json.dumps(d)))

@@ -6,11 +6,12 @@ from __future__ import annotations
 import shutil
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
-from robustcheck.agent import GCAgent, LoadedAgent
+from robustcheck.agent import GCAgent, InputStats, LoadedAgent
+from robustcheck.agents import export_sb3, to_mlp
 from robustcheck.algos.callbacks import (
     CallbackList,
     EpochHook,
@@ -28,15 +29,17 @@ from robustcheck.algos.rows import EpochRow
 from robustcheck.algos.run import TrainRun
 from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.algos.training import WarmStart, train
+from robustcheck.api import AgentRef, resolve_agent
 from robustcheck.attacks import SCRFGSM, SCRPGD, Attack
 from robustcheck.checkpoint import load_trainer_tensors
-from robustcheck.data.dataset import load_dataset
+from robustcheck.data.dataset import load_dataset, resolve_dataset
 from robustcheck.defenses.registry import defended_algorithm, fine_tunable
 from robustcheck.defenses.sareg import ROWS, STEPS, SAReg, threat_ball
 from robustcheck.envs import check_env_id
 from robustcheck.errors import UsageError
-from robustcheck.evaluation import check_compatible
+from robustcheck.evaluation import check_compatible, rollout_stats
 from robustcheck.fix.config import FixConfig
+from robustcheck.fix.data import ROLLOUT_NOISE, FixData, check_rollout_settings, fine_tuning_data
 from robustcheck.fix.evaluator import Evaluator
 from robustcheck.fix.outcome import FixOutcome
 from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
@@ -46,16 +49,16 @@ from robustcheck.fix.workdir import (
     best_attempt_path,
     check_paths,
     fix_plan,
-    resolve_dataset,
     resumed_before,
     write_hardened,
     write_plan,
 )
+from robustcheck.mlp import MLPAgent
 from robustcheck.zoo import Zoo
 
 
 def fix_agent(
-    agent: str | Path | LoadedAgent,
+    agent: AgentRef,
     reqs: Sequence[Requirement],
     out: str | Path,
     cfg: FixConfig | None = None,
@@ -63,6 +66,10 @@ def fix_agent(
     zoo: Zoo | None = None,
     env_id: str | None = None,
     dataset: str | None = None,
+    rollouts: int | None = None,
+    rollout_noise: float = ROLLOUT_NOISE,
+    export: str | None = None,
+    vecnormalize: str | Path | None = None,
     resume: bool = False,
     overwrite: bool = False,
     workers: int | None = None,
@@ -70,27 +77,56 @@ def fix_agent(
     command: str | None = None,
     say: Callable[[str], None] = print,
     on_epoch: EpochHook | None = None,
+    on_collect: Callable[[int, int], None] | None = None,
 ) -> FixOutcome:
-    """Harden ``agent`` (a zoo name or checkpoint path, found through ``zoo``, default
-    :meth:`Zoo.discover`; or a loaded agent) until every requirement holds.
+    """Harden ``agent`` until every requirement holds: a zoo name or checkpoint path
+    (found through ``zoo``, default :meth:`Zoo.discover`), a stable-baselines3 zip
+    (converted for ``env_id``, with its ``vecnormalize`` file), or an agent object.
+
+    The fine-tuning data (:func:`robustcheck.fix.data.fine_tuning_data`): ``dataset`` (a
+    directory or a Minari id), else ``rollouts`` episodes of the agent's own rollouts with
+    ``N(0, rollout_noise²)`` action noise, else the data its checkpoint records, else its
+    own rollouts. An agent robustcheck did not train is fine-tuned with DDPG+HER when it
+    has critics (an SB3 TD3/SAC/TQC: its actor and every critic), with GCSL when it has
+    none (``cfg.algo`` chooses). Its ``norm``-space ε is measured throughout in one set of
+    statistics, recorded in the hardened checkpoint.
 
     Returns a :class:`FixOutcome`; writes the hardened agent to ``out`` when fixed, the
     best attempt to :func:`best_attempt_path` when the budget ran out, nothing when the
-    agent already meets every requirement. ``cfg`` defaults to :class:`FixConfig`'s
-    defaults. Raises :class:`UsageError` on bad input, before
-    any training. ``on_epoch(done, total, row)`` reports each fine-tuning epoch.
+    agent already meets every requirement. ``export="sb3"`` (an SB3 zip input) also
+    writes the result as an SB3 zip beside it (``<out stem>.zip``,
+    :func:`robustcheck.agents.export_sb3`). Raises :class:`UsageError` on bad input,
+    before any evaluation. ``on_epoch(done, total, row)`` reports each fine-tuning epoch,
+    ``on_collect(done, total)`` a data collection.
     """
     t_start = time.perf_counter()
     cfg = cfg or FixConfig()
     zoo = zoo or Zoo.discover()
     given = list(reqs)
     check_requirements(given, expand=False)  # thresholds first: before anything runs
+    check_rollout_settings(rollouts, rollout_noise)
+    if dataset and rollouts is not None:
+        raise UsageError("--dataset and --rollouts both name the fine-tuning data: give one")
+    if dataset:
+        resolve_dataset(dataset)  # a missing directory or Minari id: refused before any work
+    if export not in (None, "sb3"):
+        raise UsageError(f"--export {export!r}: the one export format is sb3")
     out = Path(out)
-    work = check_paths(_source_path(agent, zoo), out, dataset, resume, overwrite)
-    parent = agent if isinstance(agent, LoadedAgent) else zoo.load(agent)
+    parent = resolve_agent(agent, zoo, env_id, vecnormalize=vecnormalize)
+    if not parent.env_id and env_id:  # an agent object: the env is the caller's
+        parent = LoadedAgent(parent.agent, {**parent.meta, "env_id": env_id})
+    work = check_paths(_path_of(parent), out, resume, overwrite)
     env_id, reqs = _check_parent(parent, env_id, given)
+    trainable = _trainable(parent)
+    algo, algo_reason = fine_tuning_algorithm(parent, trainable, cfg)
+    zip_path = _export_source(parent, out, export, overwrite)
     meta = parent.meta
-    evaluator = Evaluator(env_id, reqs, workers, device)
+    stats = None
+    if InputStats.own(trainable) is None:  # one threat model for before, every epoch, after
+        found = rollout_stats(trainable, env_id)
+        what = found.source.removeprefix("clean rollouts of the agent")
+        stats = replace(found, source=f"clean rollouts of {parent.name} before the fix{what}")
+    evaluator = Evaluator(env_id, reqs, workers, device, stats)
     plan = fix_plan(reqs, cfg)
 
     # 1. Evaluate (or take the numbers of the fix being resumed).
@@ -98,6 +134,8 @@ def fix_agent(
         before = resumed_before(work, parent.sha256, plan)
     else:
         say(f"evaluating {parent.name} on {env_id} (clean + {len(reqs)} requirement(s))")
+        if stats is not None:
+            say(f"ε in norm space: statistics of {stats.source}, kept for every evaluation")
         before = evaluator.checks(parent)
     outcome = FixOutcome(parent.name, env_id, "already robust", before)
     if all(c.passed for c in before):
@@ -108,17 +146,23 @@ def fix_agent(
     # 2. Choose the defence and its training attacks; find the agent's data.
     clean_floor = (1.0 - cfg.clean_tolerance) * before[0].mean
     failing = [r.attack for r, c in zip(reqs, before[1:]) if not c.passed]
-    defense = choose_defense(meta, failing, cfg)
+    if algo_reason:
+        say(algo_reason)
+    defense = choose_defense(meta, failing, cfg, algo=algo)
     if cfg.defense == "auto":
         say(f"defence auto → {defense.name}: {defense.reason}")
-    data_path = resolve_dataset(meta, dataset, say, zoo)
+    fdata = fine_tuning_data(
+        parent, env_id, dataset=dataset, rollouts=rollouts, noise=rollout_noise,
+        seed=cfg.seed, zoo=zoo, say=say, progress=on_collect, workers=workers,
+    )  # fmt: skip
+    data_path = fdata.path
     data = load_dataset(data_path, env_id)
     if not resume:
         write_plan(work, _path_of(parent), parent.sha256, plan, before, command)
     attacks = defense.train_attacks
     say(
         f"hardening {parent.name} with {defense.name.upper()} ({defense.spec.name}) on "
-        f"{data_path}: up to {cfg.budget} epochs × {cfg.cycles * cfg.batches} updates"
+        f"{fdata.note}: up to {cfg.budget} epochs × {cfg.cycles * cfg.batches} updates"
         + (f"; augmentation {', '.join(map(str, attacks))}" if attacks else "")
         + (
             f"; smoothness regulariser κ = {defense.sareg.kappa:g}, ε ramped over the first "
@@ -129,8 +173,8 @@ def fix_agent(
     )
 
     # 3. Fine-tune through the shared training loop, evaluating after each epoch.
-    provenance = _provenance(parent, data_path, defense, plan, command)
-    refresh_q = parent.agent.q is not None and not defense.spec.trains_critic
+    provenance = _provenance(parent, fdata, defense, plan, command)
+    refresh_q = trainable.q is not None and not defense.spec.trains_critic
     selector, select_floor = _selection(evaluator, parent, cfg, clean_floor, say)
     tcfg = fine_tuning_config(cfg, defense, refresh_q)
     sa_reqs = any(r.attack.needs_critic for r in reqs)
@@ -149,7 +193,7 @@ def fix_agent(
         tcfg,
         callbacks=callbacks,
         checkpoint=Checkpointer(work / WORK_CHECKPOINT, meta=provenance, resume=resume),
-        warm_start=WarmStart(_gc_agent(parent), _trainer_of(parent), cfg.warmup_updates),
+        warm_start=WarmStart(trainable, _trainer_of(parent), cfg.warmup_updates, stats),
     )
 
     # 4. Re-verify with the requirements' own evaluations; write the result.
@@ -162,6 +206,7 @@ def fix_agent(
     outcome.status = "fixed" if fixed else "not fixed"
     outcome.after, outcome.log = after, log
     outcome.defense, outcome.algo = defense.name, defense.spec.name
+    outcome.fine_tuning_data = fdata.note
     outcome.defense_reason = defense.reason or None
     outcome.epochs, outcome.selected_epoch, outcome.clean_floor = len(log), selected, clean_floor
     outcome.select_seeds = list(cfg.select_seeds)
@@ -200,6 +245,15 @@ def fix_agent(
         },
     )
     outcome.out = str(target)
+    if zip_path is not None:
+        hardened_mlp = cast(MLPAgent, trained.agent)  # an SB3 input trains as its MLP form
+        exported = export_sb3(zip_path, hardened_mlp, target.with_suffix(".zip"), overwrite=True)
+        outcome.exported = exported["out"]
+        say(
+            f"exported {exported['out']}: a copy of {zip_path.name} with the hardened weights "
+            f"({len(exported['replaced'])} policy tensors replaced, "
+            f"{len(exported['kept'])} other entries copied byte for byte)"
+        )
     outcome.wall_s = time.perf_counter() - t_start
     return outcome
 
@@ -224,7 +278,7 @@ class Defense:
 
 def _provenance(
     parent: LoadedAgent,
-    data_path: Path,
+    data: FixData,
     defense: Defense,
     plan: dict[str, Any],
     command: str | None,
@@ -232,8 +286,8 @@ def _provenance(
     """What the hardened agent records of how it was made (beside its training config)."""
     meta = parent.meta
     return {
-        "dataset": {**(meta.get("dataset") or {}), "path": str(data_path)},
-        "parent": {k: meta[k] for k in ("name", "sha256", "algo")} | {"path": parent.path},
+        "dataset": {**(meta.get("dataset") or {}), **data.provenance()},
+        "parent": {k: meta.get(k) for k in ("name", "sha256", "algo")} | {"path": parent.path},
         "fix": {
             "defense": defense.name,
             **({"defense_reason": defense.reason} if defense.reason else {}),
@@ -355,11 +409,17 @@ def sareg_balls(failing: Sequence[Attack]) -> tuple[Attack, ...]:
     return tuple(balls)
 
 
-def choose_defense(meta: Mapping[str, Any], failing: Sequence[Attack], cfg: FixConfig) -> Defense:
-    """``cfg.defense`` (``auto``: :func:`auto_defense`) on the parent's algorithm: SCAA
-    trained against the failing attacks' SCR-PGD twins, SAReg in their balls with ε
-    ramped over ``cfg.sareg_ramp`` of the budget."""
-    parent_algo = fine_tunable(str(meta.get("algo")))
+def choose_defense(
+    meta: Mapping[str, Any],
+    failing: Sequence[Attack],
+    cfg: FixConfig,
+    algo: AlgoName | None = None,
+) -> Defense:
+    """``cfg.defense`` (``auto``: :func:`auto_defense`) on the parent's algorithm (or
+    ``algo``, the one :func:`fine_tuning_algorithm` chose): SCAA trained against the
+    failing attacks' SCR-PGD twins, SAReg in their balls with ε ramped over
+    ``cfg.sareg_ramp`` of the budget."""
+    parent_algo = algo if algo is not None else fine_tunable(str(meta.get("algo")))
     reason = ""
     if cfg.defense == "auto":
         name, reason = auto_defense(parent_algo, failing)
@@ -467,6 +527,8 @@ def _check_parent(
     """The env to fix on and the expanded requirements, validated against the agent."""
     agent, meta = parent.agent, parent.meta
     reqs = check_requirements(given, has_critic=agent.q is not None)
+    if not (env_id or meta.get("env_id")):
+        raise UsageError(f"{parent.name} records no env: give the env it acts in (--env ENV_ID)")
     env_id = check_env_id(env_id or meta["env_id"])
     if env_id != meta["env_id"]:
         raise UsageError(
@@ -483,26 +545,88 @@ def _check_parent(
     return env_id, reqs
 
 
-def _source_path(agent: str | Path | LoadedAgent, zoo: Zoo) -> Path | None:
-    """The input's checkpoint file (what the fixer must never overwrite)."""
-    if isinstance(agent, LoadedAgent):
-        return _path_of(agent)
-    return zoo.resolve(agent)[0]
+def fine_tuning_algorithm(
+    parent: LoadedAgent, trainable: GCAgent | MLPAgent, cfg: FixConfig
+) -> tuple[AlgoName, str]:
+    """The algorithm a fix fine-tunes with, and why (``""`` for a robustcheck agent's
+    own): ``cfg.algo`` when set; else the algorithm robustcheck trained the agent with;
+    else, for an agent another tool made, GCSL on its relabelled data, with its critics
+    (if any) refitted to the hardened policy for the SA evaluations.
+
+    Why not DDPG for an SB3 actor-critic: measured on the SB3 SAC FetchReach agent and
+    its own noisy rollouts, ten DDPG updates (lr 1e-4, critics refitted first) took its
+    clean return from 28.9 to 1.8: a critic fitted on near-expert data gives action
+    gradients that lead the actor off it. A hundred GCSL updates kept 29.4. ``--algo
+    ddpg`` still fine-tunes the actor and every critic with DDPG+HER."""
+    own = str(parent.meta.get("algo"))
+    if cfg.algo is not None:
+        return AlgoName.parse(cfg.algo), f"fine-tuning algorithm: {cfg.algo} (--algo)"
+    if isinstance(trainable, GCAgent):
+        return fine_tunable(own), ""
+    try:  # an MLP agent robustcheck fine-tuned before (``gcsl+sareg``), or SB3's DDPG
+        name = AlgoName.parse(own)
+        if own != "ddpg":
+            return name, ""
+    except UsageError:
+        pass
+    critics = (
+        f"; its {len(trainable.critics)} critic(s) refitted to the hardened policy"
+        if len(trainable.critics)
+        else ""
+    )
+    why = (
+        f"{parent.name} was trained by {own}: fine-tuning it with GCSL, supervised on its "
+        f"relabelled data{critics} (--algo ddpg fine-tunes actor and critics by DDPG+HER)"
+    )
+    return AlgoName("gcsl"), why
+
+
+def _trainable(parent: LoadedAgent) -> GCAgent | MLPAgent:
+    """The parent as a network the training loop fine-tunes: robustcheck's own agent, an
+    MLP agent, or a torch actor converted to one (:func:`robustcheck.agents.to_mlp` says
+    why another kind of agent cannot be)."""
+    raw = parent.agent
+    if isinstance(raw, (GCAgent, MLPAgent)):
+        return raw
+    try:
+        return to_mlp(raw)
+    except UsageError as e:
+        raise UsageError(f"cannot fine-tune {parent.name}: {e}") from None
+
+
+def _export_source(
+    parent: LoadedAgent, out: Path, export: str | None, overwrite: bool
+) -> Path | None:
+    """The SB3 zip ``--export sb3`` copies (the input itself), with its outputs checked
+    before any work; ``None`` without ``--export``."""
+    if export is None:
+        return None
+    src = _path_of(parent)
+    if (
+        src is None
+        or src.suffix.lower() != ".zip"
+        or (parent.meta.get("source") or {}).get("kind") != "stable-baselines3"
+    ):
+        raise UsageError(
+            f"--export sb3 writes a copy of the SB3 zip the agent came from: fix the zip itself "
+            f"(robustcheck fix model.zip --env ENV_ID --export sb3), not {src or parent.name}"
+        )
+    for path in (out.with_suffix(".zip"), best_attempt_path(out).with_suffix(".zip")):
+        if path.exists() and not overwrite:
+            raise UsageError(
+                f"{path} already exists (where --export sb3 writes): choose another --out or "
+                "pass --overwrite"
+            )
+    return src
 
 
 def _path_of(parent: LoadedAgent) -> Path | None:
     return None if parent.path is None else Path(parent.path)
 
 
-def _gc_agent(parent: LoadedAgent) -> GCAgent:
-    if not isinstance(parent.agent, GCAgent):
-        raise UsageError(
-            f"{parent.name} is not a robustcheck agent: fine-tuning needs a checkpoint "
-            "robustcheck trained (`robustcheck train`)"
-        )
-    return parent.agent
-
-
 def _trainer_of(parent: LoadedAgent) -> dict[str, Any]:
-    """The parent checkpoint's trainer-only networks (none without a file)."""
-    return load_trainer_tensors(parent.path) if parent.path else {}
+    """The parent checkpoint's trainer-only networks (none without a checkpoint file)."""
+    path = _path_of(parent)
+    if path is None or path.suffix != ".safetensors":
+        return {}
+    return load_trainer_tensors(path)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import replace
 
-from robustcheck.agent import Agent, LoadedAgent
+from robustcheck.agent import Agent, InputStats, LoadedAgent
 from robustcheck.attacks import Attack
 from robustcheck.evaluation import Result, evaluate
 from robustcheck.fix.outcome import Check
@@ -15,8 +15,18 @@ from robustcheck.fix.requirements import Requirement
 class Evaluator:
     """Clean + requirement evaluations of an agent on ``env_id``."""
 
-    def __init__(self, env_id: str, reqs: Sequence[Requirement], workers: int | None, device: str):
+    def __init__(
+        self,
+        env_id: str,
+        reqs: Sequence[Requirement],
+        workers: int | None,
+        device: str,
+        stats: InputStats | None = None,
+    ):
         self.env_id, self.reqs, self.workers, self.device = env_id, list(reqs), workers, device
+        self.stats = stats
+        """For an agent without a normaliser: the ``norm``-space statistics of every
+        evaluation (the parent's), so before, each epoch and after share one threat model."""
         self.clean_protocol = max((r.protocol for r in reqs), key=lambda p: len(p[0]) * p[1])
         """The largest protocol among the requirements': the clean check's."""
 
@@ -35,6 +45,7 @@ class Evaluator:
             seeds=list(seeds),
             workers=self.workers,
             device=self.device,
+            stats=self.stats,
         )
 
     def on_seeds(self, seeds: Sequence[int]) -> Evaluator:
@@ -42,7 +53,7 @@ class Evaluator:
         if not seeds:
             return self
         reqs = [replace(r, seeds=tuple(int(s) for s in seeds)) for r in self.reqs]
-        return Evaluator(self.env_id, reqs, self.workers, self.device)
+        return Evaluator(self.env_id, reqs, self.workers, self.device, self.stats)
 
     def clean(self, agent: Agent | LoadedAgent) -> Check:
         """The clean evaluation, on the largest protocol among the requirements'."""

@@ -9,6 +9,8 @@ from robustcheck.algos.rows import EpochRow
 
 FIXED, NOT_FIXED = 0, 1
 """The CLI's exit codes: fixed (or nothing to fix), not fixed within the budget."""
+CANNOT_FIX = "cannot fix"
+"""The status of an agent a ``--from-report`` run could not fix at all (``error`` says why)."""
 
 
 @dataclass
@@ -42,7 +44,7 @@ class FixOutcome:
     env_id: str
     """Its env."""
     status: str
-    """``already robust``, ``fixed`` or ``not fixed``."""
+    """``already robust``, ``fixed``, ``not fixed`` or ``cannot fix`` (:data:`CANNOT_FIX`)."""
     before: list[Check]
     """The clean check, then one per requirement, of the input agent."""
     after: list[Check] = field(default_factory=list)
@@ -57,6 +59,10 @@ class FixOutcome:
     """The fine-tuning algorithm's name (the hardened agent's ``algo``)."""
     out: str | None = None
     """Where the hardened agent (or the best attempt) was written."""
+    exported: str | None = None
+    """Where ``export="sb3"`` wrote it as a stable-baselines3 zip."""
+    fine_tuning_data: str | None = None
+    """What the agent was fine-tuned on (one line: a dataset, or its own rollouts)."""
     epochs: int = 0
     """Fine-tuning epochs run."""
     selected_epoch: int | None = None
@@ -71,6 +77,9 @@ class FixOutcome:
     """Per-epoch evaluations of the fine-tuning (``eval_return``, ``req_returns``)."""
     why_nothing_written: str | None = None
     """Set when the fix kept no agent: why its best epoch was not better than the input."""
+    error: str | None = None
+    """Set (status ``cannot fix``) when the agent could not be fixed at all, e.g. one agent
+    of a ``--from-report`` run: the one-line reason; nothing was written for it."""
 
     @property
     def selected_epoch_number(self) -> int | None:
@@ -79,8 +88,8 @@ class FixOutcome:
 
     @property
     def exit_code(self) -> int:
-        """The CLI's exit code: 0 fixed or nothing to fix, 1 not fixed."""
-        return NOT_FIXED if self.status == "not fixed" else FIXED
+        """The CLI's exit code: 0 fixed or nothing to fix, 1 not fixed or cannot fix."""
+        return NOT_FIXED if self.status in ("not fixed", CANNOT_FIX) else FIXED
 
     def to_dict(self) -> dict[str, Any]:
         """Everything, as JSON-ready values (what ``--json`` writes; log rows in the

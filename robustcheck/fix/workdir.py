@@ -1,25 +1,23 @@
 """Where a fix works and what it writes: the work directory ``<out>.fixing/`` (its
-checkpoint, resume state, log and ``plan.json``), the best attempt's path, the checks
-that refuse to overwrite the input or other work, and the agent's dataset."""
+checkpoint, resume state, log and ``plan.json``), the best attempt's path, and the checks
+that refuse to overwrite the input or other work."""
 
 from __future__ import annotations
 
 import json
 import shutil
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from robustcheck.agent import GCAgent
 from robustcheck.checkpoint import atomic_write_bytes, load_trainer_tensors, save_agent
-from robustcheck.data.collect import collect
-from robustcheck.data.dataset import save_dataset
 from robustcheck.errors import UsageError
 from robustcheck.fix.config import FixConfig
 from robustcheck.fix.outcome import Check
 from robustcheck.fix.requirements import Requirement
-from robustcheck.zoo import Zoo
+from robustcheck.mlp import MLPAgent
 
 WORK_CHECKPOINT = "agent.safetensors"
 """The fine-tuning's checkpoint inside the work directory."""
@@ -44,9 +42,7 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
-def check_paths(
-    src: Path | None, out: Path, dataset: str | None, resume: bool, overwrite: bool
-) -> Path:
+def check_paths(src: Path | None, out: Path, resume: bool, overwrite: bool) -> Path:
     """Refuse outputs that would overwrite the input (at ``src``, when it is a file) or
     other work; returns the work dir."""
     if src is not None and _same_file(src, out):
@@ -59,8 +55,6 @@ def check_paths(
     for path in (out, best_attempt_path(out)):
         if path.exists() and not overwrite:
             raise UsageError(f"{path} already exists: choose another --out or pass --overwrite")
-    if dataset and not Path(dataset).exists():
-        raise UsageError(f"--dataset {dataset} does not exist")
     work = work_dir(out)
     if resume and not (work / "plan.json").exists():
         raise UsageError(
@@ -115,50 +109,9 @@ def resumed_before(work: Path, parent_sha256: str | None, plan: dict[str, Any]) 
     return [Check(**c) for c in saved["before"]]
 
 
-def resolve_dataset(
-    meta: Mapping[str, Any], override: str | None, say: Callable[[str], None], zoo: Zoo
-) -> Path:
-    """The agent's training data: ``override``, else the path in its metadata (a zoo
-    recipe's relative path is taken beside each directory of ``zoo`` in turn, since zoo
-    manifests name paths from the repository root), else regenerated at that path from
-    the recorded ``robustcheck collect`` recipe."""
-    if override:
-        path = Path(override)
-        if not path.exists():
-            raise UsageError(f"--dataset {override} does not exist")
-        return path
-    info = meta.get("dataset") or {}
-    recipe = info.get("recipe") or {}
-    if not info.get("path") and not recipe:
-        raise UsageError(
-            f"{meta.get('name', 'the agent')} records no dataset: pass --dataset (a Minari "
-            "dataset of its env)"
-        )
-    path = Path(info.get("path") or f".data/{meta['env_id']}-regenerated")
-    if path.exists():
-        return path
-    if not path.is_absolute():
-        for d in zoo.dirs:
-            if (d.path.parent / path).exists():
-                return d.path.parent / path
-    needed = ("env_id", "episodes", "expert_fraction", "seed")
-    if any(k not in recipe for k in needed):
-        raise UsageError(
-            f"the agent's dataset {path} is missing and its metadata has no complete recipe "
-            "to regenerate it: pass --dataset"
-        )
-    say(f"the agent's dataset {path} is missing: regenerating it ({recipe.get('command')})")
-    eps = collect(
-        recipe["env_id"],
-        int(recipe["episodes"]),
-        expert_fraction=float(recipe["expert_fraction"]),
-        seed=int(recipe["seed"]),
-    )
-    save_dataset(path, eps, recipe["env_id"], recipe=recipe)
-    return path
-
-
-def write_hardened(target: Path, agent: GCAgent, work: Path, meta: dict[str, Any]) -> None:
+def write_hardened(
+    target: Path, agent: GCAgent | MLPAgent, work: Path, meta: dict[str, Any]
+) -> None:
     """The result at ``target`` (atomically), its training log beside it; work removed.
     The trainer's own networks travel along, so the result can be fixed again."""
     trainer = load_trainer_tensors(work / WORK_CHECKPOINT)
