@@ -3,6 +3,8 @@ the lockstep rollout."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from typing import Any
 
 import numpy as np
@@ -184,3 +186,20 @@ def test_minari_dataset_that_is_not_fetch_shaped_is_refused(tmp_path, dict_obs):
         )
     with pytest.raises(UsageError, match="Fetch-shaped dict observations"):
         load_dataset(tmp_path / "test" / "pendulum-v0")
+
+
+def test_mujoco_warnings_become_python_warnings_not_a_file_in_the_cwd(tmp_path):
+    """An unstable simulation (a huge velocity) makes MuJoCo warn: robustcheck routes it
+    to ``warnings`` instead of MuJoCo's ``MUJOCO_LOG.TXT`` in the working directory."""
+    code = (
+        "import numpy as np\n"
+        "from robustcheck.envs import import_gym\n"
+        "env = import_gym().make('FetchReach-v4'); env.reset(seed=0)\n"
+        "env.unwrapped.data.qvel[:] = 1e30\n"
+        "env.step(np.zeros(4))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "RuntimeWarning: MuJoCo: Nan, Inf or huge value" in proc.stderr
+    assert list(tmp_path.iterdir()) == []

@@ -10,6 +10,18 @@ import pytest
 
 pytest_plugins = ["pytester"]
 
+
+@pytest.fixture(autouse=True, scope="module")
+def _envs_imported_outside_the_inner_runs():
+    """pytester's in-process runs restore ``sys.modules`` afterwards: an env module first
+    imported inside one is dropped while gymnasium's registry and gymnasium-robotics stay,
+    and a later test in this process then makes an env whose class inherits from a dropped
+    ``gymnasium.Env`` (a TypeError). Making one here, outside, keeps a single copy."""
+    from robustcheck.envs import import_gym
+
+    import_gym().make("FetchReach-v4").close()
+
+
 ZOO = "FetchReach-v4/ddpg"
 TESTS = f'''
 import pytest

@@ -548,15 +548,12 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
 
 
 def _write_report(path: str, records: list[dict[str, Any]]) -> None:
-    """The JSON report, written whole (a reader never sees half of it)."""
-    import tempfile
+    """The JSON report, written whole (a reader never sees half of it), with an ordinary
+    file's mode (the umask's, not a temp file's 0600)."""
+    from robustcheck.checkpoint import atomic_write_bytes
 
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
     doc = json.dumps({"version": 1, "evaluations": records}, indent=1)
-    with tempfile.NamedTemporaryFile("w", dir=target.parent, delete=False, suffix=".tmp") as f:
-        f.write(doc)
-    os.replace(f.name, target)
+    atomic_write_bytes(Path(path), doc.encode())
 
 
 def _cut(text: str, n: int) -> str:

@@ -31,6 +31,7 @@ import difflib
 import io
 import json
 import math
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -73,7 +74,23 @@ def import_gym() -> Any:
     with contextlib.redirect_stderr(io.StringIO()):
         import gymnasium_robotics
     gym.register_envs(gymnasium_robotics)
+    _route_mujoco_warnings()
     return gym
+
+
+def _mujoco_warning(message: str) -> None:
+    warnings.warn(f"MuJoCo: {message.strip()}", RuntimeWarning, stacklevel=2)
+
+
+def _route_mujoco_warnings() -> None:
+    """MuJoCo's own warning handler appends to ``MUJOCO_LOG.TXT`` in the working directory
+    (an unstable simulation under a large attack, say): a file nobody asked for where the
+    user happens to be. Route them to Python's ``warnings`` instead, unless the process
+    has installed a handler of its own (which is left alone)."""
+    import mujoco
+
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_mujoco_warning)
 
 
 def discounted_return(rewards: np.ndarray, gamma: float = GAMMA) -> np.ndarray:

@@ -12,6 +12,7 @@ from typing import Any, cast
 
 from robustcheck.agent import GCAgent, InputStats, LoadedAgent
 from robustcheck.agents import export_sb3, to_mlp
+from robustcheck.agents import load as agents_load
 from robustcheck.algos.callbacks import (
     CallbackList,
     EpochHook,
@@ -48,6 +49,8 @@ from robustcheck.fix.workdir import (
     WORK_CHECKPOINT,
     best_attempt_path,
     check_paths,
+    finish_work,
+    finished_fix,
     fix_plan,
     resumed_before,
     write_hardened,
@@ -116,6 +119,16 @@ def fix_agent(
     if not parent.env_id and env_id:  # an agent object: the env is the caller's
         parent = LoadedAgent(parent.agent, {**parent.meta, "env_id": env_id})
     work = check_paths(_path_of(parent), out, resume, overwrite)
+    if resume:
+        for target in (out, best_attempt_path(out)):
+            if target.exists() and finished_fix(work, target):
+                say(f"{target} was written by this fix, stopped before it tidied up: finishing")
+                zip_path = _export_source(parent, target, export, overwrite=True)
+                if zip_path is not None and not target.with_suffix(".zip").exists():
+                    written = agents_load(target)
+                    export_sb3(zip_path, written, target.with_suffix(".zip"))
+                finish_work(target, work)
+                return FixOutcome.from_checkpoint(target, time.perf_counter() - t_start)
     env_id, reqs = _check_parent(parent, env_id, given)
     trainable = _trainable(parent)
     algo, algo_reason = fine_tuning_algorithm(parent, trainable, cfg)
@@ -192,7 +205,10 @@ def fix_agent(
         env_id,
         tcfg,
         callbacks=callbacks,
-        checkpoint=Checkpointer(work / WORK_CHECKPOINT, meta=provenance, resume=resume),
+        # killed in the first epoch: no state yet, and a fresh start is the same run
+        checkpoint=Checkpointer(
+            work / WORK_CHECKPOINT, meta=provenance, resume=resume and _has_state(work)
+        ),
         warm_start=WarmStart(trainable, _trainer_of(parent), cfg.warmup_updates, stats),
     )
 
@@ -245,7 +261,7 @@ def fix_agent(
         },
     )
     outcome.out = str(target)
-    if zip_path is not None:
+    if zip_path is not None:  # before the work is removed: a kill here still resumes
         hardened_mlp = cast(MLPAgent, trained.agent)  # an SB3 input trains as its MLP form
         exported = export_sb3(zip_path, hardened_mlp, target.with_suffix(".zip"), overwrite=True)
         outcome.exported = exported["out"]
@@ -254,8 +270,13 @@ def fix_agent(
             f"({len(exported['replaced'])} policy tensors replaced, "
             f"{len(exported['kept'])} other entries copied byte for byte)"
         )
+    finish_work(target, work)
     outcome.wall_s = time.perf_counter() - t_start
     return outcome
+
+
+def _has_state(work: Path) -> bool:
+    return (work / (WORK_CHECKPOINT + ".state")).exists()
 
 
 @dataclass(frozen=True)

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
 from typing import Any
 
 from robustcheck.algos.rows import EpochRow
+from robustcheck.checkpoint import load_tensors
 
 FIXED, NOT_FIXED = 0, 1
 """The CLI's exit codes: fixed (or nothing to fix), not fixed within the budget."""
@@ -80,6 +82,30 @@ class FixOutcome:
     error: str | None = None
     """Set (status ``cannot fix``) when the agent could not be fixed at all, e.g. one agent
     of a ``--from-report`` run: the one-line reason; nothing was written for it."""
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, wall_s: float = 0.0) -> FixOutcome:
+        """The outcome a hardened checkpoint records (what ``--resume`` of a fix stopped
+        after its final write reports)."""
+        meta = load_tensors(path)[1]
+        fix = meta["fix"]
+        return cls(
+            agent=str((meta.get("parent") or {}).get("name")),
+            env_id=str(meta["env_id"]),
+            status=str(fix["status"]),
+            before=[Check(**c) for c in fix["before"]],
+            after=[Check(**c) for c in fix["after"]],
+            defense=fix.get("defense"),
+            defense_reason=fix.get("defense_reason"),
+            algo=meta.get("algo"),
+            out=str(path),
+            exported=str(Path(path).with_suffix(".zip"))
+            if Path(path).with_suffix(".zip").exists()
+            else None,
+            epochs=int(fix.get("epochs", 0)),
+            selected_epoch=fix.get("selected_epoch"),
+            wall_s=wall_s,
+        )
 
     @property
     def selected_epoch_number(self) -> int | None:

@@ -5,6 +5,7 @@ that refuse to overwrite the input or other work."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from collections.abc import Sequence
 from dataclasses import asdict
@@ -12,8 +13,13 @@ from pathlib import Path
 from typing import Any
 
 from robustcheck.agent import GCAgent
-from robustcheck.checkpoint import atomic_write_bytes, load_trainer_tensors, save_agent
-from robustcheck.errors import UsageError
+from robustcheck.checkpoint import (
+    atomic_write_bytes,
+    load_tensors,
+    load_trainer_tensors,
+    save_agent,
+)
+from robustcheck.errors import CheckpointError, UsageError
 from robustcheck.fix.config import FixConfig
 from robustcheck.fix.outcome import Check
 from robustcheck.fix.requirements import Requirement
@@ -52,10 +58,19 @@ def check_paths(src: Path | None, out: Path, resume: bool, overwrite: bool) -> P
         )
     if out.suffix != ".safetensors":
         raise UsageError(f"--out {out} must end in .safetensors")
+    work = work_dir(out)
     for path in (out, best_attempt_path(out)):
+        if path.exists() and finished_fix(work, path):
+            if resume:
+                continue  # this fix wrote it and was stopped while tidying up: --resume ends it
+            raise UsageError(
+                f"{path} was written by the fix in {work}, stopped before it finished: pass "
+                "--resume to finish it"
+            )
         if path.exists() and not overwrite:
             raise UsageError(f"{path} already exists: choose another --out or pass --overwrite")
-    work = work_dir(out)
+    if work.exists() and not (work / "plan.json").exists():
+        shutil.rmtree(work)  # an older robustcheck's plan, killed before it was written
     if resume and not (work / "plan.json").exists():
         raise UsageError(
             f"nothing to resume: {work} holds no unfinished fix (run without --resume)"
@@ -81,8 +96,12 @@ def write_plan(
     before: Sequence[Check],
     command: str | None,
 ) -> None:
-    """Create ``work`` with its ``plan.json``: the parent, the plan and the before-checks."""
-    work.mkdir(parents=True, exist_ok=False)
+    """Create ``work`` with its ``plan.json``: the parent, the plan and the before-checks.
+    Built beside it and renamed into place, so a kill leaves either no work directory or
+    one a ``--resume`` continues."""
+    tmp = work.with_name(work.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
     saved = {
         "parent": None if parent is None else str(parent),
         "parent_sha256": parent_sha256,
@@ -90,7 +109,8 @@ def write_plan(
         "before": [asdict(c) for c in before],
         "command": command,
     }
-    atomic_write_bytes(work / "plan.json", json.dumps(saved, indent=1).encode())
+    atomic_write_bytes(tmp / "plan.json", json.dumps(saved, indent=1).encode())
+    os.replace(tmp, work)
 
 
 def resumed_before(work: Path, parent_sha256: str | None, plan: dict[str, Any]) -> list[Check]:
@@ -109,15 +129,38 @@ def resumed_before(work: Path, parent_sha256: str | None, plan: dict[str, Any]) 
     return [Check(**c) for c in saved["before"]]
 
 
-def write_hardened(
-    target: Path, agent: GCAgent | MLPAgent, work: Path, meta: dict[str, Any]
-) -> None:
-    """The result at ``target`` (atomically), its training log beside it; work removed.
-    The trainer's own networks travel along, so the result can be fixed again."""
-    trainer = load_trainer_tensors(work / WORK_CHECKPOINT)
-    save_agent(target, agent, meta, trainer=trainer)
+def finished_fix(work: Path, target: Path) -> bool:
+    """Whether ``target`` is the result of the unfinished fix in ``work`` (same parent,
+    requirements and settings): the fix was stopped after writing it, before removing
+    ``work``."""
+    try:
+        saved = json.loads((work / "plan.json").read_text())
+        meta = load_tensors(target)[1]
+    except (OSError, ValueError, CheckpointError):
+        return False
+    fix = meta.get("fix") or {}
+    parent = meta.get("parent") or {}
+    return (
+        parent.get("sha256") == saved.get("parent_sha256")
+        and fix.get("requirements") == saved.get("requirements")
+        and fix.get("config") == saved.get("config")
+    )
+
+
+def finish_work(target: Path, work: Path) -> None:
+    """The steps after the result is written: its training log beside it, ``work``
+    removed (also what a ``--resume`` of a fix stopped here does)."""
     for suffix in (".log.csv", ".log.json"):
         log = work / f"{WORK_CHECKPOINT}{suffix}"
         if log.exists():
             shutil.copyfile(log, target.with_name(target.name + suffix))
     shutil.rmtree(work, ignore_errors=True)
+
+
+def write_hardened(
+    target: Path, agent: GCAgent | MLPAgent, work: Path, meta: dict[str, Any]
+) -> None:
+    """The result at ``target``, atomically (then :func:`finish_work`). The trainer's own
+    networks travel along, so the result can be fixed again."""
+    trainer = load_trainer_tensors(work / WORK_CHECKPOINT)
+    save_agent(target, agent, meta, trainer=trainer)
