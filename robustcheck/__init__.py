@@ -36,6 +36,8 @@ _LAZY = {
     "fix_agent": ("robustcheck.fix", "fix_agent"),
     "Requirement": ("robustcheck.fix", "Requirement"),
     "strategies": ("robustcheck.strategies", None),
+    "wrappers": ("robustcheck.wrappers", None),
+    "AdversarialObservation": ("robustcheck.wrappers", "AdversarialObservation"),
 }
 
 __all__ = sorted(_LAZY)

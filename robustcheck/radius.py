@@ -26,8 +26,9 @@ from typing import Any, Literal
 
 from robustcheck.api import AgentRef, resolve_agent
 from robustcheck.attacks import KINDS, Attack, NoAttack
+from robustcheck.envs import goal_task
 from robustcheck.errors import UsageError
-from robustcheck.evaluation import MAX_RETURN, evaluate
+from robustcheck.evaluation import evaluate
 from robustcheck.zoo import Zoo
 
 __all__ = ["STATUSES", "Radius", "robustness_radius"]
@@ -147,11 +148,11 @@ def robustness_radius(
     Args:
         agent: an agent, a zoo name, a checkpoint path or an SB3 zip (converted for
             ``env_id``), loaded once (:func:`robustcheck.api.resolve_agent`).
-        env_id: the Fetch task.
+        env_id: the goal env (a registered id, a :class:`~robustcheck.envs.GoalTask`).
         attack_kind: ``uniform``, ``sa-fgsm``, ``sa-pgd``, ``scr-fgsm``, ``scr-pgd`` or
             ``worst``.
         min_return: the agent holds while its mean discounted return is ≥ this; between
-            0 and :data:`robustcheck.evaluation.MAX_RETURN` (≈ 31.8).
+            0 and the env's largest attainable return (≈ 31.8 for Fetch's 50 steps).
         lo, hi: the ε range searched (``0 ≤ lo < hi``).
         tol: the width at which bisection stops (> 0).
         target, neg, space: the attack's target, SCR negative tuple (``scr-*`` only) and
@@ -173,10 +174,12 @@ def robustness_radius(
         ('found', (0.046875, 0.0625))
     """
     min_return = _check_float("min_return", min_return)
-    if min_return < 0 or min_return > MAX_RETURN:
+    task = goal_task(env_id)  # the env's own horizon bounds the threshold
+    if min_return < 0 or min_return > task.max_return:
         raise UsageError(
             f"min_return must be between 0 and the maximum attainable return "
-            f"{MAX_RETURN:.1f} (reward 1 at all 50 steps, γ = 0.98), got {min_return:g}"
+            f"{task.max_return:.1f} (reward 1 at all {task.horizon} steps, γ = 0.98), "
+            f"got {min_return:g}"
         )
     lo, hi, tol = _check_float("lo", lo), _check_float("hi", hi), _check_float("tol", tol)
     if lo < 0:

@@ -18,7 +18,7 @@ from robustcheck.agent import Agent, InputStats, LoadedAgent
 from robustcheck.attacks import Attack, NoAttack, Uniform
 from robustcheck.attacks.kinds import paper_attack_set
 from robustcheck.certify import METHODS, action_bounds, empirical_change
-from robustcheck.envs import EPISODE_STEPS, rollout
+from robustcheck.envs import EPISODE_STEPS, EnvLike, rollout
 from robustcheck.errors import UsageError
 from robustcheck.evaluation import Result, check_compatible, evaluate, with_input_stats
 
@@ -234,7 +234,7 @@ STATISTICS = ("max", "mean")
 
 
 def clean_states(
-    agent: Agent | LoadedAgent, env_id: str, *, episodes: int = 10, seeds: Sequence[int] = (0,)
+    agent: Agent | LoadedAgent, env_id: EnvLike, *, episodes: int = 10, seeds: Sequence[int] = (0,)
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The ``(s, g)`` the agent acts on in its clean test episodes (the reset seeds of
     :func:`~robustcheck.evaluation.evaluate`): ``(seeds × episodes × 50, dim)``."""
@@ -254,7 +254,7 @@ def clean_states(
 
 def certify_scan(
     agent: Agent | LoadedAgent,
-    env_id: str,
+    env_id: EnvLike,
     eps_values: Sequence[float],
     *,
     target: str = "state",

@@ -285,3 +285,65 @@ def test_scan_cli_bad_env_input_is_one_line_exit_2(argv, message, capsys):
     err = capsys.readouterr().err
     assert code == 2 and message in err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+# -- thresholds and make kwargs follow the env, in every surface ------------------------------
+
+MAZE = "PointMaze_UMaze-v3"  # 300 steps: the largest attainable return is 49.9, not Fetch's 31.8
+
+
+def _maze_actor():
+    from torch import nn
+
+    from robustcheck import agents
+
+    net = nn.Sequential(nn.Linear(6, 16), nn.ReLU(), nn.Linear(16, 2), nn.Tanh())
+    return agents.from_torch(net, obs_dim=4, goal_dim=2, action_dim=2)
+
+
+def test_radius_and_fix_thresholds_are_bounded_by_the_envs_own_maximum(tmp_path):
+    import robustcheck as rc
+    from robustcheck.errors import UsageError
+
+    actor = _maze_actor()
+    # 45 is attainable on the maze: refused only for the next reason (lo ≥ hi; --export)
+    with pytest.raises(UsageError, match="lo must be < hi"):
+        rc.robustness_radius(actor, MAZE, "uniform", min_return=45, lo=1.0, hi=0.5)
+    with pytest.raises(UsageError, match=r"49\.9"):
+        rc.robustness_radius(actor, MAZE, "uniform", min_return=60)
+    req = rc.Requirement("uniform(eps=0.1)", 45.0)
+    with pytest.raises(UsageError, match="--export sb3"):
+        rc.fix_agent(actor, [req], tmp_path / "x.safetensors", env_id=MAZE, export="sb3")
+    with pytest.raises(UsageError, match=r"can never be met.*49\.9"):
+        rc.fix_agent(actor, [rc.Requirement("uniform(eps=0.1)", 60.0)],
+                     tmp_path / "x.safetensors", env_id=MAZE)  # fmt: skip
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_fix_refuses_bad_env_kwargs_before_any_work(tmp_path):
+    import robustcheck as rc
+    from robustcheck.errors import UsageError
+
+    with pytest.raises(UsageError):
+        rc.fix_agent(_maze_actor(), [rc.Requirement("uniform(eps=0.1)", 1.0)],
+                     tmp_path / "x.safetensors", env_id=MAZE,
+                     env_kwargs={"no_such_kwarg": 1}, say=lambda _: None)  # fmt: skip
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_import_records_the_env_kwargs_of_an_sb3_model(tmp_path, capsys):
+    sb3 = pytest.importorskip("stable_baselines3")
+    from robustcheck.checkpoint import load_tensors
+    from robustcheck.cli import main
+    from robustcheck.envs import import_gym
+
+    kwargs = {"continuing_task": False}
+    model = sb3.TD3("MultiInputPolicy", import_gym().make(MAZE, **kwargs),
+                    policy_kwargs={"net_arch": [16]}, buffer_size=10, device="cpu")  # fmt: skip
+    model.save(tmp_path / "m.zip")
+    out = tmp_path / "m.safetensors"
+    code = main(["import", str(tmp_path / "m.zip"), "--env", MAZE, "--env-kwargs",
+                 json.dumps(kwargs), "--out", str(out)])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    meta = load_tensors(out)[1]
+    assert meta["env_id"] == MAZE and meta["env_kwargs"] == kwargs

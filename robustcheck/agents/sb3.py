@@ -580,7 +580,8 @@ def from_sb3(
     meta: dict[str, Any] = {
         "name": path.stem,
         "algo": algo,
-        "env_id": env_id,
+        "env_id": task.env_id,
+        **({"env_kwargs": dict(task.env_kwargs)} if task.env_kwargs else {}),
         "path": str(path),
         "sha256": sha,
         "source": source,

@@ -35,7 +35,7 @@ from robustcheck.cli.common import (
 )
 from robustcheck.errors import UsageError
 from robustcheck.fix import FixConfig, FixOutcome, Requirement, fix_agent
-from robustcheck.options import int_list, seeds_text
+from robustcheck.options import ENV_KWARGS_HELP, env_kwargs, int_list, seeds_text
 
 HELP = "harden an agent that fails robustness requirements (SCAA / SAR / SAReg fine-tuning)"
 
@@ -149,6 +149,7 @@ def _one(
             out,
             cfg,
             env_id=env_id or args.env,
+            env_kwargs=args.env_kwargs,
             dataset=args.dataset,
             rollouts=args.rollouts,
             rollout_noise=args.rollout_noise,
@@ -270,6 +271,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     fx.add_argument("agent", nargs="?", help="zoo name, checkpoint or SB3 zip to harden")
     fx.add_argument(
         "--env", default=None, help="env id (default: the agent's; needed for an SB3 zip)"
+    )
+    fx.add_argument(
+        "--env-kwargs", dest="env_kwargs", type=env_kwargs, default=None, help=ENV_KWARGS_HELP
     )
     fx.add_argument(
         "--vecnormalize", default=None, metavar="PKL", help="an SB3 zip's VecNormalize file"

@@ -15,6 +15,7 @@ from typing import Any
 
 from robustcheck.cli.common import Context
 from robustcheck.errors import UsageError
+from robustcheck.options import ENV_KWARGS_HELP, env_kwargs
 
 HELP = "convert a stable-baselines3 TD3/DDPG/SAC/TQC zip into a robustcheck checkpoint"
 
@@ -23,6 +24,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p = sub.add_parser("import", help=HELP, description=HELP)
     p.add_argument("model", help="the SB3 model zip (model.save(...)'s file)")
     p.add_argument("--env", required=True, help="env id the model was trained on")
+    p.add_argument(
+        "--env-kwargs", dest="env_kwargs", type=env_kwargs, default=None, help=ENV_KWARGS_HELP
+    )
     p.add_argument(
         "--vecnormalize",
         default=None,
@@ -44,9 +48,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     """Check the output, convert, save, and print what was read."""
     from robustcheck import agents
     from robustcheck.checkpoint import file_sha256
+    from robustcheck.cli.common import env_task
     from robustcheck.envs import check_env_id
 
     env_id = check_env_id(args.env)
+    env = env_task(env_id, args.env_kwargs)  # the make kwargs checked before any work
     out = agents.check_out_path(args.out, overwrite=args.overwrite, flag="--out")
     model = Path(args.model)
     if not model.is_file():
@@ -55,8 +61,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         args.vecnormalize and out.resolve() == Path(args.vecnormalize).resolve()
     ):
         raise UsageError(f"--out {out} would overwrite an input: choose another path")
-    agent = agents.from_sb3(model, env_id, args.algo, vecnormalize=args.vecnormalize)
-    agents.save(agent, out, env_id, overwrite=args.overwrite, meta={"command": ctx.command})
+    agent = agents.from_sb3(model, env, args.algo, vecnormalize=args.vecnormalize)
+    extra = {"command": ctx.command}
+    if args.env_kwargs:
+        extra["env_kwargs"] = args.env_kwargs
+    agents.save(agent, out, env_id, overwrite=args.overwrite, meta=extra)
     rows = {"model": f"{model} (sha256 {agent.meta['sha256'][:12]}…)"}
     if agent.meta.get("sb3_version"):
         rows["stable-baselines3"] = str(agent.meta["sb3_version"])

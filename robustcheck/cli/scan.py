@@ -165,7 +165,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         from robustcheck.scan import certify_scan, certify_table
 
         certs = certify_scan(
-            loaded, env_id, eps_values, target=args.target, space=args.space,
+            loaded, env, eps_values, target=args.target, space=args.space,
             episodes=args.episodes, seeds=args.seeds, method=args.certify,
         )  # fmt: skip
         print_wide(certify_table(certs), width=200, stderr=False)

@@ -33,8 +33,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     tr.add_argument(
         "--algo",
         default="ddpg",
-        help=f"algorithm (default %(default)s): {', '.join(ALGOS)}, or any of them "
-        "with +scaa / -simsr+sar",
+        help=f"algorithm (default %(default)s): {', '.join(ALGOS)}, or any of them with "
+        "defences composed on: +scaa, +sareg (the smoothness regulariser), -simsr+sar, e.g. "
+        "ddpg+sareg+scaa",
     )
     tr.add_argument(
         "--dataset",

@@ -36,7 +36,7 @@ from robustcheck.checkpoint import load_trainer_tensors
 from robustcheck.data.dataset import load_dataset, resolve_dataset
 from robustcheck.defenses.registry import defended_algorithm, fine_tunable
 from robustcheck.defenses.sareg import ROWS, STEPS, SAReg, threat_ball
-from robustcheck.envs import check_env_id
+from robustcheck.envs import check_env_id, goal_task
 from robustcheck.errors import UsageError
 from robustcheck.evaluation import check_compatible, rollout_stats
 from robustcheck.fix.config import FixConfig
@@ -68,6 +68,7 @@ def fix_agent(
     *,
     zoo: Zoo | None = None,
     env_id: str | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
     dataset: str | None = None,
     rollouts: int | None = None,
     rollout_noise: float = ROLLOUT_NOISE,
@@ -106,7 +107,8 @@ def fix_agent(
     cfg = cfg or FixConfig()
     zoo = zoo or Zoo.discover()
     given = list(reqs)
-    check_requirements(given, expand=False)  # thresholds first: before anything runs
+    # thresholds first, before anything runs (against the env's maximum once it is known)
+    check_requirements(given, expand=False, max_return=float("inf"))
     check_rollout_settings(rollouts, rollout_noise)
     if dataset and rollouts is not None:
         raise UsageError("--dataset and --rollouts both name the fine-tuning data: give one")
@@ -129,17 +131,22 @@ def fix_agent(
                     export_sb3(zip_path, written, target.with_suffix(".zip"))
                 finish_work(target, work)
                 return FixOutcome.from_checkpoint(target, time.perf_counter() - t_start)
-    env_id, reqs = _check_parent(parent, env_id, given)
+    env_id = _check_env(parent, env_id)
+    # the make kwargs: the caller's, else those the agent was trained with (its metadata)
+    kwargs = dict(env_kwargs if env_kwargs is not None else parent.meta.get("env_kwargs") or {})
+    env = goal_task(env_id, kwargs) if kwargs else env_id
+    task = check_compatible(parent.agent, env)
+    reqs = _check_requirements(parent, given, task.max_return, task.horizon)
     trainable = _trainable(parent)
     algo, algo_reason = fine_tuning_algorithm(parent, trainable, cfg)
     zip_path = _export_source(parent, out, export, overwrite)
     meta = parent.meta
     stats = None
     if InputStats.own(trainable) is None:  # one threat model for before, every epoch, after
-        found = rollout_stats(trainable, env_id)
+        found = rollout_stats(trainable, env)
         what = found.source.removeprefix("clean rollouts of the agent")
         stats = replace(found, source=f"clean rollouts of {parent.name} before the fix{what}")
-    evaluator = Evaluator(env_id, reqs, workers, device, stats)
+    evaluator = Evaluator(env, reqs, workers, device, stats)
     plan = fix_plan(reqs, cfg)
 
     # 1. Evaluate (or take the numbers of the fix being resumed).
@@ -165,11 +172,11 @@ def fix_agent(
     if cfg.defense == "auto":
         say(f"defence auto → {defense.name}: {defense.reason}")
     fdata = fine_tuning_data(
-        parent, env_id, dataset=dataset, rollouts=rollouts, noise=rollout_noise,
+        parent, env_id, env_kwargs=kwargs, dataset=dataset, rollouts=rollouts, noise=rollout_noise,
         seed=cfg.seed, zoo=zoo, say=say, progress=on_collect, workers=workers,
     )  # fmt: skip
     data_path = fdata.path
-    data = load_dataset(data_path, env_id)
+    data = load_dataset(data_path, env_id, kwargs or None)
     if not resume:
         write_plan(work, _path_of(parent), parent.sha256, plan, before, command)
     attacks = defense.train_attacks
@@ -202,7 +209,7 @@ def fix_agent(
     trained = train(
         defense.spec,
         data,
-        env_id,
+        env,
         tcfg,
         callbacks=callbacks,
         # killed in the first epoch: no state yet, and a fresh start is the same run
@@ -245,6 +252,7 @@ def fix_agent(
         {
             **provenance,
             "env_id": env_id,
+            **({"env_kwargs": kwargs} if kwargs else {}),
             "algo": defense.spec.name,
             "train": asdict(tcfg),
             "critic": hardened_critic(meta, refresh_q, cfg),
@@ -542,12 +550,9 @@ def hardened_critic(meta: Mapping[str, Any], refreshed: bool, cfg: FixConfig) ->
     return str(meta["critic"]) + " (fine-tuned with the agent)"
 
 
-def _check_parent(
-    parent: LoadedAgent, env_id: str | None, given: list[Requirement]
-) -> tuple[str, list[Requirement]]:
-    """The env to fix on and the expanded requirements, validated against the agent."""
-    agent, meta = parent.agent, parent.meta
-    reqs = check_requirements(given, has_critic=agent.q is not None)
+def _check_env(parent: LoadedAgent, env_id: str | None) -> str:
+    """The env id to fix on: the caller's, which must be the agent's own, else the agent's."""
+    meta = parent.meta
     if not (env_id or meta.get("env_id")):
         raise UsageError(f"{parent.name} records no env: give the env it acts in (--env ENV_ID)")
     env_id = check_env_id(env_id or meta["env_id"])
@@ -556,14 +561,22 @@ def _check_parent(
             f"{parent.name} was trained on {meta['env_id']}, not {env_id}: "
             "drop --env or fix an agent of that env"
         )
-    check_compatible(agent, env_id)
+    return env_id
+
+
+def _check_requirements(
+    parent: LoadedAgent, given: list[Requirement], max_return: float, horizon: int
+) -> list[Requirement]:
+    """The expanded requirements, validated against the agent and its env's maximum."""
+    has_critic = parent.agent.q is not None
+    reqs = check_requirements(given, has_critic, max_return=max_return, horizon=horizon)
     for r in reqs:
-        if r.attack.needs_critic and agent.q is None:
+        if r.attack.needs_critic and not has_critic:
             raise UsageError(
                 f"{r.attack} needs a critic and {parent.name} has none: fix against scr-* "
                 "or uniform attacks"
             )
-    return env_id, reqs
+    return reqs
 
 
 def fine_tuning_algorithm(

@@ -86,6 +86,7 @@ def fine_tuning_data(
     parent: LoadedAgent,
     env_id: str,
     *,
+    env_kwargs: Mapping[str, Any] | None = None,
     dataset: str | None = None,
     rollouts: int | None = None,
     noise: float = ROLLOUT_NOISE,
@@ -96,7 +97,8 @@ def fine_tuning_data(
     workers: int | None = None,
 ) -> FixData:
     """The fine-tuning data of ``parent`` on ``env_id`` (see the module docstring for the
-    order). ``progress(done, total)`` follows a collection, in episodes.
+    order); rollouts run on ``env_id`` made with ``env_kwargs``. ``progress(done,
+    total)`` follows a collection, in episodes.
 
     Raises :class:`~robustcheck.errors.UsageError` for a ``dataset`` that does not exist,
     or ``dataset`` and ``rollouts`` given together."""
@@ -115,7 +117,7 @@ def fine_tuning_data(
             f"{parent.name} records no training data: fine-tuning on {rollouts} of its own "
             f"rollouts (pass --dataset to use other data)"
         )
-    return _rollouts(parent, env_id, rollouts, noise, seed, say, progress, workers)
+    return _rollouts(parent, env_id, env_kwargs, rollouts, noise, seed, say, progress, workers)
 
 
 def _recorded(
@@ -175,6 +177,7 @@ def _recorded(
 def _rollouts(
     parent: LoadedAgent,
     env_id: str,
+    env_kwargs: Mapping[str, Any] | None,
     episodes: int,
     noise: float,
     seed: int,
@@ -185,7 +188,7 @@ def _rollouts(
     """``episodes`` of the agent's own rollouts with ``N(0, noise²)`` on its actions,
     seeded, cached under the digest of its weights and these settings. (Relabelled with
     HER at training time, as every dataset is.)"""
-    env_kwargs = parent.meta.get("env_kwargs") or None
+    env_kwargs = dict(env_kwargs) if env_kwargs else None
     weights = weights_digest(parent)
     rec = recipe(env_id, episodes, 0.0, seed, env_kwargs=env_kwargs, agent=parent.name, noise=noise)
     rec["agent_weights_sha256"] = weights

@@ -7,6 +7,7 @@ from dataclasses import replace
 
 from robustcheck.agent import Agent, InputStats, LoadedAgent
 from robustcheck.attacks import Attack
+from robustcheck.envs import EnvLike
 from robustcheck.evaluation import Result, evaluate
 from robustcheck.fix.outcome import Check
 from robustcheck.fix.requirements import Requirement
@@ -17,7 +18,7 @@ class Evaluator:
 
     def __init__(
         self,
-        env_id: str,
+        env_id: EnvLike,
         reqs: Sequence[Requirement],
         workers: int | None,
         device: str,

@@ -11,7 +11,9 @@ from typing import Any
 from robustcheck.assertions import check_threshold
 from robustcheck.attacks import SCRFGSM, SCRPGD, Attack, NoAttack, WorstOf, parse
 from robustcheck.attacks.kinds import NEGATIVES
+from robustcheck.envs import EPISODE_STEPS
 from robustcheck.errors import UsageError
+from robustcheck.evaluation import MAX_RETURN
 from robustcheck.fix.config import FixConfig
 
 
@@ -63,11 +65,17 @@ class Requirement:
 
 
 def check_requirements(
-    reqs: Sequence[Requirement], has_critic: bool = True, expand: bool = True
+    reqs: Sequence[Requirement],
+    has_critic: bool = True,
+    expand: bool = True,
+    *,
+    max_return: float = MAX_RETURN,
+    horizon: int = EPISODE_STEPS,
 ) -> list[Requirement]:
-    """Valid thresholds, or a :class:`UsageError` naming the problem (an unattainable
-    threshold is refused before anything runs). ``worst(...)`` expands to one requirement
-    per member attack (SA members only with a critic)."""
+    """Valid thresholds, or a :class:`UsageError` naming the problem (a threshold above
+    ``max_return``, the env's largest attainable return over its ``horizon``, is refused
+    before anything runs). ``worst(...)`` expands to one requirement per member attack (SA
+    members only with a critic)."""
     if not reqs:
         raise UsageError("nothing to fix against: give at least one --attack")
     out: list[Requirement] = []
@@ -81,7 +89,8 @@ def check_requirements(
             raise UsageError("each requirement needs at least one seed and one episode")
         worst = r.attack if expand and isinstance(r.attack, WorstOf) else None
         for a in worst.members(has_critic) if worst is not None else [r.attack]:
-            req = replace(r, attack=a, min_return=check_threshold(r.min_return))
+            thr = check_threshold(r.min_return, max_return, horizon)
+            req = replace(r, attack=a, min_return=thr)
             if req not in out:
                 out.append(req)
     return out
