@@ -25,9 +25,12 @@ from robustcheck.errors import UsageError
 
 
 @pytest.mark.parametrize("env_id", FAST_OBS_IDS)
-def test_fast_observations_are_bit_identical_to_the_stock_env(env_id):
-    stock = import_gym().make(env_id)  # the full wrapper stack, stock observation code
+def test_fast_paths_are_bit_identical_to_the_stock_env(env_id):
+    """Fast observations and fast actions (``_set_action``, ``_step_callback``) against
+    the stock code: every observation and the whole simulator state, every step."""
+    stock = import_gym().make(env_id)  # the full wrapper stack, stock code
     fast = make_env(env_id, fast=True)
+    assert "_set_action" in vars(fast.unwrapped) and "_set_action" not in vars(stock.unwrapped)
     rng = np.random.default_rng(0)
     for seed in (0, 7):
         a, _ = stock.reset(seed=seed)
@@ -35,7 +38,10 @@ def test_fast_observations_are_bit_identical_to_the_stock_env(env_id):
         for _ in range(50):
             for k in a:
                 assert np.array_equal(a[k], b[k]), k
-            act = rng.uniform(-1, 1, 4).astype(np.float32)
+            d1, d2 = stock.unwrapped.data, fast.unwrapped.data
+            for field in ("qpos", "qvel", "mocap_pos", "mocap_quat", "ctrl", "act"):
+                assert np.array_equal(getattr(d1, field), getattr(d2, field)), field
+            act = rng.uniform(-1.2, 1.2, 4).astype(np.float32)  # beyond the box: clipped
             a = stock.step(act)[0]
             b = fast.step(act)[0]
 

@@ -14,6 +14,7 @@ from robustcheck.envs.fetch import (
     FAST_OBS_IDS,
     FETCH_ENV_IDS,
     SUCCESS_THRESHOLD,
+    install_fast_actions,
     install_fast_observations,
     success_reward,
 )
@@ -63,6 +64,7 @@ __all__ = [
     "discounted_return",
     "goal_task",
     "import_gym",
+    "install_fast_actions",
     "install_fast_observations",
     "kwargs_text",
     "make_env",

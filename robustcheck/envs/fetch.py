@@ -7,6 +7,9 @@ path by ``tests/test_envs.py``:
 * :func:`install_fast_observations` replaces the per-step name lookups of
   ``generate_mujoco_observations`` by cached ids (the same arithmetic in the same order:
   bit-identical observations over whole episodes, for every id of :data:`FAST_OBS_IDS`);
+* :func:`install_fast_actions` does the same for ``_set_action`` (actuator and mocap
+  writes) and ``_step_callback`` (the blocked gripper's joint writes): the same writes, in
+  the same order, from cached ids (bit-identical states over whole episodes);
 * :func:`success_reward` computes the metric's reward ``1[||ag − g|| ≤ 0.05]`` directly,
   which equals the generic definition (the sparse ``compute_reward`` at its reached value)
   for every pair of goals.
@@ -14,6 +17,7 @@ path by ``tests/test_envs.py``:
 
 from __future__ import annotations
 
+import types
 from typing import Any
 
 import numpy as np
@@ -104,3 +108,70 @@ def install_fast_observations(env: Any) -> None:
         )
 
     env.generate_mujoco_observations = generate_mujoco_observations
+
+
+def _definitions(env: Any, name: str) -> list[Any]:
+    """``name`` as each class of ``env``'s MRO defines it itself, most derived first."""
+    return [cls.__dict__[name] for cls in type(env).__mro__ if name in cls.__dict__]
+
+
+def install_fast_actions(env: Any) -> None:
+    """Replace ``env._set_action`` and ``env._step_callback`` by lookup-free twins.
+
+    The stock ``_set_action`` builds the 9-vector (mocap delta, fixed rotation, gripper)
+    and hands it to ``ctrl_set_action`` and ``mocap_set_action``, which loop over the
+    actuators and the equality constraints in Python and re-derive the welded bodies each
+    step; ``_step_callback`` resolves the finger joints by name. These twins keep the
+    9-vector code (the base class's own method), cache the actuator addresses, the
+    mocap/body pairs and the finger joints' qpos addresses once, and perform the same
+    writes in the same order with the same arithmetic, so the state is bit-identical
+    (``tests/test_envs.py`` checks qpos, qvel, mocap and ctrl over whole episodes).
+    """
+    import mujoco
+
+    model, data = env.model, env.data
+    # the MuJoCo Fetch env's _set_action calls its base's (BaseFetchEnv), which builds the
+    # 9-vector: that one is kept as it is
+    vector_of = types.MethodType(_definitions(env, "_set_action")[1], env)
+    n_mocap = int(model.nmocap)
+    # ctrl_set_action: actuator i takes action[i] (torque) or qpos[adr_i] + action[i]
+    n_act = len(data.ctrl)
+    biased = [int(model.actuator_biastype[i]) != 0 for i in range(n_act)]
+    ctrl_adr = [int(model.jnt_qposadr[model.actuator_trnid[i, 0]]) for i in range(n_act)]
+    # reset_mocap2body_xpos: every weld between a mocap body and the body it moves
+    welds = []
+    for eq_type, a, b in zip(model.eq_type, model.eq_obj1id, model.eq_obj2id, strict=True):
+        if eq_type != mujoco.mjtEq.mjEQ_WELD:
+            continue
+        mocap = int(model.body_mocapid[a])
+        body = int(b) if mocap != -1 else int(a)
+        mocap = mocap if mocap != -1 else int(model.body_mocapid[b])
+        welds.append((mocap, body))
+    names = ("robot0:l_gripper_finger_joint", "robot0:r_gripper_finger_joint")
+    finger_adr = [
+        int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)])
+        for n in names
+    ]
+
+    def _set_action(action: np.ndarray) -> None:
+        vector = vector_of(action)
+        ctrl_part = vector[n_mocap * 7 :]
+        if n_act:
+            for i in range(ctrl_part.shape[0]):
+                data.ctrl[i] = data.qpos[ctrl_adr[i]] + ctrl_part[i] if biased[i] else ctrl_part[i]
+        if n_mocap:
+            mocap = vector[: n_mocap * 7].reshape(n_mocap, 7)
+            for m, body in welds:
+                data.mocap_pos[m][:] = data.xpos[body]
+                data.mocap_quat[m][:] = data.xquat[body]
+            data.mocap_pos[:] = data.mocap_pos + mocap[:, :3]
+            data.mocap_quat[:] = data.mocap_quat + mocap[:, 3:]
+
+    def _step_callback() -> None:
+        if env.block_gripper:
+            for adr in finger_adr:
+                data.qpos[adr : adr + 1] = 0.0
+            mujoco.mj_forward(model, data)
+
+    env._set_action = _set_action
+    env._step_callback = _step_callback

@@ -43,6 +43,7 @@ from robustcheck.envs.fetch import (
     FAST_OBS_IDS,
     FETCH_ENV_IDS,
     SUCCESS_THRESHOLD,
+    install_fast_actions,
     install_fast_observations,
     success_reward,
 )
@@ -400,6 +401,7 @@ def _task_of_id(env_id: str, kwargs: dict[str, Any], horizon: int | None) -> Goa
         env = _strip(gym.make(env_id, **kwargs))
         if fast:
             install_fast_observations(env)
+            install_fast_actions(env)
         return env
 
     probe = _strip(made)
@@ -582,7 +584,7 @@ def make_env(
     env: EnvLike, *, fast: bool = True, env_kwargs: Mapping[str, Any] | None = None
 ) -> Any:
     """One env of ``env`` ready to step: for a registered id the bare (unwrapped) env,
-    with the Fetch fast observations when ``fast`` (Fetch v4 ids only).
+    with the Fetch fast observations and actions when ``fast`` (Fetch v4 ids only).
 
     The gymnasium wrappers (TimeLimit, order enforcing, the passive checker) are left
     out: robustcheck runs the horizon's steps itself.
