@@ -24,7 +24,7 @@ from robustcheck.algos.rows import EpochRow
 from robustcheck.algos.training import train
 from robustcheck.checkpoint import load_agent_file
 from robustcheck.data.collect import collect, recipe
-from robustcheck.data.dataset import Transitions, load_dataset, save_dataset
+from robustcheck.data.dataset import Transitions, dataset_info, load_dataset, save_dataset
 from robustcheck.defenses.registry import get_algorithm
 from robustcheck.envs import check_env_id
 from robustcheck.errors import UsageError
@@ -55,6 +55,9 @@ class Protocol:
     """Seed of the shared dataset."""
     train: TrainConfig = field(default_factory=TrainConfig)
     """Training settings; its ``seed`` is replaced by each training seed."""
+    expert_share: float | None = None
+    """Share of scripted-expert episodes in the data; ``None``: the paper's (none on
+    FetchReach, 10 % otherwise). Other shares are data recipes to try (issue 20)."""
 
     def __post_init__(self) -> None:
         check_env_id(self.env_id)
@@ -66,10 +69,16 @@ class Protocol:
             raise UsageError(f"training seeds must be ≥ 0, got {list(self.seeds)}")
         if self.episodes < 1 or self.data_episodes < 1:
             raise UsageError("a reproduction needs at least one test and one data episode")
+        share = self.expert_share
+        if share is not None and not (math.isfinite(share) and 0.0 <= share <= 1.0):
+            raise UsageError(f"--expert-fraction must be in [0, 1], got {share}")
 
     @property
     def expert_fraction(self) -> float:
-        """The paper's data: random only on FetchReach, 10 % expert episodes otherwise."""
+        """The data's expert share: ``expert_share``, else the paper's (random only on
+        FetchReach, 10 % expert episodes otherwise)."""
+        if self.expert_share is not None:
+            return self.expert_share
         return 0.0 if self.env_id == "FetchReach-v4" else 0.1
 
 
@@ -103,6 +112,11 @@ class Reproduction:
             "algo": p.algo,
             "seeds": list(p.seeds),
             "eps": p.eps,
+            "data": {
+                "episodes": p.data_episodes,
+                "expert_fraction": p.expert_fraction,
+                "seed": p.data_seed,
+            },
             "train": {
                 "epochs": p.train.epochs,
                 "cycles": p.train.cycles,
@@ -117,11 +131,19 @@ class Reproduction:
 
 def shared_dataset(p: Protocol, out_dir: Path) -> tuple[Path, Transitions]:
     """The one dataset every seed trains on (collected once, then reused)."""
-    data_dir = out_dir / f"data-{p.env_id}-s{p.data_seed}"
+    share = "" if p.expert_share is None else f"-e{p.expert_share:g}"
+    data_dir = out_dir / f"data-{p.env_id}{share}-s{p.data_seed}"
+    how = recipe(p.env_id, p.data_episodes, p.expert_fraction, p.data_seed)
     if data_dir.exists():
+        had = dataset_info(data_dir).get("robustcheck_recipe") or {}
+        keys = ("episodes", "expert_fraction", "seed")
+        if had and any(had.get(k) != how[k] for k in keys):
+            raise UsageError(
+                f"{data_dir} holds another dataset ({', '.join(f'{k} {had.get(k)}' for k in keys)})"
+                ": choose another --out-dir, or the settings it was made with"
+            )
         return data_dir, load_dataset(data_dir, p.env_id)
     eps = collect(p.env_id, p.data_episodes, expert_fraction=p.expert_fraction, seed=p.data_seed)
-    how = recipe(p.env_id, p.data_episodes, p.expert_fraction, p.data_seed)
     save_dataset(data_dir, eps, p.env_id, recipe=how)
     return data_dir, Transitions.from_episodes(eps)
 

@@ -292,3 +292,20 @@ def test_output_paths_are_checked_before_any_work(capsys, tmp_path):
     assert code == 2 and "is a directory" in err
     code, _, err = run(capsys, "scan", "--plot", str(tmp_path / "missing" / "x.png"))
     assert code == 2 and "does not exist" in err
+
+
+def test_reproduce_data_recipes_other_than_the_papers_and_a_mismatched_dataset(tmp_path):
+    from robustcheck.data.dataset import dataset_info
+    from robustcheck.errors import UsageError
+    from robustcheck.reproduce import Protocol, shared_dataset
+
+    p = Protocol("FetchReach-v4", "gcsl", data_episodes=4, expert_share=0.5)
+    path, data = shared_dataset(p, tmp_path)
+    assert path.name == "data-FetchReach-v4-e0.5-s0" and len(data.obs) == 4
+    assert dataset_info(path)["robustcheck_recipe"]["expert_fraction"] == 0.5
+    assert Protocol("FetchReach-v4", "gcsl").expert_fraction == 0.0  # the paper's
+    with pytest.raises(UsageError, match="holds another dataset"):
+        shared_dataset(Protocol("FetchReach-v4", "gcsl", data_episodes=5, expert_share=0.5),
+                       tmp_path)  # fmt: skip
+    with pytest.raises(UsageError, match="--expert-fraction"):
+        Protocol("FetchPush-v4", "gofar", expert_share=1.5)

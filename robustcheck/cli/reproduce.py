@@ -28,6 +28,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     rp.add_argument(
         "--data-seed", type=int, default=0, help="seed of the shared dataset (default %(default)s)"
     )
+    rp.add_argument(
+        "--expert-fraction",
+        type=float,
+        default=None,
+        help="share of scripted-expert episodes in the data (default: the paper's, 0 on "
+        "FetchReach and 0.1 otherwise)",
+    )
     common.add_schedule_options(rp, t)
     rp.add_argument(
         "--eval-critic-updates",
@@ -56,6 +63,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         data_episodes=args.data_episodes,
         data_seed=args.data_seed,
         train=common.config_from_args(TrainConfig, args),
+        expert_share=args.expert_fraction,
     )
     console = ctx.console
     with ctx.progress() as bar:
