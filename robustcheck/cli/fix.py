@@ -140,7 +140,7 @@ def _one(
         def collecting(done: int, total: int) -> None:
             nonlocal data_task
             if data_task is None:
-                data_task = bar.add_task("collect rollouts", total=total, info="episodes")
+                data_task = bar.add_task("collect fine-tuning data", total=total, info="episodes")
             bar.update(data_task, completed=done)
 
         return fix_agent(
