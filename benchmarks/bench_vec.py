@@ -45,22 +45,11 @@ def stock_sequential(n: int, steps: int) -> float:
     return n * steps / (time.perf_counter() - t0)
 
 
-def vec(n: int, steps: int, workers: int) -> float:
+def vec(n: int, steps: int, workers: int, stock_actions: bool = False) -> float:
     v = VecFetch(ENV, n, workers=workers)
-    v.reset(list(range(n)))
-    acts = actions(n, steps)
-    t0 = time.perf_counter()
-    for t in range(steps):
-        v.step(acts[t])
-    rate = n * steps / (time.perf_counter() - t0)
-    v.close()
-    return rate
-
-
-def vec_stock_actions(n: int, steps: int, workers: int) -> float:
-    v = VecFetch(ENV, n, workers=workers)
-    for e in v.envs:  # back to the class's own _set_action and _step_callback
-        del e.__dict__["_set_action"], e.__dict__["_step_callback"]
+    if stock_actions:
+        for e in v.envs:  # back to the class's own _set_action and _step_callback
+            del e.__dict__["_set_action"], e.__dict__["_step_callback"]
     v.reset(list(range(n)))
     acts = actions(n, steps)
     t0 = time.perf_counter()
@@ -125,7 +114,7 @@ def main() -> None:
         "stock_sequential": lambda: stock_sequential(n, steps),
         "vecfetch_1_thread": lambda: vec(n, steps, 1),
         "vecfetch_2_threads": lambda: vec(n, steps, 2),
-        "vecfetch_2_threads_stock_actions": lambda: vec_stock_actions(n, steps, 2),
+        "vecfetch_2_threads_stock_actions": lambda: vec(n, steps, 2, stock_actions=True),
         "async_2_processes": lambda: async_processes(n, steps // 4),
         "physics_1_thread": lambda: physics(n, steps),
     }
