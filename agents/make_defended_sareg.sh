@@ -55,7 +55,10 @@ DEFENSES=${*:-"sareg auto"}
 AGENTS=${AGENTS:-"FetchReach-v4/ddpg:20.87 FetchReach-v4/gcsl:14.45 FetchReach-v4/gofar:18.62
 FetchReach-v4/ddpg-simsr:20.83 FetchReach-v4/gofar-simsr:19.25 FetchPush-v4/ddpg:8.16
 FetchPush-v4/gcsl:10.31 FetchPickAndPlace-v4/gcsl:12.19 FetchPickAndPlace-v4/gofar:13.35"}
-for env in FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4; do
+# the datasets of the envs of AGENTS only (a fix would also regenerate a missing one itself,
+# into robustcheck's cache, from the recipe the agent records)
+ENVS=$(for pair in $AGENTS; do n=${pair%%:*}; echo "${n%%/*}"; done | sort -u)
+for env in $ENVS; do
   case $env in
     FetchReach-v4) data=.data/FetchReach-v4-random-s0; args="--episodes 2000 --seed 0" ;;
     *) data=.data/$env-mixed0.1-40k-s0; args="--episodes 40000 --expert-fraction 0.1 --seed 0" ;;
