@@ -589,8 +589,9 @@ def fine_tuning_algorithm(
 
     Why not DDPG for an SB3 actor-critic: measured on the SB3 SAC FetchReach agent and
     its own noisy rollouts, ten DDPG updates (lr 1e-4, critics refitted first) took its
-    clean return from 28.9 to 1.8: a critic fitted on near-expert data gives action
-    gradients that lead the actor off it. A hundred GCSL updates kept 29.4. ``--algo
+    clean return from 29.72 to 2.23: a critic fitted on near-expert data gives action
+    gradients that lead the actor off it. A hundred GCSL updates kept 29.43
+    (``agents/sb3/probe_finetune.py``). ``--algo
     ddpg`` still fine-tunes the actor and every critic with DDPG+HER."""
     own = str(parent.meta.get("algo"))
     if cfg.algo is not None:
