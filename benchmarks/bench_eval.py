@@ -96,7 +96,7 @@ def main() -> None:
     }
     for k, v in med.items():
         print(f"{k:>8}: {v:8.0f} env-steps/s  (runs: {', '.join(f'{x:.0f}' for x in runs[k])})")
-    print(f"(b)/(a) attacked/clean = {result['ratio_attacked_over_clean']:.2f}   (target ≥ 0.85)")
+    print(f"(b)/(a) attacked/clean = {result['ratio_attacked_over_clean']:.2f}   (target ≥ 0.9)")
     print(f"(b)/(c) attacked/naive = {result['ratio_attacked_over_naive']:.2f}   (target ≥ 3)")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=1))
