@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import json
 import shlex
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from robustcheck.agent import LoadedAgent
 from robustcheck.algos import ALGOS
-from robustcheck.checkpoint import atomic_write_bytes
+from robustcheck.checkpoint import atomic_write_bytes, load_agent_file
 from robustcheck.envs import FETCH_ENV_IDS
+from robustcheck.errors import UsageError
 from robustcheck.evaluation import do_nothing_return
 from robustcheck.plots import pyplot, save_png
 from robustcheck.scan import scan
@@ -44,17 +47,23 @@ def paper_nature(zoo: Zoo) -> dict[str, float]:
     return {n: v[0] for t in ("table1", "table2") for n, v in doc.get(t, {}).items()}
 
 
-def ensure_scan(name: str, entry: dict[str, Any], root: Path, refresh: bool = False) -> dict:
-    """The agent's cached scan, re-run if missing, stale (other sha256) or ``refresh``."""
+def cached_scan(name: str, entry: dict[str, Any], root: Path, refresh: bool = False) -> dict | None:
+    """The agent's cached scan, or ``None`` when it is missing, stale (another sha256)
+    or ``refresh``."""
     path = scan_path(name, root)
     if path.exists() and not refresh:
         doc = json.loads(path.read_text())
         if doc.get("agent_sha256") == entry.get("sha256"):
-            return doc
-    loaded = Zoo(root).load(name)
+            return dict(doc)
+    return None
+
+
+def measure_scan(loaded: LoadedAgent, name: str, workers: int | None = None) -> dict:
+    """The results page's scan of one agent (the paper's set at ε = 0.1, 5 seeds × 10
+    episodes) as its cached JSON document."""
     env_id = str(loaded.env_id)
-    clean, table = scan(loaded, env_id, [EPS], episodes=EPISODES, seeds=SEEDS)
-    doc = {
+    clean, table = scan(loaded, env_id, [EPS], episodes=EPISODES, seeds=SEEDS, workers=workers)
+    return {
         "agent": name,
         "agent_sha256": loaded.sha256,
         "env_id": env_id,
@@ -63,8 +72,53 @@ def ensure_scan(name: str, entry: dict[str, Any], root: Path, refresh: bool = Fa
         "clean": _summary(clean.to_dict()),
         "columns": {label: _summary(r.to_dict()) for label, r in table[EPS]},
     }
-    atomic_write_bytes(path, json.dumps(doc, indent=1).encode())
+
+
+def ensure_scan(name: str, entry: dict[str, Any], root: Path, refresh: bool = False) -> dict:
+    """The agent's cached scan, re-run (and cached) if missing, stale or ``refresh``."""
+    doc = cached_scan(name, entry, root, refresh)
+    if doc is None:
+        doc = measure_scan(Zoo(root).load(name), name)
+        atomic_write_bytes(scan_path(name, root), json.dumps(doc, indent=1).encode())
     return doc
+
+
+def _scan_file(name: str, file_name: str, blob: bytes) -> dict:
+    """A Ray task: :func:`measure_scan` of the checkpoint ``blob`` (its bytes travel with
+    the task, so the workers need no shared filesystem, only robustcheck installed)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / Path(file_name).name
+        path.write_bytes(blob)
+        agent, meta = load_agent_file(path)
+        return measure_scan(LoadedAgent(agent, {**meta, "name": name}), name, workers=1)
+
+
+def ray_scans(
+    todo: dict[str, Path], address: str, on_agent: Callable[[str], None] | None = None
+) -> dict[str, dict]:
+    """:func:`measure_scan` of every ``{name: checkpoint}`` in ``todo``, one Ray task per
+    agent, on the cluster at ``address`` (``""``: a local Ray started here). Ray does the
+    distribution; the numbers are the serial run's (every evaluation is seeded)."""
+    try:
+        import ray
+    except ImportError:
+        raise UsageError(
+            "--ray needs Ray: pip install 'pytest-robustcheck[ray]' (or drop --ray)"
+        ) from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address or None, include_dashboard=False, log_to_driver=False)
+    try:
+        task = ray.remote(num_cpus=1)(_scan_file)
+        refs = {}
+        for name, path in todo.items():
+            if on_agent:
+                on_agent(name)
+            refs[name] = task.remote(name, path.name, path.read_bytes())
+        return {name: ray.get(ref) for name, ref in refs.items()}
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def _summary(d: dict[str, Any]) -> dict[str, Any]:
@@ -84,16 +138,24 @@ def write_results(
     out: Path | None = None,
     refresh: bool = False,
     on_agent: Callable[[str], None] | None = None,
+    ray_address: str | None = None,
 ) -> Path:
     """Scan every agent of the zoo's writable root (cached) and write its results page
-    (default ``<root>/RESULTS.md``); returns the page's path."""
+    (default ``<root>/RESULTS.md``); returns the page's path. With ``ray_address`` (``""``:
+    a local Ray) the scans to run are Ray tasks (:func:`ray_scans`)."""
     root = zoo.root
     paper = Zoo(root).paper_numbers()
     scans: dict[str, dict] = {}
-    for name, entry in read_manifest(root).items():
-        if on_agent:
+    manifest = read_manifest(root)
+    if ray_address is not None:  # the scans to run fan out, one Ray task per agent
+        todo = {n: Zoo(root).resolve(n)[0] for n, e in manifest.items()
+                if cached_scan(n, e, root, refresh) is None}  # fmt: skip
+        for name, doc in ray_scans(todo, ray_address, on_agent).items():
+            atomic_write_bytes(scan_path(name, root), json.dumps(doc, indent=1).encode())
+    for name, entry in manifest.items():
+        if on_agent and ray_address is None:
             on_agent(name)
-        scans[name] = ensure_scan(name, entry, root, refresh)
+        scans[name] = ensure_scan(name, entry, root, refresh and ray_address is None)
     lines = [
         "# Results: the paper's tables on robustcheck's zoo",
         "",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from robustcheck.results import claims
 
 
@@ -93,3 +95,64 @@ def test_the_overview_shows_clean_and_each_familys_worst_attack_per_task(tmp_pat
     assert math.isnan(bars["FetchReach-v4"]["ddpg+scaa"][2])
     path = plot_overview(scans, {"FetchPush-v4": 3.18}, tmp_path / "o.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _tiny_zoo(root, names=("FetchReach-v4/ddpg", "FetchReach-v4/gcsl")):
+    """A zoo directory of two real zoo agents (their files, manifest entries and the
+    paper's numbers copied), for whole-zoo runs in a test."""
+    import json
+    import shutil
+
+    from robustcheck.zoo import Zoo, read_manifest
+
+    src = Zoo.discover()
+    full = {}
+    for d in src.dirs:
+        full = {**read_manifest(d.path), **full}
+    entries = {}
+    for n in names:
+        path = src.resolve(n)[0]
+        (root / n).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(path, root / full[n]["file"])
+        entries[n] = full[n]
+    (root / "manifest.json").write_text(json.dumps({"agents": entries}))
+    papers = next(d.path / "paper_numbers.json" for d in src.dirs
+                  if (d.path / "paper_numbers.json").exists())  # fmt: skip
+    shutil.copyfile(papers, root / "paper_numbers.json")
+    return Zoo(root)
+
+
+@pytest.mark.slow
+def test_results_on_a_local_ray_cluster_equal_the_serial_run(tmp_path):
+    """One Ray task per agent (a local Ray, this machine's 2 CPUs): the cached scans and
+    the page are the serial run's, byte for byte."""
+    pytest.importorskip("ray")
+    import json
+
+    from robustcheck.results import write_results
+    from robustcheck.zoo import scan_path
+
+    serial, fanned = tmp_path / "serial", tmp_path / "ray"
+    serial.mkdir()
+    fanned.mkdir()
+    write_results(_tiny_zoo(serial))
+    seen: list[str] = []
+    write_results(_tiny_zoo(fanned), ray_address="", on_agent=seen.append)
+    assert sorted(seen) == ["FetchReach-v4/ddpg", "FetchReach-v4/gcsl"]
+    for name in seen:
+        a = json.loads(scan_path(name, serial).read_text())
+        b = json.loads(scan_path(name, fanned).read_text())
+        assert a == b, name
+        assert a["columns"]["SCR-PGD -s-g"]["returns"]  # every episode's return compared
+    assert (serial / "RESULTS.md").read_text() == (fanned / "RESULTS.md").read_text()
+
+
+def test_results_ray_without_ray_is_one_clear_line(tmp_path, monkeypatch):
+    import sys
+
+    from robustcheck.errors import UsageError
+    from robustcheck.results import ray_scans
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if not installed
+    with pytest.raises(UsageError, match=r"pip install 'pytest-robustcheck\[ray\]'"):
+        ray_scans({"x": tmp_path / "x.safetensors"}, "")

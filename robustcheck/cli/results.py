@@ -15,6 +15,15 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     rs = sub.add_parser("results", help=HELP, description=HELP)
     rs.add_argument("--out", default=None, help="page to write (default: the zoo's RESULTS.md)")
     rs.add_argument("--refresh", action="store_true", help="re-scan even if cached")
+    rs.add_argument(
+        "--ray",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDRESS",
+        help="run the scans as Ray tasks, one per agent: on the cluster at ADDRESS (e.g. "
+        "ray://head:10001, or auto), or a local Ray when none is given (the ray extra)",
+    )
     rs.add_argument("--zoo", default="", help="zoo directory (default: the search path's first)")
     return rs
 
@@ -29,6 +38,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         Path(args.out) if args.out else None,
         refresh=args.refresh,
         on_agent=lambda n: ctx.console.print(f"scan {n}"),
+        ray_address=args.ray,
     )
     ctx.console.print(f"wrote {path}")
     return 0
