@@ -10,7 +10,9 @@ checked against our numbers.
 from __future__ import annotations
 
 import json
+import re
 import shlex
+import statistics
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -172,8 +174,23 @@ def write_results(
         "",
     ]
     cols = paper["table1_columns"]
+    every = scans
+    trained_seeds = seed_groups(every)
+    # the extra trained seeds have their own table; the other tables keep one agent each
+    scans = {n: d for n, d in every.items() if not _SEED.match(n)}
     plain = [n for n in scans if "+" not in n and not n.endswith("-simsr")]
     lines += _table(plain, scans, cols, paper["table1"])
+    if trained_seeds:
+        lines += [
+            "",
+            "### Over trained seeds (the paper's protocol)",
+            "",
+            "Each cell: mean ± std over the trained agents' means (5 evaluation seeds × 10 "
+            "episodes each); the agents are the zoo's `<name>-seed<k>` entries "
+            "(`robustcheck reproduce`, the command in each manifest entry).",
+            "",
+        ]
+        lines += seeds_table(trained_seeds, every, cols, paper["table1"])
     lines += ["", "## Table 2 analogue: SimSR agents (negative tuple <−s, g>)", ""]
     lines += _table(
         [n for n in scans if n.endswith("-simsr")], scans, paper["table2_columns"], paper["table2"]
@@ -181,13 +198,14 @@ def write_results(
     lines += ["", "## Table 3 analogue: defended agents (`robustcheck fix`)", ""]
     lines += defended_table(scans, paper.get("table3", {}))
     lines += ["", "## The agents: data, training and the critic SA attacks used", ""]
-    lines += agents_table(read_manifest(root), scans)
+    lines += agents_table(read_manifest(root), every)
     lines += ["", "## Do-nothing floor", ""]
     lines += floor_lines(sorted({d["env_id"] for d in scans.values()}), root)
     lines += ["", "## The paper's claims on our agents", ""]
     floors = json.loads((root / "results" / "floors.json").read_text())
     lines += claims(scans, floors)
     plot_overview(scans, floors, root / "results" / "overview.png")
+    scans = every
     lines += [
         "",
         "SA attacks on GCSL and GoFAR agents use each agent's evaluation critic Q^π "
@@ -277,6 +295,44 @@ def floor_lines(env_ids: list[str], root: Path) -> list[str]:
         "|---|---|",
         *(f"| {e} | {floors[e]:.2f} |" for e in env_ids),
     ]
+
+
+_SEED = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
+
+
+def seed_groups(scans: dict[str, dict]) -> dict[str, list[str]]:
+    """``{base name: [its <base>-seed<k> entries]}`` for bases with at least two trained
+    seeds (``FetchPush-v4/gofar`` ← ``FetchPush-v4/gofar-seed0`` … ``seed4``)."""
+    groups: dict[str, list[str]] = {}
+    for name in sorted(scans):
+        m = _SEED.match(name)
+        if m:
+            groups.setdefault(m["base"], []).append(name)
+    return {b: ns for b, ns in groups.items() if len(ns) >= 2}
+
+
+def seeds_table(
+    groups: dict[str, list[str]], scans: dict, cols: list[str], paper: dict
+) -> list[str]:
+    """One row per base agent: each column's mean ± std over its trained seeds' means."""
+    out = ["| agent (trained seeds) | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for base, names in sorted(groups.items()):
+        ref = paper.get(base)
+        cells = []
+        for i, col in enumerate(cols):
+            means = [
+                (scans[n]["clean"] if col == "Nature" else scans[n]["columns"].get(col) or {}).get(
+                    "mean"
+                )
+                for n in names
+            ]
+            vals = [float(m) for m in means if m is not None]
+            ours = (
+                {"mean": statistics.fmean(vals), "std": statistics.pstdev(vals)} if vals else None
+            )
+            cells.append(_cell(ours, ref[i] if ref else None))
+        out.append(f"| {base} ({len(names)}) | " + " | ".join(cells) + " |")
+    return out
 
 
 def _table(names: list[str], scans: dict, cols: list[str], paper: dict) -> list[str]:

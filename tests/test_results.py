@@ -156,3 +156,20 @@ def test_results_ray_without_ray_is_one_clear_line(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # as if not installed
     with pytest.raises(UsageError, match=r"pip install 'pytest-robustcheck\[ray\]'"):
         ray_scans({"x": tmp_path / "x.safetensors"}, "")
+
+
+def test_trained_seeds_get_one_row_of_means_and_leave_the_other_tables():
+    from robustcheck.results import seed_groups, seeds_table
+
+    scans = {
+        "FetchPush-v4/gofar": doc(9.8, Uniform=6.6),
+        "FetchPush-v4/gofar-seed0": doc(10.0, Uniform=8.0),
+        "FetchPush-v4/gofar-seed1": doc(14.0, Uniform=12.0),
+        "FetchReach-v4/ddpg-seed0": doc(30.0, Uniform=29.0),  # one seed: no row
+    }
+    groups = seed_groups(scans)
+    assert groups == {
+        "FetchPush-v4/gofar": ["FetchPush-v4/gofar-seed0", "FetchPush-v4/gofar-seed1"]
+    }
+    rows = seeds_table(groups, scans, ["Nature", "Uniform"], {"FetchPush-v4/gofar": [18.38, 16.11]})
+    assert rows[-1] == "| FetchPush-v4/gofar (2) | 12.00 ± 2.00 (18.38) | 10.00 ± 2.00 (16.11) |"
