@@ -21,8 +21,8 @@ from typing import Any
 from robustcheck.agent import LoadedAgent
 from robustcheck.algos import ALGOS
 from robustcheck.checkpoint import atomic_write_bytes, load_agent_file
+from robustcheck.distributed import run_tasks
 from robustcheck.envs import FETCH_ENV_IDS
-from robustcheck.errors import UsageError
 from robustcheck.evaluation import do_nothing_return
 from robustcheck.plots import pyplot, save_png
 from robustcheck.scan import scan
@@ -101,26 +101,12 @@ def ray_scans(
     """:func:`measure_scan` of every ``{name: checkpoint}`` in ``todo``, one Ray task per
     agent, on the cluster at ``address`` (``""``: a local Ray started here). Ray does the
     distribution; the numbers are the serial run's (every evaluation is seeded)."""
-    try:
-        import ray
-    except ImportError:
-        raise UsageError(
-            "--ray needs Ray: pip install 'pytest-robustcheck[ray]' (or drop --ray)"
-        ) from None
-    started = not ray.is_initialized()
-    if started:
-        ray.init(address=address or None, include_dashboard=False, log_to_driver=False)
-    try:
-        task = ray.remote(num_cpus=1)(_scan_file)
-        refs = {}
-        for name, path in todo.items():
-            if on_agent:
-                on_agent(name)
-            refs[name] = task.remote(name, path.name, path.read_bytes())
-        return {name: ray.get(ref) for name, ref in refs.items()}
-    finally:
-        if started:
-            ray.shutdown()
+    names = list(todo)
+    if on_agent:
+        for name in names:
+            on_agent(name)
+    calls = ((n, todo[n].name, todo[n].read_bytes()) for n in names)
+    return dict(zip(names, run_tasks(_scan_file, calls, address), strict=True))
 
 
 def _summary(d: dict[str, Any]) -> dict[str, Any]:

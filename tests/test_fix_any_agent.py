@@ -227,3 +227,37 @@ def test_a_report_with_an_sb3_agent_hardens_and_exports_it(capsys, tmp_path, sb3
     written = sorted(p.name for p in out_dir.iterdir())
     assert "sac.hardened.safetensors" in written and "sac.hardened.zip" in written
     assert not any(n.startswith("a.") for n in written)
+
+
+@pytest.mark.slow
+def test_fix_from_report_on_a_local_ray_equals_the_serial_run(capsys, tmp_path, sb3_zip):
+    """Two agents of a report fixed as two Ray tasks: the same outcomes and bit-identical
+    hardened weights as the serial run; a problem agent is still reported."""
+    pytest.importorskip("ray")
+    other = tmp_path / "sac2.zip"
+    shutil.copyfile(sb3_zip, other)
+    changed = tmp_path / "a.safetensors"
+    changed.write_bytes(rc.Zoo.discover().resolve("FetchReach-v4/ddpg")[0].read_bytes())
+    recs = [
+        _record("sac", SCR, 25.0, agent_path=str(sb3_zip), agent_sha256=file_sha256(sb3_zip)),
+        _record("sac2", SCR, 25.0, agent_path=str(other), agent_sha256=file_sha256(other)),
+        _record("a", SCR, 20.0, agent_path=str(changed), agent_sha256="0" * 64),
+    ]
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps({"version": 1, "evaluations": recs}))
+    runs = {}
+    for how, extra in (("serial", []), ("ray", ["--ray"])):
+        out_dir = tmp_path / how
+        code, _, err = run(capsys, "fix", "--from-report", report, "--out-dir", out_dir,
+                           *TINY, "--json", tmp_path / f"{how}.json", *extra)  # fmt: skip
+        assert code == 1, err[-2000:]  # the changed agent cannot be fixed
+        runs[how] = json.loads((tmp_path / f"{how}.json").read_text())["fixes"]
+    for a, b in zip(runs["serial"], runs["ray"], strict=True):
+        assert (a["agent"], a["status"], a["after"]) == (b["agent"], b["status"], b["after"])
+    for name in ("sac", "sac2"):
+        w1 = load_tensors(tmp_path / "serial" / f"{name}.hardened.safetensors")[0]
+        w2 = load_tensors(tmp_path / "ray" / f"{name}.hardened.safetensors")[0]
+        assert w1.keys() == w2.keys() and all(torch.equal(w1[k], w2[k]) for k in w1)
+    code, _, err = run(capsys, "fix", "FetchReach-v4/ddpg", "--attack", SCR, "--min-return",
+                       "25", "--out", tmp_path / "x.safetensors", "--ray")  # fmt: skip
+    assert code == 2 and "--from-report" in err

@@ -21,7 +21,7 @@ CORE = {
 }  # fmt: skip
 UPPER = {
     "zoo", "api", "scan", "results", "radius", "reproduce", "fix", "assertions",
-    "strategies", "report", "plots", "cli",
+    "strategies", "report", "plots", "cli", "distributed",
 }  # fmt: skip
 LAZY_OK = {"gymnasium", "gymnasium_robotics", "mujoco", "minari", "h5py", "stable_baselines3"}
 """Third-party modules a core function may import when first used: heavy (MuJoCo and the

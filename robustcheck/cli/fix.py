@@ -87,6 +87,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     check_device(args.device)  # before anything is evaluated
     set_threads(args.threads)
     cfg = fix_config(args)
+    if args.ray is not None and not args.from_report:
+        raise UsageError("--ray fans out the fixes of a report: give --from-report REPORT")
     if args.from_report:  # its outputs go to --out-dir, made when something fails
         return _from_report(args, cfg, ctx)
     check_output(args.json_path, "--json")
@@ -148,23 +150,33 @@ def _one(
             reqs,
             out,
             cfg,
-            env_id=env_id or args.env,
-            env_kwargs=args.env_kwargs,
-            dataset=args.dataset,
-            rollouts=args.rollouts,
-            rollout_noise=args.rollout_noise,
-            export=export,
-            vecnormalize=args.vecnormalize,
-            resume=args.resume,
-            overwrite=args.overwrite,
-            workers=args.workers or None,
-            device=args.device,
-            command=ctx.command,
-            zoo=zoo_of(args),
+            **_fix_options(args, ctx, env_id, export),
             say=lambda m: console.print(m),
             on_epoch=tick,
             on_collect=collecting,
         )
+
+
+def _fix_options(
+    args: argparse.Namespace, ctx: Context, env_id: str | None, export: str | None
+) -> dict[str, Any]:
+    """The keyword arguments of :func:`fix_agent` the command line gives (picklable:
+    they travel to Ray tasks too)."""
+    return dict(
+        env_id=env_id or args.env,
+        env_kwargs=args.env_kwargs,
+        dataset=args.dataset,
+        rollouts=args.rollouts,
+        rollout_noise=args.rollout_noise,
+        export=export,
+        vecnormalize=args.vecnormalize,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        workers=args.workers or None,
+        device=args.device,
+        command=ctx.command,
+        zoo=zoo_of(args),
+    )
 
 
 def _report_paths(o: FixOutcome, console: Any) -> None:
@@ -209,14 +221,35 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         raise UsageError(f"--out-dir {out_dir} is a file: give a directory")
     made = not out_dir.exists()
     outcomes = []
-    for group in group_failures(failing):
+    groups = group_failures(failing)
+    ray_done: dict[int, FixOutcome] = {}
+    if args.ray is not None:  # the fixes as Ray tasks, one per agent (a shared filesystem)
+        from robustcheck.distributed import run_tasks
+        from robustcheck.fix.core import fix_task
+
+        todo = [i for i, g in enumerate(groups) if not g.problem]
+        if todo:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        calls = (
+            (groups[i].ref, groups[i].reqs, str(out_dir / fixed_name(groups[i].ref)), cfg,
+             _fix_options(args, ctx, groups[i].env_id,
+                          args.export if agents.is_sb3_zip(groups[i].ref) else None))
+            for i in todo
+        )  # fmt: skip
+        ray_done = dict(zip(todo, run_tasks(fix_task, calls, args.ray), strict=True))
+    for i, group in enumerate(groups):
         out = out_dir / fixed_name(group.ref)
         export = args.export if agents.is_sb3_zip(group.ref) else None
         try:
             if group.problem:
                 raise UsageError(group.problem)
-            out_dir.mkdir(parents=True, exist_ok=True)
-            outcome = _one(group.ref, group.reqs, out, cfg, args, ctx, group.env_id, export)
+            if i in ray_done:
+                outcome = ray_done[i]
+                if outcome.status == CANNOT_FIX:
+                    raise UsageError(outcome.error or "cannot fix")
+            else:
+                out_dir.mkdir(parents=True, exist_ok=True)
+                outcome = _one(group.ref, group.reqs, out, cfg, args, ctx, group.env_id, export)
         except (UsageError, CheckpointError) as e:  # this agent only: the others still run
             outcome = FixOutcome(group.agent, group.env_id, CANNOT_FIX, [], error=str(e))
             console.print(f"[red]cannot fix {group.agent}[/]: {e}")
@@ -385,6 +418,16 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     )
     fx.add_argument(
         "--out-dir", default="hardened", help="(--from-report) where hardened agents go"
+    )
+    fx.add_argument(
+        "--ray",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDRESS",
+        help="(--from-report) fix the agents as Ray tasks, one per agent: on the cluster at "
+        "ADDRESS, or a local Ray when none is given; agents, datasets and --out-dir must be "
+        "on a filesystem the workers share (the ray extra)",
     )
     fx.add_argument(
         "--include-xfail",

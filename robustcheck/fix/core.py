@@ -37,12 +37,12 @@ from robustcheck.data.dataset import load_dataset, resolve_dataset
 from robustcheck.defenses.registry import defended_algorithm, fine_tunable
 from robustcheck.defenses.sareg import ROWS, STEPS, SAReg, threat_ball
 from robustcheck.envs import check_env_id, goal_task
-from robustcheck.errors import UsageError
+from robustcheck.errors import CheckpointError, UsageError
 from robustcheck.evaluation import check_compatible, rollout_stats
 from robustcheck.fix.config import FixConfig
 from robustcheck.fix.data import ROLLOUT_NOISE, FixData, check_rollout_settings, fine_tuning_data
 from robustcheck.fix.evaluator import Evaluator
-from robustcheck.fix.outcome import FixOutcome
+from robustcheck.fix.outcome import CANNOT_FIX, FixOutcome
 from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
 from robustcheck.fix.selection import improved, score, slack, why_not_improved
 from robustcheck.fix.workdir import (
@@ -281,6 +281,23 @@ def fix_agent(
     finish_work(target, work)
     outcome.wall_s = time.perf_counter() - t_start
     return outcome
+
+
+def fix_task(
+    agent: AgentRef,
+    reqs: Sequence[Requirement],
+    out: str,
+    cfg: FixConfig,
+    options: Mapping[str, Any],
+) -> FixOutcome:
+    """:func:`fix_agent` as one task of a fan-out (``fix --from-report --ray``): its
+    messages are dropped, and an agent it cannot fix comes back as a ``cannot fix``
+    outcome with the reason instead of an exception, as in a serial run."""
+    try:
+        return fix_agent(agent, reqs, out, cfg, say=lambda _: None, **options)
+    except (UsageError, CheckpointError) as e:
+        name = str(agent) if isinstance(agent, (str, Path)) else LoadedAgent.of(agent).name
+        return FixOutcome(name, str(options.get("env_id")), CANNOT_FIX, [], error=str(e))
 
 
 def _has_state(work: Path) -> bool:

@@ -1,0 +1,41 @@
+"""Ray, where a command fans out (``results --ray``, ``fix --from-report --ray``): one
+task per agent, Ray doing the scheduling. robustcheck only defines the tasks; every
+evaluation and fine-tuning is seeded, so a task's result is the serial run's."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from robustcheck.errors import UsageError
+
+
+@contextmanager
+def ray_session(address: str) -> Iterator[Any]:
+    """The ``ray`` module, connected to the cluster at ``address`` (``""``: a local Ray
+    on this machine's cores, ``auto``: the one ``ray start`` runs here or
+    ``RAY_ADDRESS`` names, ``ray://HEAD:10001``: a remote one through Ray Client). A
+    session started here is shut down on leaving; one the caller started is left open."""
+    try:
+        import ray
+    except ImportError:
+        raise UsageError(
+            "--ray needs Ray: pip install 'pytest-robustcheck[ray]' (or drop --ray)"
+        ) from None
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address or None, include_dashboard=False, log_to_driver=False)
+    try:
+        yield ray
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_tasks(fn: Callable[..., Any], calls: Iterable[tuple[Any, ...]], address: str) -> list[Any]:
+    """``fn(*args)`` for each of ``calls`` as Ray tasks (one CPU each); results in order.
+    ``calls`` is consumed once connected (a generator reads its inputs only then)."""
+    with ray_session(address) as ray:
+        task = ray.remote(num_cpus=1)(fn)
+        return list(ray.get([task.remote(*args) for args in calls]))
