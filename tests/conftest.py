@@ -46,3 +46,32 @@ def reach_batch(reach_episodes):
     s = torch.as_tensor(reach_episodes.obs[:, :-1].reshape(-1, 10)[:256], dtype=torch.float32)
     g = torch.as_tensor(np.repeat(reach_episodes.goal, 50, 0)[:256], dtype=torch.float32)
     return s, g
+
+
+@pytest.fixture(scope="session")
+def make_sb3_zips():
+    """The factory :func:`_make_sb3_zips` (random-weight SB3 models saved by the test)."""
+    return _make_sb3_zips
+
+
+def _make_sb3_zips(directory, net_arch, seed):
+    """An SB3 SAC and TD3 ``MultiInputPolicy`` on FetchReach with random weights (the
+    initialisation moved by ``0.3 · N(0, 1)`` from a seeded generator), saved in
+    ``directory``: ``{"sac": (model, path), "td3": (model, path)}``."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    import torch
+
+    from robustcheck.envs import import_gym
+
+    gen = torch.Generator().manual_seed(seed)
+    out = {}
+    for algo, cls in (("sac", sb3.SAC), ("td3", sb3.TD3)):
+        model = cls("MultiInputPolicy", import_gym().make("FetchReach-v4"),
+                    policy_kwargs={"net_arch": list(net_arch)}, buffer_size=100,
+                    device="cpu", seed=0)  # fmt: skip
+        with torch.no_grad():
+            for p in model.policy.parameters():
+                p.add_(0.3 * torch.randn(p.shape, generator=gen))
+        model.save(directory / f"{algo}.zip")
+        out[algo] = (model, directory / f"{algo}.zip")
+    return out

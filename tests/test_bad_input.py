@@ -202,3 +202,8 @@ def test_any_attack_spec_parses_or_is_one_clear_error(text):
 
 def test_shutil_is_not_needed_for_cleanup():
     assert shutil  # the probe never writes: no cleanup code (a failing case is a bug)
+
+
+def test_the_readme_reports_the_probes_size():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert f"{PROBE_SIZE} kinds of bad input" in readme

@@ -44,27 +44,11 @@ def reach_data(reach_episodes):
 
 
 @pytest.fixture(scope="module")
-def zips(tmp_path_factory) -> dict[str, tuple[Any, Path]]:
+def zips(tmp_path_factory, make_sb3_zips) -> dict[str, tuple[Any, Path]]:
     """An SB3 SAC and TD3 ``MultiInputPolicy`` on FetchReach, random weights, saved."""
-    sb3 = pytest.importorskip("stable_baselines3")
     tmp = tmp_path_factory.mktemp("foreign")
-    out = {}
-    gen = torch.Generator().manual_seed(3)
-    for name, cls in (("sac", sb3.SAC), ("td3", sb3.TD3)):
-        model = cls(
-            "MultiInputPolicy",
-            import_gym().make(ENV),
-            policy_kwargs={"net_arch": [32, 24]},
-            buffer_size=100,
-            device="cpu",
-            seed=0,
-        )
-        with torch.no_grad():
-            for p in model.policy.parameters():
-                p.add_(0.3 * torch.randn(p.shape, generator=gen))
-        model.save(tmp / f"{name}.zip")
-        out[name] = (cls, tmp / f"{name}.zip")
-    return out
+    made = make_sb3_zips(tmp, [32, 24], seed=3)
+    return {algo: (type(model), path) for algo, (model, path) in made.items()}
 
 
 def _obs(n: int = 24) -> dict[str, np.ndarray]:

@@ -33,28 +33,13 @@ def _sha(path: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def sb3(tmp_path_factory) -> dict[str, Any]:
+def sb3(tmp_path_factory, make_sb3_zips) -> dict[str, Any]:
     """A SAC model zip, a TD3 model zip and a VecNormalize file of FetchReach."""
-    sb3 = pytest.importorskip("stable_baselines3")
+    pytest.importorskip("stable_baselines3")
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     tmp = tmp_path_factory.mktemp("import")
-    out: dict[str, Any] = {}
-    gen = torch.Generator().manual_seed(7)
-    for algo, cls in (("sac", sb3.SAC), ("td3", sb3.TD3)):
-        model = cls(
-            "MultiInputPolicy",
-            import_gym().make(ENV),
-            policy_kwargs={"net_arch": [32, 32]},
-            buffer_size=100,
-            device="cpu",
-            seed=0,
-        )
-        with torch.no_grad():
-            for p in model.policy.parameters():
-                p.add_(0.3 * torch.randn(p.shape, generator=gen))
-        model.save(tmp / f"{algo}.zip")
-        out[algo] = (model, tmp / f"{algo}.zip")
+    out: dict[str, Any] = dict(make_sb3_zips(tmp, [32, 32], seed=7))
     venv = VecNormalize(DummyVecEnv([lambda: import_gym().make(ENV)]))
     venv.seed(0)
     venv.action_space.seed(0)

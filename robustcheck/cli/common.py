@@ -238,6 +238,20 @@ def add_protocol_seeds(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
+def add_ray_option(p: argparse.ArgumentParser, what: str) -> None:
+    """``--ray [ADDRESS]``: ``what`` as Ray tasks, one per agent (``None``: off; ``""``: a
+    local Ray; else the cluster's address)."""
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDRESS",
+        help=f"{what} as Ray tasks, one per agent: on the cluster at ADDRESS (auto, "
+        "ray://HEAD:10001), or a local Ray when none is given (the ray extra)",
+    )
+
+
 def add_early_stopping_options(
     p: argparse.ArgumentParser, defaults: Any, what: str = "early stopping"
 ) -> None:

@@ -25,6 +25,7 @@ from robustcheck.cli.common import (
     Context,
     add_eval_options,
     add_outputs,
+    add_ray_option,
     add_schedule_options,
     add_threads,
     check_output,
@@ -419,16 +420,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     fx.add_argument(
         "--out-dir", default="hardened", help="(--from-report) where hardened agents go"
     )
-    fx.add_argument(
-        "--ray",
-        nargs="?",
-        const="",
-        default=None,
-        metavar="ADDRESS",
-        help="(--from-report) fix the agents as Ray tasks, one per agent: on the cluster at "
-        "ADDRESS, or a local Ray when none is given; agents, datasets and --out-dir must be "
-        "on a filesystem the workers share (the ray extra)",
-    )
+    add_ray_option(fx, "(--from-report) fix the agents, on a filesystem the workers share,")
     fx.add_argument(
         "--include-xfail",
         action="store_true",

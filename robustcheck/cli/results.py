@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from robustcheck.cli.common import Context, check_output, zoo_of
+from robustcheck.cli.common import Context, add_ray_option, check_output, zoo_of
 
 HELP = "scan the whole zoo and write agents/RESULTS.md"
 
@@ -15,15 +15,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     rs = sub.add_parser("results", help=HELP, description=HELP)
     rs.add_argument("--out", default=None, help="page to write (default: the zoo's RESULTS.md)")
     rs.add_argument("--refresh", action="store_true", help="re-scan even if cached")
-    rs.add_argument(
-        "--ray",
-        nargs="?",
-        const="",
-        default=None,
-        metavar="ADDRESS",
-        help="run the scans as Ray tasks, one per agent: on the cluster at ADDRESS (e.g. "
-        "ray://head:10001, or auto), or a local Ray when none is given (the ray extra)",
-    )
+    add_ray_option(rs, "run the scans")
     rs.add_argument("--zoo", default="", help="zoo directory (default: the search path's first)")
     return rs
 
