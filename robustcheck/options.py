@@ -15,6 +15,12 @@ TARGETS = ("state", "goal", "both")
 """What an attack perturbs: the state, the goal, or both."""
 SPACES = ("norm", "raw")
 """Where ε is measured: the agent's normalised input, or raw observation units."""
+UPDATES = ("sign", "grad")
+"""A gradient attack's step: ℓ∞ sign steps, or the plain gradient step of the paper's Def. 4."""
+COLUMN_SETS = ("stated", "traced")
+"""What the paper's SCR columns perturb in a scan: ``stated``, what its text says (every
+column on the scan's target); ``traced``, where its Table 1 numbers trace to in its
+appendix table (:data:`robustcheck.attacks.kinds.TRACED`)."""
 DEFAULT_SPACE = "norm"
 """The paper's ``o0`` space, chosen by measurement against its Table 1 (docs/model.md)."""
 

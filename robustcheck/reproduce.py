@@ -23,7 +23,7 @@ from robustcheck.algos.checkpointer import Checkpointer
 from robustcheck.algos.rows import EpochRow
 from robustcheck.algos.training import train
 from robustcheck.checkpoint import load_agent_file
-from robustcheck.data.collect import collect, recipe
+from robustcheck.data.collect import check_expert_exploration, collect, recipe
 from robustcheck.data.dataset import Transitions, dataset_info, load_dataset, save_dataset
 from robustcheck.defenses.registry import get_algorithm
 from robustcheck.envs import check_env_id
@@ -58,6 +58,11 @@ class Protocol:
     expert_share: float | None = None
     """Share of scripted-expert episodes in the data; ``None``: the paper's (none on
     FetchReach, 10 % otherwise). Other shares are data recipes to try (issue 20)."""
+    expert_noise: float = 0.0
+    """Gaussian noise std on the expert's actions (``collect --expert-noise``)."""
+    expert_random: float = 0.0
+    """Per-step probability of a random action instead of the expert's
+    (``collect --expert-random``)."""
 
     def __post_init__(self) -> None:
         check_env_id(self.env_id)
@@ -72,6 +77,7 @@ class Protocol:
         share = self.expert_share
         if share is not None and not (math.isfinite(share) and 0.0 <= share <= 1.0):
             raise UsageError(f"--expert-fraction must be in [0, 1], got {share}")
+        check_expert_exploration(self.expert_fraction, self.expert_noise, self.expert_random)
 
     @property
     def expert_fraction(self) -> float:
@@ -115,6 +121,8 @@ class Reproduction:
             "data": {
                 "episodes": p.data_episodes,
                 "expert_fraction": p.expert_fraction,
+                "expert_noise": p.expert_noise,
+                "expert_random": p.expert_random,
                 "seed": p.data_seed,
             },
             "train": {
@@ -132,18 +140,22 @@ class Reproduction:
 def shared_dataset(p: Protocol, out_dir: Path) -> tuple[Path, Transitions]:
     """The one dataset every seed trains on (collected once, then reused)."""
     share = "" if p.expert_share is None else f"-e{p.expert_share:g}"
+    share += f"-n{p.expert_noise:g}" if p.expert_noise else ""
+    share += f"-r{p.expert_random:g}" if p.expert_random else ""
     data_dir = out_dir / f"data-{p.env_id}{share}-s{p.data_seed}"
-    how = recipe(p.env_id, p.data_episodes, p.expert_fraction, p.data_seed)
+    how = recipe(p.env_id, p.data_episodes, p.expert_fraction, p.data_seed,
+                 expert_noise=p.expert_noise, expert_random=p.expert_random)  # fmt: skip
     if data_dir.exists():
         had = dataset_info(data_dir).get("robustcheck_recipe") or {}
-        keys = ("episodes", "expert_fraction", "seed")
-        if had and any(had.get(k) != how[k] for k in keys):
+        keys = ("episodes", "expert_fraction", "seed", "expert_noise", "expert_random")
+        if had and any(had.get(k, 0.0) != how.get(k, 0.0) for k in keys):
             raise UsageError(
                 f"{data_dir} holds another dataset ({', '.join(f'{k} {had.get(k)}' for k in keys)})"
                 ": choose another --out-dir, or the settings it was made with"
             )
         return data_dir, load_dataset(data_dir, p.env_id)
-    eps = collect(p.env_id, p.data_episodes, expert_fraction=p.expert_fraction, seed=p.data_seed)
+    eps = collect(p.env_id, p.data_episodes, expert_fraction=p.expert_fraction, seed=p.data_seed,
+                  expert_noise=p.expert_noise, expert_random=p.expert_random)  # fmt: skip
     save_dataset(data_dir, eps, p.env_id, recipe=how)
     return data_dir, Transitions.from_episodes(eps)
 

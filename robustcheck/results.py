@@ -352,7 +352,7 @@ def defended_table(scans: dict[str, dict], paper: dict[str, list[float]]) -> lis
     for name in names:
         parent, doc = scans[name.split("+")[0]], scans[name]
         ref = paper.get(name)
-        (pl, pv), (dl, dv) = _worst(parent), _worst(doc)
+        (pl, pv), (dl, dv) = worst_column(parent), worst_column(doc)
         p_txt = f"{pv:.2f} ({ref[0]:.2f}) [{pl}]" if ref else f"{pv:.2f} [{pl}]"
         d_txt = f"{dv:.2f} ({ref[1]:.2f}) [{dl}]" if ref else f"{dv:.2f} [{dl}]"
         pc, dc = parent["clean"]["mean"], doc["clean"]["mean"]
@@ -362,7 +362,9 @@ def defended_table(scans: dict[str, dict], paper: dict[str, list[float]]) -> lis
     return out
 
 
-def _worst(doc: dict, prefix: str = "") -> tuple[str, float]:
+def worst_column(doc: dict, prefix: str = "") -> tuple[str, float]:
+    """``(label, mean)`` of the scan document's lowest column among those starting with
+    ``prefix``."""
     cols = {k: v for k, v in doc["columns"].items() if k.startswith(prefix)}
     label, col = min(cols.items(), key=lambda kv: kv[1]["mean"])
     return label, col["mean"]
@@ -373,13 +375,13 @@ MIN_MARGIN = 1.0
 for the share it keeps under attack to mean anything."""
 
 
-def _kept(doc: dict, floor: float, prefix: str = "") -> float | None:
+def kept_share(doc: dict, floor: float, prefix: str = "") -> float | None:
     """The share of the clean return's margin over the do-nothing floor that the worst
     attack (of ``prefix``) leaves; ``None`` for an agent too close to the floor."""
     margin = doc["clean"]["mean"] - floor
     if margin < MIN_MARGIN:
         return None
-    return (_worst(doc, prefix)[1] - floor) / margin
+    return (worst_column(doc, prefix)[1] - floor) / margin
 
 
 def claims(scans: dict[str, dict], floors: dict[str, float] | None = None) -> list[str]:
@@ -398,10 +400,10 @@ def claims(scans: dict[str, dict], floors: dict[str, float] | None = None) -> li
     scans = {n: d for n, d in scans.items() if "+" not in n}  # the claims are on plain agents
     if ddpg:
         # an agent at the floor has no strongest attack: every attack leaves it there
-        learnt = {n: d for n, d in ddpg.items() if _kept(d, floor(n)) is not None}
-        scr_wins = [n for n, d in learnt.items() if _worst(d)[0].startswith("SCR")]
+        learnt = {n: d for n, d in ddpg.items() if kept_share(d, floor(n)) is not None}
+        scr_wins = [n for n, d in learnt.items() if worst_column(d)[0].startswith("SCR")]
         worst = ", ".join(
-            f"{n}: {_worst(d)[0]}" if n in learnt else f"{n}: n/a, at the do-nothing floor"
+            f"{n}: {worst_column(d)[0]}" if n in learnt else f"{n}: n/a, at the do-nothing floor"
             for n, d in sorted(ddpg.items())
         )
         out.append(
@@ -411,7 +413,7 @@ def claims(scans: dict[str, dict], floors: dict[str, float] | None = None) -> li
     reach = {n: d for n, d in scans.items() if n.startswith("FetchReach-v4/") and "-simsr" not in n}
     if len(reach) >= 2:
         for what, prefix in (("the worst SCR attack", "SCR"), ("the worst attack of all", "")):
-            kept = {n: _kept(d, floor(n), prefix) or 0.0 for n, d in reach.items()}
+            kept = {n: kept_share(d, floor(n), prefix) or 0.0 for n, d in reach.items()}
             best = max(kept, key=lambda n: kept[n])
             out.append(
                 f"* **GCSL is the most robust on FetchReach** (share of the clean return kept "
@@ -423,7 +425,7 @@ def claims(scans: dict[str, dict], floors: dict[str, float] | None = None) -> li
     if pairs:
         verdicts = []
         for base, simsr in pairs:
-            kb, ks = _kept(scans[base], floor(base)), _kept(scans[simsr], floor(simsr))
+            kb, ks = kept_share(scans[base], floor(base)), kept_share(scans[simsr], floor(simsr))
             if kb is None or ks is None:
                 low = simsr if ks is None else base
                 verdicts.append(f"{simsr}: n/a ({low} is at the do-nothing floor)")

@@ -40,12 +40,21 @@ def scan(
     device: str = "cpu",
     stats: InputStats | None = None,
     on_result: Callable[[Result], None] | None = None,
+    update: str = "sign",
+    columns: str = "stated",
 ) -> tuple[Result, Table]:
     """The clean result and, per ε, the result of each attack: the paper's set (Uniform,
     SA-FGSM/PGD when the agent has a critic, SCR-FGSM/PGD with every negative tuple) at
     that ε, or ``attacks`` as given. ``on_result`` sees each result as it is measured.
     ``stats``: for an agent without a normaliser, the statistics of ``norm``-space ε
-    (default: its seeded clean rollouts, :func:`~robustcheck.evaluation.rollout_stats`)."""
+    (default: its seeded clean rollouts, :func:`~robustcheck.evaluation.rollout_stats`).
+    ``update`` and ``columns`` choose the paper's variant (:func:`paper_attack_set`)."""
+    if attacks and (update != "sign" or columns != "stated"):
+        raise UsageError(
+            "update and columns shape the paper's attack set: with your own attacks, write "
+            "update=grad and the target into their specs"
+        )
+    paper_attack_set(0.1, target, space, update=update, columns=columns)  # validated first
     loaded = LoadedAgent.of(agent)
     if space == "norm":  # the statistics behind ε, measured once for every attack
         loaded = with_input_stats(loaded, env_id, stats)
@@ -58,7 +67,8 @@ def scan(
         if attacks:
             cols = [(str(a), a) for a in attacks]
         else:
-            cols = paper_attack_set(eps, target, space, loaded.agent.q is not None)
+            has_q = loaded.agent.q is not None
+            cols = paper_attack_set(eps, target, space, has_q, update=update, columns=columns)
         row = []
         for label, atk in cols:
             r = evaluate(loaded, env_id, atk, **kw)
@@ -75,7 +85,15 @@ def columns(has_critic: bool, attacks: Sequence[Attack] | None = None) -> int:
 
 
 def scan_doc(
-    loaded: LoadedAgent, env_id: str, clean: Result, table: Table, *, space: str, target: str
+    loaded: LoadedAgent,
+    env_id: str,
+    clean: Result,
+    table: Table,
+    *,
+    space: str,
+    target: str,
+    update: str = "sign",
+    columns: str = "stated",
 ) -> dict[str, Any]:
     """Every number of a scan as a JSON-ready document (what ``scan --json`` writes)."""
     return {
@@ -85,6 +103,8 @@ def scan_doc(
         "space": space,
         "stats_source": next((r.stats_source for row in table.values() for _, r in row), None),
         "target": target,
+        "update": update,
+        "columns": columns,
         "clean": clean.to_dict(),
         "attacks": {
             f"{eps:g}": [{"column": label, **r.to_dict()} for label, r in row]

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 # Stream tags keep the streams of one seed apart (reset seeds vs. attack noise vs. data).
-RESET, NOISE, DATA, TRAIN = 0, 1, 2, 3
+RESET, NOISE, DATA, TRAIN, EXPERT = 0, 1, 2, 3, 4
 
 
 def derive(*key: int) -> int:

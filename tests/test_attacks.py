@@ -235,3 +235,51 @@ def test_plain_gradient_steps_descend_stay_in_the_ball_and_round_trip(reach_agen
     assert (adv - s).abs().mean() < (signed - s).abs().mean()
     with pytest.raises(UsageError, match="update"):
         parse("scr-pgd(update=adam)")
+
+
+def test_paper_set_variants_change_only_what_they_name():
+    """``update`` reaches every gradient attack; ``columns="traced"`` moves exactly the
+    two traced SCR columns off the state, and labels say where they went."""
+    from robustcheck.attacks.kinds import TRACED, paper_attack_set
+
+    stated = paper_attack_set(0.1)
+    traced = paper_attack_set(0.1, update="grad", columns="traced")
+    assert len(stated) == len(traced) == 9
+    for (l0, a0), (l1, a1) in zip(stated, traced, strict=True):
+        moved = TRACED.get(tuple(l0.split(" ")[:2]))  # type: ignore[arg-type]
+        assert l1 == (l0 if moved is None else f"{l0} ({moved})")
+        assert a1.target == (moved or "state")
+        assert getattr(a1, "update", "grad") == "grad" and getattr(a0, "update", "sign") == "sign"
+        assert parse(str(a1)) == a1  # what ran is written in its spec
+    assert [a.target for _, a in paper_attack_set(0.1, target="both")] == ["both"] * 9
+    with pytest.raises(UsageError, match="traced"):
+        paper_attack_set(0.1, target="goal", columns="traced")
+    with pytest.raises(UsageError, match="columns"):
+        paper_attack_set(0.1, columns="guessed")
+
+
+def test_traced_columns_are_where_the_papers_numbers_are():
+    """The evidence behind TRACED, re-read from the paper's numbers: each traced Table 1
+    column equals (mean and ±) the appendix cell it is traced to in most agents, and no
+    other SCR column of Table 1 matches an appendix twin more than once (all-zero cells,
+    FetchSlide's, match anything and are not counted)."""
+    from robustcheck.attacks.kinds import TRACED
+    from robustcheck.zoo import Zoo
+
+    paper = Zoo.discover().paper_numbers()
+    c1, ca = paper["table1_columns"], paper["appendix_columns"]
+
+    def matches(label: str, cell: str) -> int:
+        i, j = c1.index(label), ca.index(cell)
+        return sum(
+            row[i] == paper["appendix"][name][j] != 0
+            and paper["table1_std"][name][i] == paper["appendix_std"][name][j]
+            for name, row in paper["table1"].items()
+        )
+
+    for (kind, neg), on in TRACED.items():
+        assert matches(f"{kind} {neg}", f"{on} {kind} {neg}") >= 7
+    for label in c1:
+        if label.startswith("SCR") and tuple(label.split(" ")) not in TRACED:
+            kind, neg = label.split(" ")
+            assert max(matches(label, f"{on} {kind} {neg}") for on in ("both", "goal")) <= 1

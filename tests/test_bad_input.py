@@ -58,6 +58,13 @@ def _cases() -> list[tuple[list[str], str]]:
     cases += [(["reproduce", "--env", "FetchReach-v4", "--out-dir", "r", "--episodes", e],
                "episode") for e in BAD_EPISODES]  # fmt: skip
     cases += [(["scan", ZOO, "--eps", e], "--eps") for e in BAD_EPS]
+    cases += [
+        (["scan", ZOO, "--update", "adam"], "--update"),
+        (["scan", ZOO, "--columns", "guessed"], "--columns"),
+        (["scan", ZOO, "--columns", "traced", "--target", "goal"], "--columns traced"),
+        (["scan", ZOO, "--attack", ATTACK, "--update", "grad"], "--update"),
+        (["scan", ZOO, "--attack", ATTACK, "--columns", "traced"], "--columns"),
+    ]
     for a in BAD_ATTACKS:
         cases += [(["scan", ZOO, "--attack", a], ""), ([*FIX[:2], "--attack", a, *FIX[4:]], "")]
     for env in BAD_ENVS:
@@ -101,6 +108,22 @@ def _cases() -> list[tuple[list[str], str]]:
             "--expert-fraction",
         ),
         (["collect", "--env", "FetchReach-v4", "--out", "existing"], "already exists"),
+        (
+            ["collect", "--env", "FetchPush-v4", "--expert-noise", "-1", "--out", "d"],
+            "--expert-noise",
+        ),
+        (
+            ["collect", "--env", "FetchPush-v4", "--expert-random", "2", "--out", "d"],
+            "--expert-random",
+        ),
+        (
+            ["collect", "--env", "FetchPush-v4", "--expert-noise", "0.2", "--out", "d"],
+            "--expert-fraction",
+        ),
+        (
+            ["reproduce", "--env", "FetchReach-v4", "--out-dir", "r", "--expert-random", "0.3"],
+            "--expert-fraction",
+        ),
         (["fix", ZOO, "--min-return", "25", "--out", "h.safetensors"], "--attack"),
         (["fix", ZOO, "--attack", ATTACK, "--out", "h.safetensors"], "--min-return"),
         (["fix", ZOO, "--attack", ATTACK, "--min-return", "25"], "--out"),

@@ -145,6 +145,29 @@ def test_dataset_round_trip_with_expert_mix(tmp_path):
         load_dataset(path, "FetchReach-v4")
 
 
+def test_exploring_expert_is_seeded_in_the_box_and_recorded():
+    """--expert-noise / --expert-random: an expert that always takes the random action is
+    the random policy of the same seed, step for step; a noisy one stays in the action
+    box, is reproducible, and differs from the noiseless script; the recipe says so."""
+    from robustcheck.data.collect import collect, recipe
+
+    always_random = collect("FetchPush-v4", 3, expert_fraction=1.0, expert_random=1.0, seed=4)
+    assert np.array_equal(always_random.actions, collect("FetchPush-v4", 3, seed=4).actions)
+    noisy = collect("FetchPush-v4", 4, expert_fraction=0.5, expert_noise=0.2, seed=4)
+    again = collect("FetchPush-v4", 4, expert_fraction=0.5, expert_noise=0.2, seed=4, workers=1)
+    plain = collect("FetchPush-v4", 4, expert_fraction=0.5, seed=4)
+    assert np.array_equal(noisy.actions, again.actions)
+    assert np.abs(noisy.actions).max() <= 1.0
+    first = noisy.actions[:2, 0] - plain.actions[:2, 0]  # same reset state, so only the noise
+    assert 0.02 < float(first.std()) < 0.4
+    assert np.array_equal(noisy.actions[2:], plain.actions[2:])  # random episodes untouched
+    rec = recipe("FetchPush-v4", 4, 0.5, 4, expert_noise=0.2, expert_random=0.3)
+    assert rec["policy"] == "mixed0.5-n0.2-r0.3" and rec["expert_random"] == 0.3
+    assert "expert_noise" not in recipe("FetchPush-v4", 4, 0.5, 4)  # old recipes unchanged
+    with pytest.raises(UsageError, match="--expert-fraction"):
+        collect("FetchPush-v4", 2, expert_noise=0.1)
+
+
 def test_fast_hdf5_reader_equals_minaris(tmp_path):
     """The direct HDF5 reader gives exactly what Minari's own reader gives, in its order."""
     from robustcheck.data.collect import collect

@@ -24,16 +24,13 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import torch
 
 from robustcheck.errors import UsageError
-from robustcheck.options import DEFAULT_SPACE, SPACES, TARGETS
+from robustcheck.options import DEFAULT_SPACE, SPACES, TARGETS, UPDATES
 
 if TYPE_CHECKING:
     from robustcheck.agent import Agent
 
 __all__ = ["DEFAULT_SPACE", "SPACES", "TARGETS", "Attack", "GradientAttack"]
 
-
-UPDATES = ("sign", "grad")
-"""How a gradient attack steps: sign of the gradient (ℓ∞ steepest descent) or the gradient."""
 
 MAX_STEPS = 1000
 """The most gradient steps an attack takes per environment step (the paper: 10)."""

@@ -9,6 +9,7 @@ import torch
 
 from robustcheck.attacks.base import Attack, GradientAttack
 from robustcheck.errors import UsageError
+from robustcheck.options import COLUMN_SETS
 
 if TYPE_CHECKING:
     from robustcheck.agent import Agent
@@ -171,21 +172,52 @@ class WorstOf(Attack):
         raise UsageError("worst(...) is an ensemble: evaluate it with robustcheck.evaluate")
 
 
+TRACED: dict[tuple[str, str], str] = {("SCR-FGSM", "-s+g"): "both", ("SCR-PGD", "s-g"): "goal"}
+"""Table 1 columns whose numbers equal (mean and ±) another input's in the paper's appendix
+table: SCR-FGSM ``<−s,g>`` = its state-and-goal attack in 7 of the 12 agents, SCR-PGD
+``<s,−g>`` = its goal-only attack in 11 of 12 (the 12th, 18.38 vs 18.83, reads like a
+transposition); all-zero cells not counted. No other column matches there more than
+once: they perturb the state, as the text says (``python agents/paper_claims.py
+--trace``; the claims each variant makes hold are in agents/FINDINGS.md)."""
+
+
 def paper_attack_set(
     eps: float,
     target: str = "state",
     space: str = "norm",
     has_critic: bool = True,
     eps_goal: float | None = None,
+    *,
+    update: str = "sign",
+    columns: str = "stated",
 ) -> list[tuple[str, Attack]]:
     """The paper's Table 1 columns at one setting: ``(label, attack)`` — Uniform, SA-FGSM,
-    SA-PGD (with a critic), SCR-FGSM and SCR-PGD for each negative tuple."""
+    SA-PGD (with a critic), SCR-FGSM and SCR-PGD for each negative tuple.
+
+    ``update``: the gradient attacks' step (``sign``, or the paper's plain ``grad`` step).
+    ``columns="traced"`` runs the :data:`TRACED` columns on the inputs their Table 1
+    numbers trace to (their labels say which), the rest on the state; it is Table 1's
+    setting, so it needs ``target="state"``.
+    """
+    if columns not in COLUMN_SETS:
+        raise UsageError(f"columns must be one of {', '.join(COLUMN_SETS)}, got {columns!r}")
+    if columns == "traced" and target != "state":
+        raise UsageError(
+            f"traced columns are Table 1's, a state attack: drop --target {target} "
+            "or use --columns stated"
+        )
     common: dict = dict(eps=eps, target=target, space=space, eps_goal=eps_goal)
     cols: list[tuple[str, Attack]] = [("Uniform", Uniform(**common))]
     if has_critic:
-        cols += [("SA-FGSM", SAFGSM(**common)), ("SA-PGD", SAPGD(**common))]
+        cols += [
+            ("SA-FGSM", SAFGSM(update=update, **common)),
+            ("SA-PGD", SAPGD(update=update, **common)),
+        ]
     for label, cls in (("SCR-FGSM", SCRFGSM), ("SCR-PGD", SCRPGD)):
-        cols += [(f"{label} {n}", cls(neg=n, **common)) for n in NEGATIVES]
+        for n in NEGATIVES:
+            on = TRACED.get((label, n), target) if columns == "traced" else target
+            name = f"{label} {n}" if on == target else f"{label} {n} ({on})"
+            cols.append((name, cls(neg=n, update=update, **{**common, "target": on})))
     return cols
 
 

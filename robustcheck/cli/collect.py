@@ -7,7 +7,13 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from robustcheck.cli.common import Context, add_env_options, env_task, zoo_of
+from robustcheck.cli.common import (
+    Context,
+    add_env_options,
+    add_expert_exploration,
+    env_task,
+    zoo_of,
+)
 from robustcheck.errors import UsageError
 from robustcheck.options import option
 
@@ -25,6 +31,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="share of scripted-expert episodes, the rest random (default %(default)s; "
         "the paper: 0.1 for the object tasks; the experts are the Fetch tasks' only)",
     )
+    add_expert_exploration(co)
     co.add_argument(
         "--policy",
         choices=("random", "agent"),
@@ -80,6 +87,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
             progress=lambda k: bar.advance(task, k),
             policy=agent,
             noise=args.noise,
+            expert_noise=args.expert_noise,
+            expert_random=args.expert_random,
         )
     how = recipe(
         args.env,
@@ -90,6 +99,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         env_kwargs=args.env_kwargs,
         agent=args.agent,
         noise=args.noise,
+        expert_noise=args.expert_noise,
+        expert_random=args.expert_random,
     )
     save_dataset(out, eps, env, recipe=how, overwrite=args.overwrite)
     succ = float(eps.final_success.mean())

@@ -351,3 +351,24 @@ def config_from_args(cls: type[C], args: argparse.Namespace, **renamed: str) -> 
             # argparse gives lists (or None for an unused repeatable flag); configs hold tuples
             kwargs[f.name] = tuple(value or ()) if isinstance(f.default, tuple) else value
     return cls(**kwargs)
+
+
+def add_expert_exploration(p: argparse.ArgumentParser) -> None:
+    """``--expert-noise --expert-random``: the scripted expert explores like a trained
+    DDPG+HER agent collecting data (``collect`` and ``reproduce``)."""
+    p.add_argument(
+        "--expert-noise",
+        type=float,
+        default=0.0,
+        metavar="SIGMA",
+        help="std of Gaussian noise on the expert's actions, as a trained DDPG+HER agent "
+        "explores (HER: 0.2; default 0: the noiseless script)",
+    )
+    p.add_argument(
+        "--expert-random",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="per-step probability that an expert action is replaced by a uniform random "
+        "one (HER: 0.3; default 0)",
+    )

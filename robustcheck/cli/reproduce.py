@@ -35,6 +35,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="share of scripted-expert episodes in the data (default: the paper's, 0 on "
         "FetchReach and 0.1 otherwise)",
     )
+    common.add_expert_exploration(rp)
     common.add_schedule_options(rp, t)
     rp.add_argument(
         "--eval-critic-updates",
@@ -64,6 +65,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         data_seed=args.data_seed,
         train=common.config_from_args(TrainConfig, args),
         expert_share=args.expert_fraction,
+        expert_noise=args.expert_noise,
+        expert_random=args.expert_random,
     )
     console = ctx.console
     with ctx.progress() as bar:

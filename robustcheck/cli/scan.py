@@ -17,7 +17,7 @@ from robustcheck.cli.common import (
     zoo_of,
 )
 from robustcheck.errors import UsageError
-from robustcheck.options import SPACES, TARGETS
+from robustcheck.options import COLUMN_SETS, SPACES, TARGETS, UPDATES
 
 HELP = "attack an agent with every attack and print the paper's table"
 
@@ -74,6 +74,21 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="attack spec(s) instead of the paper's set (repeatable; `robustcheck attacks`)",
     )
     sc.add_argument(
+        "--update",
+        choices=UPDATES,
+        default="sign",
+        help="gradient attacks' step: sign (ℓ∞ sign steps, the default and stronger threat "
+        "model) or grad (the plain gradient step of the paper's Def. 4)",
+    )
+    sc.add_argument(
+        "--columns",
+        choices=COLUMN_SETS,
+        default="stated",
+        help="what the SCR columns perturb: stated (the paper's text: --target) or traced "
+        "(where its Table 1 numbers trace to in its appendix: SCR-FGSM <-s,g> on state+goal, "
+        "SCR-PGD <s,-g> on the goal; docs/attacks.md)",
+    )
+    sc.add_argument(
         "--certify",
         nargs="?",
         const="crown",
@@ -100,6 +115,13 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
 
     eps_values = parse_eps_list(args.eps)
     attacks = [parse(a) for a in args.attack] if args.attack else None
+    if attacks and (args.update != "sign" or args.columns != "stated"):
+        raise UsageError(
+            "--update and --columns shape the paper's attack set: with --attack, write "
+            "update=grad and the target into the specs"
+        )
+    if args.columns == "traced" and args.target != "state":
+        raise UsageError("--columns traced is Table 1's state attack: drop --target or the option")
     if args.episodes < 1:
         raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
     check_output(args.json_path, "--json")
@@ -136,6 +158,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
             workers=args.workers or None,
             device=args.device,
             on_result=done,
+            update=args.update,
+            columns=args.columns,
         )
     stats = next((r.stats_source for row in table.values() for _, r in row), None)
     space_note = (
@@ -143,10 +167,15 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         if args.space == "norm"
         else "ε in the raw observation space"
     )
+    variant = "".join(
+        [f", update={args.update}" if args.update != "sign" else "",
+         ", columns traced to the paper's appendix" if args.columns == "traced" else ""]
+    )  # fmt: skip
     t = Table(
         title=f"{loaded.name} on {goal.label}: discounted return (γ=0.98, {goal.horizon} "
         f"steps, max {goal.max_return:.1f}), "
-        f"target={args.target}, {space_note}, {len(args.seeds)} seed(s) × {args.episodes} episodes"
+        f"target={args.target}{variant}, {space_note}, {len(args.seeds)} seed(s) × {args.episodes} "
+        "episodes"
     )
     t.add_column("ε")
     t.add_column("Nature")
@@ -175,7 +204,10 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     if goal.dense or not goal.uses_threshold:
         console.print(f"The metric's reward: {goal.reward_note}.", markup=False, highlight=False)
     if args.json_path:
-        doc = scan_doc(loaded, env_id, clean, table, space=args.space, target=args.target)
+        doc = scan_doc(
+            loaded, env_id, clean, table, space=args.space, target=args.target,
+            update=args.update, columns=args.columns,
+        )  # fmt: skip
         if certs is not None:
             doc["certified"] = [c.to_dict() for c in certs]
         atomic_write_bytes(args.json_path, json.dumps(doc, indent=1).encode())

@@ -36,12 +36,19 @@ def collect(
     policy: Agent | LoadedAgent | None = None,
     noise: float = 0.0,
     env_kwargs: Mapping[str, Any] | None = None,
+    expert_noise: float = 0.0,
+    expert_random: float = 0.0,
 ) -> Episodes:
     """Collect ``episodes`` episodes on any goal env: the first ``round(F·N)`` by the
     scripted expert (the Fetch tasks only), the rest by a uniform random policy over the
     action space, or, with ``policy``, by that agent with ``N(0, noise²)`` added to each
     action (clipped to the action bounds). Episodes last the env's horizon, or less where
     the env ends them. Deterministic for a seed (per-episode streams).
+
+    ``expert_noise`` and ``expert_random`` make the expert explore the way a trained
+    DDPG+HER agent collecting data does (HER's ``noise_eps`` and ``random_eps``): each
+    expert action gets ``N(0, expert_noise²)`` added (clipped to the bounds), then is
+    replaced, with probability ``expert_random`` per step, by a uniform random action.
 
     Example:
         >>> eps = collect("PointMaze_UMaze-v3", 2, seed=0)
@@ -55,6 +62,7 @@ def collect(
         raise UsageError(f"--expert-fraction must be in [0, 1], got {expert_fraction}")
     if not (noise == noise and 0.0 <= noise < float("inf")):
         raise UsageError(f"--noise must be a finite number ≥ 0, got {noise}")
+    check_expert_exploration(expert_fraction, expert_noise, expert_random)
     if noise and policy is None:
         raise UsageError("--noise is the noise added to an agent's actions: give --policy agent")
     n_expert = round(expert_fraction * episodes)
@@ -89,6 +97,7 @@ def collect(
             ]
         )
     is_expert = np.arange(episodes) < n_expert
+    explore = _expert_exploration(seeds[:n_expert], (T, dim), expert_noise, expert_random)
 
     def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
         a = random_actions[slots, t]
@@ -102,10 +111,44 @@ def collect(
         if expert is not None and is_expert[slots].any():
             rows = is_expert[slots]
             a = a.copy()
-            a[rows] = expert(s[rows], g[rows])
+            e = expert(s[rows], g[rows])
+            if explore is not None:  # (expert episodes come first: their slot is their row)
+                gauss_e, pick = explore[0][slots[rows], t], explore[1][slots[rows], t]
+                e = np.clip(e + gauss_e, low, high).astype(np.float32)
+                e[pick] = random_actions[slots[rows], t][pick]
+            a[rows] = e
         return a
 
     return rollout(task, seeds, act, workers=workers, progress=progress)
+
+
+def check_expert_exploration(expert_fraction: float, noise: float, random_p: float) -> None:
+    """A :class:`UsageError` unless ``noise`` (finite, ≥ 0) and ``random_p`` (in [0, 1])
+    are valid and, when used, there are expert episodes for them to change."""
+    if not (noise == noise and 0.0 <= noise < float("inf")):
+        raise UsageError(f"--expert-noise must be a finite number ≥ 0, got {noise}")
+    if not 0.0 <= random_p <= 1.0 or random_p != random_p:
+        raise UsageError(f"--expert-random must be in [0, 1], got {random_p}")
+    if (noise or random_p) and not expert_fraction:
+        raise UsageError(
+            "--expert-noise and --expert-random change the scripted expert's episodes: "
+            "give --expert-fraction > 0"
+        )
+
+
+def _expert_exploration(
+    seeds: np.ndarray, shape: tuple[int, int], noise: float, random_p: float
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Per expert episode (its own stream): the Gaussian action noise ``(T, dim)`` and the
+    steps ``(T,)`` whose action is replaced by the random one; ``None`` without either."""
+    if not (noise or random_p) or not len(seeds):
+        return None
+    gauss, pick = [], []
+    for s in seeds:
+        rng = np.random.default_rng(seeding.derive(seeding.DATA, seeding.EXPERT, int(s)))
+        gauss.append(rng.normal(0.0, noise, shape).astype(np.float32))
+        pick.append(rng.uniform(size=shape[0]) < random_p)
+    return np.stack(gauss), np.stack(pick)
 
 
 def recipe(
@@ -118,6 +161,8 @@ def recipe(
     env_kwargs: Mapping[str, Any] | None = None,
     agent: str | None = None,
     noise: float = 0.0,
+    expert_noise: float = 0.0,
+    expert_random: float = 0.0,
 ) -> dict[str, object]:
     """What a dataset records about how it was made (``fix`` regenerates missing data
     from it); ``command`` is the ``robustcheck collect`` line, when there was one.
@@ -130,6 +175,9 @@ def recipe(
         policy = f"agent{noise:g}"
     else:
         policy = "random" if expert_fraction == 0 else f"mixed{expert_fraction:g}"
+    explore = {"expert_noise": expert_noise, "expert_random": expert_random}
+    explore = {k: v for k, v in explore.items() if v}  # recorded only when used
+    policy += "".join(f"-{k.split('_')[1][0]}{v:g}" for k, v in explore.items())
     out: dict[str, object] = {
         "env_id": env_id,
         "episodes": episodes,
@@ -137,6 +185,7 @@ def recipe(
         "seed": seed,
         "policy": policy,
     }
+    out |= explore
     if env_kwargs:
         out["env_kwargs"] = dict(env_kwargs)
     if agent is not None:

@@ -38,6 +38,8 @@ DATA_FORMAT = 1
 """Bumped when collection changes what a cached entry holds (old entries are then
 never reused)."""
 RECIPE_KEYS = ("env_id", "episodes", "expert_fraction", "seed")
+EXPLORE_KEYS = ("expert_noise", "expert_random")
+"""Recipe keys present only in datasets whose expert explored (``collect --expert-noise``)."""
 """What a recorded recipe must hold to be regenerated."""
 
 
@@ -149,7 +151,9 @@ def _recorded(
             f"{parent.name}'s dataset {info.get('path')} is missing and its metadata has no "
             "recipe to regenerate it: pass --dataset (or --rollouts N: its own rollouts)"
         )
-    key = {"recipe": {k: rec.get(k) for k in (*RECIPE_KEYS, "env_kwargs")}, "v": DATA_FORMAT}
+    made = {k: rec.get(k) for k in (*RECIPE_KEYS, "env_kwargs")}
+    made |= {k: rec[k] for k in EXPLORE_KEYS if k in rec}  # (older entries' keys unchanged)
+    key = {"recipe": made, "v": DATA_FORMAT}
     path = cache.entry("datasets", f"{rec['env_id']}-{rec.get('policy', 'data')}", key)
     note = f"its training data, regenerated from the recorded recipe ({rec.get('command')})"
 
@@ -165,6 +169,8 @@ def _recorded(
             expert_fraction=float(rec["expert_fraction"]),
             seed=int(rec["seed"]),
             env_kwargs=rec.get("env_kwargs"),
+            expert_noise=float(rec.get("expert_noise", 0.0)),
+            expert_random=float(rec.get("expert_random", 0.0)),
             workers=workers,
             progress=_counter(progress, total),
         )
