@@ -1,6 +1,7 @@
-"""Ray, where a command fans out (``results --ray``, ``fix --from-report --ray``): one
-task per agent, Ray doing the scheduling. robustcheck only defines the tasks; every
-evaluation and fine-tuning is seeded, so a task's result is the serial run's."""
+"""Ray, where a command fans out (``results --ray``, ``scan --ray``, ``fix --from-report
+--ray``): one task per agent (per agent × attack for a scan), Ray doing the scheduling.
+robustcheck only defines the tasks; every evaluation and fine-tuning is seeded, so a
+task's result is the serial run's."""
 
 from __future__ import annotations
 
@@ -33,9 +34,24 @@ def ray_session(address: str) -> Iterator[Any]:
             ray.shutdown()
 
 
-def run_tasks(fn: Callable[..., Any], calls: Iterable[tuple[Any, ...]], address: str) -> list[Any]:
+def run_tasks(
+    fn: Callable[..., Any],
+    calls: Iterable[tuple[Any, ...]],
+    address: str,
+    on_done: Callable[[Any], None] | None = None,
+) -> list[Any]:
     """``fn(*args)`` for each of ``calls`` as Ray tasks (one CPU each); results in order.
-    ``calls`` is consumed once connected (a generator reads its inputs only then)."""
+    ``calls`` is consumed once connected (a generator reads its inputs only then).
+    ``on_done`` sees each result as its task finishes (in finishing order: progress)."""
     with ray_session(address) as ray:
         task = ray.remote(num_cpus=1)(fn)
-        return list(ray.get([task.remote(*args) for args in calls]))
+        refs = [task.remote(*args) for args in calls]
+        if on_done is None:
+            return list(ray.get(refs))
+        done: dict[Any, Any] = {}
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            done[ready[0]] = ray.get(ready[0])
+            on_done(done[ready[0]])
+        return [done[r] for r in refs]

@@ -28,7 +28,7 @@ Table = dict[float, list[tuple[str, Result]]]
 
 def scan(
     agent: Agent | LoadedAgent,
-    env_id: str,
+    env_id: EnvLike,
     eps_values: Sequence[float],
     *,
     target: str = "state",
@@ -42,41 +42,110 @@ def scan(
     on_result: Callable[[Result], None] | None = None,
     update: str = "sign",
     columns: str = "stated",
+    ray: str | None = None,
 ) -> tuple[Result, Table]:
     """The clean result and, per ε, the result of each attack: the paper's set (Uniform,
     SA-FGSM/PGD when the agent has a critic, SCR-FGSM/PGD with every negative tuple) at
     that ε, or ``attacks`` as given. ``on_result`` sees each result as it is measured.
     ``stats``: for an agent without a normaliser, the statistics of ``norm``-space ε
     (default: its seeded clean rollouts, :func:`~robustcheck.evaluation.rollout_stats`).
-    ``update`` and ``columns`` choose the paper's variant (:func:`paper_attack_set`)."""
+    ``update`` and ``columns`` choose the paper's variant (:func:`paper_attack_set`);
+    ``ray``: run the evaluations as Ray tasks (:func:`scan_agents`)."""
+    return scan_agents(
+        [(agent, env_id)], eps_values, target=target, space=space, attacks=attacks,
+        episodes=episodes, seeds=seeds, workers=workers, device=device, stats=stats,
+        on_result=on_result, update=update, columns=columns, ray=ray,
+    )[0]  # fmt: skip
+
+
+def scan_agents(
+    agents: Sequence[tuple[Agent | LoadedAgent, EnvLike]],
+    eps_values: Sequence[float],
+    *,
+    target: str = "state",
+    space: str = "norm",
+    attacks: Sequence[Attack] | None = None,
+    episodes: int = 10,
+    seeds: Sequence[int] = (0,),
+    workers: int | None = None,
+    device: str = "cpu",
+    stats: InputStats | None = None,
+    on_result: Callable[[Result], None] | None = None,
+    update: str = "sign",
+    columns: str = "stated",
+    ray: str | None = None,
+) -> list[tuple[Result, Table]]:
+    """:func:`scan` of each ``(agent, env)``, in order. With ``ray`` (an address; ``""``:
+    a local Ray started here) every evaluation, one per agent × attack column (and one
+    clean per agent), is a Ray task; the results equal the serial run's, since every
+    episode is seeded on its own (:mod:`robustcheck.seeding`). ``stats`` (one agent's
+    statistics) needs a single agent."""
     if attacks and (update != "sign" or columns != "stated"):
         raise UsageError(
             "update and columns shape the paper's attack set: with your own attacks, write "
             "update=grad and the target into their specs"
         )
+    if stats is not None and len(agents) != 1:
+        raise UsageError("stats= are one agent's input statistics: scan one agent with them")
     paper_attack_set(0.1, target, space, update=update, columns=columns)  # validated first
-    loaded = LoadedAgent.of(agent)
-    if space == "norm":  # the statistics behind ε, measured once for every attack
-        loaded = with_input_stats(loaded, env_id, stats)
+    plans = []
+    for agent, env in agents:
+        loaded = LoadedAgent.of(agent)
+        if space == "norm":  # the statistics behind ε, measured once for every attack
+            loaded = with_input_stats(loaded, env, stats)
+        has_q = loaded.agent.q is not None
+        cols = {
+            eps: [(str(a), a) for a in attacks]
+            if attacks
+            else paper_attack_set(eps, target, space, has_q, update=update, columns=columns)
+            for eps in eps_values
+        }
+        plans.append((loaded, env, cols))
+    calls = [
+        (loaded, env, atk)
+        for loaded, env, cols in plans
+        for atk in [NoAttack(), *(a for eps in eps_values for _, a in cols[eps])]
+    ]
     kw: dict[str, Any] = dict(episodes=episodes, seeds=list(seeds), workers=workers, device=device)
-    clean = evaluate(loaded, env_id, NoAttack(), **kw)
-    if on_result:
-        on_result(clean)
-    table: Table = {}
-    for eps in eps_values:
-        if attacks:
-            cols = [(str(a), a) for a in attacks]
-        else:
-            has_q = loaded.agent.q is not None
-            cols = paper_attack_set(eps, target, space, has_q, update=update, columns=columns)
-        row = []
-        for label, atk in cols:
-            r = evaluate(loaded, env_id, atk, **kw)
-            row.append((label, r))
+    results = iter(_evaluate_all(calls, kw, on_result, ray))
+    out = []
+    for _, _, cols in plans:
+        clean = next(results)
+        out.append((clean, {eps: [(label, next(results)) for label, _ in cols[eps]]
+                            for eps in eps_values}))  # fmt: skip
+    return out
+
+
+def _evaluate_all(
+    calls: list[tuple[LoadedAgent, EnvLike, Attack]],
+    kw: dict[str, Any],
+    on_result: Callable[[Result], None] | None,
+    ray: str | None,
+) -> list[Result]:
+    """``evaluate`` of each call, here one after another or as Ray tasks (each on one
+    env-stepping thread, so tasks do not oversubscribe a node's cores)."""
+    if ray is None:
+        out = []
+        for loaded, env, atk in calls:
+            out.append(evaluate(loaded, env, atk, **kw))
             if on_result:
-                on_result(r)
-        table[eps] = row
-    return clean, table
+                on_result(out[-1])
+        return out
+    from robustcheck import observe
+    from robustcheck.distributed import run_tasks
+
+    task_kw = {**kw, "workers": 1}
+    results = run_tasks(
+        _evaluate_task, ((lo, env, atk, task_kw) for lo, env, atk in calls), ray, on_result
+    )
+    for r in results:  # what a serial evaluate tells its observers (the pytest report)
+        observe.notify(r)
+    return results
+
+
+def _evaluate_task(loaded: LoadedAgent, env: EnvLike, attack: Attack, kw: dict) -> Result:
+    """A Ray task: one evaluation (the agent and env travel with it, pickled by Ray)."""
+    return evaluate(loaded, env, attack, **kw)
 
 
 def columns(has_critic: bool, attacks: Sequence[Attack] | None = None) -> int:

@@ -64,6 +64,8 @@ def _cases() -> list[tuple[list[str], str]]:
         (["scan", ZOO, "--columns", "traced", "--target", "goal"], "--columns traced"),
         (["scan", ZOO, "--attack", ATTACK, "--update", "grad"], "--update"),
         (["scan", ZOO, "--attack", ATTACK, "--columns", "traced"], "--columns"),
+        (["scan", ZOO, ZOO, "--plot", "p.png"], "--plot"),
+        (["scan", ZOO, "no/such-agent"], "neither a zoo agent nor a file"),
     ]
     for a in BAD_ATTACKS:
         cases += [(["scan", ZOO, "--attack", a], ""), ([*FIX[:2], "--attack", a, *FIX[4:]], "")]
@@ -75,7 +77,7 @@ def _cases() -> list[tuple[list[str], str]]:
             (["reproduce", "--env", env, "--out-dir", "r"], "env"),
         ]
     for dev in BAD_DEVICES:
-        cases += [(["scan", ZOO, "--device", dev], "device"), ([*FIX, "--device", dev], "device")]
+        cases += [([*cmd, "--device", dev], "device") for cmd in (["scan", ZOO], FIX, TRAIN)]
     cases += [
         (["scan", ZOO, "--json", "."], "is a directory"),
         (["scan", ZOO, "--json", "missing/x.json"], "does not exist"),

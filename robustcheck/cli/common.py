@@ -238,8 +238,8 @@ def add_protocol_seeds(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
-def add_ray_option(p: argparse.ArgumentParser, what: str) -> None:
-    """``--ray [ADDRESS]``: ``what`` as Ray tasks, one per agent (``None``: off; ``""``: a
+def add_ray_option(p: argparse.ArgumentParser, what: str, unit: str = "one per agent") -> None:
+    """``--ray [ADDRESS]``: ``what`` as Ray tasks, ``unit`` (``None``: off; ``""``: a
     local Ray; else the cluster's address)."""
     p.add_argument(
         "--ray",
@@ -247,7 +247,7 @@ def add_ray_option(p: argparse.ArgumentParser, what: str) -> None:
         const="",
         default=None,
         metavar="ADDRESS",
-        help=f"{what} as Ray tasks, one per agent: on the cluster at ADDRESS (auto, "
+        help=f"{what} as Ray tasks, {unit}: on the cluster at ADDRESS (auto, "
         "ray://HEAD:10001), or a local Ray when none is given (the ray extra)",
     )
 

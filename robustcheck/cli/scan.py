@@ -11,6 +11,7 @@ from robustcheck.cli.common import (
     add_env_options,
     add_eval_options,
     add_outputs,
+    add_ray_option,
     check_output,
     env_task,
     print_wide,
@@ -51,9 +52,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     sc = sub.add_parser("scan", help=HELP, description=HELP)
     sc.add_argument(
         "agent",
-        nargs="?",
-        default=DEFAULT_AGENT,
-        help=f"zoo name, checkpoint or SB3 .zip (with --env) (default {DEFAULT_AGENT})",
+        nargs="*",
+        help=f"zoo names, checkpoints or SB3 .zips (with --env), one table each (default "
+        f"{DEFAULT_AGENT})",
     )
     add_env_options(sc, help="goal env id (default: the agent's; required for an SB3 zip)")
     sc.add_argument(
@@ -98,20 +99,23 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="also bound ‖π(x̃) − π(x)‖∞ over each ε-ball of the clean test states (crown, "
         "the default, or ibp) and print it beside PGD's largest change",
     )
-    add_outputs(sc, "write every number to this JSON file", "PNG of return against ε per attack")
+    add_outputs(
+        sc,
+        'write every number to this JSON file (several agents: {"scans": [...]})',
+        "PNG of return against ε per attack (one agent)",
+    )
+    add_ray_option(sc, "the evaluations", "one per agent × attack")
     add_eval_options(sc)
     return sc
 
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
-    """Evaluate, print the table, write JSON/PNG if asked."""
-    from rich.table import Table
-
-    from robustcheck.api import resolve_agent
+    """Evaluate every agent, print a table each, write JSON/PNG if asked."""
     from robustcheck.attacks import parse
     from robustcheck.checkpoint import atomic_write_bytes
-    from robustcheck.evaluation import Result, check_compatible
-    from robustcheck.scan import columns, scan, scan_doc
+    from robustcheck.evaluation import Result
+    from robustcheck.scan import columns, scan_agents, scan_doc
+    from robustcheck.zoo import DEFAULT_AGENT
 
     eps_values = parse_eps_list(args.eps)
     attacks = [parse(a) for a in args.attack] if args.attack else None
@@ -124,57 +128,98 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         raise UsageError("--columns traced is Table 1's state attack: drop --target or the option")
     if args.episodes < 1:
         raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
+    names = args.agent or [DEFAULT_AGENT]
+    if len(names) > 1 and args.plot_path:
+        raise UsageError("--plot draws one agent's scan: scan one agent, or drop --plot")
     check_output(args.json_path, "--json")
     check_output(args.plot_path, "--plot")
-    given = env_task(args.env, args.env_kwargs) if args.env else None
     if args.env_kwargs is not None and not args.env:
         raise UsageError("--env-kwargs needs --env: name the env they are for")
-    loaded = resolve_agent(args.agent, zoo_of(args), given, vecnormalize=args.vecnormalize)
+    given = env_task(args.env, args.env_kwargs) if args.env else None
+    agents = [_resolve(name, args, given) for name in names]  # every error before any work
+    per_agent = [
+        1 + columns(lo.agent.q is not None, attacks) * len(eps_values) for lo, _, _ in agents
+    ]
+    with ctx.progress() as bar:
+        label = agents[0][0].name if len(agents) == 1 else f"{len(agents)} agents"
+        task = bar.add_task(f"scan {label}", total=sum(per_agent) * args.episodes * len(args.seeds),
+                            info="")  # fmt: skip
+
+        def done(r: Result) -> None:
+            bar.advance(task, r.returns.size)
+            bar.update(task, info=f"{r.agent}, {r.attack}: {r.mean:.2f}")
+
+        scans = scan_agents(
+            [(lo, env) for lo, env, _ in agents], eps_values, target=args.target,
+            space=args.space, attacks=attacks, episodes=args.episodes, seeds=args.seeds,
+            workers=args.workers or None, device=args.device, on_result=done,
+            update=args.update, columns=args.columns, ray=args.ray,
+        )  # fmt: skip
+    docs = []
+    for (loaded, env, env_id), (clean, table) in zip(agents, scans, strict=True):
+        doc = scan_doc(
+            loaded, env_id, clean, table, space=args.space, target=args.target,
+            update=args.update, columns=args.columns,
+        )  # fmt: skip
+        certs = _show(loaded, env, clean, table, args, ctx)
+        if certs is not None:
+            doc["certified"] = [c.to_dict() for c in certs]
+        docs.append(doc)
+    console = ctx.console
+    if args.json_path:
+        out = docs[0] if len(docs) == 1 else {"scans": docs}
+        atomic_write_bytes(args.json_path, json.dumps(out, indent=1).encode())
+        console.print(f"wrote {args.json_path}")
+    if args.plot_path:
+        from robustcheck.plots import plot_scan
+
+        loaded, _, env_id = agents[0]
+        clean, table = scans[0]
+        note = _space_note(table, args.space)
+        plot_scan(args.plot_path, clean, table, title=f"{loaded.name} on {env_id} ({note})")
+        console.print(f"wrote {args.plot_path}")
+    return 0
+
+
+def _resolve(name: str, args: argparse.Namespace, given: Any) -> tuple[Any, Any, str]:
+    """``(loaded agent, env, env id)`` of one agent to scan: ``--env`` (made with
+    ``--env-kwargs``), else the env and kwargs its checkpoint records; checked compatible."""
+    from robustcheck.api import resolve_agent
+    from robustcheck.evaluation import check_compatible
+
+    loaded = resolve_agent(name, zoo_of(args), given, vecnormalize=args.vecnormalize)
     if not (args.env or loaded.env_id):
         raise UsageError(f"{loaded.name} does not record its env: pass --env ENV_ID")
     env_id = args.env or loaded.env_id or ""
     # the kwargs the agent was trained with travel in its metadata
-    kwargs = args.env_kwargs if args.env else loaded.meta.get("env_kwargs")
-    env = given if given is not None else env_task(env_id, kwargs)
-    goal = check_compatible(loaded.agent, env)  # before the progress bar: an error is one line
-    has_critic = loaded.agent.q is not None
-    total = (1 + columns(has_critic, attacks) * len(eps_values)) * args.episodes * len(args.seeds)
-    with ctx.progress() as bar:
-        task = bar.add_task(f"scan {loaded.name}", total=total, info="")
+    env = given if given is not None else env_task(env_id, loaded.meta.get("env_kwargs"))
+    check_compatible(loaded.agent, env)  # before the progress bar: an error is one line
+    return loaded, env, env_id
 
-        def done(r: Result) -> None:
-            bar.advance(task, r.returns.size)
-            bar.update(task, info=f"{r.attack}: {r.mean:.2f}")
 
-        clean, table = scan(
-            loaded,
-            env,
-            eps_values,
-            target=args.target,
-            space=args.space,
-            attacks=attacks,
-            episodes=args.episodes,
-            seeds=args.seeds,
-            workers=args.workers or None,
-            device=args.device,
-            on_result=done,
-            update=args.update,
-            columns=args.columns,
-        )
+def _space_note(table: Any, space: str) -> str:
     stats = next((r.stats_source for row in table.values() for _, r in row), None)
-    space_note = (
-        f"ε in the normalised input space (statistics: {stats})"
-        if args.space == "norm"
-        else "ε in the raw observation space"
-    )
+    if space == "norm":
+        return f"ε in the normalised input space (statistics: {stats})"
+    return "ε in the raw observation space"
+
+
+def _show(loaded: Any, env: Any, clean: Any, table: Any, args: argparse.Namespace,
+          ctx: Context) -> Any:  # fmt: skip
+    """Print one agent's table (and its certified bounds with ``--certify``, returned)."""
+    from rich.table import Table
+
+    from robustcheck.evaluation import check_compatible
+
+    goal = check_compatible(loaded.agent, env)
     variant = "".join(
         [f", update={args.update}" if args.update != "sign" else "",
          ", columns traced to the paper's appendix" if args.columns == "traced" else ""]
     )  # fmt: skip
     t = Table(
         title=f"{loaded.name} on {goal.label}: discounted return (γ=0.98, {goal.horizon} "
-        f"steps, max {goal.max_return:.1f}), "
-        f"target={args.target}{variant}, {space_note}, {len(args.seeds)} seed(s) × {args.episodes} "
+        f"steps, max {goal.max_return:.1f}), target={args.target}{variant}, "
+        f"{_space_note(table, args.space)}, {len(args.seeds)} seed(s) × {args.episodes} "
         "episodes"
     )
     t.add_column("ε")
@@ -194,27 +239,13 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         from robustcheck.scan import certify_scan, certify_table
 
         certs = certify_scan(
-            loaded, env, eps_values, target=args.target, space=args.space,
+            loaded, env, parse_eps_list(args.eps), target=args.target, space=args.space,
             episodes=args.episodes, seeds=args.seeds, method=args.certify,
         )  # fmt: skip
         print_wide(certify_table(certs), width=200, stderr=False)
     console = ctx.console
-    if has_critic and loaded.critic:
+    if loaded.agent.q is not None and loaded.critic:
         console.print(f"SA attacks used the {loaded.critic}.")
     if goal.dense or not goal.uses_threshold:
         console.print(f"The metric's reward: {goal.reward_note}.", markup=False, highlight=False)
-    if args.json_path:
-        doc = scan_doc(
-            loaded, env_id, clean, table, space=args.space, target=args.target,
-            update=args.update, columns=args.columns,
-        )  # fmt: skip
-        if certs is not None:
-            doc["certified"] = [c.to_dict() for c in certs]
-        atomic_write_bytes(args.json_path, json.dumps(doc, indent=1).encode())
-        console.print(f"wrote {args.json_path}")
-    if args.plot_path:
-        from robustcheck.plots import plot_scan
-
-        plot_scan(args.plot_path, clean, table, title=f"{loaded.name} on {env_id} ({space_note})")
-        console.print(f"wrote {args.plot_path}")
-    return 0
+    return certs
