@@ -9,7 +9,10 @@ time over the plain step time; 2 torch threads over 1). SAReg is timed at its fu
 
 Run:  python benchmarks/bench_train.py [--updates 50] [--rounds 5] [--threads 1,2]
                                        [--only ddpg,gcsl,gofar,ddpg+sareg,...]
-Writes benchmarks/results/bench_train.json (``--out`` elsewhere).
+                                       [--device cpu|cuda|cuda:N]
+Writes benchmarks/results/bench_train.json (``--out`` elsewhere). ``--device cuda`` times
+the updates on a GPU (networks and minibatches there, as ``robustcheck train --device``);
+every number in benchmarks/README.md is a CPU one.
 """
 
 from __future__ import annotations
@@ -33,6 +36,8 @@ from robustcheck.data.her import HERSampler
 from robustcheck.defenses.registry import get_algorithm
 from robustcheck.defenses.sareg import SAReg
 from robustcheck.defenses.scaa import DEFAULT_ATTACK, TWINS, with_scaa
+from robustcheck.errors import UsageError
+from robustcheck.evaluation import check_device
 
 
 def fake_push_data(n: int = 200, T: int = 50) -> Transitions:
@@ -44,14 +49,20 @@ def fake_push_data(n: int = 200, T: int = 50) -> Transitions:
 
 
 def timed_updates(
-    spec: AlgorithmSpec, data: Transitions, updates: int, cfg: TrainConfig
+    spec: AlgorithmSpec,
+    data: Transitions,
+    updates: int,
+    cfg: TrainConfig,
+    device: torch.device | str = "cpu",
 ) -> Callable[[], float]:
-    """A function running ``updates`` updates of a freshly built algorithm; returns seconds."""
+    """A function running ``updates`` updates of a freshly built algorithm on ``device``
+    (built as ``train`` builds it: on the CPU, then moved); returns seconds."""
+    device = torch.device(device)
     torch.manual_seed(0)
     agent = GCAgent(25, 3, 4, critic=spec.trains_critic)
-    sampler = HERSampler(data, spec.default_relabel, seed=0)
+    sampler = HERSampler(data, spec.default_relabel, seed=0, device=device)
     fit_normalizer(agent, data, sampler, 0)
-    algo = spec.build(agent, cfg)
+    algo = spec.build(agent.to(device), cfg)
     batches = [sampler.sample(cfg.batch_size) for _ in range(updates)]
     for b in batches[:3]:
         algo.update(b)
@@ -60,6 +71,8 @@ def timed_updates(
         t0 = time.perf_counter()
         for b in batches:
             algo.update(b)
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)  # count the queued kernels, not just their launch
         return time.perf_counter() - t0
 
     return run
@@ -80,8 +93,13 @@ def main() -> None:
         help="comma-separated configurations to time (default: all; e.g. "
         "ddpg,gcsl,gofar,ddpg+sareg,gcsl+sareg,gofar+sareg for the SAReg ratios alone)",
     )
+    p.add_argument("--device", default="cpu", help="torch device (default cpu; cuda, cuda:N)")
     p.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_train.json"))
     args = p.parse_args()
+    try:
+        device = check_device(args.device)
+    except UsageError as e:
+        p.error(str(e))
     threads = [int(t) for t in args.threads.split(",")]
     data, cfg = fake_push_data(), TrainConfig()
     # the paper's defended algorithms (SCAA on a base, SAR on a SimSR agent); the combined
@@ -108,7 +126,9 @@ def main() -> None:
         if unknown:
             p.error(f"unknown configuration(s) {unknown}: choose from {', '.join(factories)}")
         factories = {n: factories[n] for n in keep}
-    runs = {name: timed_updates(f, data, args.updates, cfg) for name, f in factories.items()}
+    runs = {
+        name: timed_updates(f, data, args.updates, cfg, device) for name, f in factories.items()
+    }
     times: dict[int, dict[str, list[float]]] = {t: {name: [] for name in runs} for t in threads}
     for _ in range(args.rounds):
         for t in threads:
@@ -121,7 +141,7 @@ def main() -> None:
     }
     for name in runs:
         cells = "  ".join(f"{rates[t][name]:6.1f} ({t} thr)" for t in threads)
-        print(f"{name:>20}: {cells} updates/s (batch {cfg.batch_size})")
+        print(f"{name:>20}: {cells} updates/s (batch {cfg.batch_size}, {device})")
     ratios: dict[str, dict[str, float]] = {}
     sareg_ratios: dict[str, dict[str, float]] = {}
     for t in threads:
@@ -157,6 +177,7 @@ def main() -> None:
         json.dumps(
             {
                 "threads": threads,
+                "device": str(device),
                 "batch_size": cfg.batch_size,
                 "updates": args.updates,
                 "rounds": args.rounds,
@@ -166,7 +187,8 @@ def main() -> None:
                 "thread_speedup": speedup,
                 "command": "python benchmarks/bench_train.py "
                 f"--updates {args.updates} --rounds {args.rounds} --threads {args.threads}"
-                + (f" --only {args.only}" if args.only else ""),
+                + (f" --only {args.only}" if args.only else "")
+                + (f" --device {args.device}" if device.type != "cpu" else ""),
             },
             indent=1,
         )

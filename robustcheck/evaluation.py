@@ -310,8 +310,10 @@ def _evaluate(
     )
 
     dev = torch.device(device)
+    home = None  # where the caller's agent lives: it goes back there afterwards
     if dev.type != "cpu" and isinstance(agent_obj, torch.nn.Module):
-        agent_obj.to(dev)  # moves the caller's agent: evaluation on an accelerator
+        home = (agent_obj, next(agent_obj.parameters(), torch.empty(0)).device)
+        agent_obj.to(dev)  # on the accelerator for this evaluation only
 
     def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
         st = torch.as_tensor(s, dtype=torch.float32, device=dev)
@@ -331,6 +333,8 @@ def _evaluate(
         eps = rollout(task, ep_seeds, act, wave=wave, workers=workers, progress=progress)
     finally:
         torch.set_num_threads(threads)
+        if home is not None:
+            home[0].to(home[1])
     wall = time.perf_counter() - t0
     shape = (len(seeds), episodes)
     return Result(

@@ -526,8 +526,11 @@ class MLPAgent(nn.Module):
         if self.threat_stats is not None and not len(self.norms):
             st = self.threat_stats
             return st.s_mean, st.s_std, st.g_mean, st.g_std
-        s_mean, s_std = torch.zeros(self.obs_dim), torch.ones(self.obs_dim)
-        g_mean, g_std = torch.zeros(self.goal_dim), torch.ones(self.goal_dim)
+        # on the agent's device: attacks (evaluation's, SCAA's twins, SAReg's balls) build
+        # their ε-ball from these beside the inputs
+        dev, dims = next(self.actor.parameters()).device, (self.obs_dim, self.goal_dim)
+        s_mean, g_mean = (torch.zeros(n, device=dev) for n in dims)
+        s_std, g_std = (torch.ones(n, device=dev) for n in dims)
         order = sorted(range(len(self.inputs)), key=lambda i: self.inputs[i].width)
         for i in order:
             p = self.inputs[i]
@@ -535,8 +538,8 @@ class MLPAgent(nn.Module):
                 continue
             norm = self._norm(i)
             mean, std = (s_mean, s_std) if p.source == "observation" else (g_mean, g_std)
-            mean[p.start : p.stop] = norm.mean.detach().cpu().float()
-            std[p.start : p.stop] = norm.std.detach().cpu().float()
+            mean[p.start : p.stop] = norm.mean.detach().float()
+            std[p.start : p.stop] = norm.std.detach().float()
         return s_mean, s_std, g_mean, g_std
 
     def forward(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:

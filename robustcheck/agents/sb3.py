@@ -630,9 +630,10 @@ def sb3_policy_tensors(agent: MLPAgent, algo: str | None = None) -> dict[str, to
     out: dict[str, torch.Tensor] = {}
 
     def put(prefix: str, lin: nn.Linear) -> None:
-        out[f"{prefix}weight"] = lin.weight.detach().clone()
+        # CPU copies: the zip's own tensors are CPU ones, whatever device fine-tuned the agent
+        out[f"{prefix}weight"] = lin.weight.detach().cpu().clone()
         if lin.bias is not None:
-            out[f"{prefix}bias"] = lin.bias.detach().clone()
+            out[f"{prefix}bias"] = lin.bias.detach().cpu().clone()
 
     linears = [i for i, m in enumerate(agent.actor) if isinstance(m, nn.Linear)]
     for i in linears:

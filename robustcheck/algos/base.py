@@ -133,6 +133,13 @@ class Wrapper:
         self.base.add_actor_term(term)
 
 
+def device_of(module: nn.Module) -> torch.device:
+    """Where ``module``'s parameters live. An algorithm builds the networks it adds (GoFAR's
+    value, an evaluation critic) on the CPU, so their initial weights are the same on every
+    device, and moves them here, beside its agent, before its optimisers take them."""
+    return next(module.parameters()).device
+
+
 def soft_update(target: nn.Module, source: nn.Module, polyak: float) -> None:
     """``θ' ← polyak·θ' + (1 − polyak)·θ``; buffers (normaliser stats) are copied."""
     with torch.no_grad():

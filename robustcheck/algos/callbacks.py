@@ -105,7 +105,12 @@ class CleanEvaluation(TrainCallback):
 
     def on_epoch_end(self, run: TrainRun, row: EpochRow) -> None:
         r = evaluate(
-            run.agent, self.env_id, None, episodes=self.episodes, seeds=[10_000 + self.seed]
+            run.agent,
+            self.env_id,
+            None,
+            episodes=self.episodes,
+            seeds=[10_000 + self.seed],
+            device=str(run.device),  # where the agent is trained
         )
         row.eval_return = r.mean
         row.eval_success = r.success_rate

@@ -52,6 +52,7 @@ class Checkpointer:
         tensors, st = load_tensors(self.state_path)
         check_resumable(st, self.state_path, run.spec.name, run.cfg, run.data)
         _restore_state(run.algo, tensors)
+        _set_rng_state(tensors, run.device)
         run.sampler.set_state(st["sampler"])
         run.log = [EpochRow.from_dict(r) for r in st["log"]]
         callbacks.restore(tensors, st)
@@ -64,7 +65,7 @@ class Checkpointer:
         cb_tensors, cb_meta = callbacks.state()
         save_tensors(
             self.state_path,
-            {**_flatten_state(run.algo), **cb_tensors},
+            {**_flatten_state(run.algo), **_rng_state(run.device), **cb_tensors},
             {
                 "epoch": row.epoch,
                 "log": [r.to_dict() for r in run.log],
@@ -111,8 +112,24 @@ def _flatten_state(algo: Algorithm) -> dict[str, torch.Tensor]:
         for pid, pstate in st["state"].items():
             for k, v in pstate.items():
                 out[f"optim.{name}.{pid}.{k}"] = torch.as_tensor(v)
-    out["rng.torch"] = torch.get_rng_state()
     return out
+
+
+def _rng_state(device: torch.device) -> dict[str, torch.Tensor]:
+    """The generators a run draws from: the CPU's, and on CUDA the device's (GoFAR's
+    mixing weights and the attacks' random starts are drawn where the batch lives)."""
+    out = {"rng.torch": torch.get_rng_state()}
+    if device.type == "cuda":
+        out["rng.cuda"] = torch.cuda.get_rng_state(device)
+    return out
+
+
+def _set_rng_state(tensors: dict[str, torch.Tensor], device: torch.device) -> None:
+    """Restore :func:`_rng_state`; a state saved on another device leaves the CUDA
+    generator as seeded (that resume continues the run, not bit for bit)."""
+    torch.set_rng_state(tensors["rng.torch"])
+    if device.type == "cuda" and "rng.cuda" in tensors:
+        torch.cuda.set_rng_state(tensors["rng.cuda"], device)
 
 
 def _restore_state(algo: Algorithm, tensors: dict[str, torch.Tensor]) -> None:
@@ -128,8 +145,7 @@ def _restore_state(algo: Algorithm, tensors: dict[str, torch.Tensor]) -> None:
             if key.startswith(prefix):
                 pid, k = key[len(prefix) :].split(".", 1)
                 st["state"].setdefault(int(pid), {})[k] = v.clone()
-        opt.load_state_dict(st)
-    torch.set_rng_state(tensors["rng.torch"])
+        opt.load_state_dict(st)  # moves the saved (CPU) state onto the parameters' device
 
 
 def data_fingerprint(data: Transitions) -> str:

@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 from robustcheck import seeding
 from robustcheck.agent import Critic, GCAgent
+from robustcheck.algos.base import device_of
 from robustcheck.algos.config import TrainConfig
 from robustcheck.algos.ddpg import DDPG
 from robustcheck.data.dataset import Transitions
@@ -34,14 +35,18 @@ def fit_eval_critic(
     :class:`~robustcheck.mlp.MLPAgent` keeps its critics' layers (an SB3 agent's two
     Q-networks are refitted together, so its export stays an SB3 policy); one without
     critics gets a 3×256 ReLU Q-network (:meth:`~robustcheck.mlp.MLPAgent.fresh_critics`).
+    The critic is fitted on the device the agent is on.
     """
+    device = device_of(agent)
     if isinstance(agent, MLPAgent):
         if agent.critic is None or not warm:
             agent.fresh_critics()
     elif agent.critic is None or not warm:
         agent.critic = Critic(agent.obs_dim + agent.goal_dim, agent.action_dim, agent.normalize)
+    agent.to(device)  # a fresh critic is made on the CPU: it joins the agent before DDPG's Adam
     td = DDPG(agent, cfg)
-    sampler = HERSampler(data, relabel=0.5, seed=seeding.derive(seeding.TRAIN, cfg.seed, 3))
+    seed = seeding.derive(seeding.TRAIN, cfg.seed, 3)
+    sampler = HERSampler(data, relabel=0.5, seed=seed, device=device)
     per_cycle = max(1, cfg.batches)
     for i in range(updates):
         td.critic_step(sampler.sample(cfg.batch_size))

@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from robustcheck.agent import HIDDEN, GCAgent, mlp
-from robustcheck.algos.base import AlgorithmBase, soft_update
+from robustcheck.algos.base import AlgorithmBase, device_of, soft_update
 from robustcheck.algos.config import TrainConfig
 from robustcheck.data.her import Batch
 from robustcheck.mlp import MLPAgent, policy_parameters
@@ -63,9 +63,10 @@ class GoFAR(AlgorithmBase):
         # V takes the agent's normalised input: concat(norm s, norm g), or an MLPAgent's
         # features (e.g. SB3's [achieved_goal, desired_goal, observation])
         in_dim = agent.in_dim if isinstance(agent, MLPAgent) else agent.obs_dim + agent.goal_dim
-        self.value = mlp([in_dim, HIDDEN, HIDDEN, HIDDEN, 1])
+        device = device_of(agent)
+        self.value = mlp([in_dim, HIDDEN, HIDDEN, HIDDEN, 1]).to(device)
         self.value_target = copy.deepcopy(self.value).requires_grad_(False)
-        self.disc = Discriminator(agent.goal_dim)
+        self.disc = Discriminator(agent.goal_dim).to(device)
         params = policy_parameters(agent)
         self.actor_opt = torch.optim.Adam(params, lr=cfg.actor_lr(self.default_lr))
         self.value_opt = torch.optim.Adam(
@@ -83,7 +84,7 @@ class GoFAR(AlgorithmBase):
         bce = F.binary_cross_entropy_with_logits(
             pos, torch.ones_like(pos)
         ) + F.binary_cross_entropy_with_logits(neg, torch.zeros_like(neg))
-        alpha = torch.rand(len(gn), 1)
+        alpha = torch.rand(len(gn), 1, device=gn.device)
         mix = (alpha * torch.cat([gn, gn], -1) + (1 - alpha) * torch.cat([agn, gn], -1)).detach()
         mix.requires_grad_(True)
         (grad,) = torch.autograd.grad(self.disc.net(mix).sum(), mix, create_graph=True)

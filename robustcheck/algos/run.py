@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+import torch
+
 from robustcheck.agent import GCAgent
 from robustcheck.algos.base import Algorithm
 from robustcheck.algos.config import TrainConfig
@@ -44,6 +46,8 @@ class TrainRun:
     """Where the run is saved (``None``: in memory only)."""
     warm_started: bool = False
     """Whether :attr:`agent` started from a trained one (fine-tuning)."""
+    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
+    """Where the networks and minibatches live (the evaluations run there too)."""
     log: list[EpochRow] = field(default_factory=list)
     """One row per epoch done."""
     final: EpochRow | None = None

@@ -52,7 +52,7 @@ def simsr_loss(
 ) -> torch.Tensor:
     """Mean squared SimSR residual on the minibatch's pairs; ``scale`` multiplies the
     immediate term (1: the paper's Thm. 1)."""
-    perm = torch.roll(torch.arange(len(b.s)), 1)
+    perm = torch.roll(torch.arange(len(b.s), device=b.s.device), 1)
     z = agent.encode(b.s, b.g)
     m = cosine_distance(z, z[perm])
     with torch.no_grad():

@@ -32,6 +32,7 @@ from robustcheck.data.dataset import Transitions
 from robustcheck.data.her import HERSampler
 from robustcheck.envs import EnvLike
 from robustcheck.errors import UsageError
+from robustcheck.evaluation import check_device
 from robustcheck.mlp import MLPAgent, ThreatStats
 
 
@@ -81,6 +82,7 @@ def train(
     callbacks: TrainCallback | Iterable[TrainCallback] | None = None,
     checkpoint: Checkpointer | None = None,
     warm_start: WarmStart | None = None,
+    device: str = "cpu",
 ) -> TrainOutcome:
     """Train an agent offline on ``data`` with the algorithm ``spec`` describes.
 
@@ -88,7 +90,11 @@ def train(
     :func:`~robustcheck.algos.callbacks.default_callbacks` (clean evaluation on
     ``env_id``, early stopping, evaluation critic). ``checkpoint`` saves every epoch and,
     with ``resume``, continues a run: the result equals an uninterrupted one.
-    ``warm_start`` fine-tunes a trained agent instead of a fresh one.
+    ``warm_start`` fine-tunes a trained agent instead of a fresh one. ``device`` (``cpu``,
+    ``cuda``, ``cuda:N``; :func:`~robustcheck.evaluation.check_device`) holds the networks,
+    the minibatches and the per-epoch evaluations; checkpoints are written from CPU
+    copies, so they load anywhere. CPU is the tested path: the same seed gives the same
+    weights on one device, not the same bits on another.
 
     Example:
         >>> from robustcheck.algos.callbacks import Progress, default_callbacks
@@ -98,10 +104,19 @@ def train(
         >>> out = train(get_algorithm("ddpg"), data, "FetchReach-v4", cfg, callbacks=cbs,
         ...             checkpoint=Checkpointer("ddpg.safetensors"))  # doctest: +SKIP
     """
-    torch.manual_seed(seeding.derive(seeding.TRAIN, cfg.seed, 0))
+    # The device is a keyword, not a TrainConfig field: the config is the recipe a
+    # checkpoint records (meta["train"]) and a resume must repeat (check_resumable); the
+    # device is where the recipe runs, not part of it, as evaluate(device=) and
+    # fix_agent(device=) record none. So a CUDA run's state resumes on the CPU (or back) as
+    # the same recipe, and a CPU checkpoint's metadata stays what it was; a CUDA one says
+    # "device" (below).
+    dev = check_device(device)
+    torch.manual_seed(seeding.derive(seeding.TRAIN, cfg.seed, 0))  # seeds CUDA's generators too
     relabel = spec.default_relabel if cfg.relabel is None else cfg.relabel
-    sampler = HERSampler(data, relabel, seed=seeding.derive(seeding.TRAIN, cfg.seed, 2))
-    agent = _initial_agent(spec, data, sampler, cfg, warm_start)
+    sampler = HERSampler(data, relabel, seed=seeding.derive(seeding.TRAIN, cfg.seed, 2), device=dev)
+    # built (and its normaliser fitted) on the CPU, then moved: the same initial weights
+    # on every device, and on the device before any optimiser takes its parameters
+    agent = _initial_agent(spec, data, sampler, cfg, warm_start).to(dev)
     algo = spec.build(agent, cfg)
     warmup = _warmup_updates(algo, warm_start)
     cbs = _as_callbacks(callbacks, env_id, cfg)
@@ -112,9 +127,11 @@ def train(
         "algo": spec.name,
         "train": asdict(cfg),
         "critic": f"{spec.name} critic" if spec.trains_critic else None,
+        **({"device": str(dev)} if dev.type != "cpu" else {}),  # CPU: as before the option
         **(checkpoint.meta if checkpoint else {}),
     }
-    run = TrainRun(spec, algo, agent, data, cfg, sampler, meta, checkpoint, warm_start is not None)
+    run = TrainRun(spec, algo, agent, data, cfg, sampler, meta, checkpoint,
+                   warm_started=warm_start is not None, device=dev)  # fmt: skip
     start = 0
     if checkpoint is not None and checkpoint.resume:
         start = checkpoint.restore(run, cbs)

@@ -200,8 +200,9 @@ class GradientAttack(Attack):
         s, g = s.detach(), g.detach()
         obs_dim = s.shape[-1]
         x = torch.cat([s, g], -1)
-        r = self.radius(agent)
-        s_scale, g_scale = self.scales(agent)
+        # (statistics a wrapper holds may live on the CPU while the agent is on a GPU)
+        r = self.radius(agent).to(x.device)
+        s_scale, g_scale = (t.to(x.device) for t in self.scales(agent))
         alpha = self.step if self.step is not None else self.eps / self.steps
         # Step α in ε's space, on the perturbed dims only (r > 0).
         scale = torch.cat([s_scale, g_scale])

@@ -52,7 +52,7 @@ class Uniform(Attack):
         x = torch.cat([s, g], -1)
         if noise is None:
             noise = torch.rand_like(x) * 2 - 1
-        adv = x + noise * self.radius(agent)
+        adv = x + noise * self.radius(agent).to(x.device)
         return adv[..., : s.shape[-1]], adv[..., s.shape[-1] :]
 
 
@@ -114,7 +114,7 @@ class _SCR(GradientAttack):
 
     def negative(self, agent: Agent, s: torch.Tensor, g: torch.Tensor):  # type: ignore[no-untyped-def]
         """The negated tuple, negated in ε's space (about the normaliser's mean in ``norm``)."""
-        s_mean, _, g_mean, _ = agent.input_stats()
+        s_mean, _, g_mean, _ = (t.to(s.device) for t in agent.input_stats())
         if self.space == "raw":
             s_mean, g_mean = torch.zeros_like(s_mean), torch.zeros_like(g_mean)
         neg_s = 2 * s_mean - s if self.neg in ("-s+g", "-s-g") else s

@@ -19,6 +19,7 @@ from robustcheck.cli.common import (
     set_threads,
 )
 from robustcheck.errors import UsageError
+from robustcheck.options import option
 
 HELP = "train an agent offline on a dataset"
 
@@ -77,6 +78,14 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     )
     add_early_stopping_options(tr, t)
     add_threads(tr)
+    device = option("device")
+    tr.add_argument(
+        "--device",
+        type=device.type,
+        default=device.default,
+        help="torch device for the training and its evaluations (cpu, cuda, cuda:N; default "
+        "%(default)s, the tested path)",
+    )
     tr.add_argument("--resume", action="store_true", help="continue an interrupted run")
     tr.add_argument("--plot", dest="plot_path", default=None, help="PNG of the return per epoch")
     tr.add_argument("--overwrite", action="store_true", help="replace an existing --out")
@@ -109,7 +118,9 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from robustcheck.checkpoint import load_tensors
     from robustcheck.data.dataset import dataset_info, load_dataset, resolve_dataset
     from robustcheck.defenses.registry import get_algorithm
+    from robustcheck.evaluation import check_device
 
+    check_device(args.device)  # before the dataset is read or anything written
     env = env_task(args.env, args.env_kwargs)
     name = AlgoName.parse(args.algo)
     with_simsr = AlgoName(name.base, True, name.defenses)
@@ -154,6 +165,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
             cfg,
             callbacks=default_callbacks(env, cfg, Progress(tick)),
             checkpoint=Checkpointer(out, meta=meta, resume=args.resume),
+            device=args.device,
         )
     saved = load_tensors(out)[1]
     last = saved.get("final") or outcome.log[-1].to_dict()

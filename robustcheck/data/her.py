@@ -33,9 +33,14 @@ class Batch(NamedTuple):
     relabelled: torch.Tensor  # (B,) bool
     offset: torch.Tensor  # (B,) t' − t for relabelled goals (0 where not relabelled)
 
+    def to(self, device: torch.device) -> Batch:
+        """The same batch on ``device`` (on the CPU: the same tensors, nothing copied)."""
+        return Batch(*(x.to(device) for x in self))
+
 
 class HERSampler:
-    """Draws :class:`Batch` es from :class:`Transitions` with its own numpy Generator.
+    """Draws :class:`Batch` es from :class:`Transitions` with its own numpy Generator, on
+    ``device`` (where the networks they train live).
 
     Example:
         >>> import numpy as np
@@ -47,10 +52,13 @@ class HERSampler:
         (True, 0.0)
     """
 
-    def __init__(self, data: Transitions, relabel: float, seed: int = 0):
+    def __init__(
+        self, data: Transitions, relabel: float, seed: int = 0, device: str | torch.device = "cpu"
+    ):
         self.data = data
         self.relabel = float(relabel)
         self.rng = np.random.default_rng(seed)
+        self.device = torch.device(device)
 
     def sample(self, batch_size: int) -> Batch:
         d = self.data
@@ -73,7 +81,8 @@ class HERSampler:
         else:
             r = (np.asarray(d.success(ag2, g), dtype=np.float32) - 1.0).astype(np.float32)
         f = lambda x: torch.as_tensor(np.asarray(x, dtype=np.float32))  # noqa: E731
-        return Batch(
+        # drawn with numpy on the CPU whatever the device: the same minibatches everywhere
+        batch = Batch(
             s=f(d.obs[ep, t]),
             a=f(d.actions[ep, t]),
             s2=f(d.obs[ep, t + 1]),
@@ -85,6 +94,7 @@ class HERSampler:
             relabelled=torch.as_tensor(relabel),
             offset=torch.as_tensor(np.where(relabel, future - t, 0)),
         )
+        return batch.to(self.device)
 
     def state(self) -> dict:
         """The Generator state (JSON-serialisable), for resuming."""

@@ -46,7 +46,7 @@ import torch
 from torch import nn
 
 from robustcheck.agent import GCAgent
-from robustcheck.algos.base import Algorithm, Wrapper
+from robustcheck.algos.base import Algorithm, Wrapper, device_of
 from robustcheck.algos.config import TrainConfig
 from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.attacks import Attack
@@ -128,7 +128,7 @@ class WithSAReg(Wrapper):
         super().__init__(base)
         self.agent, self.settings = agent, settings
         self.total = max(1, cfg.epochs * cfg.cycles * cfg.batches)
-        self.updates = UpdateCount()
+        self.updates = UpdateCount().to(device_of(agent))
         self._last = 0.0
         base.add_actor_term(self.term)
 
@@ -142,7 +142,7 @@ class WithSAReg(Wrapper):
         frac = self.eps_fraction()
         if frac <= 0.0 or st.kappa == 0.0:
             self._last = 0.0
-            return torch.zeros((), dtype=b.s.dtype)
+            return torch.zeros((), dtype=b.s.dtype, device=b.s.device)
         s, g = b.s[: st.rows], b.g[: st.rows]
         # several threat models (failing attacks of different ε or targets): the rows are
         # split between them, one batched attack call each, as SCAA splits its twins

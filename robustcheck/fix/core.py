@@ -38,7 +38,7 @@ from robustcheck.defenses.registry import defended_algorithm, fine_tunable
 from robustcheck.defenses.sareg import ROWS, STEPS, SAReg, threat_ball
 from robustcheck.envs import check_env_id, goal_task
 from robustcheck.errors import CheckpointError, UsageError
-from robustcheck.evaluation import check_compatible, rollout_stats
+from robustcheck.evaluation import check_compatible, check_device, rollout_stats
 from robustcheck.fix.config import FixConfig
 from robustcheck.fix.data import ROLLOUT_NOISE, FixData, check_rollout_settings, fine_tuning_data
 from robustcheck.fix.evaluator import Evaluator
@@ -101,7 +101,8 @@ def fix_agent(
     writes the result as an SB3 zip beside it (``<out stem>.zip``,
     :func:`robustcheck.agents.export_sb3`). Raises :class:`UsageError` on bad input,
     before any evaluation. ``on_epoch(done, total, row)`` reports each fine-tuning epoch,
-    ``on_collect(done, total)`` a data collection.
+    ``on_collect(done, total)`` a data collection. ``device`` runs the evaluations and the
+    fine-tuning (:func:`~robustcheck.algos.training.train`).
     """
     t_start = time.perf_counter()
     cfg = cfg or FixConfig()
@@ -110,6 +111,7 @@ def fix_agent(
     # thresholds first, before anything runs (against the env's maximum once it is known)
     check_requirements(given, expand=False, max_return=float("inf"))
     check_rollout_settings(rollouts, rollout_noise)
+    check_device(device)
     if dataset and rollouts is not None:
         raise UsageError("--dataset and --rollouts both name the fine-tuning data: give one")
     if dataset:
@@ -217,6 +219,7 @@ def fix_agent(
             work / WORK_CHECKPOINT, meta=provenance, resume=resume and _has_state(work)
         ),
         warm_start=WarmStart(trainable, _trainer_of(parent), cfg.warmup_updates, stats),
+        device=device,  # the fine-tuning runs where the evaluations do
     )
 
     # 4. Re-verify with the requirements' own evaluations; write the result.
