@@ -26,24 +26,29 @@ from robustcheck.errors import UsageError
 
 @pytest.mark.parametrize("env_id", FAST_OBS_IDS)
 def test_fast_paths_are_bit_identical_to_the_stock_env(env_id):
-    """Fast observations and fast actions (``_set_action``, ``_step_callback``) against
-    the stock code: every observation and the whole simulator state, every step."""
+    """Fast observations (``mat2euler`` on floats included), fast actions (``_set_action``,
+    ``_step_callback``) and the lean ``step_obs`` of the lockstep stepper against the
+    stock code: every observation and the whole simulator state, every step."""
     stock = import_gym().make(env_id)  # the full wrapper stack, stock code
     fast = make_env(env_id, fast=True)
+    lean = make_env(env_id, fast=True)
     assert "_set_action" in vars(fast.unwrapped) and "_set_action" not in vars(stock.unwrapped)
     rng = np.random.default_rng(0)
     for seed in (0, 7):
         a, _ = stock.reset(seed=seed)
         b, _ = fast.reset(seed=seed)
+        c, _ = lean.reset(seed=seed)
         for _ in range(50):
             for k in a:
-                assert np.array_equal(a[k], b[k]), k
-            d1, d2 = stock.unwrapped.data, fast.unwrapped.data
+                assert np.array_equal(a[k], b[k]) and np.array_equal(a[k], c[k]), k
+            d1, d2, d3 = stock.unwrapped.data, fast.unwrapped.data, lean.data
             for field in ("qpos", "qvel", "mocap_pos", "mocap_quat", "ctrl", "act"):
                 assert np.array_equal(getattr(d1, field), getattr(d2, field)), field
+                assert np.array_equal(getattr(d1, field), getattr(d3, field)), field
             act = rng.uniform(-1.2, 1.2, 4).astype(np.float32)  # beyond the box: clipped
             a = stock.step(act)[0]
             b = fast.step(act)[0]
+            c = lean.step_obs(act)
 
 
 def test_vec_env_matches_single_envs():
@@ -232,3 +237,18 @@ def test_mujoco_warnings_become_python_warnings_not_a_file_in_the_cwd(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "RuntimeWarning: MuJoCo: Nan, Inf or huge value" in proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_mat2euler_on_floats_equals_the_stock_one_at_the_branch():
+    """Both branches of gymnasium-robotics' mat2euler, the degenerate one (cy ≈ 0: the
+    x axis along ±z) included, on random and on gimbal-locked rotations."""
+    from gymnasium_robotics.utils import rotations
+
+    from robustcheck.envs.fetch import mat2euler
+
+    rng = np.random.default_rng(0)
+    mats = [rotations.euler2mat(rng.uniform(-np.pi, np.pi, 3)) for _ in range(2000)]
+    mats += [rotations.euler2mat(np.array([a, s * np.pi / 2, b]))
+             for a, b, s in rng.uniform(-np.pi, np.pi, (20, 3))]  # fmt: skip
+    for m in mats:
+        assert np.array_equal(mat2euler(m.reshape(9)), rotations.mat2euler(m)), m

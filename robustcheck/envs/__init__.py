@@ -16,6 +16,7 @@ from robustcheck.envs.fetch import (
     SUCCESS_THRESHOLD,
     install_fast_actions,
     install_fast_observations,
+    install_fast_step,
     success_reward,
 )
 from robustcheck.envs.task import (
@@ -66,6 +67,7 @@ __all__ = [
     "import_gym",
     "install_fast_actions",
     "install_fast_observations",
+    "install_fast_step",
     "kwargs_text",
     "make_env",
     "max_return",

@@ -17,6 +17,7 @@ path by ``tests/test_envs.py``:
 
 from __future__ import annotations
 
+import math
 import types
 from typing import Any
 
@@ -63,7 +64,6 @@ def install_fast_observations(env: Any) -> None:
     bit-identical (``tests/test_envs.py`` checks it over whole episodes).
     """
     import mujoco
-    from gymnasium_robotics.utils import rotations
 
     model, data = env.model, env.data
     site = lambda name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)  # noqa: E731
@@ -86,7 +86,7 @@ def install_fast_observations(env: Any) -> None:
         gripper_vel = data.qvel[qvel_adr] * dt
         if obj >= 0:
             object_pos = data.site_xpos[obj]
-            object_rot = rotations.mat2euler(data.site_xmat[obj].reshape(3, 3))
+            object_rot = mat2euler(data.site_xmat[obj])
             ojacp, ojacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
             mujoco.mj_jacSite(model, data, ojacp, ojacr, obj)
             object_velp = (ojacp @ data.qvel) * dt
@@ -108,6 +108,44 @@ def install_fast_observations(env: Any) -> None:
         )
 
     env.generate_mujoco_observations = generate_mujoco_observations
+
+
+_EPS4 = np.finfo(np.float64).eps * 4.0  # gymnasium-robotics' rotations._EPS4
+
+
+def mat2euler(xmat: np.ndarray) -> np.ndarray:
+    """gymnasium-robotics' ``rotations.mat2euler`` of one row-major 3×3 matrix (MuJoCo's
+    ``xmat`` row), on scalars: the same float64 operations in the same order, without the
+    array indexing and ``np.where`` around them (~25 µs a step on FetchPush). The angles
+    stay numpy's ``arctan2`` (``math.atan2`` differs from it in the last bit on about one
+    rotation in six); bit-identity is tested on random and gimbal-locked rotations."""
+    m00, m01, m02, m10, m11, m12, _, _, m22 = xmat.tolist()
+    cy = math.sqrt(m22 * m22 + m12 * m12)  # (correctly rounded, as np.sqrt)
+    atan2 = np.arctan2
+    if cy > _EPS4:
+        return np.array([-atan2(m12, m22), -atan2(-m02, cy), -atan2(m01, m00)])
+    return np.array([0.0, -atan2(-m02, cy), -atan2(-m10, m11)])
+
+
+def install_fast_step(env: Any) -> None:
+    """Give ``env`` a ``step_obs(action) -> obs`` that does what its ``step`` does to the
+    simulation and returns the same observation, without the reward, ``is_success`` and
+    termination flags the lockstep stepper never reads (it computes the metric's reward
+    itself, :func:`success_reward`): ``BaseRobotEnv.step``'s own calls, in its order."""
+    low, high, shape = env.action_space.low, env.action_space.high, env.action_space.shape
+
+    def step_obs(action: np.ndarray) -> dict[str, np.ndarray]:
+        if np.shape(action) != shape:
+            raise ValueError("Action dimension mismatch")
+        action = np.clip(action, low, high)
+        env._set_action(action)
+        env._mujoco_step(action)
+        env._step_callback()
+        if env.render_mode == "human":
+            env.render()
+        return env._get_obs()
+
+    env.step_obs = step_obs
 
 
 def _definitions(env: Any, name: str) -> list[Any]:

@@ -45,6 +45,7 @@ from robustcheck.envs.fetch import (
     SUCCESS_THRESHOLD,
     install_fast_actions,
     install_fast_observations,
+    install_fast_step,
     success_reward,
 )
 from robustcheck.errors import UsageError
@@ -402,6 +403,7 @@ def _task_of_id(env_id: str, kwargs: dict[str, Any], horizon: int | None) -> Goa
         if fast:
             install_fast_observations(env)
             install_fast_actions(env)
+            install_fast_step(env)
         return env
 
     probe = _strip(made)

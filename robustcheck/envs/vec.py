@@ -174,6 +174,9 @@ class VecGoalEnv:
                          for _ in range(n)]  # fmt: skip
         self.workers = max(1, min(workers or default_workers(), n))
         self._pool = ThreadPoolExecutor(self.workers) if self.workers > 1 else None
+        # the Fetch fast path's step_obs skips the reward and the flags step() computes
+        # (robot envs never end an episode themselves: their flags are constant False)
+        self._fast_step = [getattr(e, "step_obs", None) for e in self.envs]
         self.obs_dim = self.task.obs_dim
         self.goal_dim = self.task.goal_dim
         self.action_dim = self.task.action_dim
@@ -215,9 +218,14 @@ class VecGoalEnv:
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step every active env with its row of ``actions``; returns ``(s, ag, g)``."""
         actions = np.asarray(actions, dtype=np.float32)
-        obs = self._map(lambda i: self.envs[i].step(actions[i])[0], range(self._active))
+        obs = self._map(lambda i: self._obs_after(i, actions[i]), range(self._active))
         self._last = list(obs)
         return self._stack(obs)
+
+    def _obs_after(self, i: int, action: np.ndarray) -> Obs:
+        """Env ``i``'s observation after one step with ``action``."""
+        fast = self._fast_step[i]
+        return fast(action) if fast is not None else self.envs[i].step(action)[0]
 
     def step_live(
         self, actions: np.ndarray, live: np.ndarray, flags: bool = True
@@ -233,6 +241,9 @@ class VecGoalEnv:
         success = np.zeros(self._active, dtype=np.float32)
 
         def one(i: int) -> tuple[Obs, bool, float | None]:
+            fast = self._fast_step[i]
+            if fast is not None and not flags:
+                return fast(actions[i]), False, None
             obs, _, terminated, truncated, info = self.envs[i].step(actions[i])
             flag = float(info[key]) if (flags and key is not None and key in info) else None
             return obs, bool(terminated or truncated), flag
