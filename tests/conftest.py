@@ -8,6 +8,7 @@ import torch
 
 from robustcheck.agent import GCAgent
 from robustcheck.data.collect import collect
+from robustcheck.data.dataset import Transitions
 
 
 @pytest.fixture(scope="session")
@@ -26,6 +27,12 @@ def _robustcheck_cache(_session_cache, monkeypatch):
 def reach_episodes():
     """40 random-policy FetchReach episodes (real MuJoCo)."""
     return collect("FetchReach-v4", 40, seed=123)
+
+
+@pytest.fixture(scope="session")
+def reach_data(reach_episodes) -> Transitions:
+    """Those episodes as training transitions."""
+    return Transitions.from_episodes(reach_episodes)
 
 
 @pytest.fixture(scope="session")

@@ -29,11 +29,6 @@ TINY = TrainConfig(
 )
 
 
-@pytest.fixture(scope="module")
-def reach_data(reach_episodes):
-    return Transitions.from_episodes(reach_episodes)
-
-
 class NoEval(TrainCallback):
     """Stands in for the clean evaluation (no rollouts): every epoch scores 0."""
 

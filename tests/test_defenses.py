@@ -15,18 +15,12 @@ from robustcheck.algos.callbacks import (
 )
 from robustcheck.algos.registry import BASE_SPECS
 from robustcheck.algos.training import WarmStart, train
-from robustcheck.data.dataset import Transitions
 from robustcheck.data.her import HERSampler
 from robustcheck.defenses.sar import sar_term, with_sar
 from robustcheck.defenses.scaa import DEFAULT_ATTACK, augment, with_scaa
 
 ENV = "FetchReach-v4"
 CFG = TrainConfig(epochs=1, cycles=2, batches=3, batch_size=64, eval_critic_updates=0)
-
-
-@pytest.fixture(scope="module")
-def reach_data(reach_episodes):
-    return Transitions.from_episodes(reach_episodes)
 
 
 class NoEval(TrainCallback):

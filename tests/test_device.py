@@ -14,7 +14,7 @@ from robustcheck.algos.checkpointer import Checkpointer
 from robustcheck.algos.training import train
 from robustcheck.checkpoint import load_agent_file, load_tensors
 from robustcheck.cli import main
-from robustcheck.data.dataset import Transitions, save_dataset
+from robustcheck.data.dataset import save_dataset
 from robustcheck.defenses.registry import get_algorithm
 from robustcheck.errors import UsageError
 from robustcheck.evaluation import check_device
@@ -35,11 +35,6 @@ class NoEval(TrainCallback):
 
     def on_epoch_end(self, run, row):
         row.eval_return, row.eval_success = 0.0, 0.0
-
-
-@pytest.fixture(scope="module")
-def reach_data(reach_episodes):
-    return Transitions.from_episodes(reach_episodes)
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,6 @@ from robustcheck.algos.callbacks import CallbackList, FitEvalCritic, TrainCallba
 from robustcheck.algos.config import TrainConfig
 from robustcheck.algos.registry import BASE_SPECS
 from robustcheck.algos.training import WarmStart, train
-from robustcheck.data.dataset import Transitions
 from robustcheck.defenses.registry import get_algorithm
 from robustcheck.envs import import_gym
 from robustcheck.errors import UsageError
@@ -36,11 +35,6 @@ class NoEval(TrainCallback):
 
     def on_epoch_end(self, run, row):
         row.eval_return, row.eval_success = 0.0, 0.0
-
-
-@pytest.fixture(scope="module")
-def reach_data(reach_episodes):
-    return Transitions.from_episodes(reach_episodes)
 
 
 @pytest.fixture(scope="module")
