@@ -137,6 +137,19 @@ class Reproduction:
         }
 
 
+def collect_command(p: Protocol, data_dir: Path) -> str:
+    """The ``robustcheck collect`` command that makes the protocol's dataset (collection
+    is a pure function of its recipe: the same data as the one made inside reproduce)."""
+    explore = "".join(
+        [f" --expert-noise {p.expert_noise:g}" if p.expert_noise else "",
+         f" --expert-random {p.expert_random:g}" if p.expert_random else ""]
+    )  # fmt: skip
+    return (
+        f"robustcheck collect --env {p.env_id} --episodes {p.data_episodes} --expert-fraction "
+        f"{p.expert_fraction:g}{explore} --seed {p.data_seed} --out {data_dir}"
+    )
+
+
 def shared_dataset(p: Protocol, out_dir: Path) -> tuple[Path, Transitions]:
     """The one dataset every seed trains on (collected once, then reused)."""
     share = "" if p.expert_share is None else f"-e{p.expert_share:g}"
@@ -144,7 +157,8 @@ def shared_dataset(p: Protocol, out_dir: Path) -> tuple[Path, Transitions]:
     share += f"-r{p.expert_random:g}" if p.expert_random else ""
     data_dir = out_dir / f"data-{p.env_id}{share}-s{p.data_seed}"
     how = recipe(p.env_id, p.data_episodes, p.expert_fraction, p.data_seed,
-                 expert_noise=p.expert_noise, expert_random=p.expert_random)  # fmt: skip
+                 collect_command(p, data_dir), expert_noise=p.expert_noise,
+                 expert_random=p.expert_random)  # fmt: skip
     if data_dir.exists():
         had = dataset_info(data_dir).get("robustcheck_recipe") or {}
         keys = ("episodes", "expert_fraction", "seed", "expert_noise", "expert_random")
@@ -167,10 +181,13 @@ def reproduce(
     zoo: Zoo | None = None,
     on_epoch: EpochHook | None = None,
     on_seed: Callable[[int, float], None] | None = None,
+    command: str | None = None,
 ) -> Reproduction:
     """Train (or resume, or reuse) one agent per seed in ``out_dir`` and scan each; the
     result is also written to ``<out_dir>/reproduce.json``. ``zoo`` provides the paper's
-    numbers (default :meth:`Zoo.discover`)."""
+    numbers (default :meth:`Zoo.discover`). ``command`` (the ``robustcheck reproduce``
+    line) is recorded in each checkpoint, and the dataset's recipe in each, so ``zoo add``
+    of a trained seed names the commands that made it."""
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out-dir {out} is a file: give a directory")
@@ -195,7 +212,7 @@ def reproduce(
                 cfg,
                 callbacks=default_callbacks(p.env_id, cfg, Progress(tick)),
                 checkpoint=Checkpointer(
-                    ckpt, meta={"dataset": {"path": str(data_dir)}}, resume=state.exists()
+                    ckpt, meta=_seed_meta(data_dir, ckpt, command), resume=state.exists()
                 ),
             )
             state.unlink(missing_ok=True)  # finished: the checkpoint is final
@@ -207,6 +224,17 @@ def reproduce(
     result = Reproduction(p, per_seed, paper_row(zoo or Zoo.discover(), p.env_id, p.algo, p.eps))
     (out / "reproduce.json").write_text(json.dumps(result.to_dict(), indent=1))
     return result
+
+
+def _seed_meta(data_dir: Path, ckpt: Path, command: str | None) -> dict[str, Any]:
+    """What a trained seed's checkpoint records beyond its training: its dataset (path and
+    recipe, with the collect command) and the reproduce command that trained it."""
+    meta: dict[str, Any] = {
+        "dataset": {"path": str(data_dir), "recipe": dataset_info(data_dir)["robustcheck_recipe"]}
+    }
+    if command:
+        meta["command"] = f"{command}  (this agent: {ckpt.name} there)"
+    return meta
 
 
 def paper_row(zoo: Zoo, env_id: str, algo: str, eps: float) -> dict[str, float]:

@@ -7,6 +7,7 @@ import pickle
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from robustcheck.cli import main
@@ -172,6 +173,21 @@ def test_reproduce_runs_the_protocol_over_seeds(capsys, tmp_path):
     assert "SCR-PGD -s-g" in doc["summary"]
     assert doc["paper"]["Nature"] == 22.04  # the paper's row beside ours (Table 1)
     assert "paper" in err and "22.04" in err
+    # each seed records the commands that made it (what `zoo add` names), and the
+    # recorded collect command makes the very dataset the seeds trained on
+    from robustcheck.checkpoint import load_agent_file
+    from robustcheck.data.dataset import load_dataset
+
+    _, meta = load_agent_file(out / "gcsl-seed1.safetensors")
+    assert meta["command"].startswith("robustcheck reproduce --env FetchReach-v4 --algo gcsl")
+    assert meta["command"].endswith("(this agent: gcsl-seed1.safetensors there)")
+    collect_cmd = meta["dataset"]["recipe"]["command"].split()
+    assert collect_cmd[:2] == ["robustcheck", "collect"]
+    again = tmp_path / "again"
+    assert main([*collect_cmd[1:-1], str(again)]) == 0
+    a = load_dataset(meta["dataset"]["path"], "FetchReach-v4")
+    b = load_dataset(again, "FetchReach-v4")
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
 def test_no_arguments_scans_the_embedded_default(capsys):

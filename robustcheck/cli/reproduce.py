@@ -83,6 +83,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
             zoo=common.zoo_of(args),
             on_epoch=tick,
             on_seed=lambda seed, clean: console.print(f"seed {seed}: clean {clean:.2f}"),
+            command=ctx.command,
         )
     t = Table(
         title=f"{args.algo} on {args.env}: mean ± std over {len(result.per_seed)} trained seeds "
