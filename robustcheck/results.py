@@ -173,7 +173,9 @@ def write_results(
             "",
             "Each cell: mean ± std over the trained agents' means (5 evaluation seeds × 10 "
             "episodes each); the agents are the zoo's `<name>-seed<k>` entries "
-            "(`robustcheck reproduce`, the command in each manifest entry).",
+            "(`robustcheck reproduce`, the command in each manifest entry). A name ending in "
+            "`-e<share>` is its algorithm trained on data with that scripted-expert share "
+            "(the paper's: 0.1), beside the paper's row of the algorithm.",
             "",
         ]
         lines += seeds_table(trained_seeds, every, cols, paper["table1"])
@@ -286,6 +288,10 @@ def floor_lines(env_ids: list[str], root: Path) -> list[str]:
 _SEED = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
 
 
+_RECIPE = re.compile(r"-e[0-9.]+$")
+"""The data-recipe suffix of a seed group's name (``-e0.3``: 30 % expert data)."""
+
+
 def seed_groups(scans: dict[str, dict]) -> dict[str, list[str]]:
     """``{base name: [its <base>-seed<k> entries]}`` for bases with at least two trained
     seeds (``FetchPush-v4/gofar`` ← ``FetchPush-v4/gofar-seed0`` … ``seed4``)."""
@@ -303,7 +309,9 @@ def seeds_table(
     """One row per base agent: each column's mean ± std over its trained seeds' means."""
     out = ["| agent (trained seeds) | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for base, names in sorted(groups.items()):
-        ref = paper.get(base)
+        # a data recipe other than the paper's (…/gofar-e0.3: 30 % expert) is compared
+        # with the paper's row of its algorithm
+        ref = paper.get(base) or paper.get(_RECIPE.sub("", base))
         cells = []
         for i, col in enumerate(cols):
             means = [
