@@ -53,9 +53,12 @@ for env in $ENVS; do
     fi
     min_epochs=$MIN_EPOCHS
     [[ "$algo" == *-simsr && "$env" != FetchReach-v4 ]] && min_epochs=$MIN_EPOCHS_SIMSR
+    # the zoo's SimSR agents are Thm. 1 as written (scale 1; the default is now 1 − γ)
+    simsr=""
+    [[ "$algo" == *-simsr ]] && simsr="--simsr-scale 1"
     robustcheck train --env "$env" --algo "$algo" --dataset "$data" --out "$out" --seed 0 \
         --patience "$PATIENCE" --eval-episodes "$EVAL_EPISODES" \
-        --min-epochs "$min_epochs" --threads "$THREADS" $resume
+        --min-epochs "$min_epochs" --threads "$THREADS" $simsr $resume
     robustcheck zoo add "$name" "$out"
   done
 done

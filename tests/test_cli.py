@@ -325,3 +325,28 @@ def test_reproduce_data_recipes_other_than_the_papers_and_a_mismatched_dataset(t
                        tmp_path)  # fmt: skip
     with pytest.raises(UsageError, match="--expert-fraction"):
         Protocol("FetchPush-v4", "gofar", expert_share=1.5)
+
+
+def test_simsr_trains_with_the_bounded_scale_unless_told_the_literal_one(tmp_path, reach_episodes):
+    """New SimSR trainings default to the bounded target (scale 1 − γ, recorded in the
+    checkpoint); ``--simsr-scale 1`` is Thm. 1 as written and, like every training from
+    before that default, records no scale; a recorded config without one means 1."""
+    from robustcheck.agent import GCAgent
+    from robustcheck.algos import TrainConfig
+    from robustcheck.algos.gcsl import GCSL
+    from robustcheck.algos.simsr import WithSimSR, bounded_scale
+    from robustcheck.checkpoint import load_tensors
+    from robustcheck.data.dataset import save_dataset
+
+    data = save_dataset(tmp_path / "d", reach_episodes, "FetchReach-v4", recipe={"policy": "r"})
+    tiny = ["--epochs", "1", "--cycles", "1", "--batches", "2", "--batch-size", "32",
+            "--eval-episodes", "1"]  # fmt: skip
+    for extra, want in (([], bounded_scale(TrainConfig.gamma)), (["--simsr-scale", "1"], None)):
+        out = tmp_path / f"a{len(extra)}.safetensors"
+        argv = ["train", "--env", "FetchReach-v4", "--algo", "ddpg-simsr", "--dataset",
+                str(data), "--out", str(out), *tiny, *extra]  # fmt: skip
+        assert main(argv) == 0
+        assert load_tensors(out)[1]["train"]["extra"].get("simsr_scale") == want
+    assert bounded_scale(0.98) == pytest.approx(0.02)
+    agent = GCAgent(10, 3, 4)
+    assert WithSimSR(GCSL(agent, TrainConfig()), agent, TrainConfig()).scale == 1.0

@@ -27,6 +27,18 @@ from robustcheck.algos.config import TrainConfig
 from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.data.her import Batch
 
+
+def bounded_scale(gamma: float) -> float:
+    """The SimSR scale new trainings default to: ``1 − γ``. ψ is a ReLU layer, so the
+    cosine distance lies in [0, 1]; with 0/1 rewards the operator's fixed point
+    ``M = (1 − γ)|r_i − r_j| + γ M'`` stays in [0, 1] too (the bisimulation convention
+    ``c_R = 1 − c_T``), where Thm. 1 as written (scale 1) asks for up to ``1 + γ`` and keeps
+    pushing every pair apart. Measured on FetchPush GCSL-SimSR: clean 11.46 with scale 1,
+    13.53 with 1 − γ (plain GCSL 14.73; agents/FINDINGS.md). A recorded config without a
+    scale is a training from before this default: scale 1, the literal Thm. 1."""
+    return 1.0 - gamma
+
+
 PairTerm = Callable[[GCAgent, Batch, torch.Tensor], torch.Tensor]
 """``term(agent, batch, perm) -> (B,)``: the immediate difference between pairs."""
 
@@ -65,10 +77,9 @@ class WithSimSR(Wrapper):
     """Any :class:`~robustcheck.algos.base.Algorithm` plus a SimSR step on ψ per update.
 
     The base algorithm updates as usual; then one extra Adam step moves the encoder along
-    ``weight · L_SimSR``. ``cfg.extra["simsr_scale"]`` (default 1, the paper's Thm. 1)
-    scales the immediate term: ψ is a ReLU layer, so the cosine distance lies in [0, 1],
-    while ``|r_i − r_j| + γ·M'`` reaches up to 1 + γ; with the scale 1 − γ the operator's
-    fixed point stays within that range (the bisimulation convention c_R = 1 − c_T).
+    ``weight · L_SimSR``. ``cfg.extra["simsr_scale"]`` scales the immediate term: the
+    commands record :func:`bounded_scale` (1 − γ) unless told otherwise; a config without
+    it (a training from before that default) means 1, the paper's Thm. 1 as written.
 
     ``cfg.extra["simsr_joint"]``: instead of its own Adam step, ``weight · L_SimSR`` is
     added to the base algorithm's actor loss (:meth:`~Algorithm.add_actor_term`: every

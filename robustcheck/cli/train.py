@@ -66,9 +66,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     tr.add_argument(
         "--simsr-scale",
         type=float,
-        default=1.0,
-        help="scale c of SimSR's immediate term, M ← c·|r_i − r_j| + γ·M' (default 1, the "
-        "paper's Thm. 1; 1 − γ keeps the fixed point within the cosine distance's range)",
+        default=None,
+        help="scale c of SimSR's immediate term, M ← c·|r_i − r_j| + γ·M' (default 1 − γ, "
+        "bounded: the fixed point stays in the cosine distance's range; 1: the paper's Thm. "
+        "1 as written, what the zoo's SimSR agents were trained with)",
     )
     tr.add_argument(
         "--simsr-joint",
@@ -114,6 +115,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from robustcheck.algos.callbacks import Progress, default_callbacks
     from robustcheck.algos.checkpointer import Checkpointer
     from robustcheck.algos.rows import EpochRow
+    from robustcheck.algos.simsr import bounded_scale
     from robustcheck.algos.training import train
     from robustcheck.checkpoint import load_tensors
     from robustcheck.data.dataset import dataset_info, load_dataset, resolve_dataset
@@ -124,8 +126,14 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     env = env_task(args.env, args.env_kwargs)
     name = AlgoName.parse(args.algo)
     with_simsr = AlgoName(name.base, True, name.defenses)
+    if args.simsr_scale is not None and not name.simsr:
+        raise UsageError(f"--simsr-scale applies to SimSR algorithms, not {name}: use {with_simsr}")
     simsr = {"simsr_weight": args.simsr_weight, "simsr_scale": args.simsr_scale}
+    if name.simsr and args.simsr_scale is None:
+        simsr["simsr_scale"] = bounded_scale(TrainConfig.gamma)  # (γ is not an option)
     for key, value in simsr.items():
+        if value is None:
+            continue
         flag = "--" + key.replace("_", "-")
         if value != 1.0 and not name.simsr:
             raise UsageError(f"{flag} applies to SimSR algorithms, not {name}: use {with_simsr}")
@@ -139,8 +147,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     check_output(args.plot_path, "--plot")
     if out.exists() and not (args.resume or args.overwrite):
         raise UsageError(f"{out} already exists: choose another --out, --resume or --overwrite")
-    # recorded only when set, so the runs before these options existed still resume
-    extra = {k: v for k, v in simsr.items() if v != 1.0}
+    # recorded only when not 1, so the runs before these options existed still resume
+    extra = {k: v for k, v in simsr.items() if v is not None and v != 1.0}
     extra |= {"simsr_joint": True} if args.simsr_joint else {}
     cfg = replace(config_from_args(TrainConfig, args), extra=extra)  # validated before the data
     data = load_dataset(args.dataset, env)
