@@ -189,23 +189,27 @@ def _kept_neg_s(doc: Doc, floor: float) -> float | None:
     return kept_share(sub, floor)
 
 
-def simsr_resists_scr(s: Scans, floors: dict[str, float]) -> tuple[bool | None, str]:
-    rows, ok, n = [], 0, 0
-    for env in ENVS:
-        base, simsr = f"{env}/ddpg", f"{env}/ddpg-simsr"
-        if base not in s or simsr not in s:
-            continue
-        kb, ks = (
-            _kept_neg_s(s[base], _floor(floors, base)),
-            _kept_neg_s(s[simsr], _floor(floors, base)),
-        )
-        if kb is None or ks is None:
-            rows.append(f"{_task(base)} n/a (floor)")
-            continue
-        n += 1
-        ok += ks > kb
-        rows.append(f"{_task(base)} {kb:.0%}→{ks:.0%}")
-    return (ok == n) if n else None, f"{ok}/{n}: " + ", ".join(rows)
+def _keeps_more(weaker: str, stronger: str, arrow: str) -> Claim:
+    """Per task: does ``stronger`` keep a larger share above the floor than ``weaker``
+    under the worst SCR ``<−s,g>`` attack (agents at the floor: n/a)?"""
+
+    def claim(s: Scans, floors: dict[str, float]) -> tuple[bool | None, str]:
+        rows, ok, n = [], 0, 0
+        for env in ENVS:
+            a, b = s.get(f"{env}/{weaker}"), s.get(f"{env}/{stronger}")
+            if a is None or b is None:
+                continue
+            floor = _floor(floors, env)
+            ka, kb = _kept_neg_s(a, floor), _kept_neg_s(b, floor)
+            if ka is None or kb is None:
+                rows.append(f"{_task(env)} n/a (floor)")
+                continue
+            n += 1
+            ok += kb > ka
+            rows.append(f"{_task(env)} {ka:.0%}{arrow}{kb:.0%}")
+        return (ok == n) if n else None, f"{ok}/{n}: " + ", ".join(rows)
+
+    return claim
 
 
 def scr_beats_most_on_ddpg_simsr(s: Scans, floors: dict[str, float]) -> tuple[bool | None, str]:
@@ -223,22 +227,6 @@ def scr_beats_most_on_ddpg_simsr(s: Scans, floors: dict[str, float]) -> tuple[bo
     return (ok == n) if n else None, f"{ok}/{n}: " + ", ".join(rows)
 
 
-def gofar_simsr_resists_more(s: Scans, floors: dict[str, float]) -> tuple[bool | None, str]:
-    rows, ok, n = [], 0, 0
-    for env in ENVS:
-        d, g = s.get(f"{env}/ddpg-simsr"), s.get(f"{env}/gofar-simsr")
-        if d is None or g is None:
-            continue
-        kd, kg = _kept_neg_s(d, _floor(floors, env)), _kept_neg_s(g, _floor(floors, env))
-        if kd is None or kg is None:
-            rows.append(f"{_task(env)} n/a (floor)")
-            continue
-        n += 1
-        ok += kg > kd
-        rows.append(f"{_task(env)} {kd:.0%} vs {kg:.0%}")
-    return (ok == n) if n else None, f"{ok}/{n}: " + ", ".join(rows)
-
-
 CLAIMS: list[tuple[str, Claim]] = [
     ("SCR is the strongest attack on DDPG (Table 1)", scr_strongest_on_ddpg),
     ("The strongest SCR attack on DDPG and GoFAR is <−s,−g> (Sec. 5)", best_scr_is_both_negated),
@@ -251,11 +239,12 @@ CLAIMS: list[tuple[str, Claim]] = [
     ("SCR ends GoFAR 17 / 40 / 59 % below SA's best on Pick / Push / Reach",
      _cuts("gofar", "sa", {"PickAndPlace": 0.1728, "Push": 0.4004, "Reach": 0.5871})),
     ("SA barely hurts DDPG on Pick and Push (keeps ≥ 90 %)", sa_harmless_on_object_ddpg),
-    ("SimSR makes DDPG keep more under SCR <−s,g> (Tables 1–2)", simsr_resists_scr),
+    ("SimSR makes DDPG keep more under SCR <−s,g> (Tables 1–2)",
+     _keeps_more("ddpg", "ddpg-simsr", "→")),
     ("SCR <−s,g> beats ≥ 2 of Uniform/SA-FGSM/SA-PGD on DDPG(SimSR) (Table 2)",
      scr_beats_most_on_ddpg_simsr),
     ("GoFAR(SimSR) keeps more than DDPG(SimSR) under SCR <−s,g> (Table 2)",
-     gofar_simsr_resists_more),
+     _keeps_more("ddpg-simsr", "gofar-simsr", " vs ")),
 ]  # fmt: skip
 
 
