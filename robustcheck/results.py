@@ -288,8 +288,9 @@ def floor_lines(env_ids: list[str], root: Path) -> list[str]:
 _SEED = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
 
 
-_RECIPE = re.compile(r"-e[0-9.]+$")
-"""The data-recipe suffix of a seed group's name (``-e0.3``: 30 % expert data)."""
+_RECIPE = re.compile(r"-e[0-9.]+(-n[0-9.]+)?(-r[0-9.]+)?$")
+"""The data-recipe suffix of a seed group's name (``-e0.3``: 30 % expert data;
+``-e0.3-n0.2-r0.3``: that expert exploring, ``collect --expert-noise/--expert-random``)."""
 
 
 def seed_groups(scans: dict[str, dict]) -> dict[str, list[str]]:

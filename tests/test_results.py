@@ -173,3 +173,8 @@ def test_trained_seeds_get_one_row_of_means_and_leave_the_other_tables():
     }
     rows = seeds_table(groups, scans, ["Nature", "Uniform"], {"FetchPush-v4/gofar": [18.38, 16.11]})
     assert rows[-1] == "| FetchPush-v4/gofar (2) | 12.00 ± 2.00 (18.38) | 10.00 ± 2.00 (16.11) |"
+    # another data recipe of the same algorithm sits beside the algorithm's paper row
+    other = {f"FetchPush-v4/gofar-e0.3-n0.2-r0.3-seed{k}": doc(18.0 + k, Uniform=17.0)
+             for k in range(2)}  # fmt: skip
+    rows = seeds_table(seed_groups(other), other, ["Nature"], {"FetchPush-v4/gofar": [18.38]})
+    assert rows[-1] == "| FetchPush-v4/gofar-e0.3-n0.2-r0.3 (2) | 18.50 ± 0.50 (18.38) |"
