@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -315,6 +316,57 @@ def test_epochs_that_keep_the_clean_return_rank_first():
     assert score(EpochRow(2, eval_return=12, req_returns=[10]), reqs, 11.06) >= 0  # fixed
 
 
+def test_a_fix_stops_early_only_with_a_margin_over_every_threshold():
+    """FetchReach DDPG+SAReg (session 11) stopped at epoch 7, whose held-out returns passed
+    20.87 by 0.10, and failed on the verdict seeds (20.03): with the default 5 % margin the
+    same log row no longer stops the fix, one 5 % above every threshold does, and a clean
+    return under its floor never does."""
+    from robustcheck.algos.callbacks import StopWhen
+    from robustcheck.algos.rows import EpochRow
+    from robustcheck.fix import FixConfig
+    from robustcheck.fix.core import fix_callbacks
+
+    reqs = [Requirement(SCR, 20.87), Requirement("sa-pgd(eps=0.1)", 20.87)]
+    bare = EpochRow(7, eval_return=30.17, req_returns=[20.97, 29.60])
+    clear = EpochRow(8, eval_return=30.17, req_returns=[21.92, 29.60])
+    clean_gave = EpochRow(9, eval_return=27.0, req_returns=[25.0, 29.60])
+
+    evaluator = SimpleNamespace(reqs=reqs)  # all fix_callbacks reads of an evaluator
+
+    def stops(margin: float, row: EpochRow) -> bool:
+        callbacks = fix_callbacks(
+            evaluator,  # type: ignore[arg-type]
+            28.33,
+            name="t",
+            refit_critic_updates=0,
+            eval_critic_updates=0,
+            on_epoch=None,
+            stop_margin=margin,
+        )
+        (stop,) = [c for c in callbacks.callbacks if isinstance(c, StopWhen)]
+        return stop.done(row)
+
+    margin = FixConfig().stop_margin
+    assert margin == 0.05
+    assert stops(0.0, bare) and not stops(margin, bare)
+    assert stops(margin, clear) and not stops(0.0, clean_gave)
+
+
+def test_stop_margin_reaches_the_config_and_old_plans_stay_resumable():
+    """--stop-margin builds the config; a plan written before the field existed (it stopped
+    at the first pass) equals the plan of --stop-margin 0, so such a fix still resumes."""
+    from robustcheck.cli import build_parser
+    from robustcheck.cli.fix import fix_config
+    from robustcheck.fix import FixConfig
+
+    args = build_parser().parse_args(["fix", ZOO, "--stop-margin", "0.1"])
+    assert fix_config(args).stop_margin == 0.1
+    assert "stop_margin" not in FixConfig(stop_margin=0.0).to_dict()
+    assert FixConfig().to_dict()["stop_margin"] == 0.05
+    with pytest.raises(UsageError, match="--stop-margin"):
+        FixConfig(stop_margin=-0.1)
+
+
 def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, small_reach_data):
     """Epochs are evaluated on --select-seeds; before/after on the requirement's own seeds."""
     from robustcheck import fix
@@ -456,13 +508,14 @@ def test_failing_sa_requirement_is_fixed_by_the_smoothness_regulariser(
     capsys, tmp_path, small_reach_data, defense
 ):
     """End to end on the zoo agent and real FetchReach, with a tiny budget: SA-PGD at
-    ε = 0.1 fails (28.70 on seed 0 × 5 episodes); one epoch of 100 SAReg updates fixes it."""
+    ε = 0.1 fails (28.70 on seed 0 × 5 episodes); one epoch of 100 SAReg updates fixes it
+    (``--stop-margin 0``: stop at that first pass; 5 % over 29.2 would take the budget)."""
     out = tmp_path / "hardened.safetensors"
     code, _, err = run(
-        capsys, "fix", ZOO, "--attack", SA, "--min-return", "29.2", "--seeds", "0",
-        "--episodes", "5", "--defense", defense, "--dataset", small_reach_data, "--budget",
-        "3", "--cycles", "5", "--batches", "20", "--batch-size", "256", "--workers", "1",
-        "--threads", "1", "--out", str(out), "--json", str(tmp_path / "fix.json"),
+        capsys, "fix", ZOO, "--attack", SA, "--min-return", "29.2", "--stop-margin", "0",
+        "--seeds", "0", "--episodes", "5", "--defense", defense, "--dataset", small_reach_data,
+        "--budget", "3", "--cycles", "5", "--batches", "20", "--batch-size", "256",
+        "--workers", "1", "--threads", "1", "--out", str(out), "--json", str(tmp_path / "fix.json"),
     )  # fmt: skip
     assert code == 0, err
     doc = json.loads((tmp_path / "fix.json").read_text())

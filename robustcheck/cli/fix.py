@@ -366,6 +366,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="largest accepted fractional drop of the clean return (default 0.05)",
     )
     fx.add_argument(
+        "--stop-margin",
+        type=float,
+        default=d.stop_margin,
+        help="stop before the budget only once every attack's return on the selection "
+        "seeds is this fraction above its threshold (default %(default)s; 0: at the first pass)",
+    )
+    fx.add_argument(
         "--train-attack",
         action="append",
         default=None,

@@ -13,8 +13,8 @@
    ``export="sb3"`` hands the result back as an SB3 zip), a torch MLP actor.
 3. After each epoch, evaluate clean and under every requirement (on ``select_seeds`` when
    given, held out from the requirements' seeds); keep the epoch with the largest worst
-   slack; stop once every threshold holds and the clean return has not dropped more than
-   ``clean_tolerance``, or when the budget ends.
+   slack; stop once every threshold holds with ``stop_margin`` to spare and the clean
+   return has not dropped more than ``clean_tolerance``, or when the budget ends.
 4. Re-verify the kept agent with exactly the requirements' evaluations and write it
    atomically with its provenance (parent sha256, defence, settings, before/after).
 

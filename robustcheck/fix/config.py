@@ -35,6 +35,14 @@ class FixConfig:
     """Rows per update (with ``twins="same"``: half clean rows, half their SCR twins)."""
     clean_tolerance: float = 0.05
     """Largest accepted fractional drop of the clean return from the input agent's."""
+    stop_margin: float = 0.05
+    """The fix stops before its budget only once every requirement holds on the selection
+    seeds with this fractional margin over its threshold (return ≥ (1 + margin) ×
+    threshold); the verdict is still the plain threshold on the requirements' seeds. The
+    margin covers the gap between two sets of evaluation seeds: stopping at the first bare
+    pass on held-out seeds left FetchReach DDPG+SAReg 0.8 under its threshold on the
+    verdict seeds (20.97 there, 20.03 here; ``agents/FINDINGS.md``). ``0``: stop at the
+    first pass (the behaviour before this field; such plans resume with it)."""
     train_attacks: tuple[Attack, ...] = ()
     """SCAA's augmentation attacks (specs are parsed); empty: derived from the failing
     requirements."""
@@ -81,6 +89,8 @@ class FixConfig:
             raise UsageError(f"--kappa must be a finite number ≥ 0, got {self.kappa}")
         if not 0.0 <= self.sareg_ramp <= 1.0:
             raise UsageError(f"--sareg-ramp must be in [0, 1], got {self.sareg_ramp}")
+        if not 0.0 <= self.stop_margin < float("inf"):
+            raise UsageError(f"--stop-margin must be a finite number ≥ 0, got {self.stop_margin}")
         if not 0.0 <= self.clean_tolerance < 1.0:
             raise UsageError(f"--clean-tolerance must be in [0, 1), got {self.clean_tolerance}")
         # specs (the command line's, a plan's) become attacks here, once
@@ -104,4 +114,6 @@ class FixConfig:
                 del d[name]
         if self.algo is None:  # plans from before the field stay resumable
             del d["algo"]
+        if self.stop_margin == 0.0:  # likewise: a plan without it stopped at the first pass
+            del d["stop_margin"]
         return dict(json.loads(json.dumps(d)))

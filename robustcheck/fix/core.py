@@ -44,7 +44,7 @@ from robustcheck.fix.data import ROLLOUT_NOISE, FixData, check_rollout_settings,
 from robustcheck.fix.evaluator import Evaluator
 from robustcheck.fix.outcome import CANNOT_FIX, FixOutcome
 from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
-from robustcheck.fix.selection import improved, score, slack, why_not_improved
+from robustcheck.fix.selection import holds_with_margin, improved, score, why_not_improved
 from robustcheck.fix.workdir import (
     WORK_CHECKPOINT,
     best_attempt_path,
@@ -207,6 +207,7 @@ def fix_agent(
         refit_critic_updates=cfg.critic_updates if refresh_q and sa_reqs else 0,
         eval_critic_updates=tcfg.eval_critic_updates,
         on_epoch=on_epoch,
+        stop_margin=cfg.stop_margin,
     )
     trained = train(
         defense.spec,
@@ -536,17 +537,19 @@ def fix_callbacks(
     refit_critic_updates: int,
     eval_critic_updates: int,
     on_epoch: EpochHook | None,
+    stop_margin: float = 0.0,
 ) -> CallbackList:
     """A fix's callbacks: evaluate each epoch (:class:`FixEvaluation`), keep the epoch of
-    the best :func:`~robustcheck.fix.selection.score`, stop once every margin is ≥ 0,
-    report progress, refit the evaluation critic at the end."""
+    the best :func:`~robustcheck.fix.selection.score`, stop once every requirement holds
+    with ``stop_margin`` (:func:`~robustcheck.fix.selection.holds_with_margin`), report
+    progress, refit the evaluation critic at the end."""
     reqs = evaluator.reqs
 
     def fix_score(row: EpochRow) -> float:
         return score(row, reqs, clean_floor)
 
     def done(row: EpochRow) -> bool:
-        return slack(row, reqs, clean_floor) >= 0
+        return holds_with_margin(row, reqs, clean_floor, stop_margin)
 
     callbacks: list[TrainCallback] = [
         FixEvaluation(evaluator, name, refit_critic_updates),

@@ -37,6 +37,28 @@ def slack(row: EpochRow, reqs: Sequence[Requirement], clean_floor: float) -> flo
     return min(margins)
 
 
+def holds_with_margin(
+    row: EpochRow, reqs: Sequence[Requirement], clean_floor: float, margin: float
+) -> bool:
+    """Whether every requirement of a log row holds with the fractional ``margin`` over its
+    threshold (``return ≥ (1 + margin) × threshold``; a non-positive threshold needs
+    ``margin × |threshold|`` above it) and the clean return keeps its floor: when a fix
+    may stop before its budget.
+
+    Example:
+        >>> reqs = [Requirement("sa-pgd(eps=0.1)", 20.0)]
+        >>> row = EpochRow(0, eval_return=29.0, req_returns=[20.5])
+        >>> holds_with_margin(row, reqs, 28.0, 0.0), holds_with_margin(row, reqs, 28.0, 0.05)
+        (True, False)
+    """
+    if _clean(row) < clean_floor:
+        return False
+    return all(
+        ret >= r.min_return + margin * abs(r.min_return)
+        for ret, r in zip(row.req_returns, reqs, strict=True)
+    )
+
+
 def score(row: EpochRow, reqs: Sequence[Requirement], clean_floor: float) -> float:
     """How an epoch ranks: epochs that keep the clean return above ``clean_floor`` first,
     by their :func:`slack`; the others after all of them, by how far the clean return
