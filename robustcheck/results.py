@@ -25,6 +25,7 @@ from robustcheck.distributed import run_tasks
 from robustcheck.envs import FETCH_ENV_IDS
 from robustcheck.evaluation import do_nothing_return
 from robustcheck.plots import pyplot, save_png
+from robustcheck.results_fix import defence_table
 from robustcheck.scan import scan
 from robustcheck.zoo import Zoo, read_manifest, scan_path
 
@@ -185,12 +186,16 @@ def write_results(
     )
     lines += ["", "## Table 3 analogue: defended agents (`robustcheck fix`)", ""]
     lines += defended_table(scans, paper.get("table3", {}))
+    # measures any missing floor into floors.json, which the tables below read
+    floor_section = floor_lines(sorted({d["env_id"] for d in scans.values()}), root)
+    floors = json.loads((root / "results" / "floors.json").read_text())
+    lines += ["", "### By defence: one requirement for every attack (`fix --defense`)", ""]
+    lines += defence_table(scans, floors, root / "results", MIN_MARGIN)
     lines += ["", "## The agents: data, training and the critic SA attacks used", ""]
     lines += agents_table(read_manifest(root), every)
     lines += ["", "## Do-nothing floor", ""]
-    lines += floor_lines(sorted({d["env_id"] for d in scans.values()}), root)
+    lines += floor_section
     lines += ["", "## The paper's claims on our agents", ""]
-    floors = json.loads((root / "results" / "floors.json").read_text())
     lines += claims(scans, floors)
     plot_overview(scans, floors, root / "results" / "overview.png")
     scans = every

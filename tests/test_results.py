@@ -178,3 +178,40 @@ def test_trained_seeds_get_one_row_of_means_and_leave_the_other_tables():
              for k in range(2)}  # fmt: skip
     rows = seeds_table(seed_groups(other), other, ["Nature"], {"FetchPush-v4/gofar": [18.38]})
     assert rows[-1] == "| FetchPush-v4/gofar-e0.3-n0.2-r0.3 (2) | 18.50 ± 0.50 (18.38) |"
+
+
+def test_the_table_by_defence_reads_each_fix_outcome_and_names_what_is_not_run(tmp_path):
+    """Issue 18's Table 3 by defence, on the real outcome of the Reach DDPG + SAReg fix
+    (session 11: not fixed, worst attack 9.45 → 20.03 against the threshold 20.87) and an
+    ``auto`` outcome derived from it: one row per plain agent clear of the floor."""
+    import json
+    import shutil
+    from pathlib import Path
+
+    from robustcheck.results_fix import defence_table, eligible, read_fixes
+
+    real = Path(__file__).parents[1] / "agents/results/fix18-FetchReach-v4-ddpg-sareg.json"
+    shutil.copy(real, tmp_path / "fix18-FetchReach-v4-ddpg-sareg.json")
+    auto = json.loads(real.read_text())
+    auto.update(status="fixed", defense="sareg+scaa", defense_reason="SA-PGD and SCR failed")
+    (tmp_path / "fix18-FetchReach-v4-ddpg-auto.json").write_text(json.dumps(auto))
+    (tmp_path / "fix18-notes.json").write_text(json.dumps({"fixes": []}))  # not an outcome
+    fixes = read_fixes(tmp_path)
+    assert sorted(fixes) == [("FetchReach-v4/ddpg", "auto"), ("FetchReach-v4/ddpg", "sareg")]
+
+    scans = {
+        "FetchReach-v4/ddpg": {"env_id": "FetchReach-v4", **doc(29.82)},
+        "FetchReach-v4/ddpg+scaa": {"env_id": "FetchReach-v4", **doc(29.88)},  # defended
+        "FetchPush-v4/gofar": {"env_id": "FetchPush-v4", **doc(9.76)},
+        "FetchPush-v4/gofar-simsr": {"env_id": "FetchPush-v4", **doc(3.39)},  # at the floor
+        "FetchSlide-v4/ddpg": {"env_id": "FetchSlide-v4", **doc(0.0)},
+    }
+    floors = {"FetchPush-v4": 3.18, "FetchReach-v4": 0.0, "FetchSlide-v4": 0.0}
+    assert eligible(scans, floors, 1.0) == ["FetchPush-v4/gofar", "FetchReach-v4/ddpg"]
+    rows = defence_table(scans, floors, tmp_path, 1.0)
+    assert "Run: 2 fixes, 1 fixed." in rows
+    (push,) = [r for r in rows if r.startswith("| FetchPush")]
+    assert push == "| FetchPush-v4/gofar | not run | not run | not run |"
+    (reach,) = [r for r in rows if r.startswith("| FetchReach")]
+    assert reach.startswith("| FetchReach-v4/ddpg (20.87) | not run | not fixed: 9.45 → 20.03;")
+    assert "clean 29.82 → 29.70 (-0.4%) | **fixed** (sareg+scaa): 9.45 → 20.03" in reach
