@@ -19,7 +19,7 @@
 #   keeps that hour out of the fixes: Reach ≈ 2 min, Push and PickAndPlace ≈ 40 min each)
 #
 #   F='--attack worst(eps=0.1) --seeds 0-4 --select-seeds 100-104 --episodes 10 --budget 30 --threads 1'
-#   for D in sareg auto; do
+#   for D in sareg auto scaa; do
 #   robustcheck fix FetchReach-v4/ddpg          $F --min-return 20.87 --defense $D --out agents/FetchReach-v4/ddpg+$D.safetensors
 #   robustcheck fix FetchReach-v4/gcsl          $F --min-return 14.45 --defense $D --out agents/FetchReach-v4/gcsl+$D.safetensors
 #   robustcheck fix FetchReach-v4/gofar         $F --min-return 18.62 --defense $D --out agents/FetchReach-v4/gofar+$D.safetensors
@@ -44,13 +44,13 @@
 # all 18 fixes ≤ 7.5 h sequentially (plus ≈ 1.5 h of dataset collection), about half on
 # two cores with two fixes at a time (each is 1 torch thread + its env threads).
 #
-#   bash agents/make_defended_sareg.sh [DEFENSE ...]        (default: sareg auto)
+#   bash agents/make_defended_sareg.sh [DEFENSE ...]        (default: sareg auto scaa; scaa: the paper's defence under the same requirement, the baseline column of RESULTS.md's table by defence)
 #   BUDGET=20 FIX_ARGS="--sareg-ramp 0.25" bash agents/make_defended_sareg.sh sareg
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUDGET=${BUDGET:-30}
 FIX_ARGS=${FIX_ARGS:-}  # more `robustcheck fix` options (e.g. --kappa 10, --sareg-ramp 0.25)
-DEFENSES=${*:-"sareg auto"}
+DEFENSES=${*:-"sareg auto scaa"}
 # agent:threshold — every plain agent with a clean return ≥ 2 × the do-nothing floor
 AGENTS=${AGENTS:-"FetchReach-v4/ddpg:20.87 FetchReach-v4/gcsl:14.45 FetchReach-v4/gofar:18.62
 FetchReach-v4/ddpg-simsr:20.83 FetchReach-v4/gofar-simsr:19.25 FetchPush-v4/ddpg:8.16

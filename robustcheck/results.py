@@ -25,7 +25,7 @@ from robustcheck.distributed import run_tasks
 from robustcheck.envs import FETCH_ENV_IDS
 from robustcheck.evaluation import do_nothing_return
 from robustcheck.plots import pyplot, save_png
-from robustcheck.results_fix import defence_table
+from robustcheck.results_fix import defence_seeds_table, defence_table
 from robustcheck.scan import scan
 from robustcheck.zoo import Zoo, read_manifest, scan_path
 
@@ -191,6 +191,8 @@ def write_results(
     floors = json.loads((root / "results" / "floors.json").read_text())
     lines += ["", "### By defence: one requirement for every attack (`fix --defense`)", ""]
     lines += defence_table(scans, floors, root / "results", MIN_MARGIN)
+    if over_seeds := defence_seeds_table(root / "results"):
+        lines += ["", *over_seeds]
     lines += ["", "## The agents: data, training and the critic SA attacks used", ""]
     lines += agents_table(read_manifest(root), every)
     lines += ["", "## Do-nothing floor", ""]

@@ -11,12 +11,15 @@ this module only reads those files.
 from __future__ import annotations
 
 import json
+import re
+import statistics
 from pathlib import Path
 from typing import Any
 
 COLUMNS = ("scaa", "sareg", "auto")
 """The table's defence columns, in order (``auto``: the attack-matched choice)."""
 PATTERN = "fix18-*.json"
+_SEED = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
 
 
 def read_fixes(results_dir: Path) -> dict[tuple[str, str], dict[str, Any]]:
@@ -71,7 +74,9 @@ def defence_table(
     """Markdown lines: one row per :func:`eligible` agent (and any other agent a fix was
     run on), one column per defence of :data:`COLUMNS`."""
     fixes = read_fixes(results_dir)
-    names = sorted(set(eligible(scans, floors, min_margin)) | {a for a, _ in fixes})
+    names = sorted(
+        set(eligible(scans, floors, min_margin)) | {a for a, _ in fixes if not _SEED.match(a)}
+    )
     thresholds = {a: d["before"][1]["min_return"] for (a, _), d in fixes.items()}
     done = [d for d in fixes.values() if d["status"] == "fixed"]
     out = [
@@ -93,4 +98,55 @@ def defence_table(
         thr = f" ({thresholds[name]:.2f})" if name in thresholds else ""
         row = [cell(fixes.get((name, c))) for c in COLUMNS]
         out.append(f"| {name}{thr} | " + " | ".join(row) + " |")
+    return out
+
+
+def _mean_std(values: list[float]) -> str:
+    return f"{statistics.fmean(values):.2f} ± {statistics.pstdev(values):.2f}"
+
+
+def seeds_cell(docs: list[dict[str, Any]]) -> str:
+    """Several training seeds' fixes with one defence: how many pass after it (fixed, or
+    already robust with nothing to fix), the best
+    attack's return before → after and the clean change, mean ± std over the seeds."""
+    tuned = [d for d in docs if d["after"]]
+    fixed = sum(d["status"] in ("fixed", "already robust") for d in docs)
+    text = f"{fixed}/{len(docs)} fixed"
+    if tuned:
+        before = [_worst(d["before"]) for d in tuned]
+        after = [_worst(d["after"]) for d in tuned]
+        clean = [(d["after"][0]["mean"] - d["before"][0]["mean"]) / d["before"][0]["mean"]
+                 for d in tuned]  # fmt: skip
+        text += f": {_mean_std(before)} → {_mean_std(after)}; clean {statistics.fmean(clean):+.1%}"
+    return text
+
+
+def defence_seeds_table(results_dir: Path) -> list[str]:
+    """Markdown lines: the fixes of an agent's training seeds (``<agent>-seed<k>``, with
+    the agent itself as seed 0) aggregated per defence; empty when none were run."""
+    fixes = read_fixes(results_dir)
+    groups: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for (agent, column), doc in fixes.items():
+        m = _SEED.match(agent)
+        if m:
+            groups.setdefault(m["base"], {}).setdefault(column, []).append(doc)
+    if not groups:
+        return []
+    for base, columns in groups.items():  # seed 0: the zoo's agent itself
+        for column, docs in columns.items():
+            if (base, column) in fixes:
+                docs.insert(0, fixes[(base, column)])
+    out = [
+        "Over training seeds (issue 18, item 4; `agents/make_multiseed_fix.sh`): the same "
+        "fix applied to the agent (seed 0) and to `<agent>-seed<k>`, each with the "
+        "threshold 0.7 × its own clean return. Each cell: how many were fixed, then the best "
+        "attack's return plain → defended and the clean change, mean ± std over the seeds.",
+        "",
+        "| agent (seeds) | " + " | ".join(COLUMNS) + " |",
+        "|---" * (len(COLUMNS) + 1) + "|",
+    ]
+    for base, columns in sorted(groups.items()):
+        n = max(len(d) for d in columns.values())
+        row = [seeds_cell(columns[c]) if c in columns else "not run" for c in COLUMNS]
+        out.append(f"| {base} ({n}) | " + " | ".join(row) + " |")
     return out

@@ -215,3 +215,34 @@ def test_the_table_by_defence_reads_each_fix_outcome_and_names_what_is_not_run(t
     (reach,) = [r for r in rows if r.startswith("| FetchReach")]
     assert reach.startswith("| FetchReach-v4/ddpg (20.87) | not run | not fixed: 9.45 → 20.03;")
     assert "clean 29.82 → 29.70 (-0.4%) | **fixed** (sareg+scaa): 9.45 → 20.03" in reach
+
+
+def test_fixes_of_training_seeds_are_aggregated_over_the_seeds(tmp_path):
+    """``<agent>-seed<k>`` fixes get one row with the agent itself as seed 0: how many
+    were fixed and the mean ± std over the seeds; they get no row of their own."""
+    import json
+    from pathlib import Path
+
+    from robustcheck.results_fix import defence_seeds_table, defence_table
+
+    real = json.loads(
+        (Path(__file__).parents[1] / "agents/results/fix18-FetchReach-v4-ddpg-sareg.json")
+        .read_text()
+    )  # fmt: skip
+    assert defence_seeds_table(tmp_path) == []
+    for k, (status, worst_after) in enumerate([("not fixed", 20.03), ("fixed", 22.03)]):
+        fix = json.loads(json.dumps(real))
+        fix["status"] = status
+        for check in fix["after"][1:]:  # the worst attack after: worst_after
+            check["mean"] = max(check["mean"], worst_after)
+        name = "ddpg" if k == 0 else f"ddpg-seed{k}"
+        fix["agent"] = f"FetchReach-v4/{name}"
+        (tmp_path / f"fix18-FetchReach-v4-{name}-sareg.json").write_text(json.dumps(fix))
+    rows = defence_seeds_table(tmp_path)
+    assert rows[-1] == (
+        "| FetchReach-v4/ddpg (2) | not run | 1/2 fixed: 9.45 ± 0.00 → 21.03 ± 1.00; "
+        "clean -0.4% | not run |"
+    )
+    scans = {"FetchReach-v4/ddpg": {"env_id": "FetchReach-v4", **doc(29.82)}}
+    names = [r.split(" ")[1] for r in defence_table(scans, {}, tmp_path, 1.0) if r[:3] == "| F"]
+    assert names == ["FetchReach-v4/ddpg"]
