@@ -24,6 +24,10 @@ from robustcheck.envs import (
 from robustcheck.errors import UsageError
 
 
+STATE = ("qpos", "qvel", "mocap_pos", "mocap_quat", "ctrl", "act", "qacc_warmstart", "time")
+"""What the next step is computed from (the warm start: what mj_step's solver starts at)."""
+
+
 @pytest.mark.parametrize("env_id", FAST_OBS_IDS)
 def test_fast_paths_are_bit_identical_to_the_stock_env(env_id):
     """Fast observations (``mat2euler`` on floats included), fast actions (``_set_action``,
@@ -42,7 +46,7 @@ def test_fast_paths_are_bit_identical_to_the_stock_env(env_id):
             for k in a:
                 assert np.array_equal(a[k], b[k]) and np.array_equal(a[k], c[k]), k
             d1, d2, d3 = stock.unwrapped.data, fast.unwrapped.data, lean.data
-            for field in ("qpos", "qvel", "mocap_pos", "mocap_quat", "ctrl", "act"):
+            for field in STATE:
                 assert np.array_equal(getattr(d1, field), getattr(d2, field)), field
                 assert np.array_equal(getattr(d1, field), getattr(d3, field)), field
             act = rng.uniform(-1.2, 1.2, 4).astype(np.float32)  # beyond the box: clipped

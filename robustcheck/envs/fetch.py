@@ -209,7 +209,13 @@ def install_fast_actions(env: Any) -> None:
         if env.block_gripper:
             for adr in finger_adr:
                 data.qpos[adr : adr + 1] = 0.0
-            mujoco.mj_forward(model, data)
+            # The stock code calls mj_forward here. Of its results only the position
+            # stage's are read before the next mj_step recomputes all of them from qpos,
+            # qvel, ctrl, mocap and the warm start (which only mj_step writes): the
+            # observation's site poses and Jacobians, the mocap welds' body poses. Those
+            # two stages give the same bits; the constraint solve (~80 % of it) is skipped.
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)
 
     env._set_action = _set_action
     env._step_callback = _step_callback
