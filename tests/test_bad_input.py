@@ -136,6 +136,7 @@ def _cases() -> list[tuple[list[str], str]]:
         ([*FIX, "--defense", "nope"], "--defense"),
         ([*FIX, "--budget", "0"], "--budget"),
         ([*FIX, "--clean-tolerance", "1.5"], "--clean-tolerance"),
+        ([*FIX, "--stop-margin", "-0.1"], "--stop-margin"),
         ([*FIX, "--select-seeds", "-1"], "--select-seeds"),
         ([*FIX, "--attack", "none"], "clean evaluation"),
         (["fix", "--from-report", "missing.json"], "missing.json"),
