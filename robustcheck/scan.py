@@ -80,14 +80,9 @@ def scan_agents(
     clean per agent), is a Ray task; the results equal the serial run's, since every
     episode is seeded on its own (:mod:`robustcheck.seeding`). ``stats`` (one agent's
     statistics) needs a single agent."""
-    if attacks and (update != "sign" or columns != "stated"):
-        raise UsageError(
-            "update and columns shape the paper's attack set: with your own attacks, write "
-            "update=grad and the target into their specs"
-        )
+    check_variant(attacks, target, space, update, columns)
     if stats is not None and len(agents) != 1:
         raise UsageError("stats= are one agent's input statistics: scan one agent with them")
-    paper_attack_set(0.1, target, space, update=update, columns=columns)  # validated first
     plans = []
     for agent, env in agents:
         loaded = LoadedAgent.of(agent)
@@ -114,6 +109,20 @@ def scan_agents(
         out.append((clean, {eps: [(label, next(results)) for label, _ in cols[eps]]
                             for eps in eps_values}))  # fmt: skip
     return out
+
+
+def check_variant(
+    attacks: Sequence[Attack] | None, target: str, space: str, update: str, columns: str
+) -> None:
+    """Refuse a scan's attack-set options that cannot go together (a
+    :class:`~robustcheck.errors.UsageError` naming the fix), before any work: ``update``
+    and ``columns`` shape the paper's set, so they do not apply to attacks given."""
+    if attacks and (update != "sign" or columns != "stated"):
+        raise UsageError(
+            "--update and --columns (update=, columns=) shape the paper's attack set: with "
+            "your own attacks (--attack), write update=grad and the target into their specs"
+        )
+    paper_attack_set(0.1, target, space, update=update, columns=columns)
 
 
 def _evaluate_all(

@@ -203,7 +203,7 @@ def paper_attack_set(
         raise UsageError(f"columns must be one of {', '.join(COLUMN_SETS)}, got {columns!r}")
     if columns == "traced" and target != "state":
         raise UsageError(
-            f"traced columns are Table 1's, a state attack: drop --target {target} "
+            f"--columns traced runs Table 1's state attacks: drop --target {target} "
             "or use --columns stated"
         )
     common: dict = dict(eps=eps, target=target, space=space, eps_goal=eps_goal)

@@ -114,18 +114,12 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from robustcheck.attacks import parse
     from robustcheck.checkpoint import atomic_write_bytes
     from robustcheck.evaluation import Result
-    from robustcheck.scan import columns, scan_agents, scan_doc
+    from robustcheck.scan import check_variant, columns, scan_agents, scan_doc
     from robustcheck.zoo import DEFAULT_AGENT
 
     eps_values = parse_eps_list(args.eps)
     attacks = [parse(a) for a in args.attack] if args.attack else None
-    if attacks and (args.update != "sign" or args.columns != "stated"):
-        raise UsageError(
-            "--update and --columns shape the paper's attack set: with --attack, write "
-            "update=grad and the target into the specs"
-        )
-    if args.columns == "traced" and args.target != "state":
-        raise UsageError("--columns traced is Table 1's state attack: drop --target or the option")
+    check_variant(attacks, args.target, args.space, args.update, args.columns)
     if args.episodes < 1:
         raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
     names = args.agent or [DEFAULT_AGENT]
@@ -138,7 +132,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     given = env_task(args.env, args.env_kwargs) if args.env else None
     agents = [_resolve(name, args, given) for name in names]  # every error before any work
     per_agent = [
-        1 + columns(lo.agent.q is not None, attacks) * len(eps_values) for lo, _, _ in agents
+        1 + columns(lo.agent.q is not None, attacks) * len(eps_values) for lo, *_ in agents
     ]
     with ctx.progress() as bar:
         label = agents[0][0].name if len(agents) == 1 else f"{len(agents)} agents"
@@ -150,18 +144,18 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
             bar.update(task, info=f"{r.agent}, {r.attack}: {r.mean:.2f}")
 
         scans = scan_agents(
-            [(lo, env) for lo, env, _ in agents], eps_values, target=args.target,
+            [(lo, env) for lo, env, *_ in agents], eps_values, target=args.target,
             space=args.space, attacks=attacks, episodes=args.episodes, seeds=args.seeds,
             workers=args.workers or None, device=args.device, on_result=done,
             update=args.update, columns=args.columns, ray=args.ray,
         )  # fmt: skip
     docs = []
-    for (loaded, env, env_id), (clean, table) in zip(agents, scans, strict=True):
+    for (loaded, env, env_id, goal), (clean, table) in zip(agents, scans, strict=True):
         doc = scan_doc(
             loaded, env_id, clean, table, space=args.space, target=args.target,
             update=args.update, columns=args.columns,
         )  # fmt: skip
-        certs = _show(loaded, env, clean, table, args, ctx)
+        certs = _show(loaded, env, goal, clean, table, args, ctx)
         if certs is not None:
             doc["certified"] = [c.to_dict() for c in certs]
         docs.append(doc)
@@ -173,7 +167,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     if args.plot_path:
         from robustcheck.plots import plot_scan
 
-        loaded, _, env_id = agents[0]
+        loaded, _, env_id, _ = agents[0]
         clean, table = scans[0]
         note = _space_note(table, args.space)
         plot_scan(args.plot_path, clean, table, title=f"{loaded.name} on {env_id} ({note})")
@@ -181,9 +175,10 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     return 0
 
 
-def _resolve(name: str, args: argparse.Namespace, given: Any) -> tuple[Any, Any, str]:
-    """``(loaded agent, env, env id)`` of one agent to scan: ``--env`` (made with
-    ``--env-kwargs``), else the env and kwargs its checkpoint records; checked compatible."""
+def _resolve(name: str, args: argparse.Namespace, given: Any) -> tuple[Any, Any, str, Any]:
+    """``(loaded agent, env, env id, goal task)`` of one agent to scan: ``--env`` (made
+    with ``--env-kwargs``), else the env and kwargs its checkpoint records; checked
+    compatible (the goal task is what the check returns)."""
     from robustcheck.api import resolve_agent
     from robustcheck.evaluation import check_compatible
 
@@ -193,8 +188,8 @@ def _resolve(name: str, args: argparse.Namespace, given: Any) -> tuple[Any, Any,
     env_id = args.env or loaded.env_id or ""
     # the kwargs the agent was trained with travel in its metadata
     env = given if given is not None else env_task(env_id, loaded.meta.get("env_kwargs"))
-    check_compatible(loaded.agent, env)  # before the progress bar: an error is one line
-    return loaded, env, env_id
+    goal = check_compatible(loaded.agent, env)  # before the progress bar: one line
+    return loaded, env, env_id, goal
 
 
 def _space_note(table: Any, space: str) -> str:
@@ -204,14 +199,11 @@ def _space_note(table: Any, space: str) -> str:
     return "ε in the raw observation space"
 
 
-def _show(loaded: Any, env: Any, clean: Any, table: Any, args: argparse.Namespace,
+def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argparse.Namespace,
           ctx: Context) -> Any:  # fmt: skip
     """Print one agent's table (and its certified bounds with ``--certify``, returned)."""
     from rich.table import Table
 
-    from robustcheck.evaluation import check_compatible
-
-    goal = check_compatible(loaded.agent, env)
     variant = "".join(
         [f", update={args.update}" if args.update != "sign" else "",
          ", columns traced to the paper's appendix" if args.columns == "traced" else ""]
