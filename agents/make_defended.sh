@@ -25,21 +25,7 @@ FIX_ARGS=${FIX_ARGS:-}  # more `robustcheck fix` options (recorded in the manife
 ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
 # The plain agent's recorded `robustcheck train` arguments with the defended algorithm,
 # this output and one thread (SCAA/SAR gain nothing from a second).
-from_scratch() {
-  python - "$@" <<'PY'
-import shlex, sys
-import robustcheck.zoo as z
-parent, algo, out = sys.argv[1:]
-words = shlex.split(z.Zoo.discover().entries()[parent]["train_command"])[2:]  # after "robustcheck train"
-words = [w for w in words if w not in ("--overwrite", "--resume")]  # older records had them
-for flag, value in (("--algo", algo), ("--out", out), ("--threads", "1")):
-    if flag in words:
-        words[words.index(flag) + 1] = value
-    else:
-        words += [flag, value]
-print(shlex.join(words))
-PY
-}
+from_scratch() { python agents/recorded_train.py "$1" --algo "$2" --out "$3" --threads 1; }
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
 for env in $ENVS; do
   for pair in $PAIRS; do

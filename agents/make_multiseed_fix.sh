@@ -20,49 +20,22 @@ FIX_ARGS=${FIX_ARGS:-}
 SEEDS=${SEEDS:-"1 2"}
 AGENTS=${AGENTS:-"FetchReach-v4/ddpg FetchPush-v4/ddpg FetchPickAndPlace-v4/gofar"}
 DEFENSES=${*:-auto}
-# The zoo agent's recorded `robustcheck train` arguments with this seed, output and
-# 2 threads (plain training uses both cores; benchmarks/bench_train.py).
-seed_command() {
-  python - "$@" <<'PY'
-import shlex, sys
-import robustcheck.zoo as z
-parent, seed, out = sys.argv[1:]
-words = shlex.split(z.Zoo.discover().entries()[parent]["train_command"])[2:]  # after "robustcheck train"
-words = [w for w in words if w not in ("--overwrite", "--resume")]
-for flag, value in (("--seed", seed), ("--out", out), ("--threads", "2")):
-    if flag in words:
-        words[words.index(flag) + 1] = value
-    else:
-        words += [flag, value]
-print(shlex.join(words))
-PY
-}
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
-clean_of() { python -c "import robustcheck.zoo as z; print(round(0.7 * z.Zoo.discover().entries()['$1']['clean']['mean'], 2))"; }
-mkdir -p agents/results
+threshold() { python -c "import robustcheck.zoo as z; print(round(0.7 * z.Zoo.discover().entries()['$1']['clean']['mean'], 2))"; }
+pairs=""
 for base in $AGENTS; do
-  env=${base%%/*}; algo=${base##*/}
   for k in $SEEDS; do
     name="$base-seed$k"; file="agents/$name.safetensors"
     if ! in_zoo "$name"; then
+      # the zoo agent's recorded training with this seed and output, on both cores
+      # (plain training uses two threads; benchmarks/bench_train.py)
       r=""; [ -f "$file.state" ] && r="--resume"
-      [ -f "$file" ] && [ ! -f "$file.state" ] || eval robustcheck train "$(seed_command "$base" "$k" "$file")" $r
+      [ -f "$file" ] && [ ! -f "$file.state" ] ||
+        eval robustcheck train "$(python agents/recorded_train.py "$base" --seed "$k" --out "$file" --threads 2)" $r
       robustcheck zoo add "$name" "$file"
     fi
-    thr=$(clean_of "$name")
-    for defense in $DEFENSES; do
-      out="agents/$env/$algo-seed$k+$defense.safetensors"
-      [ -f "$out" ] || [ -f "agents/$env/$algo-seed$k+$defense.best-attempt.safetensors" ] && continue
-      resume=""; [ -d "$out.fixing" ] && resume="--resume"
-      set +e
-      # shellcheck disable=SC2086
-      robustcheck fix "$name" --attack "worst(eps=0.1)" --min-return "$thr" --defense "$defense" \
-          --seeds 0-4 --select-seeds 100-104 --episodes 10 --budget "$BUDGET" --threads 1 \
-          --out "$out" --json "agents/results/fix18-$env-$algo-seed$k-$defense.json" \
-          --plot "agents/results/fix18-$env-$algo-seed$k-$defense.png" $FIX_ARGS $resume
-      code=$?
-      set -e
-      [ $code -le 1 ] || exit $code
-    done
+    pairs="$pairs $name:$(threshold "$name")"
   done
 done
+# the fixes themselves are make_defended_sareg.sh's, with these agents and thresholds
+AGENTS="$pairs" BUDGET=$BUDGET FIX_ARGS=$FIX_ARGS bash agents/make_defended_sareg.sh $DEFENSES
