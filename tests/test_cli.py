@@ -164,6 +164,10 @@ def test_reproduce_runs_the_protocol_over_seeds(capsys, tmp_path):
         "5",
         "--eval-critic-updates",
         "10",
+        "--lr-actor",
+        "0.002",
+        "--threads",
+        "1",
     )
     assert code == 0, err
     doc = json.loads((out / "reproduce.json").read_text())
@@ -179,6 +183,7 @@ def test_reproduce_runs_the_protocol_over_seeds(capsys, tmp_path):
     from robustcheck.data.dataset import load_dataset
 
     _, meta = load_agent_file(out / "gcsl-seed1.safetensors")
+    assert meta["train"]["lr_actor"] == 0.002  # train's optimiser options, shared
     assert meta["command"].startswith("robustcheck reproduce --env FetchReach-v4 --algo gcsl")
     assert meta["command"].endswith("(this agent: gcsl-seed1.safetensors there)")
     collect_cmd = meta["dataset"]["recipe"]["command"].split()

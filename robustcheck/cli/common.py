@@ -231,6 +231,26 @@ def add_schedule_options(p: argparse.ArgumentParser, defaults: Any, epochs: bool
         p.add_argument(flag, type=int, default=default, help=f"{what} (default %(default)s)")
 
 
+def add_optimiser_options(p: argparse.ArgumentParser, defaults: Any) -> None:
+    """``--relabel --lr-actor --lr-critic``, defaulting to the TrainConfig ``defaults``
+    (``None``: the algorithm's own; ``train`` and ``reproduce``)."""
+    p.add_argument(
+        "--relabel",
+        type=float,
+        default=defaults.relabel,
+        help="HER relabelling probability (default: the algorithm's)",
+    )
+    p.add_argument(
+        "--lr-actor",
+        type=float,
+        default=defaults.lr_actor,
+        help="default: the algorithm's (GoFAR's code)",
+    )
+    p.add_argument(
+        "--lr-critic", type=float, default=defaults.lr_critic, help="default: the algorithm's"
+    )
+
+
 def add_protocol_seeds(p: argparse.ArgumentParser, what: str) -> None:
     """``--seeds``, defaulting to the paper's protocol (seeds 0-4)."""
     p.add_argument(

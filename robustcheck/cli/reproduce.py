@@ -37,6 +37,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     )
     common.add_expert_exploration(rp)
     common.add_schedule_options(rp, t)
+    common.add_optimiser_options(rp, t)
+    common.add_threads(rp)
     rp.add_argument(
         "--eval-critic-updates",
         type=int,
@@ -55,6 +57,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from robustcheck.algos import TrainConfig
     from robustcheck.reproduce import Protocol, reproduce
 
+    common.set_threads(args.threads)
     protocol = Protocol(
         env_id=args.env,
         algo=args.algo,

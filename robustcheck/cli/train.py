@@ -11,6 +11,7 @@ from robustcheck.cli.common import (
     Context,
     add_early_stopping_options,
     add_env_options,
+    add_optimiser_options,
     add_schedule_options,
     add_threads,
     check_output,
@@ -46,16 +47,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     )
     tr.add_argument("--out", required=True, help="checkpoint to write (.safetensors)")
     add_schedule_options(tr, t)
-    tr.add_argument(
-        "--relabel",
-        type=float,
-        default=t.relabel,
-        help="HER relabelling probability (default: the algorithm's)",
-    )
-    tr.add_argument(
-        "--lr-actor", type=float, default=t.lr_actor, help="default: the algorithm's (GoFAR's code)"
-    )
-    tr.add_argument("--lr-critic", type=float, default=t.lr_critic, help="default: the algorithm's")
+    add_optimiser_options(tr, t)
     tr.add_argument("--seed", type=int, default=t.seed, help="training seed (default %(default)s)")
     tr.add_argument(
         "--simsr-weight",
