@@ -89,7 +89,7 @@ def defence_table(
         "the defence it chose. Agents: every plain agent with a clean return ≥ 2 × its "
         "task's do-nothing floor.",
         "",
-        f"Run: {len(fixes)} fixes, {len(done)} fixed.",
+        f"Fixes run: {len(fixes)}; fixed: {len(done)}.",
         "",
         "| agent (threshold) | " + " | ".join(COLUMNS) + " |",
         "|---" * (len(COLUMNS) + 1) + "|",

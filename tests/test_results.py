@@ -209,7 +209,7 @@ def test_the_table_by_defence_reads_each_fix_outcome_and_names_what_is_not_run(t
     floors = {"FetchPush-v4": 3.18, "FetchReach-v4": 0.0, "FetchSlide-v4": 0.0}
     assert eligible(scans, floors, 1.0) == ["FetchPush-v4/gofar", "FetchReach-v4/ddpg"]
     rows = defence_table(scans, floors, tmp_path, 1.0)
-    assert "Run: 2 fixes, 1 fixed." in rows
+    assert "Fixes run: 2; fixed: 1." in rows
     (push,) = [r for r in rows if r.startswith("| FetchPush")]
     assert push == "| FetchPush-v4/gofar | not run | not run | not run |"
     (reach,) = [r for r in rows if r.startswith("| FetchReach")]
