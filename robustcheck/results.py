@@ -25,7 +25,7 @@ from robustcheck.distributed import run_tasks
 from robustcheck.envs import FETCH_ENV_IDS
 from robustcheck.evaluation import do_nothing_return
 from robustcheck.plots import pyplot, save_png
-from robustcheck.results_fix import defence_seeds_table, defence_table
+from robustcheck.results_fix import SEED_NAME, defence_seeds_table, defence_table
 from robustcheck.scan import scan
 from robustcheck.zoo import Zoo, read_manifest, scan_path
 
@@ -164,7 +164,7 @@ def write_results(
     every = scans
     trained_seeds = seed_groups(every)
     # the extra trained seeds have their own table; the other tables keep one agent each
-    scans = {n: d for n, d in every.items() if not _SEED.match(n)}
+    scans = {n: d for n, d in every.items() if not SEED_NAME.match(n)}
     plain = [n for n in scans if "+" not in n and not n.endswith("-simsr")]
     lines += _table(plain, scans, cols, paper["table1"])
     if trained_seeds:
@@ -292,9 +292,6 @@ def floor_lines(env_ids: list[str], root: Path) -> list[str]:
     ]
 
 
-_SEED = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
-
-
 _RECIPE = re.compile(r"-e[0-9.]+(-n[0-9.]+)?(-r[0-9.]+)?$")
 """The data-recipe suffix of a seed group's name (``-e0.3``: 30 % expert data;
 ``-e0.3-n0.2-r0.3``: that expert exploring, ``collect --expert-noise/--expert-random``)."""
@@ -305,7 +302,7 @@ def seed_groups(scans: dict[str, dict]) -> dict[str, list[str]]:
     seeds (``FetchPush-v4/gofar`` ← ``FetchPush-v4/gofar-seed0`` … ``seed4``)."""
     groups: dict[str, list[str]] = {}
     for name in sorted(scans):
-        m = _SEED.match(name)
+        m = SEED_NAME.match(name)
         if m:
             groups.setdefault(m["base"], []).append(name)
     return {b: ns for b, ns in groups.items() if len(ns) >= 2}

@@ -19,7 +19,8 @@ from typing import Any
 COLUMNS = ("scaa", "sareg", "auto")
 """The table's defence columns, in order (``auto``: the attack-matched choice)."""
 PATTERN = "fix18-*.json"
-_SEED = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
+SEED_NAME = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
+"""A zoo name of an extra trained seed: ``<base>-seed<k>`` (``robustcheck reproduce``'s)."""
 
 
 def read_fixes(results_dir: Path) -> dict[tuple[str, str], dict[str, Any]]:
@@ -39,7 +40,7 @@ def eligible(scans: dict[str, dict], floors: dict[str, float], min_margin: float
     twice their task's do-nothing floor and ``min_margin`` above it."""
     out = []
     for name, doc in sorted(scans.items()):
-        if "+" in name:
+        if "+" in name or SEED_NAME.match(name):
             continue
         clean, floor = doc["clean"]["mean"], floors.get(doc["env_id"], 0.0)
         if clean >= 2 * floor and clean - floor >= min_margin:
@@ -75,7 +76,7 @@ def defence_table(
     run on), one column per defence of :data:`COLUMNS`."""
     fixes = read_fixes(results_dir)
     names = sorted(
-        set(eligible(scans, floors, min_margin)) | {a for a, _ in fixes if not _SEED.match(a)}
+        set(eligible(scans, floors, min_margin)) | {a for a, _ in fixes if not SEED_NAME.match(a)}
     )
     thresholds = {a: d["before"][1]["min_return"] for (a, _), d in fixes.items()}
     done = [d for d in fixes.values() if d["status"] == "fixed"]
@@ -127,7 +128,7 @@ def defence_seeds_table(results_dir: Path) -> list[str]:
     fixes = read_fixes(results_dir)
     groups: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for (agent, column), doc in fixes.items():
-        m = _SEED.match(agent)
+        m = SEED_NAME.match(agent)
         if m:
             groups.setdefault(m["base"], {}).setdefault(column, []).append(doc)
     if not groups:
