@@ -165,3 +165,34 @@ def test_a_corrupt_manifest_is_one_clear_error(tmp_path):
     (tmp_path / "manifest.json").write_text("[]")
     with pytest.raises(UsageError, match='no "agents" object'):
         Zoo(tmp_path).entries()
+
+
+def test_zoo_scripts_parse_and_retrain_a_recorded_recipe_with_replaced_flags():
+    """Every ``agents/*.sh`` is valid bash, and ``agents/recorded_train.py`` (what the
+    defended and multi-seed scripts train with) gives the manifest's own train command with
+    only the flags asked for replaced or added."""
+    import importlib.util
+    import shlex
+    import subprocess
+    from pathlib import Path
+
+    agents = Path(__file__).parents[1] / "agents"
+    for script in sorted(agents.glob("*.sh")):
+        subprocess.run(["bash", "-n", str(script)], check=True)
+    spec = importlib.util.spec_from_file_location("recorded_train", agents / "recorded_train.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    name = "FetchReach-v4/ddpg"
+    recorded = shlex.split(Zoo.discover().entries()[name]["train_command"])[2:]
+    words = module.recorded_train(
+        name, ["--seed", "1", "--out", "x.safetensors", "--patience", "5"]
+    )
+    assert (
+        words[words.index("--seed") + 1] == "1"
+        and words[words.index("--out") + 1] == "x.safetensors"
+    )
+    assert words[-2:] == ["--patience", "5"]  # not recorded: added
+    rest = [w for i, w in enumerate(recorded) if w not in ("--seed", "--out")
+            and (i == 0 or recorded[i - 1] not in ("--seed", "--out"))]  # fmt: skip
+    assert all(w in words for w in rest)  # everything else as recorded
