@@ -8,6 +8,8 @@
 # background.
 #
 #   bash agents/make_zoo.sh [ENV_ID ...]        (default: all four tasks)
+#   OBJ_EPISODES=40000 OBJ_EXPERT=0.3 EXPERT_NOISE=0.2 EXPERT_RANDOM=0.3 SIMSR_SCALE= \
+#       bash agents/make_zoo.sh FetchPush-v4     (the exploring-expert recipe, bounded SimSR)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${ROBUSTCHECK_DATA:-.data}
@@ -30,12 +32,27 @@ ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
 # Episodes per dataset: 2000 for FetchReach (random, as GoFAR); object tasks OBJ_EPISODES
 # (90 % random + 10 % expert; GoFAR's buffers hold up to 2e6 transitions = 40000 episodes).
 OBJ_EPISODES=${OBJ_EPISODES:-2000}
+# The object tasks' expert share and its exploration (collect --expert-noise/-random): the
+# paper's recipe is 0.1 with a noiseless scripted expert; 0.3 with noise 0.2 and random 0.3
+# trains FetchPush GoFAR to the paper's level over 5 seeds (agents/FINDINGS.md).
+OBJ_EXPERT=${OBJ_EXPERT:-0.1}
+EXPERT_NOISE=${EXPERT_NOISE:-0}
+EXPERT_RANDOM=${EXPERT_RANDOM:-0}
+# SimSR's scale: 1 is Thm. 1 as written, what the zoo's SimSR agents were trained with;
+# empty (SIMSR_SCALE=) leaves train's bounded default, 1 − γ.
+SIMSR_SCALE=${SIMSR_SCALE-1}
+policy="mixed$OBJ_EXPERT"; explore=""
+if [ "$EXPERT_NOISE" != 0 ] || [ "$EXPERT_RANDOM" != 0 ]; then
+  policy="$policy-n$EXPERT_NOISE-r$EXPERT_RANDOM"  # the name collect gives such data
+  explore="--expert-noise $EXPERT_NOISE --expert-random $EXPERT_RANDOM"
+fi
 for env in $ENVS; do
-  frac=0.1; episodes=$OBJ_EPISODES; data="$DATA/$env-mixed0.1-s0"
-  [ "$episodes" = 2000 ] || data="$DATA/$env-mixed0.1-$((episodes / 1000))k-s0"
-  if [ "$env" = "FetchReach-v4" ]; then frac=0; episodes=2000; data="$DATA/$env-random-s0"; fi
+  frac=$OBJ_EXPERT; episodes=$OBJ_EPISODES; data="$DATA/$env-$policy-s0"; ex=$explore
+  [ "$episodes" = 2000 ] || data="$DATA/$env-$policy-$((episodes / 1000))k-s0"
+  if [ "$env" = "FetchReach-v4" ]; then frac=0; episodes=2000; ex=""; data="$DATA/$env-random-s0"; fi
+  # shellcheck disable=SC2086
   [ -d "$data" ] || robustcheck collect --env "$env" --episodes "$episodes" \
-      --expert-fraction "$frac" --seed 0 --out "$data"
+      --expert-fraction "$frac" $ex --seed 0 --out "$data"
   for algo in $ALGOS; do
     name="$env/$algo"
     out="agents/$env/$algo.safetensors"
@@ -53,9 +70,8 @@ for env in $ENVS; do
     fi
     min_epochs=$MIN_EPOCHS
     [[ "$algo" == *-simsr && "$env" != FetchReach-v4 ]] && min_epochs=$MIN_EPOCHS_SIMSR
-    # the zoo's SimSR agents are Thm. 1 as written (scale 1; the default is now 1 − γ)
     simsr=""
-    [[ "$algo" == *-simsr ]] && simsr="--simsr-scale 1"
+    [[ "$algo" == *-simsr && -n "$SIMSR_SCALE" ]] && simsr="--simsr-scale $SIMSR_SCALE"
     robustcheck train --env "$env" --algo "$algo" --dataset "$data" --out "$out" --seed 0 \
         --patience "$PATIENCE" --eval-episodes "$EVAL_EPISODES" \
         --min-epochs "$min_epochs" --threads "$THREADS" $simsr $resume
