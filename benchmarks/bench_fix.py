@@ -5,8 +5,9 @@ negative tuples that break it) with ``min_return`` 25 (≈ 84 % of its clean ret
 the zoo's protocol (seeds 0-4 × 10 episodes); the fix uses its defaults (SCAA, 400
 updates per epoch, stop once every requirement holds 5 % above its threshold
 (``--stop-margin``, since session 12; the recorded 61 s run stopped at a bare pass, which
-its first epoch cleared by far more) and the clean return is within 5 %). Needs the agent's dataset (``.data/FetchReach-v4-random-s0``; regenerated from its
-recipe when missing, which is timed separately).
+its first epoch cleared by far more) and the clean return is within 5 %). Needs the
+agent's dataset (``.data/FetchReach-v4-random-s0``; regenerated from its recipe when
+missing, which is timed separately).
 
 Run:  python benchmarks/bench_fix.py [--threads 1]
 Writes benchmarks/results/bench_fix.json.

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from typing import Any
 
 import numpy as np
@@ -22,7 +23,6 @@ from robustcheck.envs import (
     success_reward,
 )
 from robustcheck.errors import UsageError
-
 
 STATE = ("qpos", "qvel", "mocap_pos", "mocap_quat", "ctrl", "act", "qacc_warmstart", "time")
 """What the next step is computed from (the warm start: what mj_step's solver starts at)."""
@@ -256,3 +256,36 @@ def test_mat2euler_on_floats_equals_the_stock_one_at_the_branch():
              for a, b, s in rng.uniform(-np.pi, np.pi, (20, 3))]  # fmt: skip
     for m in mats:
         assert np.array_equal(mat2euler(m.reshape(9)), rotations.mat2euler(m)), m
+
+
+def test_threads_take_envs_from_one_queue_and_keep_their_order():
+    """The stepping threads share the envs dynamically; results come back in env order,
+    and an env's error reaches the caller once no thread is stepping any more."""
+    import threading
+
+    vec = VecFetch("FetchReach-v4", 2, workers=2)
+    seen: set[str] = set()
+
+    def fn(i: int) -> int:
+        seen.add(threading.current_thread().name)
+        time.sleep(0.001)  # long enough for the helper thread to take some envs
+        return i * i
+
+    assert vec._map(fn, list(range(40))) == [i * i for i in range(40)]
+    assert len(seen) == 2  # the caller and the pool's thread both stepped
+    running = []
+
+    def fails(i: int) -> int:
+        running.append(i)
+        if i == 7:
+            raise ValueError("env 7")
+        time.sleep(0.001)
+        return i
+
+    with pytest.raises(ValueError, match="env 7"):
+        vec._map(fails, list(range(40)))
+    n = len(running)
+    time.sleep(0.05)
+    assert len(running) == n  # nothing kept stepping after the error came back
+    assert n < 12  # and the other thread stopped taking envs once env 7 failed
+    vec.close()

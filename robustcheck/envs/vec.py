@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -173,7 +173,8 @@ class VecGoalEnv:
             self.envs = [make_env(self.task.env_id, fast=False, env_kwargs=self.task.env_kwargs)
                          for _ in range(n)]  # fmt: skip
         self.workers = max(1, min(workers or default_workers(), n))
-        self._pool = ThreadPoolExecutor(self.workers) if self.workers > 1 else None
+        # the calling thread steps envs too, so the pool has one thread fewer
+        self._pool = ThreadPoolExecutor(self.workers - 1) if self.workers > 1 else None
         # the Fetch fast path's step_obs skips the reward and the flags step() computes
         # (robot envs never end an episode themselves: their flags are constant False)
         self._fast_step = [getattr(e, "step_obs", None) for e in self.envs]
@@ -186,15 +187,38 @@ class VecGoalEnv:
     def _map(self, fn: Callable[[int], Any], idx: Sequence[int] | np.ndarray) -> list[Any]:
         if self._pool is None or len(idx) < 2:
             return [fn(int(i)) for i in idx]
-        chunks = np.array_split(np.asarray(idx), min(self.workers, len(idx)))
+        out: list[Any] = [None] * len(idx)
+        # Each thread takes the next env from one shared iterator (its next() is atomic
+        # under the GIL) rather than a fixed half: a lockstep step waits for its slowest
+        # thread, and envs in contact cost more than free ones (+6 % on 2 threads,
+        # benchmarks/README.md). Every env's step is its own, so the order changes nothing.
+        todo = enumerate(idx)
+        failed: list[bool] = []
+
+        def work() -> None:
+            for j, i in todo:
+                if failed:  # another thread's env raised: stop taking envs
+                    return
+                try:
+                    out[j] = fn(int(i))
+                except BaseException:
+                    failed.append(True)
+                    raise
+
         # The Python part of a step (~0.2 ms) holds the GIL; with the default 5 ms switch
         # interval a thread leaving mj_step waits for it and two threads gain only ~1.1x.
         # At 0.1 ms they gain ~1.7x (measured, benchmarks/README.md).
         interval = sys.getswitchinterval()
         sys.setswitchinterval(_SWITCH_INTERVAL)
         try:
-            parts = self._pool.map(lambda c: [fn(int(i)) for i in c], chunks)
-            return [o for part in parts for o in part]
+            helpers = [self._pool.submit(work) for _ in range(min(self.workers, len(idx)) - 1)]
+            try:
+                work()
+            finally:  # no helper may still be stepping when this returns or raises
+                wait(helpers)
+            for h in helpers:
+                h.result()  # (re-raises a helper's exception)
+            return out
         finally:
             sys.setswitchinterval(interval)
 
