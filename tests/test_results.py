@@ -180,19 +180,34 @@ def test_trained_seeds_get_one_row_of_means_and_leave_the_other_tables():
     assert rows[-1] == "| FetchPush-v4/gofar-e0.3-n0.2-r0.3 (2) | 18.50 ± 0.50 (18.38) |"
 
 
+def reach_ddpg_sareg_outcome() -> dict:
+    """Session 11's FetchReach DDPG + SAReg fix outcome (``robustcheck fix --json``, means
+    rounded): not fixed, the worst attack 9.45 → 20.03 against the threshold 20.87."""
+    attacks = ["none", "uniform", "sa-fgsm", "sa-pgd"] + [
+        f"{k}(neg={n})" for k in ("scr-fgsm", "scr-pgd") for n in ("-s+g", "s-g", "-s-g")
+    ]
+    before = [29.82, 29.23, 28.46, 27.72, 29.54, 9.45, 11.30, 29.54, 9.60, 11.19]
+    after = [29.70, 29.34, 28.98, 29.17, 25.75, 23.33, 20.03, 25.87, 23.33, 20.05]
+
+    def checks(means: list[float]) -> list[dict]:
+        return [{"attack": a, "min_return": None if a == "none" else 20.87, "mean": m,
+                 "std": 0.0, "success": 1.0} for a, m in zip(attacks, means)]  # fmt: skip
+
+    return {"agent": "FetchReach-v4/ddpg", "env_id": "FetchReach-v4", "status": "not fixed",
+            "before": checks(before), "after": checks(after), "defense": "sareg",
+            "defense_reason": None}  # fmt: skip
+
+
 def test_the_table_by_defence_reads_each_fix_outcome_and_names_what_is_not_run(tmp_path):
-    """Issue 18's Table 3 by defence, on the real outcome of the Reach DDPG + SAReg fix
-    (session 11: not fixed, worst attack 9.45 → 20.03 against the threshold 20.87) and an
+    """Issue 18's Table 3 by defence, on session 11's Reach DDPG + SAReg outcome and an
     ``auto`` outcome derived from it: one row per plain agent clear of the floor."""
     import json
-    import shutil
-    from pathlib import Path
 
     from robustcheck.results_fix import defence_table, eligible, read_fixes
 
-    real = Path(__file__).parents[1] / "agents/results/fix18-FetchReach-v4-ddpg-sareg.json"
-    shutil.copy(real, tmp_path / "fix18-FetchReach-v4-ddpg-sareg.json")
-    auto = json.loads(real.read_text())
+    real = reach_ddpg_sareg_outcome()
+    (tmp_path / "fix18-FetchReach-v4-ddpg-sareg.json").write_text(json.dumps(real))
+    auto = json.loads(json.dumps(real))
     auto.update(status="fixed", defense="sareg+scaa", defense_reason="SA-PGD and SCR failed")
     (tmp_path / "fix18-FetchReach-v4-ddpg-auto.json").write_text(json.dumps(auto))
     (tmp_path / "fix18-notes.json").write_text(json.dumps({"fixes": []}))  # not an outcome
@@ -221,14 +236,10 @@ def test_fixes_of_training_seeds_are_aggregated_over_the_seeds(tmp_path):
     """``<agent>-seed<k>`` fixes get one row with the agent itself as seed 0: how many
     were fixed and the mean ± std over the seeds; they get no row of their own."""
     import json
-    from pathlib import Path
 
     from robustcheck.results_fix import defence_seeds_table, defence_table
 
-    real = json.loads(
-        (Path(__file__).parents[1] / "agents/results/fix18-FetchReach-v4-ddpg-sareg.json")
-        .read_text()
-    )  # fmt: skip
+    real = reach_ddpg_sareg_outcome()
     assert defence_seeds_table(tmp_path) == []
     for k, (status, worst_after) in enumerate([("not fixed", 20.03), ("fixed", 22.03)]):
         fix = json.loads(json.dumps(real))
