@@ -234,21 +234,12 @@ def add_schedule_options(p: argparse.ArgumentParser, defaults: Any, epochs: bool
 def add_optimiser_options(p: argparse.ArgumentParser, defaults: Any) -> None:
     """``--relabel --lr-actor --lr-critic``, defaulting to the TrainConfig ``defaults``
     (``None``: the algorithm's own; ``train`` and ``reproduce``)."""
-    p.add_argument(
-        "--relabel",
-        type=float,
-        default=defaults.relabel,
-        help="HER relabelling probability (default: the algorithm's)",
-    )
-    p.add_argument(
-        "--lr-actor",
-        type=float,
-        default=defaults.lr_actor,
-        help="default: the algorithm's (GoFAR's code)",
-    )
-    p.add_argument(
-        "--lr-critic", type=float, default=defaults.lr_critic, help="default: the algorithm's"
-    )
+    for flag, default, what in (
+        ("--relabel", defaults.relabel, "HER relabelling probability"),
+        ("--lr-actor", defaults.lr_actor, "actor learning rate"),
+        ("--lr-critic", defaults.lr_critic, "critic learning rate"),
+    ):
+        p.add_argument(flag, type=float, default=default, help=f"{what} (default: the algorithm's)")
 
 
 def add_protocol_seeds(p: argparse.ArgumentParser, what: str) -> None:
