@@ -367,6 +367,43 @@ def test_stop_margin_reaches_the_config_and_old_plans_stay_resumable():
         FixConfig(stop_margin=-0.1)
 
 
+def test_thresholds_on_the_selection_seeds_follow_the_inputs_clean_return_there():
+    """FetchReach GCSL + SAReg (session 12) stopped at an epoch whose held-out worst attack
+    was 16.55 against 14.45 and failed on the verdict seeds (12.14): the input's clean
+    return is 22.69 on seeds 100-104 and 20.64 on 0-4. Calibrated, the held-out threshold
+    is 14.45 × 22.69 / 20.64 = 15.89, and with the stop margin that epoch does not stop."""
+    from robustcheck.algos.rows import EpochRow
+    from robustcheck.fix import FixConfig
+    from robustcheck.fix.core import _selection
+    from robustcheck.fix.evaluator import Evaluator
+    from robustcheck.fix.outcome import Check
+    from robustcheck.fix.selection import holds_with_margin
+
+    class Clean(Evaluator):  # clean returns by seed set, as measured
+        def clean(self, agent):
+            return Check("none", None, 22.69 if self.reqs[0].seeds == (100,) else 20.64, 0, 1)
+
+    reqs = [Requirement("sa-pgd(eps=0.1)", 14.45, seeds=(0,))]
+    ev = Clean("FetchReach-v4", reqs, 1, "cpu")
+    said: list[str] = []
+    cfg = FixConfig(select_seeds=(100,))
+    selector, floor = _selection(ev, None, cfg, 19.61, 20.64, said.append)  # type: ignore[arg-type]
+    assert selector.reqs[0].min_return == pytest.approx(14.45 * 22.69 / 20.64)
+    assert selector.reqs[0].seeds == (100,) and floor == pytest.approx(0.95 * 22.69)
+    assert "thresholds × 1.099" in said[0]
+    epoch0 = EpochRow(0, eval_return=22.47, req_returns=[16.55])
+    assert holds_with_margin(epoch0, reqs, floor, 0.05)  # against 14.45 it would stop
+    assert not holds_with_margin(epoch0, selector.reqs, floor, 0.05)
+    plain, _ = _selection(ev, None, FixConfig(select_seeds=(100,), calibrate=False), 19.61,  # type: ignore[arg-type]
+                          20.64, said.append)  # fmt: skip
+    assert plain.reqs[0].min_return == 14.45
+    assert "calibrate" not in FixConfig(calibrate=False).to_dict()  # older plans resume
+    from robustcheck.cli import build_parser
+    from robustcheck.cli.fix import fix_config
+
+    assert not fix_config(build_parser().parse_args(["fix", ZOO, "--no-calibrate"])).calibrate
+
+
 def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, small_reach_data):
     """Epochs are evaluated on --select-seeds; before/after on the requirement's own seeds."""
     from robustcheck import fix

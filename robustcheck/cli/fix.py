@@ -423,6 +423,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     fx.add_argument("--fix-seed", type=int, default=d.seed, help="seed of the fine-tuning")
     add_threads(fx)
     fx.add_argument(
+        "--no-calibrate",
+        dest="calibrate",
+        action="store_false",
+        help="with --select-seeds: use the thresholds as given there, not scaled by the "
+        "input's clean return there over its clean return on --seeds",
+    )
+    fx.add_argument(
         "--select-seeds",
         type=int_list,
         default=None,

@@ -71,6 +71,12 @@ class FixConfig:
     """The fine-tuning algorithm (``ddpg``, ``gcsl``, ``gofar``, with ``-simsr``);
     ``None``: the agent's own when robustcheck trained it, else DDPG+HER for an agent with
     critics and GCSL for one without (:func:`robustcheck.fix.core.fine_tuning_algorithm`)."""
+    calibrate: bool = True
+    """With ``select_seeds``: each threshold on the selection seeds is scaled by the input
+    agent's clean return there over its clean return on the requirements' seeds
+    (:func:`~robustcheck.fix.evaluator.threshold_scale`), since seed sets differ in
+    difficulty (FetchReach GCSL: 22.69 against 20.64). ``False``: the thresholds as given
+    (the behaviour before this field; such plans resume with it)."""
     select_seeds: tuple[int, ...] = ()
     """Evaluation seeds for choosing and stopping at an epoch (each requirement's episodes
     per seed); empty: the requirements' own seeds. Held-out seeds keep the final
@@ -116,4 +122,6 @@ class FixConfig:
             del d["algo"]
         if self.stop_margin == 0.0:  # likewise: a plan without it stopped at the first pass
             del d["stop_margin"]
+        if not self.calibrate:  # and one without it used the thresholds as given
+            del d["calibrate"]
         return dict(json.loads(json.dumps(d)))

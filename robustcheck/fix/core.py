@@ -41,7 +41,7 @@ from robustcheck.errors import CheckpointError, UsageError
 from robustcheck.evaluation import check_compatible, check_device, rollout_stats
 from robustcheck.fix.config import FixConfig
 from robustcheck.fix.data import ROLLOUT_NOISE, FixData, check_rollout_settings, fine_tuning_data
-from robustcheck.fix.evaluator import Evaluator
+from robustcheck.fix.evaluator import Evaluator, threshold_scale
 from robustcheck.fix.outcome import CANNOT_FIX, FixOutcome
 from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
 from robustcheck.fix.selection import holds_with_margin, improved, score, why_not_improved
@@ -197,7 +197,7 @@ def fix_agent(
     # 3. Fine-tune through the shared training loop, evaluating after each epoch.
     provenance = _provenance(parent, fdata, defense, plan, command)
     refresh_q = trainable.q is not None and not defense.spec.trains_critic
-    selector, select_floor = _selection(evaluator, parent, cfg, clean_floor, say)
+    selector, select_floor = _selection(evaluator, parent, cfg, clean_floor, before[0].mean, say)
     tcfg = fine_tuning_config(cfg, defense, refresh_q)
     sa_reqs = any(r.attack.needs_critic for r in reqs)
     callbacks = fix_callbacks(
@@ -365,15 +365,24 @@ def _selection(
     parent: LoadedAgent,
     cfg: FixConfig,
     clean_floor: float,
+    clean_before: float,
     say: Callable[[str], None],
 ) -> tuple[Evaluator, float]:
     """The evaluations epochs are chosen by and their clean floor: on ``cfg.select_seeds``
-    (held out, against the input's clean return there) when given."""
+    (held out, against the input's clean return there) when given, with each threshold
+    scaled by how the input's clean return there compares with ``clean_before`` (its
+    clean return on the requirements' seeds) when ``cfg.calibrate``."""
     if not cfg.select_seeds:
         return evaluator, clean_floor
-    selector = evaluator.on_seeds(cfg.select_seeds)
-    floor = (1.0 - cfg.clean_tolerance) * selector.clean(parent).mean
-    say(f"selecting epochs on seeds {list(cfg.select_seeds)} (clean floor {floor:.2f})")
+    held = evaluator.on_seeds(cfg.select_seeds).clean(parent).mean
+    scale = threshold_scale(clean_before, held) if cfg.calibrate else 1.0
+    selector = evaluator.on_seeds(cfg.select_seeds, scale)
+    floor = (1.0 - cfg.clean_tolerance) * held
+    note = ""
+    if scale != 1.0:
+        note = (f", thresholds × {scale:.3f}: the input's clean return is {held:.2f} there, "
+                f"{clean_before:.2f} on the requirements' seeds")  # fmt: skip
+    say(f"selecting epochs on seeds {list(cfg.select_seeds)} (clean floor {floor:.2f}{note})")
     return selector, floor
 
 
