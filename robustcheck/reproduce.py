@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from robustcheck.algos import AlgoName, TrainConfig
+from robustcheck.algos import TrainConfig
 from robustcheck.algos.callbacks import Progress, default_callbacks
 from robustcheck.algos.checkpointer import Checkpointer
 from robustcheck.algos.rows import EpochRow
-from robustcheck.algos.simsr import bounded_scale
+from robustcheck.algos.simsr import with_default_scale
 from robustcheck.algos.training import train
 from robustcheck.checkpoint import load_agent_file
 from robustcheck.data.collect import check_expert_exploration, collect, recipe
@@ -200,7 +200,8 @@ def reproduce(
         ckpt = out / f"{p.algo}-seed{seed}.safetensors"
         state = ckpt.with_name(ckpt.name + ".state")
         if not (ckpt.exists() and not state.exists()):  # not finished yet
-            cfg = replace(p.train, seed=seed, extra=_simsr_default(p.algo, p.train))
+            extra = with_default_scale(p.algo, p.train.extra, p.train.gamma)
+            cfg = replace(p.train, seed=seed, extra=extra)
 
             def tick(done: int, total: int, row: EpochRow, seed: int = seed) -> None:
                 if on_epoch:
@@ -225,14 +226,6 @@ def reproduce(
     result = Reproduction(p, per_seed, paper_row(zoo or Zoo.discover(), p.env_id, p.algo, p.eps))
     (out / "reproduce.json").write_text(json.dumps(result.to_dict(), indent=1))
     return result
-
-
-def _simsr_default(algo: str, cfg: TrainConfig) -> dict[str, Any]:
-    """``cfg.extra`` with SimSR's bounded scale for a SimSR algorithm that names none (what
-    ``robustcheck train`` defaults to)."""
-    if AlgoName.parse(algo).simsr and "simsr_scale" not in cfg.extra:
-        return {**cfg.extra, "simsr_scale": bounded_scale(cfg.gamma)}
-    return dict(cfg.extra)
 
 
 def _seed_meta(data_dir: Path, ckpt: Path, command: str | None) -> dict[str, Any]:

@@ -14,8 +14,9 @@ a second copy of this loss.
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -24,6 +25,7 @@ from torch import nn
 from robustcheck.agent import GCAgent
 from robustcheck.algos.base import Algorithm, Wrapper, soft_update
 from robustcheck.algos.config import TrainConfig
+from robustcheck.algos.names import AlgoName
 from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.data.her import Batch
 
@@ -37,6 +39,16 @@ def bounded_scale(gamma: float) -> float:
     13.53 with 1 − γ (plain GCSL 14.73; agents/FINDINGS.md). A recorded config without a
     scale is a training from before this default: scale 1, the literal Thm. 1."""
     return 1.0 - gamma
+
+
+def with_default_scale(algo: str, extra: Mapping[str, Any], gamma: float) -> dict[str, Any]:
+    """``extra`` with :func:`bounded_scale` as ``simsr_scale`` for a SimSR algorithm whose
+    settings name none (missing or ``None``): the one place new trainings (``train``,
+    ``reproduce``) get that default."""
+    out = dict(extra)
+    if AlgoName.parse(algo).simsr and out.get("simsr_scale") is None:
+        out["simsr_scale"] = bounded_scale(gamma)
+    return out
 
 
 PairTerm = Callable[[GCAgent, Batch, torch.Tensor], torch.Tensor]

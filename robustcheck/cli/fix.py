@@ -131,20 +131,12 @@ def _one(
     export: str | None = None,
 ) -> FixOutcome:
     console = ctx.console
-    thresholds = {q.min_return for q in reqs}
     with ctx.progress() as bar:
         task = bar.add_task(f"fix {agent}", total=cfg.budget, info="", visible=False)
         data_task = None
 
         def tick(done: int, total: int, row: EpochRow) -> None:
-            worst = ""
-            if row.req_returns:
-                low = min(row.req_returns)
-                worst = f"  worst attacked {low:.2f}"
-                if len(thresholds) == 1 and (thr := next(iter(thresholds))) > 0:
-                    # the margin an early stop waits for (worst(...) expands per agent: one
-                    # threshold keeps the rows and thresholds unambiguous)
-                    worst += f" (margin {low / thr - 1:+.1%}, stops at {cfg.stop_margin:+.0%})"
+            worst = f"  worst attacked {min(row.req_returns):.2f}" if row.req_returns else ""
             bar.update(task, completed=done, info=f"clean {row.eval_return:.2f}{worst}",
                        visible=True)  # fmt: skip
 

@@ -107,7 +107,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from robustcheck.algos.callbacks import Progress, default_callbacks
     from robustcheck.algos.checkpointer import Checkpointer
     from robustcheck.algos.rows import EpochRow
-    from robustcheck.algos.simsr import bounded_scale
+    from robustcheck.algos.simsr import with_default_scale
     from robustcheck.algos.training import train
     from robustcheck.checkpoint import load_tensors
     from robustcheck.data.dataset import dataset_info, load_dataset, resolve_dataset
@@ -120,9 +120,10 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     with_simsr = AlgoName(name.base, True, name.defenses)
     if args.simsr_scale is not None and not name.simsr:
         raise UsageError(f"--simsr-scale applies to SimSR algorithms, not {name}: use {with_simsr}")
-    simsr = {"simsr_weight": args.simsr_weight, "simsr_scale": args.simsr_scale}
-    if name.simsr and args.simsr_scale is None:
-        simsr["simsr_scale"] = bounded_scale(TrainConfig.gamma)  # (γ is not an option)
+    simsr = with_default_scale(  # (γ is not an option)
+        args.algo, {"simsr_weight": args.simsr_weight, "simsr_scale": args.simsr_scale},
+        TrainConfig.gamma,
+    )  # fmt: skip
     for key, value in simsr.items():
         if value is None:
             continue

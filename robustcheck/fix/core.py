@@ -184,7 +184,8 @@ def fix_agent(
     attacks = defense.train_attacks
     say(
         f"hardening {parent.name} with {defense.name.upper()} ({defense.spec.name}) on "
-        f"{fdata.note}: up to {cfg.budget} epochs × {cfg.cycles * cfg.batches} updates"
+        f"{fdata.note}: up to {cfg.budget} epochs × {cfg.cycles * cfg.batches} updates, "
+        f"stopping early once every attack is {cfg.stop_margin:.0%} above its threshold"
         + (f"; augmentation {', '.join(map(str, attacks))}" if attacks else "")
         + (
             f"; smoothness regulariser κ = {defense.sareg.kappa:g}, ε ramped over the first "
@@ -374,9 +375,10 @@ def _selection(
     clean return on the requirements' seeds) when ``cfg.calibrate``."""
     if not cfg.select_seeds:
         return evaluator, clean_floor
-    held = evaluator.on_seeds(cfg.select_seeds).clean(parent).mean
+    selector = evaluator.on_seeds(cfg.select_seeds)
+    held = selector.clean(parent).mean
     scale = threshold_scale(clean_before, held) if cfg.calibrate else 1.0
-    selector = evaluator.on_seeds(cfg.select_seeds, scale)
+    selector = selector.on_seeds((), scale)  # (scale 1: the same evaluator)
     floor = (1.0 - cfg.clean_tolerance) * held
     note = ""
     if scale != 1.0:
