@@ -22,6 +22,7 @@ from robustcheck.envs import (
     rollout,
     success_reward,
 )
+from robustcheck.envs.fetch import fresh_copy
 from robustcheck.errors import UsageError
 
 STATE = ("qpos", "qvel", "mocap_pos", "mocap_quat", "ctrl", "act", "qacc_warmstart", "time")
@@ -34,6 +35,7 @@ def test_fast_paths_are_bit_identical_to_the_stock_env(env_id):
     ``_step_callback``) and the lean ``step_obs`` of the lockstep stepper against the
     stock code: every observation and the whole simulator state, every step."""
     stock = import_gym().make(env_id)  # the full wrapper stack, stock code
+    assert fresh_copy(stock.unwrapped) is not None  # so make_env's envs here are copies
     fast = make_env(env_id, fast=True)
     lean = make_env(env_id, fast=True)
     assert "_set_action" in vars(fast.unwrapped) and "_set_action" not in vars(stock.unwrapped)
@@ -289,3 +291,21 @@ def test_threads_take_envs_from_one_queue_and_keep_their_order():
     assert len(running) == n  # nothing kept stepping after the error came back
     assert n < 12  # and the other thread stopped taking envs once env 7 failed
     vec.close()
+
+
+def test_fresh_copies_own_their_state_and_refuse_unknown_attributes():
+    """A copy steps on its own model and data: stepping it leaves its template and its
+    siblings as made. A template with an attribute the copy was not written for is made,
+    not copied (its state could otherwise end up shared)."""
+    template = import_gym().make("FetchPickAndPlace-v4").unwrapped
+    before = template.data.qpos.copy()
+    a, b = fresh_copy(template), fresh_copy(template)
+    assert a.model is not template.model and a.data is not b.data
+    assert a.mujoco_renderer.data is a.data and a.action_space is not b.action_space
+    a.reset(seed=1)
+    for _ in range(5):
+        a.step(np.ones(4, np.float32))
+    assert np.array_equal(template.data.qpos, before) and np.array_equal(b.data.qpos, before)
+    assert not np.array_equal(a.data.qpos, before)
+    template.extra_state = np.zeros(3)
+    assert fresh_copy(template) is None

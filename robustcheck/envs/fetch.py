@@ -1,7 +1,7 @@
 """The Fetch tasks' constants and fast paths: optimisations proven bit-identical.
 
 robustcheck runs any Gymnasium goal env (:mod:`robustcheck.envs.task`); for the
-gymnasium-robotics Fetch v4 tasks two shortcuts apply, each checked against the generic
+gymnasium-robotics Fetch v4 tasks these shortcuts apply, each checked against the generic
 path by ``tests/test_envs.py``:
 
 * :func:`install_fast_observations` replaces the per-step name lookups of
@@ -10,6 +10,8 @@ path by ``tests/test_envs.py``:
 * :func:`install_fast_actions` does the same for ``_set_action`` (actuator and mocap
   writes) and ``_step_callback`` (the blocked gripper's joint writes): the same writes, in
   the same order, from cached ids (bit-identical states over whole episodes);
+* :func:`fresh_copy` builds a new env by copying a made one's compiled model and state
+  instead of compiling the MJCF file again (×5–7; bit-identical episodes);
 * :func:`success_reward` computes the metric's reward ``1[||ag − g|| ≤ 0.05]`` directly,
   which equals the generic definition (the sparse ``compute_reward`` at its reached value)
   for every pair of goals.
@@ -17,6 +19,7 @@ path by ``tests/test_envs.py``:
 
 from __future__ import annotations
 
+import copy
 import math
 import types
 from typing import Any
@@ -219,3 +222,56 @@ def install_fast_actions(env: Any) -> None:
 
     env._set_action = _set_action
     env._step_callback = _step_callback
+
+
+_FRESH_FIELDS = frozenset({
+    "gripper_extra_height", "block_gripper", "has_object", "target_in_the_air",
+    "target_offset", "obj_range", "target_range", "distance_threshold", "reward_type",
+    "_mujoco", "_utils", "fullpath", "n_substeps", "initial_qpos", "width", "height", "model",
+    "data", "_model_names", "initial_gripper_xpos", "initial_time",
+    "initial_qvel", "goal", "action_space", "observation_space", "render_mode",
+    "mujoco_renderer", "_ezpickle_args", "_ezpickle_kwargs", "spec",
+})  # fmt: skip
+"""The attributes of a gymnasium-robotics 1.4 MuJoCo Fetch env as ``__init__`` leaves it
+(and ``height_offset``, a float, on the tasks with an object)."""
+_RENDERER_FIELDS = frozenset({
+    "model", "data", "_viewers", "viewer", "default_cam_config", "width", "height",
+    "max_geom", "_vopt", "camera_id",
+})  # fmt: skip
+
+
+def fresh_copy(template: Any) -> Any | None:
+    """A new Fetch env equal to ``template`` as its ``__init__`` left it, without that
+    ``__init__``: compiling the MJCF model is most of making an env (~25 ms); a copy
+    takes ~5 ms (``benchmarks/bench_env_make.py``). ``template`` must be a bare env that was never reset or stepped.
+
+    The copy owns everything a step or a render writes: its model (the render callback
+    moves the target site), its data (the state after ``_env_setup``, by ``mj_copyData``),
+    the arrays, spaces and renderer. Read-only parts are shared: the name tables, the spec.
+    Returns ``None`` (make the env instead) when ``template`` has attributes other than the
+    ones this copy was written for, so a gymnasium-robotics that adds state cannot end up
+    shared between copies. ``tests/test_envs.py`` checks whole episodes of copies against
+    made envs for every id of :data:`FAST_OBS_IDS`.
+    """
+    import mujoco
+
+    fields = vars(template)
+    renderer = fields.get("mujoco_renderer")
+    if set(fields) - {"height_offset"} != _FRESH_FIELDS or set(vars(renderer)) != _RENDERER_FIELDS:
+        return None
+    env = object.__new__(type(template))
+    env.__dict__.update(fields)
+    env.model = copy.copy(template.model)  # mj_copyModel
+    env.data = mujoco.MjData(env.model)
+    mujoco.mj_copyData(env.data, env.model, template.data)
+    for name in ("initial_qpos", "initial_qvel", "initial_gripper_xpos", "goal"):
+        setattr(env, name, np.copy(fields[name]))
+    env.action_space = copy.deepcopy(template.action_space)
+    env.observation_space = copy.deepcopy(template.observation_space)
+    env._ezpickle_kwargs = dict(template._ezpickle_kwargs)
+    view = copy.copy(renderer)
+    view.model, view.data, view._viewers, view.viewer = env.model, env.data, {}, None
+    view.default_cam_config = copy.deepcopy(renderer.default_cam_config)
+    view._vopt = dict(renderer._vopt)
+    env.mujoco_renderer = view
+    return env

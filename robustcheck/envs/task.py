@@ -43,6 +43,7 @@ from robustcheck.envs.fetch import (
     FAST_OBS_IDS,
     FETCH_ENV_IDS,
     SUCCESS_THRESHOLD,
+    fresh_copy,
     install_fast_actions,
     install_fast_observations,
     install_fast_step,
@@ -398,8 +399,16 @@ def _task_of_id(env_id: str, kwargs: dict[str, Any], horizon: int | None) -> Goa
     steps = horizon or getattr(made.spec, "max_episode_steps", None)
     fast = env_id in FAST_OBS_IDS
 
+    templates: list[Any] = []  # a made env kept as it was made, to copy (Fetch only)
+
     def factory() -> Any:
-        env = _strip(gym.make(env_id, **kwargs))
+        env = None
+        if fast:
+            if not templates:
+                templates.append(_strip(gym.make(env_id, **kwargs)))
+            env = fresh_copy(templates[0])
+        if env is None:
+            env = _strip(gym.make(env_id, **kwargs))
         if fast:
             install_fast_observations(env)
             install_fast_actions(env)

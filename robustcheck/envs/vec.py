@@ -306,7 +306,8 @@ def vec_env(
     workers: int | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
 ) -> VecGoalEnv:
-    """A cached :class:`VecGoalEnv` with at least ``n`` envs (building envs costs ~10 ms each)."""
+    """A cached :class:`VecGoalEnv` with at least ``n`` envs (an env costs ~5 ms to build
+    on the Fetch ids, a copy of a made one, and ~25 ms to make elsewhere)."""
     task = goal_task(env, env_kwargs)
     n = 1 if task.single else n
     workers = 1 if task.single else (workers or default_workers())
