@@ -4,8 +4,9 @@
 # twice the do-nothing floor. Requirement: every attack of the paper at ε = 0.1 on the
 # state (worst(eps=0.1)) keeps the return at ≥ 0.7 × the plain agent's clean return
 # (manifest, seeds 0-4), clean within 5 %; epochs chosen on held-out seeds 100-104, the
-# verdict on seeds 0-4. Outputs: agents/<env>/<algo>+sareg.safetensors and
-# agents/<env>/<algo>+auto.safetensors (or .best-attempt.safetensors when not fixed), the
+# verdict on seeds 0-4. Outputs: agents/<env>/<algo>+sareg.safetensors,
+# agents/<env>/<algo>+auto.safetensors and agents/<env>/<algo>+scaa.worst.safetensors (or
+# .best-attempt.safetensors when not fixed), the
 # outcome JSON (before/after per attack, the defence auto chose and why) in
 # agents/results/fix18-<env>-<algo>-<defense>.json and a PNG per fix. Nothing is added to
 # the manifest: `robustcheck zoo add <env>/<algo>+sareg <file>` once a row is accepted.
@@ -46,6 +47,7 @@
 #
 #   bash agents/make_defended_sareg.sh [DEFENSE ...]        (default: sareg auto scaa; scaa: the paper's defence under the same requirement, the baseline column of RESULTS.md's table by defence)
 #   BUDGET=20 FIX_ARGS="--sareg-ramp 0.25" bash agents/make_defended_sareg.sh sareg
+#   RERUN=1 bash agents/make_defended_sareg.sh sareg   (also re-run fixes that kept nothing)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUDGET=${BUDGET:-30}
@@ -71,14 +73,22 @@ for defense in $DEFENSES; do
   for pair in $AGENTS; do
     name=${pair%%:*}; thr=${pair##*:}
     env=${name%%/*}; algo=${name##*/}
-    out="agents/$env/$algo+$defense.safetensors"
-    [ -f "$out" ] || [ -f "agents/$env/$algo+$defense.best-attempt.safetensors" ] && continue
+    stem="agents/$env/$algo+$defense"
+    # the zoo's <algo>+scaa are the paper's defence under its SCR requirement: this
+    # requirement's SCAA goes beside them, not over them
+    [ "$defense" = scaa ] && stem="$stem.worst"
+    out="$stem.safetensors"
+    json="agents/results/fix18-$env-$algo-$defense.json"
+    [ -f "$out" ] || [ -f "$stem.best-attempt.safetensors" ] && continue
+    # a fix whose outcome is recorded but that kept no checkpoint (no epoch beat the
+    # input) is not run again unless RERUN=1 asks (e.g. after a change to the fixer)
+    [ -f "$json" ] && [ ! -d "$out.fixing" ] && [ -z "${RERUN:-}" ] && continue
     resume=""; [ -d "$out.fixing" ] && resume="--resume"
     set +e
     # shellcheck disable=SC2086
     robustcheck fix "$name" --attack "worst(eps=0.1)" --min-return "$thr" --defense "$defense" \
         --seeds 0-4 --select-seeds 100-104 --episodes 10 --budget "$BUDGET" --threads 1 \
-        --out "$out" --json "agents/results/fix18-$env-$algo-$defense.json" \
+        --out "$out" --json "$json" \
         --plot "agents/results/fix18-$env-$algo-$defense.png" $FIX_ARGS $resume
     code=$?
     set -e
