@@ -86,7 +86,13 @@ class Protocol:
         FetchReach, 10 % expert episodes otherwise)."""
         if self.expert_share is not None:
             return self.expert_share
-        return 0.0 if self.env_id == "FetchReach-v4" else 0.1
+        return paper_expert_fraction(self.env_id)
+
+
+def paper_expert_fraction(env_id: str) -> float:
+    """The paper's share of scripted-expert episodes in the data: none on FetchReach
+    (random data, as GoFAR's), 10 % on the object tasks."""
+    return 0.0 if env_id == "FetchReach-v4" else 0.1
 
 
 @dataclass

@@ -198,7 +198,9 @@ def write_results(
     lines += ["", "## Do-nothing floor", ""]
     lines += floor_section
     lines += ["", "## The paper's claims on our agents", ""]
-    lines += claims(scans, floors)
+    lines += ["On the zoo's agents (one trained seed each):", "", *claims(scans, floors)]
+    if over_seeds := claims_over_seeds(trained_seeds, every, manifest, floors):
+        lines += ["", *over_seeds]
     plot_overview(scans, floors, root / "results" / "overview.png")
     scans = every
     lines += [
@@ -306,6 +308,73 @@ def seed_groups(scans: dict[str, dict]) -> dict[str, list[str]]:
         if m:
             groups.setdefault(m["base"], []).append(name)
     return {b: ns for b, ns in groups.items() if len(ns) >= 2}
+
+
+def recipe_tag(entry: dict[str, Any]) -> str:
+    """The suffix the seed groups of a manifest entry's data recipe are named with: ``""``
+    for the paper's (:func:`~robustcheck.reproduce.paper_expert_fraction`, a noiseless
+    expert), ``-e0.3`` for 30 % expert episodes, ``-e0.3-n0.2-r0.3`` for that expert
+    exploring (its ``collect_command``'s flags; see :data:`_RECIPE`).
+
+    Example:
+        >>> recipe_tag({"env_id": "FetchPush-v4", "collect_command": "robustcheck collect "
+        ...             "--env FetchPush-v4 --expert-fraction 0.3 --expert-noise 0.2 "
+        ...             "--expert-random 0.3 --seed 0"})
+        '-e0.3-n0.2-r0.3'
+    """
+    from robustcheck.reproduce import paper_expert_fraction
+
+    words = shlex.split((entry.get("collect_command") or "").replace("(inside reproduce)", ""))
+
+    def flag(name: str) -> float:
+        return float(words[words.index(name) + 1]) if name in words[:-1] else 0.0
+
+    share, noise, rand = flag("--expert-fraction"), flag("--expert-noise"), flag("--expert-random")
+    if share == paper_expert_fraction(entry["env_id"]) and not (noise or rand):
+        return ""
+    return f"-e{share:g}" + (f"-n{noise:g}-r{rand:g}" if noise or rand else "")
+
+
+def seed_means(names: list[str], scans: dict[str, dict]) -> dict[str, Any]:
+    """A scan-shaped document whose clean return and columns are the means over the
+    trained seeds ``names`` (each seed's own mean over its test episodes): what the
+    paper's claims are checked on over trained seeds."""
+    docs = [scans[n] for n in names]
+    cols = [c for c in docs[0]["columns"] if all(c in d["columns"] for d in docs)]
+    columns = {c: {"mean": statistics.fmean(d["columns"][c]["mean"] for d in docs)} for c in cols}
+    clean = {"mean": statistics.fmean(d["clean"]["mean"] for d in docs)}
+    return {"clean": clean, "columns": columns}
+
+
+def claims_over_seeds(
+    groups: dict[str, list[str]],
+    scans: dict[str, dict],
+    manifest: dict[str, dict[str, Any]],
+    floors: dict[str, float],
+) -> list[str]:
+    """:func:`claims` on the means over trained seeds: for each plain zoo agent, the seed
+    group trained on its own data recipe (:func:`recipe_tag`), so a group of another
+    recipe tried beside it never stands in for it."""
+    chosen = {}
+    for name, entry in manifest.items():
+        if "+" in name or SEED_NAME.match(name) or _RECIPE.search(name):
+            continue
+        base = name + recipe_tag(entry)
+        if base in groups:
+            chosen[name] = base
+    if not chosen:
+        return []
+    means = {name: seed_means(groups[base], scans) for name, base in chosen.items()}
+    used = ", ".join(f"{base} ({len(groups[base])})" for base in sorted(chosen.values()))
+    checked = claims(means, floors)
+    if checked == claims({}):
+        needs = "DDPG on a task, two of DDPG/GCSL/GoFAR on FetchReach, or a SimSR pair"
+        return [f"Over trained seeds ({used}): no claim has its agents yet ({needs})."]
+    return [
+        f"Over trained seeds (each number a mean over the seeds' means; groups: {used}):",
+        "",
+        *checked,
+    ]
 
 
 def seeds_table(

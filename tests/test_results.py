@@ -44,6 +44,46 @@ def test_kept_is_measured_above_the_do_nothing_floor():
     )
 
 
+def test_claims_over_trained_seeds_use_the_group_of_the_zoo_agents_own_recipe():
+    """Each claim is re-checked on the means over the seeds trained on the zoo agent's
+    data recipe; a group of another recipe tried beside it is not used for it."""
+    from robustcheck.results import claims_over_seeds, recipe_tag, seed_groups
+
+    push = "robustcheck collect --env FetchPush-v4 --episodes 40000 --expert-fraction "
+    manifest = {
+        "FetchReach-v4/ddpg": {"env_id": "FetchReach-v4", "collect_command":
+                               "robustcheck collect --env FetchReach-v4 --episodes 2000"},
+        "FetchReach-v4/gcsl": {"env_id": "FetchReach-v4", "collect_command":
+                               "robustcheck collect --env FetchReach-v4 --episodes 2000"},
+        "FetchPush-v4/ddpg": {"env_id": "FetchPush-v4", "collect_command":
+                              push + "0.3 --expert-noise 0.2 --expert-random 0.3"},
+    }  # fmt: skip
+    assert recipe_tag(manifest["FetchReach-v4/ddpg"]) == ""
+    assert recipe_tag({"env_id": "FetchPush-v4", "collect_command": push + "0.1"}) == ""
+    assert recipe_tag({"env_id": "FetchPush-v4", "collect_command": push + "0.3"}) == "-e0.3"
+    scans = {
+        # one seed of Reach DDPG breaks under SCR, the other does not: means 30 / 16
+        "FetchReach-v4/ddpg-seed0": doc(30, Uniform=29, SCR_PGD=2, SA_PGD=25),
+        "FetchReach-v4/ddpg-seed1": doc(30, Uniform=29, SCR_PGD=30, SA_PGD=25),
+        "FetchReach-v4/gcsl-seed0": doc(20, Uniform=19, SCR_PGD=19, SA_PGD=10),
+        "FetchReach-v4/gcsl-seed1": doc(20, Uniform=19, SCR_PGD=19, SA_PGD=12),
+        # Push DDPG: the paper's-recipe group (SCR strongest) is not the zoo agent's
+        "FetchPush-v4/ddpg-seed0": doc(12, Uniform=11, SCR_PGD=4, SA_PGD=9),
+        "FetchPush-v4/ddpg-seed1": doc(12, Uniform=11, SCR_PGD=4, SA_PGD=9),
+        "FetchPush-v4/ddpg-e0.3-n0.2-r0.3-seed0": doc(21, Uniform=20, SCR_PGD=16, SA_PGD=11),
+        "FetchPush-v4/ddpg-e0.3-n0.2-r0.3-seed1": doc(22, Uniform=21, SCR_PGD=17, SA_PGD=12),
+    }
+    text = "\n".join(claims_over_seeds(seed_groups(scans), scans, manifest, {"FetchPush-v4": 3}))
+    assert "FetchPush-v4/ddpg-e0.3-n0.2-r0.3 (2)" in text and "FetchPush-v4/ddpg (2)" not in text
+    assert "in 1 of 2 task(s)" in text  # Reach: SCR-PGD mean 16 < SA 25; Push: SA 11.5 < 16.5
+    assert "FetchPush-v4/ddpg: SA PGD" in text
+    assert "ddpg 53%, gcsl 95% → most robust: gcsl" in text  # kept under the worst SCR
+    assert claims_over_seeds({}, scans, manifest, {}) == []
+    only = {"FetchReach-v4/gcsl": manifest["FetchReach-v4/gcsl"]}
+    (line,) = claims_over_seeds(seed_groups(scans), scans, only, {})
+    assert "(FetchReach-v4/gcsl (2)): no claim has its agents yet" in line
+
+
 def test_claims_with_too_few_agents():
     assert claims({}) == ["(not enough agents yet)"]
 
