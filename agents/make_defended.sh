@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The zoo's defended agents (the paper's Table 3): for each task, harden the plain agents
 # with `robustcheck fix` — DDPG+SCAA, GoFAR+SCAA, DDPG(SimSR)+SAR, GoFAR(SimSR)+SAR — and
-# add them to agents/manifest.json as <env>/<algo>+scaa or <env>/<algo>-simsr+sar.
+# add them to agents/manifest.json as <env>/<algo>+scaa or <env>/<algo>-simsr+sar. One
+# made from an earlier agent of its plain name (robustcheck.zoo.stale_defended) is re-made.
 #
 # Requirement: every attack of the paper at ε = 0.1 on the state (worst(eps=0.1)) keeps
 # the return at ≥ 85 % of the plain agent's clean return on the results page's seeds 0-4,
@@ -27,14 +28,23 @@ ENVS=${*:-"FetchReach-v4 FetchPush-v4 FetchPickAndPlace-v4 FetchSlide-v4"}
 # this output and one thread (SCAA/SAR gain nothing from a second).
 from_scratch() { python agents/recorded_train.py "$1" --algo "$2" --out "$3" --threads 1; }
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
+# why a defended zoo agent was made from an earlier agent of its plain name (empty: it was not)
+stale() { python -c "import robustcheck.zoo as z; print(z.stale_defended(z.Zoo.discover().entries()).get('$1', ''))"; }
 for env in $ENVS; do
   for pair in $PAIRS; do
     algo=${pair%%:*}; defense=${pair##*:}
     suffix=$defense; [ "$defense" = "scaa+sar" ] && suffix="sar+scaa"  # as the algorithm's name
     name="$env/$algo+$suffix"
     in_zoo "$env/$algo" || { echo "skip $name: $env/$algo is not in the zoo yet"; continue; }
-    in_zoo "$name" && continue
     out="agents/$name.safetensors"
+    if in_zoo "$name"; then
+      why=$(stale "$name")
+      [ -z "$why" ] && continue
+      # its plain agent was retrained: harden today's (the old files stay in git history)
+      echo "re-make $name: $why"
+      mkdir -p .runs/old/stale
+      mv "$out" "$out".log.* "agents/$name.best-attempt.safetensors"* .runs/old/stale/ 2>/dev/null || true
+    fi
     thr=$(python -c "import robustcheck.zoo as z; print(round(0.85 * z.Zoo.discover().entries()['$env/$algo']['clean']['mean'], 2))")
     resume=""; [ -d "$out.fixing" ] && resume="--resume"
     code=0

@@ -53,25 +53,29 @@ cd "$(dirname "$0")/.."
 BUDGET=${BUDGET:-30}
 FIX_ARGS=${FIX_ARGS:-}  # more `robustcheck fix` options (e.g. --kappa 10, --sareg-ramp 0.25)
 DEFENSES=${*:-"sareg auto scaa"}
-# agent:threshold — every plain agent with a clean return ≥ 2 × the do-nothing floor
-AGENTS=${AGENTS:-"FetchReach-v4/ddpg:20.87 FetchReach-v4/gcsl:14.45 FetchReach-v4/gofar:18.62
-FetchReach-v4/ddpg-simsr:20.83 FetchReach-v4/gofar-simsr:19.25 FetchPush-v4/ddpg:8.16
-FetchPush-v4/gcsl:10.31 FetchPickAndPlace-v4/gcsl:12.19 FetchPickAndPlace-v4/gofar:13.35"}
-# the datasets of the envs of AGENTS only (a fix would also regenerate a missing one itself,
-# into robustcheck's cache, from the recipe the agent records)
-ENVS=$(for pair in $AGENTS; do n=${pair%%:*}; echo "${n%%/*}"; done | sort -u)
-for env in $ENVS; do
-  case $env in
-    FetchReach-v4) data=.data/FetchReach-v4-random-s0; args="--episodes 2000 --seed 0" ;;
-    *) data=.data/$env-mixed0.1-40k-s0; args="--episodes 40000 --expert-fraction 0.1 --seed 0" ;;
-  esac
-  # shellcheck disable=SC2086
-  [ -d "$data" ] || robustcheck collect --env "$env" $args --out "$data"
+# NAME or NAME:THRESHOLD — every plain agent with a clean return ≥ 2 × the do-nothing
+# floor; without a threshold: 0.7 × the agent's clean return in the manifest (seeds 0-4)
+AGENTS=${AGENTS:-"FetchReach-v4/ddpg FetchReach-v4/gcsl FetchReach-v4/gofar
+FetchReach-v4/ddpg-simsr FetchReach-v4/gofar-simsr FetchPush-v4/ddpg FetchPush-v4/gcsl
+FetchPickAndPlace-v4/gcsl FetchPickAndPlace-v4/gofar"}
+entry() { python -c "import json, robustcheck.zoo as z; print(json.dumps(z.Zoo.discover().entries()['$1']))"; }
+threshold() { entry "$1" | python -c "import json, sys; print(round(0.7 * json.load(sys.stdin)['clean']['mean'], 2))"; }
+# whether a fix outcome JSON measured the zoo's agent of that name as it is now (not one
+# retrained since): robustcheck.results_fix.measured_on, against the manifest's sha256
+# and clean return (the fix's own seeds 0-4 × 10 episodes)
+current() { entry "$1" | python -c "import json, sys; from robustcheck.results_fix import measured_on; e = json.load(sys.stdin); sys.exit(0 if measured_on(json.load(open('$2')), {'agent_sha256': e['sha256'], 'clean': e['clean']}) else 1)"; }
+# each agent's own dataset, collected first with its recorded command when missing (a fix
+# would regenerate it itself, into robustcheck's cache; this keeps that hour out of it)
+for pair in $AGENTS; do
+  cmd=$(entry "${pair%%:*}" | python -c "import json, sys; print(json.load(sys.stdin).get('collect_command') or '')")
+  data=$(python -c "import shlex, sys; w = shlex.split(sys.argv[1]); print(w[w.index('--out') + 1] if '--out' in w else '')" "$cmd")
+  [ -z "$data" ] || [ -d "$data" ] || [[ "$cmd" != "robustcheck collect "* ]] || $cmd
 done
 mkdir -p agents/results
 for defense in $DEFENSES; do
   for pair in $AGENTS; do
     name=${pair%%:*}; thr=${pair##*:}
+    [ "$thr" = "$name" ] && thr=$(threshold "$name")
     env=${name%%/*}; algo=${name##*/}
     stem="agents/$env/$algo+$defense"
     # the zoo's <algo>+scaa are the paper's defence under its SCR requirement: this
@@ -82,7 +86,10 @@ for defense in $DEFENSES; do
     [ -f "$out" ] || [ -f "$stem.best-attempt.safetensors" ] && continue
     # a fix whose outcome is recorded but that kept no checkpoint (no epoch beat the
     # input) is not run again unless RERUN=1 asks (e.g. after a change to the fixer)
-    [ -f "$json" ] && [ ! -d "$out.fixing" ] && [ -z "${RERUN:-}" ] && continue
+    if [ -f "$json" ] && [ ! -d "$out.fixing" ] && [ -z "${RERUN:-}" ]; then
+      current "$name" "$json" && continue
+      echo "re-run $name ($defense): its outcome was measured on an earlier $name"
+    fi
     resume=""; [ -d "$out.fixing" ] && resume="--resume"
     set +e
     # shellcheck disable=SC2086

@@ -27,7 +27,7 @@ from robustcheck.evaluation import do_nothing_return
 from robustcheck.plots import pyplot, save_png
 from robustcheck.results_fix import SEED_NAME, defence_seeds_table, defence_table
 from robustcheck.scan import scan
-from robustcheck.zoo import Zoo, read_manifest, scan_path
+from robustcheck.zoo import Zoo, read_manifest, scan_path, stale_defended
 
 SEEDS = [0, 1, 2, 3, 4]
 EPISODES = 10
@@ -185,13 +185,13 @@ def write_results(
         [n for n in scans if n.endswith("-simsr")], scans, paper["table2_columns"], paper["table2"]
     )
     lines += ["", "## Table 3 analogue: defended agents (`robustcheck fix`)", ""]
-    lines += defended_table(scans, paper.get("table3", {}))
+    lines += defended_table(scans, paper.get("table3", {}), stale_defended(manifest))
     # measures any missing floor into floors.json, which the tables below read
     floor_section = floor_lines(sorted({d["env_id"] for d in scans.values()}), root)
     floors = json.loads((root / "results" / "floors.json").read_text())
     lines += ["", "### By defence: one requirement for every attack (`fix --defense`)", ""]
     lines += defence_table(scans, floors, root / "results", MIN_MARGIN)
-    if over_seeds := defence_seeds_table(root / "results"):
+    if over_seeds := defence_seeds_table(root / "results", every):
         lines += ["", *over_seeds]
     lines += ["", "## The agents: data, training and the critic SA attacks used", ""]
     lines += agents_table(read_manifest(root), every)
@@ -417,12 +417,19 @@ def _table(names: list[str], scans: dict, cols: list[str], paper: dict) -> list[
     return out
 
 
-def defended_table(scans: dict[str, dict], paper: dict[str, list[float]]) -> list[str]:
+def defended_table(
+    scans: dict[str, dict], paper: dict[str, list[float]], stale: dict[str, str] | None = None
+) -> list[str]:
     """Best-attack return (lowest over every attack and negative tuple), plain vs defended,
-    with both clean returns: the paper's Table 3, one row per defended agent."""
-    names = sorted(n for n in scans if "+" in n and n.split("+")[0] in scans)
+    with both clean returns: the paper's Table 3, one row per defended agent. The
+    ``stale`` ones (:func:`~robustcheck.zoo.stale_defended`: made from an earlier agent
+    of their plain name) get no row beside today's plain agent; they are named below."""
+    stale = stale or {}
+    names = sorted(n for n in scans if "+" in n and n.split("+")[0] in scans and n not in stale)
+    why = "; ".join(f"{n}: {w}" for n, w in sorted(stale.items()))
+    note = [f"Not shown, made from an earlier plain agent (re-made by make_defended.sh): {why}."]
     if not names:
-        return ["(no defended agents in the zoo yet)"]
+        return ["(no defended agents in the zoo yet)", *(["", *note] if stale else [])]
     out = [
         "Best attack: the lowest return over Uniform, SA-FGSM, SA-PGD and SCR-FGSM/PGD with "
         "every negative tuple (the paper's Table 3 takes the best attack too; its SimSR rows "
@@ -441,7 +448,7 @@ def defended_table(scans: dict[str, dict], paper: dict[str, list[float]]) -> lis
         # a relative change of a return near 0 (FetchSlide) says nothing
         change = f"{(dc - pc) / pc:+.1%}" if pc >= MIN_MARGIN else "plain ≈ 0"
         out.append(f"| {name} | {p_txt} | {d_txt} | {pc:.2f} → {dc:.2f} ({change}) |")
-    return out
+    return out + (["", *note] if stale else [])
 
 
 def worst_column(doc: dict, prefix: str = "") -> tuple[str, float]:

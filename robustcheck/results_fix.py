@@ -23,16 +23,41 @@ SEED_NAME = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
 """A zoo name of an extra trained seed: ``<base>-seed<k>`` (``robustcheck reproduce``'s)."""
 
 
-def read_fixes(results_dir: Path) -> dict[tuple[str, str], dict[str, Any]]:
+def read_fixes(
+    results_dir: Path, scans: dict[str, dict] | None = None
+) -> dict[tuple[str, str], dict[str, Any]]:
     """``{(agent, defence column): outcome}`` of the fix outcomes in ``results_dir``; the
-    column is the file name's last part (what ``--defense`` was given)."""
+    column is the file name's last part (what ``--defense`` was given). With ``scans``
+    (the zoo's scan documents by name), only the outcomes :func:`measured_on` the agent
+    the zoo now holds under that name (:func:`stale_fixes` lists the others)."""
     fixes = {}
     for path in sorted(results_dir.glob(PATTERN)):
         doc = json.loads(path.read_text())
         if not {"agent", "status", "before", "after"} <= doc.keys():
             continue  # not one fix's outcome
-        fixes[(str(doc["agent"]), path.stem.rsplit("-", 1)[1])] = doc
+        agent = str(doc["agent"])
+        if scans is not None and agent in scans and not measured_on(doc, scans[agent]):
+            continue
+        fixes[(agent, path.stem.rsplit("-", 1)[1])] = doc
     return fixes
+
+
+def measured_on(outcome: dict[str, Any], scan: dict[str, Any]) -> bool:
+    """Whether a fix outcome measured the agent a scan document is of: the input's sha256
+    the outcome records against the scan's; for outcomes written before fixes recorded it,
+    their clean check against the scan's clean return on the same seeds and episodes
+    (seeded evaluation: equal to the last bit for the same agent, tested)."""
+    sha = outcome.get("agent_sha256")
+    if sha is not None:
+        return bool(sha == scan.get("agent_sha256"))
+    before = outcome.get("before") or []
+    return bool(before) and before[0]["mean"] == scan["clean"]["mean"]
+
+
+def stale_fixes(results_dir: Path, scans: dict[str, dict]) -> list[str]:
+    """``agent (defence)`` of each outcome measured on an earlier agent of its name."""
+    current = read_fixes(results_dir, scans)
+    return [f"{a} ({c})" for (a, c) in read_fixes(results_dir) if (a, c) not in current]
 
 
 def eligible(scans: dict[str, dict], floors: dict[str, float], min_margin: float) -> list[str]:
@@ -73,8 +98,10 @@ def defence_table(
     scans: dict[str, dict], floors: dict[str, float], results_dir: Path, min_margin: float
 ) -> list[str]:
     """Markdown lines: one row per :func:`eligible` agent (and any other agent a fix was
-    run on), one column per defence of :data:`COLUMNS`."""
-    fixes = read_fixes(results_dir)
+    run on), one column per defence of :data:`COLUMNS`. Outcomes measured on an earlier
+    agent of a name are left out, and named."""
+    fixes = read_fixes(results_dir, scans)
+    stale = stale_fixes(results_dir, scans)
     names = sorted(
         set(eligible(scans, floors, min_margin)) | {a for a, _ in fixes if not SEED_NAME.match(a)}
     )
@@ -99,6 +126,9 @@ def defence_table(
         thr = f" ({thresholds[name]:.2f})" if name in thresholds else ""
         row = [cell(fixes.get((name, c))) for c in COLUMNS]
         out.append(f"| {name}{thr} | " + " | ".join(row) + " |")
+    if stale:
+        out += ["", "Not shown: outcomes measured on an earlier agent of the same name (the "
+                f"zoo's has been retrained since; re-run them): {', '.join(stale)}."]  # fmt: skip
     return out
 
 
@@ -122,10 +152,11 @@ def seeds_cell(docs: list[dict[str, Any]]) -> str:
     return text
 
 
-def defence_seeds_table(results_dir: Path) -> list[str]:
+def defence_seeds_table(results_dir: Path, scans: dict[str, dict] | None = None) -> list[str]:
     """Markdown lines: the fixes of an agent's training seeds (``<agent>-seed<k>``, with
-    the agent itself as seed 0) aggregated per defence; empty when none were run."""
-    fixes = read_fixes(results_dir)
+    the agent itself as seed 0) aggregated per defence; empty when none were run. With
+    ``scans``, only outcomes measured on the agents the zoo holds now."""
+    fixes = read_fixes(results_dir, scans)
     groups: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for (agent, column), doc in fixes.items():
         m = SEED_NAME.match(agent)

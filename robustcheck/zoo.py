@@ -83,6 +83,26 @@ def read_manifest(root: Path) -> dict[str, dict[str, Any]]:
     return agents
 
 
+def stale_defended(entries: dict[str, dict[str, Any]]) -> dict[str, str]:
+    """``{name: why}`` of the defended entries (``<plain>+<defence>``) that were made from
+    an earlier agent of their plain name: a fix records its input's sha256 (``parent``),
+    which must be the plain entry's; a defended agent trained from scratch records its
+    data recipe, which must be the plain entry's."""
+    out = {}
+    for name, entry in entries.items():
+        plain = name.split("+")[0]
+        base = entries.get(plain) if "+" in name else None
+        if base is None:
+            continue
+        was = (entry.get("parent") or {}).get("sha256")
+        if was and was != base.get("sha256"):
+            now = str(base.get("sha256", "?"))[:8]
+            out[name] = f"hardened from an earlier {plain} (sha256 {was[:8]}…, now {now}…)"
+        elif not was and entry.get("collect_command") != base.get("collect_command"):
+            out[name] = f"trained on other data than {plain} ({entry.get('collect_command')})"
+    return out
+
+
 class Zoo:
     """Zoo directories searched in order; ``Zoo(root)`` is exactly one directory.
 

@@ -477,6 +477,8 @@ def test_fix_takes_a_loaded_agent_and_an_explicit_zoo(tmp_path, monkeypatch):
         outcome = rc.fix_agent(agent, [req], out, zoo=zoo, say=lambda _: None)
         assert outcome.status == "already robust" and outcome.agent == ZOO
         assert not out.exists() and not work_dir(out).exists()
+        # the outcome says which file it measured (results_fix.measured_on matches on it)
+        assert outcome.to_dict()["agent_sha256"] == zoo.entries()[ZOO]["sha256"]
     assert "ROBUSTCHECK_ZOO" not in os.environ  # (imported libraries set their own keys)
     with pytest.raises(UsageError, match="never overwrites its input"):
         rc.fix_agent(zoo.load(ZOO), [req], zoo.resolve(ZOO)[0], zoo=zoo)

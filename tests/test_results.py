@@ -297,3 +297,61 @@ def test_fixes_of_training_seeds_are_aggregated_over_the_seeds(tmp_path):
     scans = {"FetchReach-v4/ddpg": {"env_id": "FetchReach-v4", **doc(29.82)}}
     names = [r.split(" ")[1] for r in defence_table(scans, {}, tmp_path, 1.0) if r[:3] == "| F"]
     assert names == ["FetchReach-v4/ddpg"]
+
+
+def test_fix_outcomes_of_an_earlier_agent_of_the_name_are_left_out_and_named(tmp_path):
+    """After a zoo agent is retrained, its old fix outcomes describe another agent: by the
+    input sha256 an outcome records, else (older outcomes) by its clean check, which equals
+    the scan's clean return to the last bit for the same agent on the same seeds."""
+    import json
+
+    from robustcheck.results_fix import defence_table, measured_on, read_fixes
+
+    real = reach_ddpg_sareg_outcome()
+    scan = {"env_id": "FetchReach-v4", "agent_sha256": "b" * 64, **doc(29.82)}
+    assert measured_on(real, scan)  # no sha recorded: the clean checks agree
+    assert not measured_on(real, {**scan, **doc(29.8200001)})
+    assert measured_on({**real, "agent_sha256": "b" * 64}, scan)
+    assert not measured_on({**real, "agent_sha256": "a" * 64}, {**scan, **doc(29.82)})
+    (tmp_path / "fix18-FetchReach-v4-ddpg-sareg.json").write_text(
+        json.dumps({**real, "agent_sha256": "a" * 64})
+    )
+    (tmp_path / "fix18-FetchReach-v4-ddpg-auto.json").write_text(json.dumps(real))
+    scans = {"FetchReach-v4/ddpg": scan}
+    assert list(read_fixes(tmp_path, scans)) == [("FetchReach-v4/ddpg", "auto")]
+    assert len(read_fixes(tmp_path)) == 2
+    rows = defence_table(scans, {}, tmp_path, 1.0)
+    assert "Fixes run: 1; fixed: 0." in rows
+    (reach,) = [r for r in rows if r.startswith("| FetchReach")]
+    assert "| not run | not fixed: 9.45 → 20.03;" in reach  # sareg: not run (stale)
+    assert rows[-1].endswith("re-run them): FetchReach-v4/ddpg (sareg).")
+
+
+def test_defended_agents_made_from_an_earlier_plain_agent_get_no_row():
+    """A fix records its input's sha256 and a from-scratch defended agent its data: once
+    the plain agent is retrained, either no longer describes it, and Table 3 says so
+    instead of pairing them."""
+    from robustcheck.results import defended_table
+    from robustcheck.zoo import stale_defended
+
+    old, new = (
+        "robustcheck collect --expert-fraction 0.1",
+        "robustcheck collect --expert-fraction 0.3",
+    )
+    entries = {
+        "FetchPush-v4/ddpg": {"sha256": "n" * 64, "collect_command": new},
+        "FetchPush-v4/ddpg+scaa": {"sha256": "d" * 64, "collect_command": old},  # from scratch
+        "FetchPush-v4/ddpg+sareg": {"parent": {"sha256": "o" * 64}, "collect_command": new},
+        "FetchPush-v4/ddpg+auto": {"parent": {"sha256": "n" * 64}, "collect_command": new},
+        "FetchPush-v4/gofar+scaa": {"collect_command": old},  # its plain agent is not here
+    }
+    stale = stale_defended(entries)
+    assert sorted(stale) == ["FetchPush-v4/ddpg+sareg", "FetchPush-v4/ddpg+scaa"]
+    assert stale["FetchPush-v4/ddpg+sareg"].startswith("hardened from an earlier FetchPush-v4/ddpg")
+    scans = {n: doc(20, Uniform=19, SCR_PGD=10) for n in entries}
+    rows = defended_table(scans, {}, stale)
+    assert [r.split(" | ")[0] for r in rows if r.startswith("| FetchPush")] == [
+        "| FetchPush-v4/ddpg+auto"
+    ]
+    assert rows[-1].startswith("Not shown, made from an earlier plain agent")
+    assert "FetchPush-v4/ddpg+scaa: trained on other data" in rows[-1]

@@ -159,7 +159,7 @@ def fix_agent(
         if stats is not None:
             say(f"ε in norm space: statistics of {stats.source}, kept for every evaluation")
         before = evaluator.checks(parent)
-    outcome = FixOutcome(parent.name, env_id, "already robust", before)
+    outcome = FixOutcome(parent.name, env_id, "already robust", before, agent_sha256=parent.sha256)
     if all(c.passed for c in before):
         say(f"{parent.name} already meets every requirement: nothing to fix, nothing written")
         outcome.wall_s = time.perf_counter() - t_start

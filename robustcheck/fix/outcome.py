@@ -82,6 +82,10 @@ class FixOutcome:
     error: str | None = None
     """Set (status ``cannot fix``) when the agent could not be fixed at all, e.g. one agent
     of a ``--from-report`` run: the one-line reason; nothing was written for it."""
+    agent_sha256: str | None = None
+    """The input agent's sha256 (its checkpoint's tensors; ``None`` for an object without
+    one): which agent ``before`` measured, so a table of outcomes can tell when the agent
+    of that name has changed since."""
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, wall_s: float = 0.0) -> FixOutcome:
@@ -94,6 +98,7 @@ class FixOutcome:
             env_id=str(meta["env_id"]),
             status=str(fix["status"]),
             before=[Check(**c) for c in fix["before"]],
+            agent_sha256=(meta.get("parent") or {}).get("sha256"),
             after=[Check(**c) for c in fix["after"]],
             defense=fix.get("defense"),
             defense_reason=fix.get("defense_reason"),
