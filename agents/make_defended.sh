@@ -42,21 +42,25 @@ for env in $ENVS; do
       [ -z "$why" ] && continue
       # its plain agent was retrained: harden today's (the old files stay in git history)
       echo "re-make $name: $why"
-      mkdir -p .runs/old/stale
-      mv "$out" "$out".log.* "agents/$name.best-attempt.safetensors"* .runs/old/stale/ 2>/dev/null || true
+      mkdir -p ".runs/old/stale/$env"
+      mv "$out" "$out".* "agents/$name.best-attempt.safetensors"* ".runs/old/stale/$env/" 2>/dev/null || true
     fi
     thr=$(python -c "import robustcheck.zoo as z; print(round(0.85 * z.Zoo.discover().entries()['$env/$algo']['clean']['mean'], 2))")
     resume=""; [ -d "$out.fixing" ] && resume="--resume"
     code=0
     if [ ! -f "$out.state" ]; then  # (a from-scratch training of it was interrupted: resume that)
+      outcome=$(mktemp)
+      rm -f "$outcome"  # (written by the fix: its absence afterwards means it crashed)
       set +e
       robustcheck fix "$env/$algo" --attack "worst(eps=0.1)" --min-return "$thr" \
           --defense "$defense" --budget "$BUDGET" --seeds 0-4 --select-seeds 100-104 \
-          --episodes 10 --threads 1 --out "$out" $FIX_ARGS $resume
+          --episodes 10 --threads 1 --out "$out" --json "$outcome" $FIX_ARGS $resume
       code=$?
       set -e
+      # 0 fixed, 1 not fixed; 1 without an outcome is a crash, not a verdict
+      if [ $code -gt 1 ] || { [ $code = 1 ] && [ ! -f "$outcome" ]; }; then exit $((code > 1 ? code : 3)); fi
+      rm -f "$outcome"
     fi
-    [ $code -le 1 ] || exit $code
     file="$out"; [ -f "$file" ] || file="agents/$name.best-attempt.safetensors"
     if [ ! -f "$file" ]; then
       [ $code = 1 ] && echo "$name: no fine-tuning epoch improved on $env/$algo: training it from scratch"

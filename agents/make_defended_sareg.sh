@@ -83,14 +83,19 @@ for defense in $DEFENSES; do
     [ "$defense" = scaa ] && stem="$stem.worst"
     out="$stem.safetensors"
     json="agents/results/fix18-$env-$algo-$defense.json"
+    # an outcome measured on an earlier agent of this name (retrained since): set its
+    # files aside (they stay in git history) and fix today's
+    if [ -f "$json" ] && ! current "$name" "$json"; then
+      echo "re-run $name ($defense): its outcome was measured on an earlier $name"
+      mkdir -p ".runs/old/stale/$env"
+      mv "$stem".* "$json" "${json%.json}.png" ".runs/old/stale/$env/" 2>/dev/null || true
+    fi
     [ -f "$out" ] || [ -f "$stem.best-attempt.safetensors" ] && continue
     # a fix whose outcome is recorded but that kept no checkpoint (no epoch beat the
     # input) is not run again unless RERUN=1 asks (e.g. after a change to the fixer)
-    if [ -f "$json" ] && [ ! -d "$out.fixing" ] && [ -z "${RERUN:-}" ]; then
-      current "$name" "$json" && continue
-      echo "re-run $name ($defense): its outcome was measured on an earlier $name"
-    fi
+    [ -f "$json" ] && [ ! -d "$out.fixing" ] && [ -z "${RERUN:-}" ] && continue
     resume=""; [ -d "$out.fixing" ] && resume="--resume"
+    rm -f "$json"  # (rewritten by the fix: its absence afterwards means it crashed)
     set +e
     # shellcheck disable=SC2086
     robustcheck fix "$name" --attack "worst(eps=0.1)" --min-return "$thr" --defense "$defense" \
@@ -99,6 +104,7 @@ for defense in $DEFENSES; do
         --plot "agents/results/fix18-$env-$algo-$defense.png" $FIX_ARGS $resume
     code=$?
     set -e
-    [ $code -le 1 ] || exit $code  # 0 fixed, 1 not fixed (the JSON says how far it got)
+    # 0 fixed, 1 not fixed (the JSON says how far it got); 1 without a JSON: it crashed
+    if [ $code -gt 1 ] || { [ $code = 1 ] && [ ! -f "$json" ]; }; then exit $((code > 1 ? code : 3)); fi
   done
 done

@@ -95,6 +95,20 @@ def paper_expert_fraction(env_id: str) -> float:
     return 0.0 if env_id == "FetchReach-v4" else 0.1
 
 
+def recipe_suffix(env_id: str, share: float, noise: float = 0.0, rand: float = 0.0) -> str:
+    """How names say a data recipe other than the paper's (seed groups ``<algo><suffix>
+    -seed<k>``, reproduce's data directories): ``""`` for the paper's share with a
+    noiseless expert, else ``-e<share>`` and ``-n<noise>``/``-r<random>`` where used.
+
+    Example:
+        >>> recipe_suffix("FetchPush-v4", 0.1), recipe_suffix("FetchPush-v4", 0.3, 0.2, 0.3)
+        ('', '-e0.3-n0.2-r0.3')
+    """
+    if share == paper_expert_fraction(env_id) and not (noise or rand):
+        return ""
+    return f"-e{share:g}" + (f"-n{noise:g}" if noise else "") + (f"-r{rand:g}" if rand else "")
+
+
 @dataclass
 class Reproduction:
     """What :func:`reproduce` measured: each trained seed's scan and their summary."""
@@ -159,9 +173,7 @@ def collect_command(p: Protocol, data_dir: Path) -> str:
 
 def shared_dataset(p: Protocol, out_dir: Path) -> tuple[Path, Transitions]:
     """The one dataset every seed trains on (collected once, then reused)."""
-    share = "" if p.expert_share is None else f"-e{p.expert_share:g}"
-    share += f"-n{p.expert_noise:g}" if p.expert_noise else ""
-    share += f"-r{p.expert_random:g}" if p.expert_random else ""
+    share = recipe_suffix(p.env_id, p.expert_fraction, p.expert_noise, p.expert_random)
     data_dir = out_dir / f"data-{p.env_id}{share}-s{p.data_seed}"
     how = recipe(p.env_id, p.data_episodes, p.expert_fraction, p.data_seed,
                  collect_command(p, data_dir), expert_noise=p.expert_noise,

@@ -190,7 +190,7 @@ def write_results(
     floor_section = floor_lines(sorted({d["env_id"] for d in scans.values()}), root)
     floors = json.loads((root / "results" / "floors.json").read_text())
     lines += ["", "### By defence: one requirement for every attack (`fix --defense`)", ""]
-    lines += defence_table(scans, floors, root / "results", MIN_MARGIN)
+    lines += defence_table(every, floors, root / "results", MIN_MARGIN)
     if over_seeds := defence_seeds_table(root / "results", every):
         lines += ["", *over_seeds]
     lines += ["", "## The agents: data, training and the critic SA attacks used", ""]
@@ -311,10 +311,9 @@ def seed_groups(scans: dict[str, dict]) -> dict[str, list[str]]:
 
 
 def recipe_tag(entry: dict[str, Any]) -> str:
-    """The suffix the seed groups of a manifest entry's data recipe are named with: ``""``
-    for the paper's (:func:`~robustcheck.reproduce.paper_expert_fraction`, a noiseless
-    expert), ``-e0.3`` for 30 % expert episodes, ``-e0.3-n0.2-r0.3`` for that expert
-    exploring (its ``collect_command``'s flags; see :data:`_RECIPE`).
+    """The suffix the seed groups of a manifest entry's data recipe are named with
+    (:func:`~robustcheck.reproduce.recipe_suffix` of its collect command's share and
+    exploration; see :data:`_RECIPE`).
 
     Example:
         >>> recipe_tag({"env_id": "FetchPush-v4", "collect_command": "robustcheck collect "
@@ -322,17 +321,24 @@ def recipe_tag(entry: dict[str, Any]) -> str:
         ...             "--expert-random 0.3 --seed 0"})
         '-e0.3-n0.2-r0.3'
     """
-    from robustcheck.reproduce import paper_expert_fraction
+    from robustcheck.data.collect import command_recipe
+    from robustcheck.reproduce import recipe_suffix
 
-    words = shlex.split((entry.get("collect_command") or "").replace("(inside reproduce)", ""))
+    r = command_recipe(entry.get("collect_command"))
+    share, noise, rand = (
+        float(r.get(k, 0)) for k in ("expert_fraction", "expert_noise", "expert_random")
+    )
+    return recipe_suffix(entry["env_id"], share, noise, rand)
 
-    def flag(name: str) -> float:
-        return float(words[words.index(name) + 1]) if name in words[:-1] else 0.0
 
-    share, noise, rand = flag("--expert-fraction"), flag("--expert-noise"), flag("--expert-random")
-    if share == paper_expert_fraction(entry["env_id"]) and not (noise or rand):
-        return ""
-    return f"-e{share:g}" + (f"-n{noise:g}-r{rand:g}" if noise or rand else "")
+def _data_key(entry: dict[str, Any]) -> tuple[str, ...]:
+    """What must agree between a plain agent's data and its seed group's (the seed each
+    dataset was collected with may differ)."""
+    from robustcheck.data.collect import command_recipe
+
+    r = command_recipe(entry.get("collect_command"))
+    keys = ("env_id", "episodes", "expert_fraction", "expert_noise", "expert_random", "agent")
+    return tuple(r.get(k, "") for k in keys)
 
 
 def seed_means(names: list[str], scans: dict[str, dict]) -> dict[str, Any]:
@@ -353,17 +359,23 @@ def claims_over_seeds(
     floors: dict[str, float],
 ) -> list[str]:
     """:func:`claims` on the means over trained seeds: for each plain zoo agent, the seed
-    group trained on its own data recipe (:func:`recipe_tag`), so a group of another
-    recipe tried beside it never stands in for it."""
-    chosen = {}
+    group named for its data recipe (:func:`recipe_tag`) whose every seed's data matches
+    its own in everything but the collection seed, so a group of another recipe tried
+    beside it does not stand in for it."""
+    chosen, unlike = {}, []
     for name, entry in manifest.items():
         if "+" in name or SEED_NAME.match(name) or _RECIPE.search(name):
             continue
         base = name + recipe_tag(entry)
-        if base in groups:
+        if base not in groups:
+            continue
+        if all(_data_key(manifest.get(n, {})) == _data_key(entry) for n in groups[base]):
             chosen[name] = base
+        else:  # named for the recipe, but some seed's data differs (e.g. its episodes)
+            unlike.append(base)
+    note = [f"Not used: {', '.join(unlike)} (a seed's data differs from the zoo agent's)."]
     if not chosen:
-        return []
+        return note if unlike else []
     means = {name: seed_means(groups[base], scans) for name, base in chosen.items()}
     used = ", ".join(f"{base} ({len(groups[base])})" for base in sorted(chosen.values()))
     checked = claims(means, floors)
@@ -374,6 +386,7 @@ def claims_over_seeds(
         f"Over trained seeds (each number a mean over the seeds' means; groups: {used}):",
         "",
         *checked,
+        *(["", *note] if unlike else []),
     ]
 
 

@@ -83,6 +83,8 @@ def cell(doc: dict[str, Any] | None) -> str:
     if doc is None:
         return "not run"
     before, after = doc["before"], doc["after"]
+    if len(before) < 2:  # nothing was measured (status "cannot fix": its error says why)
+        return f"{doc['status']}: {doc.get('error') or 'no checks'}"
     chosen = f" ({doc['defense']})" if doc.get("defense_reason") else ""
     verdict = "**fixed**" if doc["status"] == "fixed" else str(doc["status"])
     if not after:  # already robust: nothing was fine-tuned
@@ -90,8 +92,13 @@ def cell(doc: dict[str, Any] | None) -> str:
     clean_b, clean_a = before[0]["mean"], after[0]["mean"]
     return (
         f"{verdict}{chosen}: {_worst(before):.2f} → {_worst(after):.2f}; "
-        f"clean {clean_b:.2f} → {clean_a:.2f} ({(clean_a - clean_b) / clean_b:+.1%})"
+        f"clean {clean_b:.2f} → {clean_a:.2f} ({_change(clean_b, clean_a)})"
     )
+
+
+def _change(before: float, after: float) -> str:
+    # a relative change of a return near 0 says nothing
+    return f"{(after - before) / before:+.1%}" if abs(before) >= 1.0 else "plain ≈ 0"
 
 
 def defence_table(
@@ -100,12 +107,12 @@ def defence_table(
     """Markdown lines: one row per :func:`eligible` agent (and any other agent a fix was
     run on), one column per defence of :data:`COLUMNS`. Outcomes measured on an earlier
     agent of a name are left out, and named."""
-    fixes = read_fixes(results_dir, scans)
-    stale = stale_fixes(results_dir, scans)
-    names = sorted(
-        set(eligible(scans, floors, min_margin)) | {a for a, _ in fixes if not SEED_NAME.match(a)}
-    )
-    thresholds = {a: d["before"][1]["min_return"] for (a, _), d in fixes.items()}
+    # (the seeds' outcomes have their own table: neither rows nor counts here)
+    fixes = {k: d for k, d in read_fixes(results_dir, scans).items() if not SEED_NAME.match(k[0])}
+    stale = [s for s in stale_fixes(results_dir, scans) if not SEED_NAME.match(s.split(" ")[0])]
+    names = sorted(set(eligible(scans, floors, min_margin)) | {a for a, _ in fixes})
+    thresholds = {a: d["before"][1]["min_return"] for (a, _), d in fixes.items()
+                  if len(d["before"]) > 1}  # fmt: skip
     done = [d for d in fixes.values() if d["status"] == "fixed"]
     out = [
         "Requirement of every fix: each attack of the paper at ε = 0.1 on the state "
@@ -140,7 +147,7 @@ def seeds_cell(docs: list[dict[str, Any]]) -> str:
     """Several training seeds' fixes with one defence: how many pass after it (fixed, or
     already robust with nothing to fix), the best
     attack's return before → after and the clean change, mean ± std over the seeds."""
-    tuned = [d for d in docs if d["after"]]
+    tuned = [d for d in docs if d["after"] and len(d["before"]) >= 2 and d["before"][0]["mean"]]
     fixed = sum(d["status"] in ("fixed", "already robust") for d in docs)
     text = f"{fixed}/{len(docs)} fixed"
     if tuned:

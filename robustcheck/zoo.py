@@ -87,7 +87,8 @@ def stale_defended(entries: dict[str, dict[str, Any]]) -> dict[str, str]:
     """``{name: why}`` of the defended entries (``<plain>+<defence>``) that were made from
     an earlier agent of their plain name: a fix records its input's sha256 (``parent``),
     which must be the plain entry's; a defended agent trained from scratch records its
-    data recipe, which must be the plain entry's."""
+    data recipe, which must be the plain entry's (the data-deciding flags of the collect
+    commands: where the data was written does not matter)."""
     out = {}
     for name, entry in entries.items():
         plain = name.split("+")[0]
@@ -98,9 +99,18 @@ def stale_defended(entries: dict[str, dict[str, Any]]) -> dict[str, str]:
         if was and was != base.get("sha256"):
             now = str(base.get("sha256", "?"))[:8]
             out[name] = f"hardened from an earlier {plain} (sha256 {was[:8]}…, now {now}…)"
-        elif not was and entry.get("collect_command") != base.get("collect_command"):
+        elif not was and _data(entry) != _data(base):
             out[name] = f"trained on other data than {plain} ({entry.get('collect_command')})"
     return out
+
+
+def _data(entry: dict[str, Any]) -> dict[str, str] | None:
+    """What decides an entry's dataset (its collect command's recipe flags; ``None``
+    without a command, e.g. an imported agent)."""
+    from robustcheck.data.collect import command_recipe
+
+    command = entry.get("collect_command")
+    return command_recipe(command) if command else None
 
 
 class Zoo:

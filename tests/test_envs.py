@@ -295,8 +295,8 @@ def test_threads_take_envs_from_one_queue_and_keep_their_order():
 
 def test_fresh_copies_own_their_state_and_refuse_unknown_attributes():
     """A copy steps on its own model and data: stepping it leaves its template and its
-    siblings as made. A template with an attribute the copy was not written for is made,
-    not copied (its state could otherwise end up shared)."""
+    siblings as made. A template not as made, or with an attribute the copy was not
+    written for, is made, not copied (its state could otherwise end up shared)."""
     template = import_gym().make("FetchPickAndPlace-v4").unwrapped
     before = template.data.qpos.copy()
     a, b = fresh_copy(template), fresh_copy(template)
@@ -309,3 +309,11 @@ def test_fresh_copies_own_their_state_and_refuse_unknown_attributes():
     assert not np.array_equal(a.data.qpos, before)
     template.extra_state = np.zeros(3)
     assert fresh_copy(template) is None
+    # a template that was stepped, or whose space was sampled (a seeded RNG every copy
+    # would share), is not copied either
+    stepped = import_gym().make("FetchReach-v4").unwrapped
+    stepped.reset(seed=0)
+    stepped.step(np.zeros(4, np.float32))
+    sampled = import_gym().make("FetchReach-v4").unwrapped
+    sampled.action_space.sample()
+    assert fresh_copy(stepped) is None and fresh_copy(sampled) is None

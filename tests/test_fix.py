@@ -387,16 +387,22 @@ def test_thresholds_on_the_selection_seeds_follow_the_inputs_clean_return_there(
     ev = Clean("FetchReach-v4", reqs, 1, "cpu")
     said: list[str] = []
     cfg = FixConfig(select_seeds=(100,))
-    selector, floor = _selection(ev, None, cfg, 19.61, 20.64, said.append)  # type: ignore[arg-type]
+    selector, floor, scale = _selection(ev, None, cfg, 19.61, 20.64, said.append)  # type: ignore[arg-type]
+    assert scale == pytest.approx(22.69 / 20.64)  # (recorded in the outcome: select_scale)
     assert selector.reqs[0].min_return == pytest.approx(14.45 * 22.69 / 20.64)
     assert selector.reqs[0].seeds == (100,) and floor == pytest.approx(0.95 * 22.69)
     assert "thresholds × 1.099" in said[0]
     epoch0 = EpochRow(0, eval_return=22.47, req_returns=[16.55])
     assert holds_with_margin(epoch0, reqs, floor, 0.05)  # against 14.45 it would stop
     assert not holds_with_margin(epoch0, selector.reqs, floor, 0.05)
-    plain, _ = _selection(ev, None, FixConfig(select_seeds=(100,), calibrate=False), 19.61,  # type: ignore[arg-type]
-                          20.64, said.append)  # fmt: skip
-    assert plain.reqs[0].min_return == 14.45
+    plain, _, one = _selection(ev, None, FixConfig(select_seeds=(100,), calibrate=False), 19.61,  # type: ignore[arg-type]
+                               20.64, said.append)  # fmt: skip
+    assert plain.reqs[0].min_return == 14.45 and one == 1.0
+    assert "thresholds as given (--no-calibrate)" in said[-1]
+    # a clean return near 0 on either seed set: no ratio to calibrate by, and it says so
+    near_zero, _, one = _selection(ev, None, cfg, 0.5, 0.6, said.append)  # type: ignore[arg-type]
+    assert one == 1.0 and near_zero.reqs[0].min_return == 14.45
+    assert "too near 0 to calibrate by" in said[-1]
     assert "calibrate" not in FixConfig(calibrate=False).to_dict()  # older plans resume
     from robustcheck.cli import build_parser
     from robustcheck.cli.fix import fix_config

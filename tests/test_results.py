@@ -355,3 +355,16 @@ def test_defended_agents_made_from_an_earlier_plain_agent_get_no_row():
     ]
     assert rows[-1].startswith("Not shown, made from an earlier plain agent")
     assert "FetchPush-v4/ddpg+scaa: trained on other data" in rows[-1]
+
+
+def test_a_fix_that_could_not_run_is_a_cell_not_a_crash(tmp_path):
+    """A ``cannot fix`` outcome has no checks; a plain return near 0 has no relative
+    change. Both still give a readable cell."""
+    from robustcheck.results_fix import cell
+
+    assert cell({"status": "cannot fix", "before": [], "after": [], "error": "no data"}) == (
+        "cannot fix: no data"
+    )
+    real = reach_ddpg_sareg_outcome()
+    real["before"][0]["mean"] = 0.2
+    assert cell(real).endswith("clean 0.20 → 29.70 (plain ≈ 0)")

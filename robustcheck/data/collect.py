@@ -8,6 +8,9 @@ from its recipe whatever the wave size or thread count.
 
 from __future__ import annotations
 
+import contextlib
+import itertools
+import shlex
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -149,6 +152,37 @@ def _expert_exploration(
         gauss.append(rng.normal(0.0, noise, shape).astype(np.float32))
         pick.append(rng.uniform(size=shape[0]) < random_p)
     return np.stack(gauss), np.stack(pick)
+
+
+_RECIPE_FLAGS = {
+    "--env": "env_id", "--episodes": "episodes", "--expert-fraction": "expert_fraction",
+    "--expert-noise": "expert_noise", "--expert-random": "expert_random", "--seed": "seed",
+    "--agent": "agent", "--noise": "noise", "--env-kwargs": "env_kwargs",
+}  # fmt: skip
+"""The ``collect`` flags that decide what data is made (``--out`` and the like do not)."""
+
+
+def command_recipe(command: str | None) -> dict[str, str]:
+    """The data-deciding flags of a recorded ``robustcheck collect`` command (a zoo
+    entry's ``collect_command``), by :func:`recipe` field; numbers written canonically
+    (``0.30`` → ``0.3``). Reads ``--flag value`` and ``--flag=value`` (not argparse's
+    abbreviations). Empty for no command.
+
+    Example:
+        >>> command_recipe("robustcheck collect --env FetchPush-v4 --expert-fraction=0.30 "
+        ...                "--out /tmp/x")
+        {'env_id': 'FetchPush-v4', 'expert_fraction': '0.3'}
+    """
+    words: list[str] = []
+    for w in shlex.split(command or ""):
+        words += w.split("=", 1) if w.startswith("--") and "=" in w else [w]
+    out = {}
+    for flag, value in itertools.pairwise(words):
+        if flag in _RECIPE_FLAGS:
+            with contextlib.suppress(ValueError):  # (not a number: kept as written)
+                value = f"{float(value):g}"
+            out[_RECIPE_FLAGS[flag]] = value
+    return out
 
 
 def recipe(

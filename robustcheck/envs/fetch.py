@@ -238,12 +238,15 @@ _RENDERER_FIELDS = frozenset({
     "model", "data", "_viewers", "viewer", "default_cam_config", "width", "height",
     "max_geom", "_vopt", "camera_id",
 })  # fmt: skip
+"""The attributes of gymnasium's ``MujocoRenderer`` before it first renders (a copy gets
+its own model, data and viewer dicts)."""
 
 
 def fresh_copy(template: Any) -> Any | None:
     """A new Fetch env equal to ``template`` as its ``__init__`` left it, without that
     ``__init__``: compiling the MJCF model is most of making an env (~25 ms); a copy
-    takes ~5 ms (``benchmarks/bench_env_make.py``). ``template`` must be a bare env that was never reset or stepped.
+    takes ~5 ms (``benchmarks/bench_env_make.py``). ``template`` must be a bare env that
+    was never reset or stepped.
 
     The copy owns everything a step or a render writes: its model (the render callback
     moves the target site), its data (the state after ``_env_setup``, by ``mj_copyData``),
@@ -258,6 +261,11 @@ def fresh_copy(template: Any) -> Any | None:
     fields = vars(template)
     renderer = fields.get("mujoco_renderer")
     if set(fields) - {"height_offset"} != _FRESH_FIELDS or set(vars(renderer)) != _RENDERER_FIELDS:
+        return None
+    # as made: never stepped (its clock is where setup left it) and no space seeded yet
+    # (a seeded space's RNG would be shared by every copy)
+    spaces = (template.action_space, *template.observation_space.spaces.values())
+    if template.data.time != template.initial_time or any(sp._np_random for sp in spaces):
         return None
     env = object.__new__(type(template))
     env.__dict__.update(fields)

@@ -399,14 +399,20 @@ def _task_of_id(env_id: str, kwargs: dict[str, Any], horizon: int | None) -> Goa
     steps = horizon or getattr(made.spec, "max_episode_steps", None)
     fast = env_id in FAST_OBS_IDS
 
-    templates: list[Any] = []  # a made env kept as it was made, to copy (Fetch only)
+    # a made env kept as it was made, to copy (Fetch only; dropped, and every env made,
+    # once it turns out not copyable)
+    templates: list[Any] = []
+    copyable = [fast]
 
     def factory() -> Any:
         env = None
-        if fast:
+        if copyable[0]:
             if not templates:
                 templates.append(_strip(gym.make(env_id, **kwargs)))
             env = fresh_copy(templates[0])
+            if env is None:
+                copyable[0] = False
+                templates.clear()
         if env is None:
             env = _strip(gym.make(env_id, **kwargs))
         if fast:

@@ -198,7 +198,9 @@ def fix_agent(
     # 3. Fine-tune through the shared training loop, evaluating after each epoch.
     provenance = _provenance(parent, fdata, defense, plan, command)
     refresh_q = trainable.q is not None and not defense.spec.trains_critic
-    selector, select_floor = _selection(evaluator, parent, cfg, clean_floor, before[0].mean, say)
+    selector, select_floor, outcome.select_scale = _selection(
+        evaluator, parent, cfg, clean_floor, before[0].mean, say
+    )
     tcfg = fine_tuning_config(cfg, defense, refresh_q)
     sa_reqs = any(r.attack.needs_critic for r in reqs)
     callbacks = fix_callbacks(
@@ -230,7 +232,9 @@ def fix_agent(
     after = evaluator.checks(hardened)
     fixed = all(c.passed for c in after) and after[0].mean >= clean_floor
     log = trained.log
-    selected = max(range(len(log)), key=lambda i: score(log[i], reqs, select_floor))
+    # the epoch the callbacks kept: ranked as they ranked it (the selection's own,
+    # possibly calibrated, thresholds), so the reported epoch is the one written
+    selected = max(range(len(log)), key=lambda i: score(log[i], selector.reqs, select_floor))
     outcome.status = "fixed" if fixed else "not fixed"
     outcome.after, outcome.log = after, log
     outcome.defense, outcome.algo = defense.name, defense.spec.name
@@ -368,24 +372,30 @@ def _selection(
     clean_floor: float,
     clean_before: float,
     say: Callable[[str], None],
-) -> tuple[Evaluator, float]:
-    """The evaluations epochs are chosen by and their clean floor: on ``cfg.select_seeds``
+) -> tuple[Evaluator, float, float]:
+    """The evaluations epochs are chosen by, their clean floor and the thresholds' scale
+    there (said, with why; 1 where not calibrated): on ``cfg.select_seeds``
     (held out, against the input's clean return there) when given, with each threshold
     scaled by how the input's clean return there compares with ``clean_before`` (its
     clean return on the requirements' seeds) when ``cfg.calibrate``."""
     if not cfg.select_seeds:
-        return evaluator, clean_floor
+        return evaluator, clean_floor, 1.0
     selector = evaluator.on_seeds(cfg.select_seeds)
     held = selector.clean(parent).mean
     scale = threshold_scale(clean_before, held) if cfg.calibrate else 1.0
     selector = selector.on_seeds((), scale)  # (scale 1: the same evaluator)
     floor = (1.0 - cfg.clean_tolerance) * held
-    note = ""
-    if scale != 1.0:
-        note = (f", thresholds × {scale:.3f}: the input's clean return is {held:.2f} there, "
-                f"{clean_before:.2f} on the requirements' seeds")  # fmt: skip
+    clean = f"the input's clean return is {held:.2f} there, {clean_before:.2f} on the "
+    clean += "requirements' seeds"
+    if not cfg.calibrate:
+        note = ", thresholds as given (--no-calibrate)"
+    elif min(held, clean_before) < 1.0:
+        note = f", thresholds as given: {clean}, too near 0 to calibrate by"
+    else:
+        clipped = " (clipped)" if scale != held / clean_before else ""
+        note = f", thresholds × {scale:.3f}{clipped}: {clean}"
     say(f"selecting epochs on seeds {list(cfg.select_seeds)} (clean floor {floor:.2f}{note})")
-    return selector, floor
+    return selector, floor, scale
 
 
 STATE_ADVERSARIAL = "sareg"

@@ -41,8 +41,9 @@ def holds_with_margin(
     row: EpochRow, reqs: Sequence[Requirement], clean_floor: float, margin: float
 ) -> bool:
     """Whether every requirement of a log row holds with the fractional ``margin`` over its
-    threshold (``return ≥ (1 + margin) × threshold``; a non-positive threshold needs
-    ``margin × |threshold|`` above it) and the clean return keeps its floor: when a fix
+    threshold (``return ≥ (1 + margin) × threshold``; a negative threshold needs
+    ``margin × |threshold|`` above it, a threshold of 0 no margin) and the clean return
+    keeps its floor: when a fix
     may stop before its budget.
 
     Example:
