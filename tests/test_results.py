@@ -58,6 +58,19 @@ def test_claims_over_trained_seeds_use_the_group_of_the_zoo_agents_own_recipe():
         "FetchPush-v4/ddpg": {"env_id": "FetchPush-v4", "collect_command":
                               push + "0.3 --expert-noise 0.2 --expert-random 0.3"},
     }  # fmt: skip
+    for seed in ("ddpg-seed0", "ddpg-seed1", "gcsl-seed0", "gcsl-seed1"):  # reproduce's
+        manifest[f"FetchReach-v4/{seed}"] = manifest["FetchReach-v4/ddpg"]
+    explore = push + "0.3 --expert-noise 0.2 --expert-random 0.3"
+    for seed in ("ddpg-seed0", "ddpg-seed1"):  # the paper's recipe
+        manifest[f"FetchPush-v4/{seed}"] = {
+            "env_id": "FetchPush-v4",
+            "collect_command": push + "0.1",
+        }
+    for k in (0, 1):  # the zoo agent's recipe, its data collected with another seed
+        manifest[f"FetchPush-v4/ddpg-e0.3-n0.2-r0.3-seed{k}"] = {
+            "env_id": "FetchPush-v4",
+            "collect_command": "(inside reproduce) " + explore + " --seed 7",
+        }
     assert recipe_tag(manifest["FetchReach-v4/ddpg"]) == ""
     assert recipe_tag({"env_id": "FetchPush-v4", "collect_command": push + "0.1"}) == ""
     assert recipe_tag({"env_id": "FetchPush-v4", "collect_command": push + "0.3"}) == "-e0.3"
@@ -79,7 +92,15 @@ def test_claims_over_trained_seeds_use_the_group_of_the_zoo_agents_own_recipe():
     assert "FetchPush-v4/ddpg: SA PGD" in text
     assert "ddpg 53%, gcsl 95% → most robust: gcsl" in text  # kept under the worst SCR
     assert claims_over_seeds({}, scans, manifest, {}) == []
-    only = {"FetchReach-v4/gcsl": manifest["FetchReach-v4/gcsl"]}
+    # a seed whose data is not the zoo agent's recipe (fewer episodes): the group is unused
+    manifest["FetchPush-v4/ddpg-e0.3-n0.2-r0.3-seed1"] = {
+        "env_id": "FetchPush-v4",
+        "collect_command": explore.replace("40000", "2000"),
+    }
+    text = "\n".join(claims_over_seeds(seed_groups(scans), scans, manifest, {"FetchPush-v4": 3}))
+    assert "Not used: FetchPush-v4/ddpg-e0.3-n0.2-r0.3 (a seed's data differs" in text
+    assert "in 0 of 1 task(s)" not in text and "in 1 of 1 task(s)" in text  # Reach only
+    only = {n: e for n, e in manifest.items() if n.startswith("FetchReach-v4/gcsl")}
     (line,) = claims_over_seeds(seed_groups(scans), scans, only, {})
     assert "(FetchReach-v4/gcsl (2)): no claim has its agents yet" in line
 
