@@ -5,7 +5,8 @@
 # plain agent, so "fixed" is not one lucky run. Seed 0 is the zoo's agent (its outcome is
 # make_defended_sareg.sh's); seeds 1 and 2 are trained here with the zoo agent's recorded
 # train command, --seed k and --out agents/<env>/<algo>-seed<k>.safetensors, and added to
-# the manifest as <env>/<algo>-seed<k>. Outcomes: agents/results/fix18-<env>-<algo>-seed<k>-<defense>.json;
+# the manifest as <env>/<algo>-seed<k> (<env>/<algo><recipe>-seed<k> for a recipe other than
+# the paper's, e.g. -e0.3-n0.2-r0.3). Outcomes: agents/results/fix18-<env>-<name>-<defense>.json;
 # `robustcheck results` puts the mean ± std over the seeds in RESULTS.md.
 #
 #   bash agents/make_multiseed_fix.sh [DEFENSE ...]      (default: auto)
@@ -21,11 +22,14 @@ SEEDS=${SEEDS:-"1 2"}
 AGENTS=${AGENTS:-"FetchReach-v4/ddpg FetchPush-v4/ddpg FetchPickAndPlace-v4/gofar"}
 DEFENSES=${*:-auto}
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
+recipe_tag() { python -c "import robustcheck.zoo as z, robustcheck.results as r; print(r.recipe_tag(z.Zoo.discover().entries()['$1']))"; }
 threshold() { python -c "import robustcheck.zoo as z; print(round(0.7 * z.Zoo.discover().entries()['$1']['clean']['mean'], 2))"; }
 pairs=""
 for base in $AGENTS; do
   for k in $SEEDS; do
-    name="$base-seed$k"; file="agents/$name.safetensors"
+    # named for the zoo agent's data recipe where it is not the paper's
+    # (FetchPush-v4/ddpg-e0.3-n0.2-r0.3-seed1: robustcheck.results.recipe_tag)
+    name="$base$(recipe_tag "$base")-seed$k"; file="agents/$name.safetensors"
     if ! in_zoo "$name"; then
       # the zoo agent's recorded training with this seed and output, on both cores
       # (plain training uses two threads; benchmarks/bench_train.py)

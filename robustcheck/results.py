@@ -10,7 +10,6 @@ checked against our numbers.
 from __future__ import annotations
 
 import json
-import re
 import shlex
 import statistics
 import tempfile
@@ -25,7 +24,7 @@ from robustcheck.distributed import run_tasks
 from robustcheck.envs import FETCH_ENV_IDS
 from robustcheck.evaluation import do_nothing_return
 from robustcheck.plots import pyplot, save_png
-from robustcheck.results_fix import SEED_NAME, defence_seeds_table, defence_table
+from robustcheck.results_fix import RECIPE_SUFFIX, SEED_NAME, defence_seeds_table, defence_table
 from robustcheck.scan import scan
 from robustcheck.zoo import Zoo, read_manifest, scan_path, stale_defended
 
@@ -294,11 +293,6 @@ def floor_lines(env_ids: list[str], root: Path) -> list[str]:
     ]
 
 
-_RECIPE = re.compile(r"-e[0-9.]+(-n[0-9.]+)?(-r[0-9.]+)?$")
-"""The data-recipe suffix of a seed group's name (``-e0.3``: 30 % expert data;
-``-e0.3-n0.2-r0.3``: that expert exploring, ``collect --expert-noise/--expert-random``)."""
-
-
 def seed_groups(scans: dict[str, dict]) -> dict[str, list[str]]:
     """``{base name: [its <base>-seed<k> entries]}`` for bases with at least two trained
     seeds (``FetchPush-v4/gofar`` ← ``FetchPush-v4/gofar-seed0`` … ``seed4``)."""
@@ -313,7 +307,7 @@ def seed_groups(scans: dict[str, dict]) -> dict[str, list[str]]:
 def recipe_tag(entry: dict[str, Any]) -> str:
     """The suffix the seed groups of a manifest entry's data recipe are named with
     (:func:`~robustcheck.reproduce.recipe_suffix` of its collect command's share and
-    exploration; see :data:`_RECIPE`).
+    exploration; see :data:`RECIPE_SUFFIX`).
 
     Example:
         >>> recipe_tag({"env_id": "FetchPush-v4", "collect_command": "robustcheck collect "
@@ -364,7 +358,7 @@ def claims_over_seeds(
     beside it does not stand in for it."""
     chosen, unlike = {}, []
     for name, entry in manifest.items():
-        if "+" in name or SEED_NAME.match(name) or _RECIPE.search(name):
+        if "+" in name or SEED_NAME.match(name) or RECIPE_SUFFIX.search(name):
             continue
         base = name + recipe_tag(entry)
         if base not in groups:
@@ -398,7 +392,7 @@ def seeds_table(
     for base, names in sorted(groups.items()):
         # a data recipe other than the paper's (…/gofar-e0.3: 30 % expert) is compared
         # with the paper's row of its algorithm
-        ref = paper.get(base) or paper.get(_RECIPE.sub("", base))
+        ref = paper.get(base) or paper.get(RECIPE_SUFFIX.sub("", base))
         cells = []
         for i, col in enumerate(cols):
             means = [

@@ -21,6 +21,10 @@ COLUMNS = ("scaa", "sareg", "auto")
 PATTERN = "fix18-*.json"
 SEED_NAME = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
 """A zoo name of an extra trained seed: ``<base>-seed<k>`` (``robustcheck reproduce``'s)."""
+RECIPE_SUFFIX = re.compile(r"-e[0-9.]+(-n[0-9.]+)?(-r[0-9.]+)?$")
+"""The data-recipe suffix of a seed group's name (``-e0.3``: 30 % expert data;
+``-e0.3-n0.2-r0.3``: that expert exploring, ``collect --expert-noise/--expert-random``;
+:func:`robustcheck.reproduce.recipe_suffix`)."""
 
 
 def read_fixes(
@@ -172,9 +176,10 @@ def defence_seeds_table(results_dir: Path, scans: dict[str, dict] | None = None)
     if not groups:
         return []
     for base, columns in groups.items():  # seed 0: the zoo's agent itself
+        plain = RECIPE_SUFFIX.sub("", base)  # (a group named for its recipe: the zoo agent's)
         for column, docs in columns.items():
-            if (base, column) in fixes:
-                docs.insert(0, fixes[(base, column)])
+            if (plain, column) in fixes:
+                docs.insert(0, fixes[(plain, column)])
     out = [
         "Over training seeds (issue 18, item 4; `agents/make_multiseed_fix.sh`): the same "
         "fix applied to the agent (seed 0) and to `<agent>-seed<k>`, each with the "

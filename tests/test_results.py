@@ -389,3 +389,18 @@ def test_a_fix_that_could_not_run_is_a_cell_not_a_crash(tmp_path):
     real = reach_ddpg_sareg_outcome()
     real["before"][0]["mean"] = 0.2
     assert cell(real).endswith("clean 0.20 → 29.70 (plain ≈ 0)")
+
+
+def test_seed_fixes_named_for_a_recipe_count_the_zoo_agent_as_seed_0(tmp_path):
+    """make_multiseed_fix.sh names the seeds of a zoo agent trained on another recipe
+    ``<agent><recipe>-seed<k>``; their row still takes the zoo agent's fix as seed 0."""
+    import json
+
+    from robustcheck.results_fix import defence_seeds_table
+
+    real = reach_ddpg_sareg_outcome()
+    for name in ("ddpg", "ddpg-e0.3-n0.2-r0.3-seed1"):
+        fix = {**json.loads(json.dumps(real)), "agent": f"FetchPush-v4/{name}"}
+        (tmp_path / f"fix18-FetchPush-v4-{name}-sareg.json").write_text(json.dumps(fix))
+    (row,) = [r for r in defence_seeds_table(tmp_path) if r.startswith("| FetchPush")]
+    assert row.startswith("| FetchPush-v4/ddpg-e0.3-n0.2-r0.3 (2) | not run | 0/2 fixed")
