@@ -367,11 +367,12 @@ def test_stop_margin_reaches_the_config_and_old_plans_stay_resumable():
         FixConfig(stop_margin=-0.1)
 
 
-def test_thresholds_on_the_selection_seeds_follow_the_inputs_clean_return_there():
-    """FetchReach GCSL + SAReg (session 12) stopped at an epoch whose held-out worst attack
-    was 16.55 against 14.45 and failed on the verdict seeds (12.14): the input's clean
-    return is 22.69 on seeds 100-104 and 20.64 on 0-4. Calibrated, the held-out threshold
-    is 14.45 × 22.69 / 20.64 = 15.89, and with the stop margin that epoch does not stop."""
+def test_thresholds_on_the_selection_seeds_move_by_the_inputs_own_returns_there():
+    """FetchReach GCSL + SAReg stopped after two epochs whose held-out SA-PGD (17.25) was
+    5 % above the threshold, scaled by the clean returns (15.89), and left 13.44 on the
+    verdict seeds (session 13). The input itself returns 16.21 under SA-PGD on the
+    held-out seeds and 10.85 on the verdict seeds (measured): moved by that difference the
+    held-out threshold is 19.81, and that epoch does not stop the fix."""
     from robustcheck.algos.rows import EpochRow
     from robustcheck.fix import FixConfig
     from robustcheck.fix.core import _selection
@@ -379,30 +380,34 @@ def test_thresholds_on_the_selection_seeds_follow_the_inputs_clean_return_there(
     from robustcheck.fix.outcome import Check
     from robustcheck.fix.selection import holds_with_margin
 
-    class Clean(Evaluator):  # clean returns by seed set, as measured
+    class Measured(Evaluator):  # the input's returns by seed set, as measured
+        def checks(self, agent):
+            clean, sa_pgd = (22.69, 16.21) if self.reqs[0].seeds == (100,) else (20.64, 10.85)
+            thr = self.reqs[0].min_return
+            return [Check("none", None, clean, 0, 1), Check("sa-pgd", thr, sa_pgd, 0, 0)]
+
         def clean(self, agent):
-            return Check("none", None, 22.69 if self.reqs[0].seeds == (100,) else 20.64, 0, 1)
+            return self.checks(agent)[0]
 
     reqs = [Requirement("sa-pgd(eps=0.1)", 14.45, seeds=(0,))]
-    ev = Clean("FetchReach-v4", reqs, 1, "cpu")
+    ev = Measured("FetchReach-v4", reqs, 1, "cpu")
+    before = ev.checks(None)
     said: list[str] = []
     cfg = FixConfig(select_seeds=(100,))
-    selector, floor, scale = _selection(ev, None, cfg, 19.61, 20.64, said.append)  # type: ignore[arg-type]
-    assert scale == pytest.approx(22.69 / 20.64)  # (recorded in the outcome: select_scale)
-    assert selector.reqs[0].min_return == pytest.approx(14.45 * 22.69 / 20.64)
+    selector, floor, thresholds = _selection(ev, None, cfg, 19.61, before, said.append)  # type: ignore[arg-type]
+    assert thresholds == [pytest.approx(14.45 + 16.21 - 10.85)]  # (the outcome records them)
+    assert selector.reqs[0].min_return == pytest.approx(19.81)
     assert selector.reqs[0].seeds == (100,) and floor == pytest.approx(0.95 * 22.69)
-    assert "thresholds × 1.099" in said[0]
-    epoch0 = EpochRow(0, eval_return=22.47, req_returns=[16.55])
-    assert holds_with_margin(epoch0, reqs, floor, 0.05)  # against 14.45 it would stop
-    assert not holds_with_margin(epoch0, selector.reqs, floor, 0.05)
-    plain, _, one = _selection(ev, None, FixConfig(select_seeds=(100,), calibrate=False), 19.61,  # type: ignore[arg-type]
-                               20.64, said.append)  # fmt: skip
-    assert plain.reqs[0].min_return == 14.45 and one == 1.0
-    assert "thresholds as given (--no-calibrate)" in said[-1]
-    # a clean return near 0 on either seed set: no ratio to calibrate by, and it says so
-    near_zero, _, one = _selection(ev, None, cfg, 0.5, 0.6, said.append)  # type: ignore[arg-type]
-    assert one == 1.0 and near_zero.reqs[0].min_return == 14.45
-    assert "too near 0 to calibrate by" in said[-1]
+    assert "SA-PGD 14.45 → 19.81" in said[0]
+    epoch1 = EpochRow(1, eval_return=22.51, req_returns=[17.25])
+    assert holds_with_margin(epoch1, reqs, floor, 0.05)  # against 14.45 it would stop
+    assert not holds_with_margin(epoch1, selector.reqs, floor, 0.05)
+    plain, _, given = _selection(ev, None, FixConfig(select_seeds=(100,), calibrate=False),  # type: ignore[arg-type]
+                                 19.61, before, said.append)  # fmt: skip
+    assert plain.reqs[0].min_return == 14.45 and given == [14.45]
+    assert "the thresholds as given (--no-calibrate)" in said[-1]
+    with pytest.raises(ValueError, match="thresholds for"):
+        ev.on_seeds((100,), [1.0, 2.0])
     assert "calibrate" not in FixConfig(calibrate=False).to_dict()  # older plans resume
     from robustcheck.cli import build_parser
     from robustcheck.cli.fix import fix_config
@@ -431,11 +436,12 @@ def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, sma
     from robustcheck.cli.fix import outcome_table
 
     assert "chosen on seeds 7" in outcome_table(outcome).title
-    before, clean_on_select, epoch, after = seen[0:2], seen[2:3], seen[3:5], seen[5:7]
+    before, input_on_select, epoch, after = seen[0:2], seen[2:4], seen[4:6], seen[6:8]
     assert before == after == [(None, (0,)), (SCR, (0,))]
-    assert clean_on_select == [(None, (7,))]  # the clean floor on the selection seeds
-    assert epoch == [(None, (7,)), (SCR, (7,))]
-    assert len(seen) == 7
+    # the input on the selection seeds: their clean floor and the thresholds moved there
+    assert input_on_select == epoch == [(None, (7,)), (SCR, (7,))]
+    assert len(seen) == 8
+    assert len(outcome.select_thresholds) == 1 and outcome.select_thresholds[0] != 31.0
 
 
 def test_select_seeds_reach_the_config_from_the_cli():

@@ -418,8 +418,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--no-calibrate",
         dest="calibrate",
         action="store_false",
-        help="with --select-seeds: use the thresholds as given there, not scaled by the "
-        "input's clean return there over its clean return on --seeds",
+        help="with --select-seeds: use the thresholds as given there, not moved by the "
+        "input's own return under each attack there minus on --seeds",
     )
     fx.add_argument(
         "--select-seeds",

@@ -72,11 +72,12 @@ class FixConfig:
     ``None``: the agent's own when robustcheck trained it, else DDPG+HER for an agent with
     critics and GCSL for one without (:func:`robustcheck.fix.core.fine_tuning_algorithm`)."""
     calibrate: bool = True
-    """With ``select_seeds``: each threshold on the selection seeds is scaled by the input
-    agent's clean return there over its clean return on the requirements' seeds
-    (:func:`~robustcheck.fix.evaluator.threshold_scale`), since seed sets differ in
-    difficulty (FetchReach GCSL: 22.69 against 20.64). ``False``: the thresholds as given
-    (the behaviour before this field; such plans resume with it)."""
+    """With ``select_seeds``: each threshold on the selection seeds is moved by the input
+    agent's own difference between those seeds and the requirements' under its attack
+    (:func:`~robustcheck.fix.evaluator.selection_thresholds`), since seed sets differ in
+    difficulty, and differently under each attack (FetchReach GCSL under SA-PGD: 16.21
+    against 10.85). ``False``: the thresholds as given (the behaviour before this field;
+    such plans resume with it)."""
     select_seeds: tuple[int, ...] = ()
     """Evaluation seeds for choosing and stopping at an epoch (each requirement's episodes
     per seed); empty: the requirements' own seeds. Held-out seeds keep the final

@@ -41,8 +41,8 @@ from robustcheck.errors import CheckpointError, UsageError
 from robustcheck.evaluation import check_compatible, check_device, rollout_stats
 from robustcheck.fix.config import FixConfig
 from robustcheck.fix.data import ROLLOUT_NOISE, FixData, check_rollout_settings, fine_tuning_data
-from robustcheck.fix.evaluator import Evaluator, threshold_scale
-from robustcheck.fix.outcome import CANNOT_FIX, FixOutcome
+from robustcheck.fix.evaluator import Evaluator, selection_thresholds
+from robustcheck.fix.outcome import CANNOT_FIX, Check, FixOutcome
 from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
 from robustcheck.fix.selection import holds_with_margin, improved, score, why_not_improved
 from robustcheck.fix.workdir import (
@@ -198,8 +198,8 @@ def fix_agent(
     # 3. Fine-tune through the shared training loop, evaluating after each epoch.
     provenance = _provenance(parent, fdata, defense, plan, command)
     refresh_q = trainable.q is not None and not defense.spec.trains_critic
-    selector, select_floor, outcome.select_scale = _selection(
-        evaluator, parent, cfg, clean_floor, before[0].mean, say
+    selector, select_floor, outcome.select_thresholds = _selection(
+        evaluator, parent, cfg, clean_floor, before, say
     )
     tcfg = fine_tuning_config(cfg, defense, refresh_q)
     sa_reqs = any(r.attack.needs_critic for r in reqs)
@@ -370,32 +370,31 @@ def _selection(
     parent: LoadedAgent,
     cfg: FixConfig,
     clean_floor: float,
-    clean_before: float,
+    before: list[Check],
     say: Callable[[str], None],
-) -> tuple[Evaluator, float, float]:
-    """The evaluations epochs are chosen by, their clean floor and the thresholds' scale
-    there (said, with why; 1 where not calibrated): on ``cfg.select_seeds``
-    (held out, against the input's clean return there) when given, with each threshold
-    scaled by how the input's clean return there compares with ``clean_before`` (its
-    clean return on the requirements' seeds) when ``cfg.calibrate``."""
+) -> tuple[Evaluator, float, list[float]]:
+    """The evaluations epochs are chosen by, their clean floor and their thresholds (said):
+    on ``cfg.select_seeds`` (held out, against the input's clean return there) when given,
+    each threshold moved by the input's own difference between those seeds and the
+    requirements' (``before``) under its attack when ``cfg.calibrate``
+    (:func:`~robustcheck.fix.evaluator.selection_thresholds`)."""
+    thresholds = [r.min_return for r in evaluator.reqs]
     if not cfg.select_seeds:
-        return evaluator, clean_floor, 1.0
+        return evaluator, clean_floor, thresholds
     selector = evaluator.on_seeds(cfg.select_seeds)
-    held = selector.clean(parent).mean
-    scale = threshold_scale(clean_before, held) if cfg.calibrate else 1.0
-    selector = selector.on_seeds((), scale)  # (scale 1: the same evaluator)
-    floor = (1.0 - cfg.clean_tolerance) * held
-    clean = f"the input's clean return is {held:.2f} there, {clean_before:.2f} on the "
-    clean += "requirements' seeds"
-    if not cfg.calibrate:
-        note = ", thresholds as given (--no-calibrate)"
-    elif min(held, clean_before) < 1.0:
-        note = f", thresholds as given: {clean}, too near 0 to calibrate by"
+    if cfg.calibrate:
+        held = selector.checks(parent)  # the input there: clean and under every attack
+        thresholds = selection_thresholds(evaluator.reqs, before, held)
+        selector = selector.on_seeds((), thresholds)
+        moved = ", ".join(f"{attack_label(r.attack)} {r.min_return:.2f} → {t:.2f}"
+                          for r, t in zip(evaluator.reqs, thresholds))  # fmt: skip
+        note = f"; the thresholds there, moved by the input's own returns on both: {moved}"
     else:
-        clipped = " (clipped)" if scale != held / clean_before else ""
-        note = f", thresholds × {scale:.3f}{clipped}: {clean}"
+        held = [selector.clean(parent)]
+        note = "; the thresholds as given (--no-calibrate)"
+    floor = (1.0 - cfg.clean_tolerance) * held[0].mean
     say(f"selecting epochs on seeds {list(cfg.select_seeds)} (clean floor {floor:.2f}{note})")
-    return selector, floor, scale
+    return selector, floor, thresholds
 
 
 STATE_ADVERSARIAL = "sareg"

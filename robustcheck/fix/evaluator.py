@@ -49,16 +49,17 @@ class Evaluator:
             stats=self.stats,
         )
 
-    def on_seeds(self, seeds: Sequence[int], scale: float = 1.0) -> Evaluator:
-        """The same evaluations on other seeds (``self`` when ``seeds`` is empty and
-        ``scale`` is 1), each threshold times ``scale`` (see :func:`threshold_scale`)."""
-        if not seeds and scale == 1.0:
-            return self
+    def on_seeds(
+        self, seeds: Sequence[int], thresholds: Sequence[float] | None = None
+    ) -> Evaluator:
+        """The same evaluations on other seeds (empty: the same seeds), with other
+        thresholds when given (one per requirement; see :func:`selection_thresholds`)."""
+        given = list(thresholds) if thresholds is not None else [r.min_return for r in self.reqs]
+        if len(given) != len(self.reqs):
+            raise ValueError(f"{len(given)} thresholds for {len(self.reqs)} requirements")
         reqs = [
-            replace(
-                r, seeds=tuple(int(s) for s in seeds) or r.seeds, min_return=r.min_return * scale
-            )
-            for r in self.reqs
+            replace(r, seeds=tuple(int(s) for s in seeds) or r.seeds, min_return=thr)
+            for r, thr in zip(self.reqs, given, strict=True)
         ]
         return type(self)(self.env_id, reqs, self.workers, self.device, self.stats)
 
@@ -77,25 +78,29 @@ class Evaluator:
         return out
 
 
-SCALE_RANGE = (0.5, 2.0)
-"""The largest correction :func:`threshold_scale` makes (beyond it the two seed sets are
-too unlike for a ratio of clean returns to say how the attacked returns compare)."""
+def selection_thresholds(
+    reqs: Sequence[Requirement], here: Sequence[Check], there: Sequence[Check]
+) -> list[float]:
+    """Each requirement's threshold moved to another set of evaluation seeds by the input
+    agent's own difference between them under that attack: ``threshold + (return there −
+    return here)``, from the input's checks on both sets (clean first, then one per
+    requirement, as :meth:`Evaluator.checks` gives them).
 
-
-def threshold_scale(clean_here: float, clean_there: float) -> float:
-    """How a threshold on one set of evaluation seeds translates to another: the input
-    agent's clean return there over its clean return here, when both are positive and
-    away from 0 (else 1), clipped to :data:`SCALE_RANGE`. Seed sets differ in difficulty:
-    FetchReach GCSL returns 22.69 on seeds 100-104 and 20.64 on 0-4, so a fix choosing
-    epochs on 100-104 against the 0-4 threshold stopped at an epoch that failed on 0-4.
+    Seed sets differ in difficulty, and differently under each attack: FetchReach GCSL
+    returns 20.64 clean and 10.85 under SA-PGD on seeds 0-4, 22.69 and 16.21 on seeds
+    100-104. A fix choosing epochs on 100-104 against the 0-4 threshold (14.45) stopped
+    after two epochs (held-out SA-PGD 17.25) that left 13.44 on 0-4; scaling the
+    threshold by the clean returns' ratio (×1.10, 15.89) did not stop that. Moved by the
+    input's own SA-PGD difference it is 19.81 there.
 
     Example:
-        >>> round(threshold_scale(20.64, 22.69), 3)
-        1.099
-        >>> threshold_scale(0.3, 1.2), threshold_scale(20.0, 80.0)
-        (1.0, 2.0)
+        >>> from robustcheck.fix.outcome import Check
+        >>> req = Requirement("sa-pgd(eps=0.1)", 14.45)
+        >>> here = [Check("none", None, 20.64, 0, 1), Check("sa-pgd", 14.45, 10.85, 0, 0)]
+        >>> there = [Check("none", None, 22.69, 0, 1), Check("sa-pgd", 14.45, 16.21, 0, 0)]
+        >>> round(selection_thresholds([req], here, there)[0], 2)
+        19.81
     """
-    if clean_here < 1.0 or clean_there < 1.0:
-        return 1.0
-    low, high = SCALE_RANGE
-    return min(max(clean_there / clean_here, low), high)
+    if len(here) != len(reqs) + 1 or len(there) != len(reqs) + 1:
+        raise ValueError("checks must be the clean one, then one per requirement")
+    return [r.min_return + (t.mean - h.mean) for r, h, t in zip(reqs, here[1:], there[1:])]

@@ -75,9 +75,10 @@ class FixOutcome:
     """The clean return the kept agent must keep."""
     select_seeds: list[int] = field(default_factory=list)
     """Seeds the epoch was chosen on (empty: the requirements' own)."""
-    select_scale: float = 1.0
-    """The factor the thresholds were scaled by on :attr:`select_seeds`
-    (:func:`~robustcheck.fix.evaluator.threshold_scale`; 1: not calibrated)."""
+    select_thresholds: list[float] = field(default_factory=list)
+    """The thresholds epochs were chosen against on :attr:`select_seeds`, one per
+    requirement (:func:`~robustcheck.fix.evaluator.selection_thresholds`; the given ones
+    when not calibrated)."""
     log: list[EpochRow] = field(default_factory=list)
     """Per-epoch evaluations of the fine-tuning (``eval_return``, ``req_returns``)."""
     why_nothing_written: str | None = None
