@@ -9,7 +9,8 @@ has its own reset seed and noise stream, so results are identical whatever the b
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -22,6 +23,7 @@ from robustcheck.attacks import Attack, NoAttack, WorstOf, parse
 from robustcheck.envs import (
     EPISODE_STEPS,
     EnvLike,
+    Episodes,
     GoalTask,
     goal_task,
     max_return,
@@ -250,36 +252,10 @@ def _evaluate(
     env_kwargs: dict[str, Any] | None = None,
 ) -> Result:
     task = goal_task(env_id, env_kwargs)
-    check_device(device)
-    if not isinstance(wave, int) or wave < 1:
-        raise UsageError(f"wave must be an integer ≥ 1 (episodes stepped at once), got {wave!r}")
-    if workers is not None and workers < 0:
-        raise UsageError(f"workers must be ≥ 0 (0 or None: one per core), got {workers}")
-    if torch_threads < 1:
-        raise UsageError(f"torch_threads must be at least 1, got {torch_threads}")
-    loaded = LoadedAgent.of(agent)
-    agent_obj, name, sha = loaded.agent, loaded.name, loaded.sha256
+    _check_run(device, wave, workers, torch_threads)
     attack = NoAttack() if attack is None else parse(attack)
-    if episodes < 1:
-        raise UsageError(f"episodes must be at least 1, got {episodes}")
-    seeds = [int(s) for s in seeds]
-    if not seeds:
-        raise UsageError("give at least one evaluation seed")
-    if min(seeds) < 0:
-        raise UsageError(f"evaluation seeds must be ≥ 0, got {min(seeds)}")
-    if episodes * len(seeds) > MAX_EPISODES:
-        raise UsageError(
-            f"{episodes} episodes × {len(seeds)} seeds is more than {MAX_EPISODES} episodes in "
-            "one evaluation: ask for fewer (the paper's protocol is 5 × 10)"
-        )
-    check_compatible(agent_obj, task)
-    critic_note = loaded.critic
-    stats_source = None
-    if attack.space == "norm" and not isinstance(attack, NoAttack):
-        loaded = with_input_stats(loaded, task, stats)
-        agent_obj, stats_source = loaded.agent, loaded.meta["stats_source"]
     if isinstance(attack, WorstOf):
-        has_critic = agent_obj.q is not None
+        loaded = _checked(agent, task, attack, episodes, seeds, stats)
         members = [
             evaluate(
                 loaded,
@@ -292,70 +268,262 @@ def _evaluate(
                 progress=progress,
                 device=device,
             )
-            for a in attack.members(has_critic)
+            for a in attack.members(loaded.agent.q is not None)
         ]
         worst = min(members, key=lambda r: r.mean)
         return Result(**{**worst.__dict__, "members": members, "ensemble": str(attack)})
-    if attack.needs_critic and agent_obj.q is None:
-        raise UsageError(
-            f"{attack} needs a critic Q(s, g, a) and agent {name} has none: use an scr-* or "
-            "uniform attack, or an agent with a critic"
-        )
-    ep_seeds = np.concatenate([seeding.episode_seeds(s, episodes) for s in seeds])
-    in_dim = agent_obj.obs_dim + agent_obj.goal_dim
-    noise = (
-        seeding.uniform_table(ep_seeds, seeding.NOISE, (task.horizon, in_dim))
-        if attack.needs_noise
-        else None
-    )
+    run = _Run.plan(agent, task, attack, episodes, seeds, stats, device)
+    t0 = time.perf_counter()
+    with _on_device(run.loaded.agent, run.dev):
+        eps = _rollout(task, run.ep_seeds, run.act, wave, workers, progress, torch_threads)
+    return run.result(eps, time.perf_counter() - t0)
 
-    dev = torch.device(device)
-    home = None  # where the caller's agent lives: it goes back there afterwards
-    if dev.type != "cpu" and isinstance(agent_obj, torch.nn.Module):
-        home = (agent_obj, next(agent_obj.parameters(), torch.empty(0)).device)
-        agent_obj.to(dev)  # on the accelerator for this evaluation only
+
+def evaluate_many(
+    agent: Agent | LoadedAgent,
+    env_id: EnvLike,
+    attacks: Sequence[Attack | str | None],
+    *,
+    episodes: int = 10,
+    seeds: Sequence[int] = (0,),
+    wave: int = 64,
+    workers: int | None = None,
+    torch_threads: int = 1,
+    device: str = "cpu",
+    stats: InputStats | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> list[Result]:
+    """:func:`evaluate` under each of ``attacks`` (``None``: clean) with their episodes
+    stepped in **one** lockstep pass: a scan's whole table at once (``scan --one-pass``).
+    Each step calls each attack once on exactly its own episodes' rows, as its own
+    evaluation does, so every result is bit-identical to its own :func:`evaluate`
+    (tested); only the stepping is shared.
+
+    A pass holds whole attacks, as many as fit in ``4 × wave`` episodes. Attacks whose
+    episodes do not fit one ``wave`` by themselves, ``worst(...)`` ensembles and tasks of
+    one env object are evaluated one by one, which gives the same numbers. Each result's
+    ``wall_s`` is its pass's. On this 2-core machine a pass is not faster than the
+    attacks one after another (``benchmarks/README.md``: both are bound by the same
+    GIL-held Python per step); it gives the env threads more envs per step, which is
+    what more cores need.
+
+    Example:
+        >>> import robustcheck as rc
+        >>> from robustcheck.evaluation import evaluate_many
+        >>> clean, scr = evaluate_many(
+        ...     rc.load_agent("FetchReach-v4/ddpg"), "FetchReach-v4", [None, "scr-pgd"],
+        ...     episodes=2)
+        >>> clean.attack, scr.attack
+        ('none', 'scr-pgd(eps=0.1, target=state, neg=-s-g)')
+    """
+    global _depth
+    task = goal_task(env_id, env_kwargs)
+    _check_run(device, wave, workers, torch_threads)
+    loaded = LoadedAgent.of(agent)
+    parsed = [NoAttack() if a is None else parse(a) for a in attacks]
+    n_ep = episodes * len(seeds)
+    kw: dict[str, Any] = dict(episodes=episodes, seeds=seeds, wave=wave, workers=workers,
+                              progress=None, torch_threads=torch_threads, device=device,
+                              stats=stats)  # fmt: skip
+    out: dict[int, Result] = {}
+    _depth += 1
+    try:
+        runs = {i: _Run.plan(loaded, task, a, episodes, seeds, stats, device)
+                for i, a in enumerate(parsed)
+                if not isinstance(a, WorstOf) and n_ep <= wave and not task.single}  # fmt: skip
+        order = list(runs)
+        per_pass = max(1, (4 * wave) // max(n_ep, 1))
+        for start in range(0, len(order), per_pass):
+            group = [runs[i] for i in order[start : start + per_pass]]
+            ep_seeds = np.concatenate([r.ep_seeds for r in group])
+            t0 = time.perf_counter()
+            with _on_device(loaded.agent, group[0].dev):
+                eps = _rollout(task, ep_seeds, _shared_act(group, n_ep), n_ep * len(group),
+                               workers, None, torch_threads)  # fmt: skip
+            wall = time.perf_counter() - t0
+            for k, i in enumerate(order[start : start + per_pass]):
+                out[i] = runs[i].result(eps.part(k * n_ep, (k + 1) * n_ep), wall)
+        for i, a in enumerate(parsed):
+            if i not in out:
+                out[i] = _evaluate(loaded, task, a, **kw)
+    finally:
+        _depth -= 1
+    results = [out[i] for i in range(len(parsed))]
+    if _depth == 0:
+        for r in results:
+            observe.notify(r)
+    return results
+
+
+def _shared_act(group: Sequence[_Run], n_ep: int) -> Callable[..., np.ndarray]:
+    """The act of a pass stepping ``group``'s episodes together (``n_ep`` each, in
+    order): each attack called on exactly its own rows, as in its own evaluation."""
 
     def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
-        st = torch.as_tensor(s, dtype=torch.float32, device=dev)
-        gt = torch.as_tensor(g, dtype=torch.float32, device=dev)
-        u = None if noise is None else torch.from_numpy(noise[slots, t]).to(dev)
-        sa, ga = attack.perturb(agent_obj, st, gt, u)
-        with torch.no_grad():
-            return agent_obj.act(sa, ga).cpu().numpy()
+        parts = [run.act(t, s[k * n_ep : (k + 1) * n_ep], g[k * n_ep : (k + 1) * n_ep],
+                         slots[k * n_ep : (k + 1) * n_ep] - k * n_ep)
+                 for k, run in enumerate(group)]  # fmt: skip
+        return np.concatenate(parts)
 
-    t0 = time.perf_counter()
+    return act
+
+
+def _check_run(device: str, wave: Any, workers: Any, torch_threads: int) -> None:
+    check_device(device)
+    if not isinstance(wave, int) or wave < 1:
+        raise UsageError(f"wave must be an integer ≥ 1 (episodes stepped at once), got {wave!r}")
+    if workers is not None and workers < 0:
+        raise UsageError(f"workers must be ≥ 0 (0 or None: one per core), got {workers}")
+    if torch_threads < 1:
+        raise UsageError(f"torch_threads must be at least 1, got {torch_threads}")
+
+
+def _checked(
+    agent: Agent | LoadedAgent,
+    task: GoalTask,
+    attack: Attack,
+    episodes: int,
+    seeds: Sequence[int],
+    stats: InputStats | None,
+) -> LoadedAgent:
+    """The agent, its episodes and seeds checked, with its ``norm``-space statistics when
+    ``attack`` needs them."""
+    loaded = LoadedAgent.of(agent)
+    if episodes < 1:
+        raise UsageError(f"episodes must be at least 1, got {episodes}")
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise UsageError("give at least one evaluation seed")
+    if min(seeds) < 0:
+        raise UsageError(f"evaluation seeds must be ≥ 0, got {min(seeds)}")
+    if episodes * len(seeds) > MAX_EPISODES:
+        raise UsageError(
+            f"{episodes} episodes × {len(seeds)} seeds is more than {MAX_EPISODES} episodes in "
+            "one evaluation: ask for fewer (the paper's protocol is 5 × 10)"
+        )
+    check_compatible(loaded.agent, task)
+    if attack.space == "norm" and not isinstance(attack, NoAttack):
+        loaded = with_input_stats(loaded, task, stats)
+    return loaded
+
+
+@contextmanager
+def _on_device(agent_obj: Agent, dev: torch.device) -> Iterator[None]:
+    """The agent on ``dev`` for the block, then back where the caller had it."""
+    if dev.type == "cpu" or not isinstance(agent_obj, torch.nn.Module):
+        yield
+        return
+    home = next(agent_obj.parameters(), torch.empty(0)).device
+    agent_obj.to(dev)
+    try:
+        yield
+    finally:
+        agent_obj.to(home)
+
+
+def _rollout(
+    task: GoalTask,
+    ep_seeds: np.ndarray,
+    act: Callable[..., np.ndarray],
+    wave: int,
+    workers: int | None,
+    progress: Callable[[int], None] | None,
+    torch_threads: int,
+) -> Episodes:
     threads = torch.get_num_threads()
     # One torch thread: intra-op worker threads spin-wait after each small op and steal
     # the cores the env-stepping threads need (measured: 2 torch threads made a clean
     # evaluation 3.8x slower on 2 cores).
     torch.set_num_threads(torch_threads)
     try:
-        eps = rollout(task, ep_seeds, act, wave=wave, workers=workers, progress=progress)
+        return rollout(task, ep_seeds, act, wave=wave, workers=workers, progress=progress)
     finally:
         torch.set_num_threads(threads)
-        if home is not None:
-            home[0].to(home[1])
-    wall = time.perf_counter() - t0
-    shape = (len(seeds), episodes)
-    return Result(
-        env_id=task.env_id,
-        attack=str(attack),
-        agent=name,
-        seeds=seeds,
-        episodes=episodes,
-        returns=eps.returns.reshape(shape),
-        final_success=eps.final_success.reshape(shape),
-        final_distance=eps.final_distance.reshape(shape),
-        wall_s=wall,
-        space=attack.space,
-        agent_sha256=sha,
-        critic=critic_note if attack.needs_critic else None,
-        stats_source=stats_source,
-        agent_path=loaded.path,
-        horizon=task.horizon,
-        env_kwargs=dict(task.env_kwargs) if task.env_kwargs else None,
-        reward=task.reward_note,
-    )
+
+
+@dataclass
+class _Run:
+    """One evaluation, checked and ready to step: its episodes' reset seeds, its noise
+    table, the agent it acts through and what its result names."""
+
+    task: GoalTask
+    loaded: LoadedAgent
+    attack: Attack
+    seeds: list[int]
+    episodes: int
+    ep_seeds: np.ndarray
+    noise: np.ndarray | None
+    dev: torch.device
+    stats_source: str | None
+    critic_note: str | None
+    name: str
+    sha: str | None
+    path: str | None
+
+    @classmethod
+    def plan(
+        cls,
+        agent: Agent | LoadedAgent,
+        task: GoalTask,
+        attack: Attack,
+        episodes: int,
+        seeds: Sequence[int],
+        stats: InputStats | None,
+        device: str,
+    ) -> _Run:
+        given = LoadedAgent.of(agent)
+        loaded = _checked(given, task, attack, episodes, seeds, stats)
+        name = given.name
+        if attack.needs_critic and loaded.agent.q is None:
+            raise UsageError(
+                f"{attack} needs a critic Q(s, g, a) and agent {name} has none: use an scr-* or "
+                "uniform attack, or an agent with a critic"
+            )
+        in_norm = attack.space == "norm" and not isinstance(attack, NoAttack)
+        stats_source = loaded.meta.get("stats_source") if in_norm else None
+        ep_seeds = np.concatenate([seeding.episode_seeds(int(s), episodes) for s in seeds])
+        in_dim = loaded.agent.obs_dim + loaded.agent.goal_dim
+        noise = (
+            seeding.uniform_table(ep_seeds, seeding.NOISE, (task.horizon, in_dim))
+            if attack.needs_noise
+            else None
+        )
+        return cls(task, loaded, attack, [int(s) for s in seeds], episodes, ep_seeds, noise,
+                   torch.device(device), stats_source, given.critic, name, given.sha256,
+                   given.path)  # fmt: skip
+
+    def act(self, t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        """The actions at step ``t`` of the episodes ``slots`` (indices into ``ep_seeds``)."""
+        agent_obj, dev = self.loaded.agent, self.dev
+        st = torch.as_tensor(s, dtype=torch.float32, device=dev)
+        gt = torch.as_tensor(g, dtype=torch.float32, device=dev)
+        u = None if self.noise is None else torch.from_numpy(self.noise[slots, t]).to(dev)
+        sa, ga = self.attack.perturb(agent_obj, st, gt, u)
+        with torch.no_grad():
+            return agent_obj.act(sa, ga).cpu().numpy()
+
+    def result(self, eps: Episodes, wall: float) -> Result:
+        """The :class:`Result` of this evaluation's episodes ``eps``."""
+        task, shape = self.task, (len(self.seeds), self.episodes)
+        return Result(
+            env_id=task.env_id,
+            attack=str(self.attack),
+            agent=self.name,
+            seeds=self.seeds,
+            episodes=self.episodes,
+            returns=eps.returns.reshape(shape),
+            final_success=eps.final_success.reshape(shape),
+            final_distance=eps.final_distance.reshape(shape),
+            wall_s=wall,
+            space=self.attack.space,
+            agent_sha256=self.sha,
+            critic=self.critic_note if self.attack.needs_critic else None,
+            stats_source=self.stats_source,
+            agent_path=self.path,
+            horizon=task.horizon,
+            env_kwargs=dict(task.env_kwargs) if task.env_kwargs else None,
+            reward=task.reward_note,
+        )
 
 
 def do_nothing_return(env_id: EnvLike, *, episodes: int = 10, seeds: Sequence[int] = (0,)) -> float:

@@ -4,6 +4,7 @@ certified bound on the action change over the states of its clean test episodes
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -20,7 +21,13 @@ from robustcheck.attacks.kinds import paper_attack_set
 from robustcheck.certify import METHODS, action_bounds, empirical_change
 from robustcheck.envs import EPISODE_STEPS, EnvLike, rollout
 from robustcheck.errors import UsageError
-from robustcheck.evaluation import Result, check_compatible, evaluate, with_input_stats
+from robustcheck.evaluation import (
+    Result,
+    check_compatible,
+    evaluate,
+    evaluate_many,
+    with_input_stats,
+)
 
 Table = dict[float, list[tuple[str, Result]]]
 """Per ε, ``(column label, result)`` for each attack, in the paper's column order."""
@@ -43,6 +50,7 @@ def scan(
     update: str = "sign",
     columns: str = "stated",
     ray: str | None = None,
+    one_pass: bool = False,
 ) -> tuple[Result, Table]:
     """The clean result and, per ε, the result of each attack: the paper's set (Uniform,
     SA-FGSM/PGD when the agent has a critic, SCR-FGSM/PGD with every negative tuple) at
@@ -50,11 +58,12 @@ def scan(
     ``stats``: for an agent without a normaliser, the statistics of ``norm``-space ε
     (default: its seeded clean rollouts, :func:`~robustcheck.evaluation.rollout_stats`).
     ``update`` and ``columns`` choose the paper's variant (:func:`paper_attack_set`);
-    ``ray``: run the evaluations as Ray tasks (:func:`scan_agents`)."""
+    ``ray``: run the evaluations as Ray tasks; ``one_pass``: step the whole table in one
+    lockstep pass (:func:`scan_agents`)."""
     return scan_agents(
         [(agent, env_id)], eps_values, target=target, space=space, attacks=attacks,
         episodes=episodes, seeds=seeds, workers=workers, device=device, stats=stats,
-        on_result=on_result, update=update, columns=columns, ray=ray,
+        on_result=on_result, update=update, columns=columns, ray=ray, one_pass=one_pass,
     )[0]  # fmt: skip
 
 
@@ -74,13 +83,18 @@ def scan_agents(
     update: str = "sign",
     columns: str = "stated",
     ray: str | None = None,
+    one_pass: bool = False,
 ) -> list[tuple[Result, Table]]:
     """:func:`scan` of each ``(agent, env)``, in order. With ``ray`` (an address; ``""``:
     a local Ray started here) every evaluation, one per agent × attack column (and one
     clean per agent), is a Ray task; the results equal the serial run's, since every
-    episode is seeded on its own (:mod:`robustcheck.seeding`). ``stats`` (one agent's
+    episode is seeded on its own (:mod:`robustcheck.seeding`). With ``one_pass`` each
+    agent's whole table steps in one lockstep pass here
+    (:func:`~robustcheck.evaluation.evaluate_many`: the same numbers; measured no faster
+    on 2 cores, it gives more cores more envs per step). ``stats`` (one agent's
     statistics) needs a single agent."""
     check_variant(attacks, target, space, update, columns)
+    check_one_pass(one_pass, ray)
     if stats is not None and len(agents) != 1:
         raise UsageError("stats= are one agent's input statistics: scan one agent with them")
     plans = []
@@ -102,13 +116,22 @@ def scan_agents(
         for atk in [NoAttack(), *(a for eps in eps_values for _, a in cols[eps])]
     ]
     kw: dict[str, Any] = dict(episodes=episodes, seeds=list(seeds), workers=workers, device=device)
-    results = iter(_evaluate_all(calls, kw, on_result, ray))
+    results = iter(_evaluate_all(calls, kw, on_result, ray, one_pass))
     out = []
     for _, _, cols in plans:
         clean = next(results)
         out.append((clean, {eps: [(label, next(results)) for label, _ in cols[eps]]
                             for eps in eps_values}))  # fmt: skip
     return out
+
+
+def check_one_pass(one_pass: bool, ray: str | None) -> None:
+    """Refuse one pass with Ray (a :class:`~robustcheck.errors.UsageError`), before any work."""
+    if one_pass and ray is not None:
+        raise UsageError(
+            "one pass steps each agent's table on this machine, Ray runs each evaluation as "
+            "a task: choose --one-pass or --ray"
+        )
 
 
 def check_variant(
@@ -130,9 +153,21 @@ def _evaluate_all(
     kw: dict[str, Any],
     on_result: Callable[[Result], None] | None,
     ray: str | None,
+    one_pass: bool = False,
 ) -> list[Result]:
-    """``evaluate`` of each call, here one after another or as Ray tasks (each on one
-    env-stepping thread, so tasks do not oversubscribe a node's cores)."""
+    """``evaluate`` of each call, here one after another, each agent's calls in one pass
+    (``one_pass``), or as Ray tasks (each on one env-stepping thread, so tasks do not
+    oversubscribe a node's cores)."""
+    if one_pass:
+        out = []
+        for _, same in itertools.groupby(calls, key=lambda c: (id(c[0]), id(c[1]))):
+            group = list(same)  # one agent's calls
+            loaded, env = group[0][0], group[0][1]
+            out += evaluate_many(loaded, env, [atk for _, _, atk in group], **kw)
+        if on_result:
+            for r in out:
+                on_result(r)
+        return out
     if ray is None:
         out = []
         for loaded, env, atk in calls:

@@ -207,3 +207,32 @@ def test_comparing_agents_under_different_threat_models_is_refused(zoo_agent):
     raw = rc.evaluate(zoo_agent, "FetchReach-v4", "uniform(eps=0.05, space=raw)", **kw)
     with pytest.raises(UsageError, match="different threat models"):
         rc.assert_more_robust(a, raw, clean_a=clean_a, clean_b=clean_a)
+
+
+def test_a_scan_in_one_pass_equals_each_attack_evaluated_on_its_own():
+    """evaluate_many steps every attack's episodes together but calls each attack on its
+    own rows: each result is bit-identical to its own evaluate() (SA through the critic,
+    SCR, uniform noise, clean; two ε; two seeds), and so is a one-pass scan's table."""
+    import robustcheck as rc
+    from robustcheck.evaluation import evaluate_many
+    from robustcheck.scan import scan
+
+    agent = rc.load_agent("FetchReach-v4/ddpg")
+    kw = dict(episodes=3, seeds=[0, 4])
+    clean, table = scan(agent, "FetchReach-v4", [0.1, 0.3], one_pass=True, **kw)
+    alone = rc.evaluate(agent, "FetchReach-v4", None, **kw)
+    assert np.array_equal(clean.returns, alone.returns)
+    for eps, row in table.items():
+        for label, r in row:
+            own = rc.evaluate(agent, "FetchReach-v4", r.attack, **kw)
+            assert np.array_equal(r.returns, own.returns), (eps, label)
+            assert np.array_equal(r.final_distance, own.final_distance), (eps, label)
+            assert (r.stats_source, r.critic, r.agent) == (own.stats_source, own.critic, own.agent)
+    assert len({r.mean for row in table.values() for _, r in row}) > 3  # attacks differ
+    # attacks too large for one wave, and worst(...), are evaluated one by one: same numbers
+    many = evaluate_many(agent, "FetchReach-v4", ["worst(eps=0.1)", None], wave=4, **kw)
+    worst = rc.evaluate(agent, "FetchReach-v4", "worst(eps=0.1)", **kw)
+    assert many[0].members and np.array_equal(many[0].returns, worst.returns)
+    assert np.array_equal(many[1].returns, alone.returns)
+    with pytest.raises(UsageError, match="choose --one-pass or --ray"):
+        scan(agent, "FetchReach-v4", [0.1], one_pass=True, ray="", **kw)

@@ -105,6 +105,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "PNG of return against ε per attack (one agent)",
     )
     add_ray_option(sc, "the evaluations", "one per agent × attack")
+    sc.add_argument(
+        "--one-pass",
+        action="store_true",
+        help="step each agent's whole table in one lockstep pass (the same numbers; no "
+        "faster on 2 cores, more envs per step for more cores)",
+    )
     add_eval_options(sc)
     return sc
 
@@ -114,12 +120,13 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from robustcheck.attacks import parse
     from robustcheck.checkpoint import atomic_write_bytes
     from robustcheck.evaluation import Result
-    from robustcheck.scan import check_variant, columns, scan_agents, scan_doc
+    from robustcheck.scan import check_one_pass, check_variant, columns, scan_agents, scan_doc
     from robustcheck.zoo import DEFAULT_AGENT
 
     eps_values = parse_eps_list(args.eps)
     attacks = [parse(a) for a in args.attack] if args.attack else None
     check_variant(attacks, args.target, args.space, args.update, args.columns)
+    check_one_pass(args.one_pass, args.ray)
     if args.episodes < 1:
         raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
     names = args.agent or [DEFAULT_AGENT]
@@ -147,7 +154,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
             [(lo, env) for lo, env, *_ in agents], eps_values, target=args.target,
             space=args.space, attacks=attacks, episodes=args.episodes, seeds=args.seeds,
             workers=args.workers or None, device=args.device, on_result=done,
-            update=args.update, columns=args.columns, ray=args.ray,
+            update=args.update, columns=args.columns, ray=args.ray, one_pass=args.one_pass,
         )  # fmt: skip
     docs = []
     for (loaded, env, env_id, goal), (clean, table) in zip(agents, scans, strict=True):

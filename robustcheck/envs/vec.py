@@ -47,6 +47,18 @@ class Episodes(NamedTuple):
     task: GoalTask | None = None
     terminated: np.ndarray | None = None  # (N,) bool: the env ended the episode
 
+    def part(self, start: int, stop: int) -> Episodes:
+        """Episodes ``start:stop`` (of a rollout that stepped several evaluations at once)."""
+
+        def cut(x: np.ndarray | None) -> np.ndarray | None:
+            return None if x is None else x[start:stop]
+
+        return Episodes(
+            self.obs[start:stop], self.achieved_goal[start:stop], self.goal[start:stop],
+            self.actions[start:stop], self.seeds[start:stop], cut(self.lengths),
+            cut(self.success_flag), self.task, cut(self.terminated),
+        )  # fmt: skip
+
     @property
     def horizon(self) -> int:
         """``T``: the most steps an episode runs."""
