@@ -66,6 +66,7 @@ def _cases() -> list[tuple[list[str], str]]:
         (["scan", ZOO, "--attack", ATTACK, "--columns", "traced"], "--columns"),
         (["scan", ZOO, ZOO, "--plot", "p.png"], "--plot"),
         (["scan", ZOO, "no/such-agent"], "neither a zoo agent nor a file"),
+        (["scan", ZOO, "--one-pass", "--ray"], "choose --one-pass or --ray"),
     ]
     for a in BAD_ATTACKS:
         cases += [(["scan", ZOO, "--attack", a], ""), ([*FIX[:2], "--attack", a, *FIX[4:]], "")]
