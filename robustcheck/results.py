@@ -431,10 +431,13 @@ def defended_table(
     with both clean returns: the paper's Table 3, one row per defended agent. The
     ``stale`` ones (:func:`~robustcheck.zoo.stale_defended`: made from an earlier agent
     of their plain name) get no row beside today's plain agent; they are named below."""
-    stale = stale or {}
-    names = sorted(n for n in scans if "+" in n and n.split("+")[0] in scans and n not in stale)
+    stale = dict(stale or {})
+    for n in scans:  # a defended agent whose plain agent is not in the zoo has no row either
+        if "+" in n and n.split("+")[0] not in scans:
+            stale[n] = f"its plain agent {n.split('+')[0]} is not in the zoo"
+    names = sorted(n for n in scans if "+" in n and n not in stale)
     why = "; ".join(f"{n}: {w}" for n, w in sorted(stale.items()))
-    note = [f"Not shown, made from an earlier plain agent (re-made by make_defended.sh): {why}."]
+    note = [f"Not shown (re-made by make_defended.sh once their plain agent is): {why}."]
     if not names:
         return ["(no defended agents in the zoo yet)", *(["", *note] if stale else [])]
     out = [

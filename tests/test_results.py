@@ -374,8 +374,9 @@ def test_defended_agents_made_from_an_earlier_plain_agent_get_no_row():
     assert [r.split(" | ")[0] for r in rows if r.startswith("| FetchPush")] == [
         "| FetchPush-v4/ddpg+auto"
     ]
-    assert rows[-1].startswith("Not shown, made from an earlier plain agent")
+    assert rows[-1].startswith("Not shown")
     assert "FetchPush-v4/ddpg+scaa: trained on other data" in rows[-1]
+    assert "FetchPush-v4/gofar+scaa: its plain agent FetchPush-v4/gofar is not in" in rows[-1]
 
 
 def test_a_fix_that_could_not_run_is_a_cell_not_a_crash(tmp_path):
