@@ -321,6 +321,11 @@ def evaluate_many(
     _check_run(device, wave, workers, torch_threads)
     loaded = LoadedAgent.of(agent)
     parsed = [NoAttack() if a is None else parse(a) for a in attacks]
+    if any(a.space == "norm" and not isinstance(a, NoAttack) for a in parsed):
+        # the statistics behind norm-space ε, measured once for every attack (as scan does;
+        # each run's with_input_stats then finds them its own, with the same source)
+        check_compatible(loaded.agent, task)
+        loaded = with_input_stats(loaded, task, stats)
     n_ep = episodes * len(seeds)
     kw: dict[str, Any] = dict(episodes=episodes, seeds=seeds, wave=wave, workers=workers,
                               progress=None, torch_threads=torch_threads, device=device,

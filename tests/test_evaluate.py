@@ -236,3 +236,26 @@ def test_a_scan_in_one_pass_equals_each_attack_evaluated_on_its_own():
     assert np.array_equal(many[1].returns, alone.returns)
     with pytest.raises(UsageError, match="choose --one-pass or --ray"):
         scan(agent, "FetchReach-v4", [0.1], one_pass=True, ray="", **kw)
+
+
+def test_one_pass_measures_the_statistics_of_an_agent_without_a_normaliser_once(monkeypatch):
+    """An actor without its own normaliser: norm-space ε needs statistics of its clean
+    rollouts; one pass measures them once for all its attacks, and every result names
+    the same source as its own evaluate()."""
+    from torch import nn
+
+    import robustcheck.evaluation as ev
+    from robustcheck import agents
+
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(13, 16), nn.ReLU(), nn.Linear(16, 4), nn.Tanh())
+    actor = agents.from_torch(net, obs_dim=10, goal_dim=3)
+    calls = []
+    real = ev.rollout_stats
+    monkeypatch.setattr(ev, "rollout_stats", lambda *a, **k: calls.append(1) or real(*a, **k))
+    specs = ["uniform(eps=0.1)", "scr-fgsm(eps=0.1)", "scr-pgd(eps=0.1)"]
+    many = ev.evaluate_many(actor, "FetchReach-v4", specs, episodes=2)
+    assert len(calls) == 1
+    for spec, r in zip(specs, many, strict=True):
+        own = ev.evaluate(actor, "FetchReach-v4", spec, episodes=2)
+        assert np.array_equal(r.returns, own.returns) and r.stats_source == own.stats_source
