@@ -25,7 +25,7 @@ from robustcheck.envs import FETCH_ENV_IDS
 from robustcheck.evaluation import do_nothing_return
 from robustcheck.plots import pyplot, save_png
 from robustcheck.results_fix import RECIPE_SUFFIX, SEED_NAME, defence_seeds_table, defence_table
-from robustcheck.scan import scan
+from robustcheck.scan import check_one_pass, scan
 from robustcheck.zoo import Zoo, read_manifest, scan_path, stale_defended
 
 SEEDS = [0, 1, 2, 3, 4]
@@ -60,11 +60,16 @@ def cached_scan(name: str, entry: dict[str, Any], root: Path, refresh: bool = Fa
     return None
 
 
-def measure_scan(loaded: LoadedAgent, name: str, workers: int | None = None) -> dict:
+def measure_scan(
+    loaded: LoadedAgent, name: str, workers: int | None = None, one_pass: bool = False
+) -> dict:
     """The results page's scan of one agent (the paper's set at ε = 0.1, 5 seeds × 10
-    episodes) as its cached JSON document."""
+    episodes) as its cached JSON document; ``one_pass``: its table in one lockstep pass
+    (the same numbers)."""
     env_id = str(loaded.env_id)
-    clean, table = scan(loaded, env_id, [EPS], episodes=EPISODES, seeds=SEEDS, workers=workers)
+    clean, table = scan(
+        loaded, env_id, [EPS], episodes=EPISODES, seeds=SEEDS, workers=workers, one_pass=one_pass
+    )
     return {
         "agent": name,
         "agent_sha256": loaded.sha256,
@@ -76,11 +81,13 @@ def measure_scan(loaded: LoadedAgent, name: str, workers: int | None = None) -> 
     }
 
 
-def ensure_scan(name: str, entry: dict[str, Any], root: Path, refresh: bool = False) -> dict:
+def ensure_scan(
+    name: str, entry: dict[str, Any], root: Path, refresh: bool = False, one_pass: bool = False
+) -> dict:
     """The agent's cached scan, re-run (and cached) if missing, stale or ``refresh``."""
     doc = cached_scan(name, entry, root, refresh)
     if doc is None:
-        doc = measure_scan(Zoo(root).load(name), name)
+        doc = measure_scan(Zoo(root).load(name), name, one_pass=one_pass)
         atomic_write_bytes(scan_path(name, root), json.dumps(doc, indent=1).encode())
     return doc
 
@@ -127,10 +134,13 @@ def write_results(
     refresh: bool = False,
     on_agent: Callable[[str], None] | None = None,
     ray_address: str | None = None,
+    one_pass: bool = False,
 ) -> Path:
     """Scan every agent of the zoo's writable root (cached) and write its results page
     (default ``<root>/RESULTS.md``); returns the page's path. With ``ray_address`` (``""``:
-    a local Ray) the scans to run are Ray tasks (:func:`ray_scans`)."""
+    a local Ray) the scans to run are Ray tasks (:func:`ray_scans`); with ``one_pass``
+    each agent's table steps in one lockstep pass here (the same numbers)."""
+    check_one_pass(one_pass, ray_address)
     root = zoo.root
     paper = Zoo(root).paper_numbers()
     scans: dict[str, dict] = {}
@@ -143,7 +153,7 @@ def write_results(
     for name, entry in manifest.items():
         if on_agent and ray_address is None:
             on_agent(name)
-        scans[name] = ensure_scan(name, entry, root, refresh and ray_address is None)
+        scans[name] = ensure_scan(name, entry, root, refresh and ray_address is None, one_pass)
     lines = [
         "# Results: the paper's tables on robustcheck's zoo",
         "",

@@ -91,6 +91,7 @@ def _cases() -> list[tuple[list[str], str]]:
         ([*FIX, "--json", "."], "is a directory"),
         ([*FIX, "--plot", "missing/p.png"], "does not exist"),
         (["results", "--out", "."], "is a directory"),
+        (["results", "--one-pass", "--ray"], "choose --one-pass or --ray"),
         (["scan", ZOO, "--workers", "-1"], "--workers"),
         ([*TRAIN, "--threads", "-1"], "--threads"),
         ([*FIX, "--threads", "-2"], "--threads"),

@@ -184,28 +184,31 @@ def _tiny_zoo(root, names=("FetchReach-v4/ddpg", "FetchReach-v4/gcsl")):
 
 
 @pytest.mark.slow
-def test_results_on_a_local_ray_cluster_equal_the_serial_run(tmp_path):
-    """One Ray task per agent (a local Ray, this machine's 2 CPUs): the cached scans and
-    the page are the serial run's, byte for byte."""
+def test_results_on_a_local_ray_cluster_and_in_one_pass_equal_the_serial_run(tmp_path):
+    """One Ray task per agent (a local Ray, this machine's 2 CPUs), and each agent's table
+    in one lockstep pass: the cached scans and the page are the serial run's, byte for
+    byte."""
     pytest.importorskip("ray")
     import json
 
     from robustcheck.results import write_results
     from robustcheck.zoo import scan_path
 
-    serial, fanned = tmp_path / "serial", tmp_path / "ray"
-    serial.mkdir()
-    fanned.mkdir()
+    serial, fanned, one = tmp_path / "serial", tmp_path / "ray", tmp_path / "one-pass"
+    for d in (serial, fanned, one):
+        d.mkdir()
     write_results(_tiny_zoo(serial))
     seen: list[str] = []
     write_results(_tiny_zoo(fanned), ray_address="", on_agent=seen.append)
+    write_results(_tiny_zoo(one), one_pass=True)
     assert sorted(seen) == ["FetchReach-v4/ddpg", "FetchReach-v4/gcsl"]
-    for name in seen:
-        a = json.loads(scan_path(name, serial).read_text())
-        b = json.loads(scan_path(name, fanned).read_text())
-        assert a == b, name
-        assert a["columns"]["SCR-PGD -s-g"]["returns"]  # every episode's return compared
-    assert (serial / "RESULTS.md").read_text() == (fanned / "RESULTS.md").read_text()
+    for other in (fanned, one):
+        for name in seen:
+            a = json.loads(scan_path(name, serial).read_text())
+            b = json.loads(scan_path(name, other).read_text())
+            assert a == b, (other.name, name)
+            assert a["columns"]["SCR-PGD -s-g"]["returns"]  # every episode's return compared
+        assert (serial / "RESULTS.md").read_text() == (other / "RESULTS.md").read_text()
 
 
 def test_results_ray_without_ray_is_one_clear_line(tmp_path, monkeypatch):

@@ -263,6 +263,17 @@ def add_ray_option(p: argparse.ArgumentParser, what: str, unit: str = "one per a
     )
 
 
+def add_one_pass_option(p: argparse.ArgumentParser) -> None:
+    """``--one-pass``: each agent's whole table in one lockstep pass
+    (:func:`~robustcheck.evaluation.evaluate_many`)."""
+    p.add_argument(
+        "--one-pass",
+        action="store_true",
+        help="step each agent's whole table in one lockstep pass (the same numbers; no "
+        "faster on 2 cores, more envs per step for more cores)",
+    )
+
+
 def add_early_stopping_options(
     p: argparse.ArgumentParser, defaults: Any, what: str = "early stopping"
 ) -> None:

@@ -10,6 +10,7 @@ from robustcheck.cli.common import (
     Context,
     add_env_options,
     add_eval_options,
+    add_one_pass_option,
     add_outputs,
     add_ray_option,
     check_output,
@@ -105,12 +106,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "PNG of return against ε per attack (one agent)",
     )
     add_ray_option(sc, "the evaluations", "one per agent × attack")
-    sc.add_argument(
-        "--one-pass",
-        action="store_true",
-        help="step each agent's whole table in one lockstep pass (the same numbers; no "
-        "faster on 2 cores, more envs per step for more cores)",
-    )
+    add_one_pass_option(sc)
     add_eval_options(sc)
     return sc
 
