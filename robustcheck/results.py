@@ -350,10 +350,12 @@ def seed_means(names: list[str], scans: dict[str, dict]) -> dict[str, Any]:
     trained seeds ``names`` (each seed's own mean over its test episodes): what the
     paper's claims are checked on over trained seeds."""
     docs = [scans[n] for n in names]
-    cols = [c for c in docs[0]["columns"] if all(c in d["columns"] for d in docs)]
+    every = list(dict.fromkeys(c for d in docs for c in d["columns"]))
+    cols = [c for c in every if all(c in d["columns"] for d in docs)]
     columns = {c: {"mean": statistics.fmean(d["columns"][c]["mean"] for d in docs)} for c in cols}
     clean = {"mean": statistics.fmean(d["clean"]["mean"] for d in docs)}
-    return {"clean": clean, "columns": columns}
+    # a column some seed's scan lacks has no mean over the seeds: named, not averaged
+    return {"clean": clean, "columns": columns, "left_out": [c for c in every if c not in cols]}
 
 
 def claims_over_seeds(
@@ -377,20 +379,26 @@ def claims_over_seeds(
             chosen[name] = base
         else:  # named for the recipe, but some seed's data differs (e.g. its episodes)
             unlike.append(base)
-    note = [f"Not used: {', '.join(unlike)} (a seed's data differs from the zoo agent's)."]
+    notes = [f"Not used: {', '.join(unlike)} (a seed's data differs from the zoo agent's)."]
+    notes = notes if unlike else []
     if not chosen:
-        return note if unlike else []
+        return notes
     means = {name: seed_means(groups[base], scans) for name, base in chosen.items()}
+    notes += [
+        f"{chosen[n]}: {', '.join(m['left_out'])} left out (not in every seed's scan)."
+        for n, m in means.items()
+        if m["left_out"]
+    ]
     used = ", ".join(f"{base} ({len(groups[base])})" for base in sorted(chosen.values()))
     checked = claims(means, floors)
     if checked == claims({}):
         needs = "DDPG on a task, two of DDPG/GCSL/GoFAR on FetchReach, or a SimSR pair"
-        return [f"Over trained seeds ({used}): no claim has its agents yet ({needs})."]
+        return [f"Over trained seeds ({used}): no claim has its agents yet ({needs}).", *notes]
     return [
         f"Over trained seeds (each number a mean over the seeds' means; groups: {used}):",
         "",
         *checked,
-        *(["", *note] if unlike else []),
+        *(["", *notes] if notes else []),
     ]
 
 
@@ -415,7 +423,8 @@ def seeds_table(
             ours = (
                 {"mean": statistics.fmean(vals), "std": statistics.pstdev(vals)} if vals else None
             )
-            cells.append(_cell(ours, ref[i] if ref else None))
+            some = f" [{len(vals)} of {len(names)} seeds]" if 0 < len(vals) < len(names) else ""
+            cells.append(_cell(ours, ref[i] if ref else None) + some)
         out.append(f"| {base} ({len(names)}) | " + " | ".join(cells) + " |")
     return out
 

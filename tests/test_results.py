@@ -103,6 +103,10 @@ def test_claims_over_trained_seeds_use_the_group_of_the_zoo_agents_own_recipe():
     only = {n: e for n, e in manifest.items() if n.startswith("FetchReach-v4/gcsl")}
     (line,) = claims_over_seeds(seed_groups(scans), scans, only, {})
     assert "(FetchReach-v4/gcsl (2)): no claim has its agents yet" in line
+    # a column one seed's scan lacks is named, not averaged over the seeds that have it
+    del scans["FetchReach-v4/gcsl-seed1"]["columns"]["SA PGD"]
+    note = claims_over_seeds(seed_groups(scans), scans, only, {})[-1]
+    assert note == "FetchReach-v4/gcsl: SA PGD left out (not in every seed's scan)."
 
 
 def test_claims_with_too_few_agents():
@@ -242,6 +246,10 @@ def test_trained_seeds_get_one_row_of_means_and_leave_the_other_tables():
              for k in range(2)}  # fmt: skip
     rows = seeds_table(seed_groups(other), other, ["Nature"], {"FetchPush-v4/gofar": [18.38]})
     assert rows[-1] == "| FetchPush-v4/gofar-e0.3-n0.2-r0.3 (2) | 18.50 ± 0.50 (18.38) |"
+    # a column one seed lacks: the mean over the others, saying how many
+    del scans["FetchPush-v4/gofar-seed1"]["columns"]["Uniform"]
+    rows = seeds_table(groups, scans, ["Uniform"], {"FetchPush-v4/gofar": [16.11]})
+    assert rows[-1] == "| FetchPush-v4/gofar (2) | 8.00 ± 0.00 (16.11) [1 of 2 seeds] |"
 
 
 def reach_ddpg_sareg_outcome() -> dict:
