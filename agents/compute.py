@@ -8,6 +8,11 @@ agent here). Not in it: the per-epoch clean evaluations, the evaluation critic's
 totals are a lower bound on the wall time. A fix's log holds its fine-tuning epochs only
 (the plain agent's training is counted with the plain agent).
 
+``train_s`` is wall time, so an epoch during which the job was paused (SIGSTOP by
+``.runs/pausable.sh`` while another heavy job ran) logs the pause too. Every epoch of an
+agent runs the same number of updates, so the second column counts an epoch slower than
+``PAUSED`` × the agent's median epoch at that median: the updates' own time.
+
     python agents/compute.py            # a table by task and kind, and the total
 """
 
@@ -15,9 +20,12 @@ from __future__ import annotations
 
 import csv
 import json
+import statistics
 from pathlib import Path
 
 ROOT = Path(__file__).parent
+PAUSED = 1.5
+"""An epoch this many times slower than its agent's median one was paused, not working."""
 
 
 def kind(name: str) -> str:
@@ -30,14 +38,19 @@ def kind(name: str) -> str:
     return "simsr" if algo.endswith("-simsr") else "plain"
 
 
-def log_hours(checkpoint: Path) -> tuple[int, float] | None:
-    """``(epochs, hours of updates)`` from a checkpoint's log, or ``None`` without one."""
+def log_hours(checkpoint: Path) -> tuple[int, float, float] | None:
+    """``(epochs, hours as logged, hours with paused epochs at the median)`` from a
+    checkpoint's log, or ``None`` without one."""
     log = checkpoint.with_name(checkpoint.name + ".log.csv")
     if not log.exists():
         return None
     with log.open() as f:
-        rows = [r for r in csv.DictReader(f) if r.get("train_s")]
-    return len(rows), sum(float(r["train_s"]) for r in rows) / 3600
+        secs = [float(r["train_s"]) for r in csv.DictReader(f) if r.get("train_s")]
+    if not secs:
+        return 0, 0.0, 0.0
+    med = statistics.median(secs)
+    working = [med if s > PAUSED * med else s for s in secs]
+    return len(secs), sum(secs) / 3600, sum(working) / 3600
 
 
 def main() -> None:
@@ -49,17 +62,19 @@ def main() -> None:
         if got is None:
             missing.append(name)
             continue
-        cell = table.setdefault((entry["env_id"], kind(name)), [0, 0, 0.0])
-        cell[0] += 1
-        cell[1] += got[0]
-        cell[2] += got[1]
-    print("| task | kind | agents | epochs | hours of updates |")
-    print("|---|---|---|---|---|")
-    for (env_id, k), (n, epochs, hours) in sorted(table.items()):
-        print(f"| {env_id} | {k} | {n:.0f} | {epochs:.0f} | {hours:.2f} |")
-    total = sum(c[2] for c in table.values())
+        cell = table.setdefault((entry["env_id"], kind(name)), [0, 0, 0.0, 0.0])
+        for i, v in enumerate((1, *got)):
+            cell[i] += v
+    print("| task | kind | agents | epochs | hours as logged | hours, paused epochs at median |")
+    print("|---|---|---|---|---|---|")
+    for (env_id, k), (n, epochs, hours, working) in sorted(table.items()):
+        print(f"| {env_id} | {k} | {n:.0f} | {epochs:.0f} | {hours:.2f} | {working:.2f} |")
+    logged, total = (sum(c[i] for c in table.values()) for i in (2, 3))
     n_agents = sum(c[0] for c in table.values())
-    print(f"\ntotal: {total:.1f} h of updates over {n_agents:.0f} agents")
+    print(
+        f"\ntotal: {total:.1f} h of updates over {n_agents:.0f} agents "
+        f"({logged:.1f} h as logged, pauses included)"
+    )
     if missing:
         print(f"no log (not counted): {', '.join(missing)}")
 
