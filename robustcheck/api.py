@@ -13,8 +13,8 @@ from robustcheck import agents
 from robustcheck.agent import Agent, LoadedAgent
 from robustcheck.attacks import Attack
 from robustcheck.errors import UsageError
-from robustcheck.evaluation import Result
 from robustcheck.evaluation import evaluate as evaluate_agent
+from robustcheck.result import Result
 from robustcheck.zoo import Zoo
 
 AgentRef = Agent | LoadedAgent | str | Path

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 from robustcheck.api import AgentRef, resolve_agent
 from robustcheck.errors import UsageError
-from robustcheck.evaluation import MAX_RETURN, Result
+from robustcheck.result import MAX_RETURN, Result
 from robustcheck.scan import STATISTICS, Certification, certify
 from robustcheck.zoo import Zoo
 

@@ -11,132 +11,39 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
 from robustcheck import observe, seeding
-from robustcheck.agent import Agent, InputStats, LoadedAgent, WithInputStats
+from robustcheck.agent import Agent, InputStats, LoadedAgent
 from robustcheck.attacks import Attack, NoAttack, WorstOf, parse
 from robustcheck.envs import (
-    EPISODE_STEPS,
     EnvLike,
     Episodes,
     GoalTask,
     goal_task,
-    max_return,
     rollout,
 )
 from robustcheck.errors import UsageError
+from robustcheck.reference import (
+    STATS_EPISODES,
+    STATS_SEED,
+    do_nothing_return,
+    rollout_stats,
+    with_input_stats,
+)
+from robustcheck.result import MAX_RETURN, Result
 
-MAX_RETURN = max_return(EPISODE_STEPS)
-"""The largest attainable discounted return of the 50-step Fetch tasks (reward 1 at every
-step): ≈ 31.8. Other horizons: :func:`robustcheck.envs.max_return`, ``Result.max_return``."""
-
-
-@dataclass
-class Result:
-    """One evaluation: an agent on an env under one attack, over seeds × episodes.
-
-    ``returns``, ``final_success`` and ``final_distance`` are ``(n_seeds, episodes)``.
-    """
-
-    env_id: str
-    attack: str
-    agent: str
-    seeds: list[int]
-    episodes: int
-    returns: np.ndarray
-    final_success: np.ndarray
-    final_distance: np.ndarray
-    wall_s: float
-    space: str = "norm"
-    agent_sha256: str | None = None
-    critic: str | None = None
-    stats_source: str | None = None
-    """Where the statistics behind ``norm``-space ε came from (``None``: clean or raw)."""
-    agent_path: str | None = None
-    """The file the agent was loaded from, if any (reports can repeat the run from it)."""
-    members: list[Result] = field(default_factory=list)
-    ensemble: str | None = None
-    horizon: int = EPISODE_STEPS
-    """Steps per episode (the env spec's ``max_episode_steps``)."""
-    env_kwargs: dict[str, Any] | None = None
-    """The ``make`` kwargs the env was built with (``None``: the registered defaults)."""
-    reward: str | None = None
-    """Which reward the metric used (:attr:`robustcheck.envs.GoalTask.reward_note`)."""
-
-    @property
-    def max_return(self) -> float:
-        """The largest attainable discounted return over :attr:`horizon` steps."""
-        return max_return(self.horizon)
-
-    @property
-    def per_seed_mean(self) -> np.ndarray:
-        """Mean discounted return of each evaluation seed."""
-        return self.returns.mean(axis=1)
-
-    @property
-    def mean(self) -> float:
-        """Mean discounted return over all episodes."""
-        return float(self.returns.mean())
-
-    @property
-    def std(self) -> float:
-        """Std of the per-seed means (the paper's ±) with ≥ 2 seeds, else over episodes."""
-        if len(self.seeds) >= 2:
-            return float(self.per_seed_mean.std())
-        return float(self.returns.std())
-
-    @property
-    def success_rate(self) -> float:
-        """Fraction of episodes whose goal is reached at the final step."""
-        return float(self.final_success.mean())
-
-    def ci(self, level: float = 0.95, resamples: int = 2000) -> tuple[float, float]:
-        """Percentile bootstrap CI of the mean return (seeded: the same every time)."""
-        flat = self.returns.reshape(-1)
-        if flat.size < 2:
-            return (float(flat.mean()), float(flat.mean()))
-        rng = np.random.default_rng(0)
-        means = flat[rng.integers(0, flat.size, (resamples, flat.size))].mean(1)
-        lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
-        return float(lo), float(hi)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict with every per-episode number and the summary statistics."""
-        d = asdict(self)
-        d["members"] = [m.to_dict() for m in self.members]
-        for k in ("returns", "final_success", "final_distance"):
-            d[k] = np.asarray(d[k]).tolist()
-        lo, hi = self.ci()
-        d.update(
-            mean=self.mean,
-            std=self.std,
-            ci95=[lo, hi],
-            per_seed_mean=self.per_seed_mean.tolist(),
-            success_rate=self.success_rate,
-            final_distance_mean=float(self.final_distance.mean()),
-            max_return=self.max_return,
-        )
-        return d
-
-    def __repr__(self) -> str:
-        return (
-            f"Result(agent={self.agent!r}, env_id={self.env_id!r}, attack={self.attack!r}, "
-            f"mean={self.mean:.2f}, std={self.std:.2f}, seeds={self.seeds}, "
-            f"episodes={self.episodes})"
-        )
-
-    def __str__(self) -> str:
-        lo, hi = self.ci()
-        return (
-            f"{self.agent} on {self.env_id} under {self.attack}: return {self.mean:.2f} ± "
-            f"{self.std:.2f} (95% CI {lo:.2f}–{hi:.2f}), success {self.success_rate:.2f}, "
-            f"{len(self.seeds)} seed(s) × {self.episodes} episodes"
-        )
+__all__ = [
+    "MAX_EPISODES", "MAX_RETURN", "STATS_EPISODES", "STATS_SEED", "Result", "check_compatible",
+    "check_device", "do_nothing_return", "evaluate", "evaluate_many", "rollout_stats",
+    "with_input_stats",
+]  # fmt: skip
+"""The public names; :class:`Result` and the reference rollouts are re-exported from
+:mod:`robustcheck.result` and :mod:`robustcheck.reference`."""
 
 
 MAX_EPISODES = 100_000
@@ -529,70 +436,3 @@ class _Run:
             env_kwargs=dict(task.env_kwargs) if task.env_kwargs else None,
             reward=task.reward_note,
         )
-
-
-def do_nothing_return(env_id: EnvLike, *, episodes: int = 10, seeds: Sequence[int] = (0,)) -> float:
-    """Mean discounted return of zero actions on the same test episodes as
-    :func:`evaluate`: the floor an attack can push an agent down to without making it
-    undo luck (object tasks start some episodes with the object already at its goal).
-
-    Example:
-        >>> import robustcheck as rc
-        >>> rc.evaluation.do_nothing_return("FetchPush-v4", seeds=[0, 1, 2, 3, 4])  # doctest: +SKIP
-        3.179...
-    """
-    task = goal_task(env_id)
-    ep_seeds = np.concatenate([seeding.episode_seeds(s, episodes) for s in seeds])
-    eps = rollout(task, ep_seeds, lambda t, s, g, k: np.zeros((len(s), task.action_dim)))
-    return float(eps.returns.mean())
-
-
-STATS_SEED = 9_999
-"""Evaluation seed of the clean rollouts that measure an agent's input statistics
-(disjoint from the test seeds 0-4, the selection seeds 100-104 and training's 10000+)."""
-STATS_EPISODES = 10
-"""Clean episodes behind :func:`rollout_stats` (500 states)."""
-
-
-def rollout_stats(
-    agent: Agent | LoadedAgent,
-    env_id: EnvLike,
-    *,
-    episodes: int = STATS_EPISODES,
-    seed: int = STATS_SEED,
-) -> InputStats:
-    """Per-dimension mean and std of the states and goals the agent sees in its own clean,
-    seeded rollouts: the ``norm`` space of an agent without a normaliser (deterministic)."""
-    raw = LoadedAgent.of(agent).agent
-    ep_seeds = seeding.episode_seeds(seed, episodes)
-
-    def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return raw.act(torch.as_tensor(s, dtype=torch.float32),
-                           torch.as_tensor(g, dtype=torch.float32)).numpy()  # fmt: skip
-
-    eps = rollout(env_id, ep_seeds, act)
-    states, goals = eps.states_and_goals()
-    s, g = torch.as_tensor(states), torch.as_tensor(goals)
-    source = f"clean rollouts of the agent ({episodes} episodes, seed {seed})"
-    return InputStats.from_data(s, g, source)
-
-
-def with_input_stats(
-    agent: Agent | LoadedAgent, env_id: EnvLike, stats: InputStats | None = None
-) -> LoadedAgent:
-    """The agent with the statistics its ``norm``-space ε is measured in, their source in
-    ``meta["stats_source"]``: its own normaliser's; else ``stats``; else
-    :func:`rollout_stats` on ``env_id``."""
-    loaded = LoadedAgent.of(agent)
-    own = InputStats.own(loaded.agent)
-    if own is not None:
-        if stats is not None and stats.source != own.source:
-            raise UsageError(
-                f"{loaded.name} normalises its input itself ({own.source}): its ε is measured "
-                f"in those units, not in {stats.source}; drop stats="
-            )
-        return LoadedAgent(loaded.agent, {**loaded.meta, "stats_source": own.source})
-    stats = stats if stats is not None else rollout_stats(loaded, env_id)
-    wrapped = WithInputStats(loaded.agent, stats)
-    return LoadedAgent(wrapped, {**loaded.meta, "stats_source": stats.source})

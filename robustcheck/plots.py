@@ -14,8 +14,8 @@ from robustcheck.errors import UsageError
 
 if TYPE_CHECKING:
     from robustcheck.algos.rows import EpochRow
-    from robustcheck.evaluation import Result
     from robustcheck.fix import FixOutcome
+    from robustcheck.result import Result
 
 
 def pyplot() -> Any:

@@ -22,8 +22,8 @@ from robustcheck.algos import ALGOS
 from robustcheck.checkpoint import atomic_write_bytes, load_agent_file
 from robustcheck.distributed import run_tasks
 from robustcheck.envs import FETCH_ENV_IDS
-from robustcheck.evaluation import do_nothing_return
 from robustcheck.plots import pyplot, save_png
+from robustcheck.reference import do_nothing_return
 from robustcheck.results_fix import RECIPE_SUFFIX, SEED_NAME, defence_seeds_table, defence_table
 from robustcheck.scan import check_one_pass, scan
 from robustcheck.zoo import Zoo, read_manifest, scan_path, stale_defended

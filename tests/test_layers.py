@@ -1,7 +1,8 @@
 """The layering, read from the source with ``ast``: a one-way core, no hidden cycles.
 
-Core (bottom to top): envs, agent, checkpoint, attacks, evaluation, data, algos,
-defenses, with the small shared modules errors, seeding, options and adapters. Above it:
+Core (bottom to top): envs, agent, checkpoint, attacks, result, reference, evaluation,
+data, algos, defenses, with the small shared modules errors, seeding, options and
+adapters. Above it:
 zoo, api, scan, results, radius, reproduce, fix, assertions, strategies, report, plots;
 on top the CLI and the pytest plugin. Names are resolved to agent objects up there.
 """
@@ -17,6 +18,7 @@ PKG = Path(__file__).resolve().parents[1] / "robustcheck"
 CORE = {
     "envs", "agent", "checkpoint", "attacks", "evaluation", "data", "algos", "defenses",
     "errors", "seeding", "options", "adapters", "agents", "safepickle", "observe", "mlp",
+    "result", "reference",
     "certify", "cache",
 }  # fmt: skip
 UPPER = {

@@ -115,7 +115,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     """Evaluate every agent, print a table each, write JSON/PNG if asked."""
     from robustcheck.attacks import parse
     from robustcheck.checkpoint import atomic_write_bytes
-    from robustcheck.evaluation import Result
+    from robustcheck.result import Result
     from robustcheck.scan import check_one_pass, check_variant, columns, scan_agents, scan_doc
     from robustcheck.zoo import DEFAULT_AGENT
 

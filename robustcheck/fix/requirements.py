@@ -13,8 +13,8 @@ from robustcheck.attacks import SCRFGSM, SCRPGD, Attack, NoAttack, WorstOf, pars
 from robustcheck.attacks.kinds import NEGATIVES
 from robustcheck.envs import EPISODE_STEPS
 from robustcheck.errors import UsageError
-from robustcheck.evaluation import MAX_RETURN
 from robustcheck.fix.config import FixConfig
+from robustcheck.result import MAX_RETURN
 
 
 @dataclass(frozen=True, init=False)
