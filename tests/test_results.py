@@ -416,3 +416,33 @@ def test_seed_fixes_named_for_a_recipe_count_the_zoo_agent_as_seed_0(tmp_path):
         (tmp_path / f"fix18-FetchPush-v4-{name}-sareg.json").write_text(json.dumps(fix))
     (row,) = [r for r in defence_seeds_table(tmp_path) if r.startswith("| FetchPush")]
     assert row.startswith("| FetchPush-v4/ddpg-e0.3-n0.2-r0.3 (2) | not run | 0/2 fixed")
+
+
+def test_a_recorded_collect_command_is_read_as_argparse_read_it():
+    """``command_recipe`` reads the flags argparse accepted, abbreviations included; and
+    it may: no other ``collect`` flag is a prefix of a recipe flag, so a unique prefix of
+    one recipe flag cannot have meant anything else."""
+    import argparse
+
+    from robustcheck.cli import collect as cli_collect
+    from robustcheck.data.collect import _RECIPE_FLAGS, command_recipe
+
+    parser = cli_collect.add_parser(argparse.ArgumentParser().add_subparsers())
+    flags = {o for a in parser._actions for o in a.option_strings if o.startswith("--")}
+    assert set(_RECIPE_FLAGS) <= flags
+    for other in flags - set(_RECIPE_FLAGS):
+        assert not [f for f in _RECIPE_FLAGS if f.startswith(other)], other
+    words = ["--env", "FetchPush-v4", "--epi", "400", "--expert-f=0.30", "--expert-r", "0.3",
+             "--se", "3", "--out", "/tmp/x"]  # fmt: skip
+    args = parser.parse_args(words)  # argparse accepts these abbreviations
+    got = command_recipe("robustcheck collect " + " ".join(words))
+    assert got == {"env_id": "FetchPush-v4", "episodes": "400", "expert_fraction": "0.3",
+                   "expert_random": "0.3", "seed": "3"}  # fmt: skip
+    assert (args.episodes, args.expert_fraction, args.expert_random, args.seed) == (
+        400,
+        0.3,
+        0.3,
+        3,
+    )
+    # an ambiguous prefix argparse refuses is not guessed at
+    assert command_recipe("robustcheck collect --expert 0.3") == {}

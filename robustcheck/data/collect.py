@@ -162,14 +162,25 @@ _RECIPE_FLAGS = {
 """The ``collect`` flags that decide what data is made (``--out`` and the like do not)."""
 
 
+def _full_flag(word: str) -> str:
+    """The recipe flag ``word`` abbreviates, as argparse reads a unique prefix; else
+    ``word``. Sound for any command ``collect`` accepted: none of its other flags is a
+    prefix of a recipe flag (tested against its parser), so a prefix of exactly one recipe
+    flag that argparse took can only have meant that flag."""
+    if not word.startswith("--") or word in _RECIPE_FLAGS:
+        return word
+    (*match,) = (f for f in _RECIPE_FLAGS if f.startswith(word))
+    return match[0] if len(match) == 1 else word
+
+
 def command_recipe(command: str | None) -> dict[str, str]:
     """The data-deciding flags of a recorded ``robustcheck collect`` command (a zoo
     entry's ``collect_command``), by :func:`recipe` field; numbers written canonically
-    (``0.30`` → ``0.3``). Reads ``--flag value`` and ``--flag=value`` (not argparse's
-    abbreviations). Empty for no command.
+    (``0.30`` → ``0.3``). Reads ``--flag value``, ``--flag=value`` and argparse's unique
+    abbreviations (``--expert-f``). Empty for no command.
 
     Example:
-        >>> command_recipe("robustcheck collect --env FetchPush-v4 --expert-fraction=0.30 "
+        >>> command_recipe("robustcheck collect --env FetchPush-v4 --expert-f=0.30 "
         ...                "--out /tmp/x")
         {'env_id': 'FetchPush-v4', 'expert_fraction': '0.3'}
     """
@@ -177,7 +188,7 @@ def command_recipe(command: str | None) -> dict[str, str]:
     for w in shlex.split(command or ""):
         words += w.split("=", 1) if w.startswith("--") and "=" in w else [w]
     out = {}
-    for flag, value in itertools.pairwise(words):
+    for flag, value in itertools.pairwise(_full_flag(w) for w in words):
         if flag in _RECIPE_FLAGS:
             with contextlib.suppress(ValueError):  # (not a number: kept as written)
                 value = f"{float(value):g}"
