@@ -20,6 +20,8 @@ def _session_cache(tmp_path_factory):
 def _robustcheck_cache(_session_cache, monkeypatch):
     """Every test (and its subprocesses) caches into a session temp dir, never ~/.cache."""
     monkeypatch.setenv("ROBUSTCHECK_CACHE", str(_session_cache))
+    # stable-baselines3's learn() makes a log folder in the system temp dir unless told
+    monkeypatch.setenv("SB3_LOGDIR", str(_session_cache / "sb3-logs"))
     return _session_cache
 
 
