@@ -245,14 +245,16 @@ def test_one_pass_measures_the_statistics_of_an_agent_without_a_normaliser_once(
     from torch import nn
 
     import robustcheck.evaluation as ev
-    from robustcheck import agents
+    from robustcheck import agents, reference
 
     torch.manual_seed(0)
     net = nn.Sequential(nn.Linear(13, 16), nn.ReLU(), nn.Linear(16, 4), nn.Tanh())
     actor = agents.from_torch(net, obs_dim=10, goal_dim=3)
     calls = []
-    real = ev.rollout_stats
-    monkeypatch.setattr(ev, "rollout_stats", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = reference.rollout_stats
+    monkeypatch.setattr(
+        reference, "rollout_stats", lambda *a, **k: calls.append(1) or real(*a, **k)
+    )
     specs = ["uniform(eps=0.1)", "scr-fgsm(eps=0.1)", "scr-pgd(eps=0.1)"]
     many = ev.evaluate_many(actor, "FetchReach-v4", specs, episodes=2)
     assert len(calls) == 1
