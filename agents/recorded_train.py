@@ -11,19 +11,16 @@ from __future__ import annotations
 import shlex
 import sys
 
+from robustcheck.fix.scratch import recorded_train as _recorded
 from robustcheck.zoo import Zoo
 
 
 def recorded_train(name: str, overrides: list[str]) -> list[str]:
     """The arguments after ``robustcheck train`` in ``name``'s manifest entry, each
     ``--flag value`` pair of ``overrides`` replacing the recorded value (or added)."""
-    words = shlex.split(Zoo.discover().entries()[name]["train_command"])[2:]
-    words = [w for w in words if w not in ("--overwrite", "--resume")]  # older records had them
-    for flag, value in zip(overrides[::2], overrides[1::2], strict=True):
-        if flag in words:
-            words[words.index(flag) + 1] = value
-        else:
-            words += [flag, value]
+    words = _recorded(Zoo.discover().entries()[name]["train_command"], overrides)
+    if words is None:
+        raise SystemExit(f"{name} records no robustcheck train command")
     return words
 
 

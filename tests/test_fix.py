@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import shlex
 import signal
 import subprocess
 import sys
@@ -433,6 +434,14 @@ def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, sma
     outcome = rc.fix_agent(ZOO, [req], tmp_path / "h.safetensors", cfg,
                            dataset=small_reach_data, workers=1, say=lambda _: None)  # fmt: skip
     assert outcome.status == "not fixed" and outcome.epochs == 1 and outcome.select_seeds == [7]
+    # the next step it names: the defence from scratch on the agent's own recorded recipe
+    recorded = shlex.split(Zoo.discover().entries()[ZOO]["train_command"])
+    scratch = shlex.split(outcome.from_scratch or "")
+    assert scratch[:2] == ["robustcheck", "train"] and outcome.algo == "ddpg+scaa"
+    assert scratch[scratch.index("--algo") + 1] == "ddpg+scaa"
+    assert scratch[scratch.index("--out") + 1] == str(tmp_path / "h.safetensors")
+    for flag in ("--env", "--dataset", "--seed"):
+        assert scratch[scratch.index(flag) + 1] == recorded[recorded.index(flag) + 1]
     from robustcheck.cli.fix import outcome_table
 
     assert "chosen on seeds 7" in outcome_table(outcome).title

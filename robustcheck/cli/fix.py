@@ -195,6 +195,12 @@ def _report_paths(o: FixOutcome, console: Any) -> None:
             f"[red]not fixed within the budget[/]: {saved} "
             "(a larger --budget, another --defense or a milder threshold may help)"
         )
+        if o.from_scratch:
+            console.print(
+                "or train the defence from scratch with the agent's recorded recipe, then "
+                f"re-check it (robustcheck scan, or this fix on it): {o.from_scratch}",
+                soft_wrap=True,
+            )
 
 
 def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:

@@ -44,6 +44,7 @@ from robustcheck.fix.data import ROLLOUT_NOISE, FixData, check_rollout_settings,
 from robustcheck.fix.evaluator import Evaluator, selection_thresholds
 from robustcheck.fix.outcome import CANNOT_FIX, Check, FixOutcome
 from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
+from robustcheck.fix.scratch import from_scratch_command
 from robustcheck.fix.selection import holds_with_margin, improved, score, why_not_improved
 from robustcheck.fix.workdir import (
     WORK_CHECKPOINT,
@@ -242,6 +243,10 @@ def fix_agent(
     outcome.defense_reason = defense.reason or None
     outcome.epochs, outcome.selected_epoch, outcome.clean_floor = len(log), selected, clean_floor
     outcome.select_seeds = list(cfg.select_seeds)
+    if not fixed:  # the next step: the defence trained from scratch, as the paper does
+        outcome.from_scratch = from_scratch_command(
+            meta.get("command"), defense.spec.name, str(out)
+        )
     if not fixed and not improved(before, after, reqs, clean_floor):
         # A "best attempt" worse than the input would only mislead: keep nothing.
         outcome.why_nothing_written = why_not_improved(before, after, reqs, clean_floor)

@@ -90,6 +90,11 @@ class FixOutcome:
     """The input agent's sha256 (its checkpoint's tensors; ``None`` for an object without
     one): which agent ``before`` measured, so a table of outcomes can tell when the agent
     of that name has changed since."""
+    from_scratch: str | None = None
+    """When not fixed: the ``robustcheck train`` command that trains the defended
+    algorithm from scratch with the input's recorded recipe, writing ``out``
+    (:func:`~robustcheck.fix.scratch.from_scratch_command`; ``None`` when the input
+    records no train command, e.g. an imported agent)."""
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, wall_s: float = 0.0) -> FixOutcome:

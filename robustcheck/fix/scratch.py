@@ -1,0 +1,46 @@
+"""An agent's recorded training recipe with some flags replaced: how a defence is trained
+from scratch (the paper trains its defended agents so) when fine-tuning cannot fix the
+agent, and how the zoo scripts train other seeds of a recipe."""
+
+from __future__ import annotations
+
+import shlex
+from collections.abc import Sequence
+
+_PREFIX = ("robustcheck", "train")
+_RUN_ONLY = ("--overwrite", "--resume")
+"""Flags that change how a run goes, not what it makes (older records had them)."""
+
+
+def recorded_train(command: str | None, overrides: Sequence[str] = ()) -> list[str] | None:
+    """The arguments after ``robustcheck train`` of a recorded train ``command`` (an
+    agent's ``meta["command"]``, a manifest entry's ``train_command``), each ``--flag
+    value`` pair of ``overrides`` replacing the recorded value, or added; ``None`` when
+    ``command`` is no ``robustcheck train`` line (a fix, an imported agent).
+
+    Example:
+        >>> recorded_train("robustcheck train --env FetchReach-v4 --algo gofar --seed 0 "
+        ...                "--out a.safetensors --overwrite", ["--algo", "gofar+sareg",
+        ...                "--out", "b.safetensors"])
+        ['--env', 'FetchReach-v4', '--algo', 'gofar+sareg', '--seed', '0', '--out', 'b.safetensors']
+    """
+    words = shlex.split(command or "")
+    if tuple(words[:2]) != _PREFIX:
+        return None
+    words = [w for w in words[2:] if w not in _RUN_ONLY]
+    if len(overrides) % 2:
+        raise ValueError(f"overrides are --flag value pairs: {list(overrides)}")
+    for flag, value in zip(overrides[::2], overrides[1::2], strict=True):
+        if flag in words:
+            words[words.index(flag) + 1] = value
+        else:
+            words += [flag, value]
+    return words
+
+
+def from_scratch_command(command: str | None, algo: str, out: str) -> str | None:
+    """The ``robustcheck train`` command that trains ``algo`` (a defended algorithm) from
+    scratch with the recipe of the recorded train ``command``, writing ``out``; ``None``
+    without a recorded train command."""
+    words = recorded_train(command, ["--algo", algo, "--out", out])
+    return None if words is None else shlex.join([*_PREFIX, *words])
