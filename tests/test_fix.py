@@ -440,8 +440,9 @@ def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, sma
     assert scratch[:2] == ["robustcheck", "train"] and outcome.algo == "ddpg+scaa"
     assert scratch[scratch.index("--algo") + 1] == "ddpg+scaa"
     assert scratch[scratch.index("--out") + 1] == str(tmp_path / "h.safetensors")
-    for flag in ("--env", "--dataset", "--seed"):
+    for flag in ("--env", "--seed", "--threads"):
         assert scratch[scratch.index(flag) + 1] == recorded[recorded.index(flag) + 1]
+    assert scratch[scratch.index("--dataset") + 1] == str(small_reach_data)  # what it used
     from robustcheck.cli.fix import outcome_table
 
     assert "chosen on seeds 7" in outcome_table(outcome).title

@@ -245,7 +245,7 @@ def fix_agent(
     outcome.select_seeds = list(cfg.select_seeds)
     if not fixed:  # the next step: the defence trained from scratch, as the paper does
         outcome.from_scratch = from_scratch_command(
-            meta.get("command"), defense.spec.name, str(out)
+            meta.get("command"), defense.spec.name, str(out), str(data_path)
         )
     if not fixed and not improved(before, after, reqs, clean_floor):
         # A "best attempt" worse than the input would only mislead: keep nothing.

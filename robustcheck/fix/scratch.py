@@ -38,9 +38,13 @@ def recorded_train(command: str | None, overrides: Sequence[str] = ()) -> list[s
     return words
 
 
-def from_scratch_command(command: str | None, algo: str, out: str) -> str | None:
+def from_scratch_command(
+    command: str | None, algo: str, out: str, dataset: str | None = None
+) -> str | None:
     """The ``robustcheck train`` command that trains ``algo`` (a defended algorithm) from
-    scratch with the recipe of the recorded train ``command``, writing ``out``; ``None``
-    without a recorded train command."""
-    words = recorded_train(command, ["--algo", algo, "--out", out])
+    scratch with the recipe of the recorded train ``command``, writing ``out`` (on
+    ``dataset`` when given: the data the fix found, where the recorded path may be
+    relative to another directory or gone); ``None`` without a recorded train command."""
+    overrides = ["--algo", algo, "--out", out, *(["--dataset", dataset] if dataset else [])]
+    words = recorded_train(command, overrides)
     return None if words is None else shlex.join([*_PREFIX, *words])
