@@ -135,6 +135,39 @@ def test_warm_start_keeps_weights_and_stops_when_done(reach_agent, reach_data):
     assert torch.equal(out.agent.s_norm.mean, reach_agent.s_norm.mean)
 
 
+def test_early_stopping_keeps_no_epoch_before_a_from_scratch_schedule_settles(reach_data):
+    """Trained from scratch, ``+sareg`` has its ε off for the first half of the updates:
+    an early-stopping run whose clean return peaks there must neither keep nor stop on
+    those epochs (it would write a plain agent named defended)."""
+    from robustcheck.defenses.sareg import with_sareg
+
+    cfg = TrainConfig(epochs=8, cycles=1, batches=2, batch_size=32, eval_critic_updates=0,
+                      patience=1)  # fmt: skip
+    spec = with_sareg(BASE_SPECS["ddpg"])
+    assert spec.settled_epoch(cfg) == 6  # the ramp (0.5, 0.75) of 8 epochs
+    scores = iter([9.0, 1, 1, 1, 1, 1, 2.0, 3.0])  # the best clean return is epoch 0's
+
+    class ScoreEval(TrainCallback):
+        def on_epoch_end(self, run, row):
+            row.eval_return = next(scores)
+
+    class Meta(TrainCallback):
+        def on_train_end(self, run):
+            self.meta = dict(run.meta)
+
+    keep, meta = KeepBest(lambda row: row.eval_return, patience=1), Meta()
+    out = train(spec, reach_data, ENV, cfg, callbacks=CallbackList([ScoreEval(), keep, meta]))
+    assert len(out.log) == 8 and meta.meta["selected_epoch"] == 7
+    assert "epochs before 7 not eligible (ddpg+sareg's schedule)" in meta.meta["early_stopping"]
+    assert out.log[-1].to_dict()["sareg_eps"] > 0  # the kept epoch ran the regulariser
+    # the plain algorithm, same scores: epoch 0 kept, stopped after patience 1
+    scores = iter([9.0, 1, 1, 1, 1, 1, 2.0, 3.0])
+    keep = KeepBest(lambda row: row.eval_return, patience=1)
+    plain = train(BASE_SPECS["ddpg"], reach_data, ENV, cfg,
+                  callbacks=CallbackList([ScoreEval(), keep, meta]))  # fmt: skip
+    assert len(plain.log) == 2 and meta.meta["selected_epoch"] == 0
+
+
 def test_defended_algorithm_names(reach_agent):
     from robustcheck.defenses.registry import defended_algorithm
     from robustcheck.errors import UsageError

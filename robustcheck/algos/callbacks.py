@@ -147,9 +147,18 @@ class KeepBest(TrainCallback):
         """Early stopping on the clean return with ``cfg``'s patience and minimum."""
         return cls(patience=cfg.patience, min_epochs=cfg.min_epochs)
 
+    @staticmethod
+    def first_eligible(run: TrainRun) -> int:
+        """The first epoch that may be kept: a from-scratch training's
+        :meth:`~robustcheck.algos.spec.AlgorithmSpec.settled_epoch` (before it, e.g., the
+        smoothness regulariser's ε is still off or ramping: keeping such an epoch would
+        name an undefended agent defended); 0 when fine-tuning, whose kept epoch its own
+        score judges."""
+        return 0 if run.warm_started else run.spec.settled_epoch(run.cfg)
+
     def on_epoch_end(self, run: TrainRun, row: EpochRow) -> None:
         score = self.score(row)
-        if score > self.best_score:
+        if row.epoch >= self.first_eligible(run) and score > self.best_score:
             self.weights = {k: v.detach().clone() for k, v in run.agent.state_dict().items()}
             self.best_epoch, self.best_score = row.epoch, score
 
@@ -157,6 +166,7 @@ class KeepBest(TrainCallback):
         epoch = run.log[-1].epoch
         return (
             bool(self.patience)
+            and self.best_epoch >= 0  # (none eligible yet: the schedule is still running)
             and epoch + 1 >= self.min_epochs
             and epoch - self.best_epoch >= self.patience
         )
@@ -166,11 +176,14 @@ class KeepBest(TrainCallback):
             return
         run.agent.load_state_dict(self.weights)
         run.meta["selected_epoch"] = self.best_epoch
+        first = self.first_eligible(run)
         run.meta["early_stopping"] = (
             f"best {self.label} {self.best_score:.2f} at epoch {self.best_epoch + 1} "
             f"(counted from 1); stopped after {len(run.log)} epochs"
             + (f" (patience {self.patience})" if self.patience else "")
-        )
+            + (f"; epochs before {first + 1} not eligible ({run.spec.name}'s schedule)"
+               if first else "")
+        )  # fmt: skip
         run.final = run.log[self.best_epoch]
         run.save()
 

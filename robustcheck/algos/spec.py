@@ -3,6 +3,7 @@ algorithm (its class, the wrappers composed onto it and the settings the loop ne
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Protocol
@@ -49,6 +50,25 @@ class AlgorithmSpec:
         for wrap in self.wrappers:
             algo = wrap(algo, agent, cfg)
         return algo
+
+    def settled_epoch(self, cfg: TrainConfig) -> int:
+        """The first epoch of a from-scratch training under ``cfg`` whose every update
+        runs the whole algorithm: a wrapping with a schedule (the smoothness regulariser's
+        ε ramp, ``ramp``) is not yet at full strength before it, so those epochs are not
+        this algorithm's and early stopping neither keeps nor stops on them. 0 without a
+        schedule.
+
+        Example:
+            >>> from robustcheck.algos.registry import BASE_SPECS
+            >>> from robustcheck.defenses.sareg import with_sareg
+            >>> cfg, ddpg = TrainConfig(epochs=100), BASE_SPECS["ddpg"]
+            >>> ddpg.settled_epoch(cfg), with_sareg(ddpg).settled_epoch(cfg)
+            (0, 75)
+        """
+        # (a schedule is a ``ramp`` of fractions of the updates, SAReg's; the others
+        # have none)
+        end = max((float(getattr(w, "ramp", (0.0, 0.0))[1]) for w in self.wrappers), default=0.0)
+        return min(math.ceil(end * cfg.epochs - 1e-9), max(cfg.epochs - 1, 0))
 
     def wrapped(self, name: str, wrapping: Wrapping) -> AlgorithmSpec:
         """This algorithm with ``wrapping`` composed onto it, named ``name``."""
