@@ -215,6 +215,29 @@ def test_results_on_a_local_ray_cluster_and_in_one_pass_equal_the_serial_run(tmp
         assert (serial / "RESULTS.md").read_text() == (other / "RESULTS.md").read_text()
 
 
+def test_the_results_command_reuses_cached_scans_and_writes_the_page(tmp_path, capsys):
+    """``robustcheck results`` on a zoo whose scans are cached (the repository's, same
+    sha256): nothing is re-scanned, the bar ends on the page, which has both agents."""
+    import shutil
+
+    from robustcheck.cli import main
+    from robustcheck.zoo import Zoo, scan_path
+
+    zoo = _tiny_zoo(tmp_path)
+    (tmp_path / "results").mkdir()
+    checkout = Zoo.discover().root
+    for name in ("FetchReach-v4/ddpg", "FetchReach-v4/gcsl"):
+        shutil.copyfile(scan_path(name, checkout), scan_path(name, tmp_path))
+    shutil.copyfile(checkout / "results" / "floors.json", tmp_path / "results" / "floors.json")
+    before = {p: p.read_bytes() for p in (tmp_path / "results").glob("scan-*.json")}
+    assert main(["results", "--zoo", str(zoo.root)]) == 0
+    err = capsys.readouterr().err
+    assert "results" in err and "2/2" in err and "page written" in err
+    assert {p: p.read_bytes() for p in (tmp_path / "results").glob("scan-*.json")} == before
+    page = (tmp_path / "RESULTS.md").read_text()
+    assert "FetchReach-v4/ddpg" in page and "FetchReach-v4/gcsl" in page
+
+
 def test_results_ray_without_ray_is_one_clear_line(tmp_path, monkeypatch):
     import sys
 

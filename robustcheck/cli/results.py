@@ -28,19 +28,32 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
-    """Scan every agent (cached by sha256) and write the page."""
+    """Scan every agent (cached by sha256) and write the page, with a bar over the agents
+    (the cached ones pass at once)."""
     from robustcheck.results import write_results
     from robustcheck.scan import check_one_pass
+    from robustcheck.zoo import read_manifest
 
     check_output(args.out, "--out")
     check_one_pass(args.one_pass, args.ray)
-    path = write_results(
-        zoo_of(args),
-        Path(args.out) if args.out else None,
-        refresh=args.refresh,
-        on_agent=lambda n: ctx.console.print(f"scan {n}"),
-        ray_address=args.ray,
-        one_pass=args.one_pass,
-    )
+    zoo = zoo_of(args)
+    with ctx.progress() as bar:
+        total = len(read_manifest(zoo.root))
+        task = bar.add_task("results", total=total, info="")
+        started: list[str] = []
+
+        def on_agent(name: str) -> None:  # called as each agent's scan starts
+            bar.update(task, completed=len(started), info=f"scan {name}")
+            started.append(name)
+
+        path = write_results(
+            zoo,
+            Path(args.out) if args.out else None,
+            refresh=args.refresh,
+            on_agent=on_agent if args.ray is None else lambda n: ctx.console.print(f"scan {n}"),
+            ray_address=args.ray,
+            one_pass=args.one_pass,
+        )
+        bar.update(task, completed=total, info="page written")
     ctx.console.print(f"wrote {path}")
     return 0
