@@ -10,8 +10,10 @@ totals are a lower bound on the wall time. A fix's log holds its fine-tuning epo
 
 ``train_s`` is wall time, so an epoch during which the job was paused (SIGSTOP by
 ``.runs/pausable.sh`` while another heavy job ran) logs the pause too. Every epoch of an
-agent runs the same number of updates, so the second column counts an epoch slower than
-``PAUSED`` × the agent's median epoch at that median: the updates' own time.
+agent runs the same number of updates, so the last column counts an epoch slower than
+``PAUSED`` × the agent's median epoch at that median: the updates' own time. (A
+from-scratch ``+sareg`` run's epochs cost more once its ε is on, so the median is taken
+separately over the epochs with and without the regulariser, ``sareg_eps > 0``.)
 
     python agents/compute.py            # a table by task and kind, and the total
 """
@@ -45,11 +47,12 @@ def log_hours(checkpoint: Path) -> tuple[int, float, float] | None:
     if not log.exists():
         return None
     with log.open() as f:
-        secs = [float(r["train_s"]) for r in csv.DictReader(f) if r.get("train_s")]
-    if not secs:
-        return 0, 0.0, 0.0
-    med = statistics.median(secs)
-    working = [med if s > PAUSED * med else s for s in secs]
+        rows = [r for r in csv.DictReader(f) if r.get("train_s")]
+    secs = [float(r["train_s"]) for r in rows]
+    regime = [float(r.get("sareg_eps") or 0) > 0 for r in rows]  # the regulariser on
+    med = {k: statistics.median([s for s, on in zip(secs, regime) if on == k])
+           for k in set(regime)}  # fmt: skip
+    working = [med[on] if s > PAUSED * med[on] else s for s, on in zip(secs, regime)]
     return len(secs), sum(secs) / 3600, sum(working) / 3600
 
 

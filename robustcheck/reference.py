@@ -17,8 +17,9 @@ from robustcheck.errors import UsageError
 
 def do_nothing_return(env_id: EnvLike, *, episodes: int = 10, seeds: Sequence[int] = (0,)) -> float:
     """Mean discounted return of zero actions on the same test episodes as
-    :func:`evaluate`: the floor an attack can push an agent down to without making it
-    undo luck (object tasks start some episodes with the object already at its goal).
+    :func:`~robustcheck.evaluation.evaluate`: the floor an attack can push an agent down
+    to without making it undo luck (object tasks start some episodes with the object
+    already at its goal).
 
     Example:
         >>> import robustcheck as rc

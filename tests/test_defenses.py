@@ -168,6 +168,26 @@ def test_early_stopping_keeps_no_epoch_before_a_from_scratch_schedule_settles(re
     assert len(plain.log) == 2 and meta.meta["selected_epoch"] == 0
 
 
+def test_a_restored_best_epoch_before_the_schedule_settles_is_dropped(reach_agent):
+    """A resumed run whose saved best predates the rule (or whose --epochs grew, moving
+    the schedule) must not keep that epoch: it is dropped at the next epoch's end."""
+    from types import SimpleNamespace
+
+    from robustcheck.algos.rows import EpochRow
+    from robustcheck.defenses.sareg import with_sareg
+
+    cfg = TrainConfig(epochs=8, patience=1)
+    run = SimpleNamespace(spec=with_sareg(BASE_SPECS["ddpg"]), cfg=cfg, warm_started=False,
+                          agent=reach_agent, log=[])  # fmt: skip
+    keep = KeepBest(lambda row: row.eval_return, patience=1)
+    keep.restore({}, {"best_epoch": 2, "best_return": 9.0})  # a state saved at epoch 3
+    keep.on_epoch_end(run, EpochRow(5, {}, eval_return=1.0))  # still ramping: none kept
+    run.log = [EpochRow(5, {})]
+    assert keep.best_epoch == -1 and not keep.should_stop(run)
+    keep.on_epoch_end(run, EpochRow(6, {}, eval_return=1.0))
+    assert keep.best_epoch == 6
+
+
 def test_defended_algorithm_names(reach_agent):
     from robustcheck.defenses.registry import defended_algorithm
     from robustcheck.errors import UsageError

@@ -181,6 +181,7 @@ def test_kill_leaves_input_intact_and_no_out_then_resume_finishes(tmp_path):
     assert not out.exists() and best_attempt_path(out).exists()
     meta = load_tensors(best_attempt_path(out))[1]
     assert meta["fix"]["status"] == "not fixed" and meta["epochs_done"] == 3
+    assert meta["fix"]["from_scratch"].startswith("robustcheck train ")  # kept for --resume
     assert file_sha256(parent) == sha and not work_dir(out).exists()
 
 
@@ -595,3 +596,14 @@ def test_failing_sa_requirement_is_fixed_by_the_smoothness_regulariser(
     else:
         assert "defence auto" not in err and doc["defense_reason"] is None
         assert "defense_reason" not in meta["fix"]
+
+
+def test_the_recorded_recipe_drops_run_flags_and_own_outputs_and_refuses_no_command():
+    from robustcheck.fix.scratch import from_scratch_command, recorded_train
+
+    words = recorded_train("robustcheck train --env E --algo ddpg --plot old.png --resume "
+                           "--seed 0 --plot=x.png --out a", ["--out", "b"])  # fmt: skip
+    assert words == ["--env", "E", "--algo", "ddpg", "--seed", "0", "--out", "b"]
+    assert recorded_train("robustcheck fix A --out b") is None  # a fix: no recipe
+    assert recorded_train('robustcheck train --env "E') is None  # not a command line
+    assert from_scratch_command(None, "ddpg+scaa", "x") is None

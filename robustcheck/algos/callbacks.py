@@ -157,8 +157,12 @@ class KeepBest(TrainCallback):
         return 0 if run.warm_started else run.spec.settled_epoch(run.cfg)
 
     def on_epoch_end(self, run: TrainRun, row: EpochRow) -> None:
+        first = self.first_eligible(run)
+        if 0 <= self.best_epoch < first:  # restored from a state that predates the rule,
+            # or a resume with more --epochs moved the schedule: not this algorithm's epoch
+            self.weights, self.best_epoch, self.best_score = None, -1, -float("inf")
         score = self.score(row)
-        if row.epoch >= self.first_eligible(run) and score > self.best_score:
+        if row.epoch >= first and score > self.best_score:
             self.weights = {k: v.detach().clone() for k, v in run.agent.state_dict().items()}
             self.best_epoch, self.best_score = row.epoch, score
 

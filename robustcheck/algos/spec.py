@@ -56,7 +56,7 @@ class AlgorithmSpec:
         runs the whole algorithm: a wrapping with a schedule (the smoothness regulariser's
         ε ramp, ``ramp``) is not yet at full strength before it, so those epochs are not
         this algorithm's and early stopping neither keeps nor stops on them. 0 without a
-        schedule.
+        schedule; at most the last epoch (a run too short to settle keeps its last).
 
         Example:
             >>> from robustcheck.algos.registry import BASE_SPECS

@@ -197,8 +197,9 @@ def _report_paths(o: FixOutcome, console: Any) -> None:
         )
         if o.from_scratch:
             console.print(
-                "or train the defence from scratch with the agent's recorded recipe, then "
-                f"re-check it (robustcheck scan, or this fix on it): {o.from_scratch}",
+                "or train the defence from scratch with the agent's recorded recipe (and "
+                "train's own settings of the defence), then re-check it (robustcheck scan, "
+                f"or this fix on it): {o.from_scratch}",
                 soft_wrap=True,
             )
 

@@ -244,8 +244,10 @@ def fix_agent(
     outcome.epochs, outcome.selected_epoch, outcome.clean_floor = len(log), selected, clean_floor
     outcome.select_seeds = list(cfg.select_seeds)
     if not fixed:  # the next step: the defence trained from scratch, as the paper does
+        # (its own rollouts are fine-tuning data, not the recipe: the recorded dataset stays)
+        own = None if fdata.origin == "rollouts" else str(data_path)
         outcome.from_scratch = from_scratch_command(
-            meta.get("command"), defense.spec.name, str(out), str(data_path)
+            meta.get("command"), defense.spec.name, str(out), own
         )
     if not fixed and not improved(before, after, reqs, clean_floor):
         # A "best attempt" worse than the input would only mislead: keep nothing.
@@ -279,6 +281,7 @@ def fix_agent(
                 "after": [asdict(c) for c in after],
                 "epochs": len(log),
                 "selected_epoch": selected,
+                "from_scratch": outcome.from_scratch,
             },
         },
     )

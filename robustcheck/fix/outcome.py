@@ -93,8 +93,9 @@ class FixOutcome:
     from_scratch: str | None = None
     """When not fixed: the ``robustcheck train`` command that trains the defended
     algorithm from scratch with the input's recorded recipe, writing ``out``
-    (:func:`~robustcheck.fix.scratch.from_scratch_command`; ``None`` when the input
-    records no train command, e.g. an imported agent)."""
+    (:func:`~robustcheck.fix.scratch.from_scratch_command`, with ``train``'s settings of
+    the defence; ``None`` when the input records no train command: an imported agent, an
+    agent of ``robustcheck reproduce``)."""
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, wall_s: float = 0.0) -> FixOutcome:
@@ -118,6 +119,7 @@ class FixOutcome:
             else None,
             epochs=int(fix.get("epochs", 0)),
             selected_epoch=fix.get("selected_epoch"),
+            from_scratch=fix.get("from_scratch"),
             wall_s=wall_s,
         )
 
