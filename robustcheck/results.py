@@ -137,7 +137,8 @@ def write_results(
     one_pass: bool = False,
 ) -> Path:
     """Scan every agent of the zoo's writable root (cached) and write its results page
-    (default ``<root>/RESULTS.md``); returns the page's path. With ``ray_address`` (``""``:
+    (default ``<root>/RESULTS.md``); returns the page's path. ``on_agent(name)`` is told
+    of each agent scanned now (not of cached ones). With ``ray_address`` (``""``:
     a local Ray) the scans to run are Ray tasks (:func:`ray_scans`); with ``one_pass``
     each agent's table steps in one lockstep pass here (the same numbers)."""
     check_one_pass(one_pass, ray_address)
@@ -151,9 +152,10 @@ def write_results(
         for name, doc in ray_scans(todo, ray_address, on_agent).items():
             atomic_write_bytes(scan_path(name, root), json.dumps(doc, indent=1).encode())
     for name, entry in manifest.items():
-        if on_agent and ray_address is None:
-            on_agent(name)
-        scans[name] = ensure_scan(name, entry, root, refresh and ray_address is None, one_pass)
+        fresh = refresh and ray_address is None
+        if on_agent and ray_address is None and cached_scan(name, entry, root, fresh) is None:
+            on_agent(name)  # (as with Ray: only the agents scanned now)
+        scans[name] = ensure_scan(name, entry, root, fresh, one_pass)
     lines = [
         "# Results: the paper's tables on robustcheck's zoo",
         "",

@@ -196,16 +196,20 @@ def test_results_on_a_local_ray_cluster_and_in_one_pass_equal_the_serial_run(tmp
     import json
 
     from robustcheck.results import write_results
-    from robustcheck.zoo import scan_path
+    from robustcheck.zoo import Zoo, scan_path
 
     serial, fanned, one = tmp_path / "serial", tmp_path / "ray", tmp_path / "one-pass"
     for d in (serial, fanned, one):
         d.mkdir()
-    write_results(_tiny_zoo(serial))
+    scanned: list[str] = []
+    write_results(_tiny_zoo(serial), on_agent=scanned.append)
     seen: list[str] = []
     write_results(_tiny_zoo(fanned), ray_address="", on_agent=seen.append)
     write_results(_tiny_zoo(one), one_pass=True)
-    assert sorted(seen) == ["FetchReach-v4/ddpg", "FetchReach-v4/gcsl"]
+    assert sorted(seen) == sorted(scanned) == ["FetchReach-v4/ddpg", "FetchReach-v4/gcsl"]
+    again: list[str] = []
+    write_results(Zoo(serial), on_agent=again.append)
+    assert again == []  # every scan cached: none is announced
     for other in (fanned, one):
         for name in seen:
             a = json.loads(scan_path(name, serial).read_text())
@@ -217,7 +221,7 @@ def test_results_on_a_local_ray_cluster_and_in_one_pass_equal_the_serial_run(tmp
 
 def test_the_results_command_reuses_cached_scans_and_writes_the_page(tmp_path, capsys):
     """``robustcheck results`` on a zoo whose scans are cached (the repository's, same
-    sha256): nothing is re-scanned, the bar ends on the page, which has both agents."""
+    sha256): it says so, re-scans nothing and writes the page, which has both agents."""
     import shutil
 
     from robustcheck.cli import main
@@ -232,7 +236,7 @@ def test_the_results_command_reuses_cached_scans_and_writes_the_page(tmp_path, c
     before = {p: p.read_bytes() for p in (tmp_path / "results").glob("scan-*.json")}
     assert main(["results", "--zoo", str(zoo.root)]) == 0
     err = capsys.readouterr().err
-    assert "results" in err and "2/2" in err and "page written" in err
+    assert "2 agents: 2 scans cached, 0 to run" in err and "wrote" in err
     assert {p: p.read_bytes() for p in (tmp_path / "results").glob("scan-*.json")} == before
     page = (tmp_path / "RESULTS.md").read_text()
     assert "FetchReach-v4/ddpg" in page and "FetchReach-v4/gcsl" in page

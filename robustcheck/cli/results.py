@@ -28,18 +28,21 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
-    """Scan every agent (cached by sha256) and write the page, with a bar over the agents
-    (the cached ones pass at once)."""
-    from robustcheck.results import write_results
+    """Scan every agent not cached (by sha256), with a bar over them, and write the page."""
+    from robustcheck.results import cached_scan, write_results
     from robustcheck.scan import check_one_pass
     from robustcheck.zoo import read_manifest
 
     check_output(args.out, "--out")
     check_one_pass(args.one_pass, args.ray)
     zoo = zoo_of(args)
+    manifest = read_manifest(zoo.root)
+    todo = [n for n, e in manifest.items() if cached_scan(n, e, zoo.root, args.refresh) is None]
+    ctx.console.print(
+        f"{len(manifest)} agents: {len(manifest) - len(todo)} scans cached, {len(todo)} to run"
+    )
     with ctx.progress() as bar:
-        total = len(read_manifest(zoo.root))
-        task = bar.add_task("results", total=total, info="")
+        task = bar.add_task("results", total=len(todo), info="")
         started: list[str] = []
 
         def on_agent(name: str) -> None:  # called as each agent's scan starts
@@ -54,6 +57,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
             ray_address=args.ray,
             one_pass=args.one_pass,
         )
-        bar.update(task, completed=total, info="page written")
+        if todo:
+            bar.update(task, completed=len(todo), info="scanned")
     ctx.console.print(f"wrote {path}")
     return 0
