@@ -60,6 +60,13 @@ def cached_scan(name: str, entry: dict[str, Any], root: Path, refresh: bool = Fa
     return None
 
 
+def to_scan(zoo: Zoo, refresh: bool = False) -> list[str]:
+    """The agents of the zoo's writable root whose scan :func:`write_results` runs: every
+    one with ``refresh``, else those without a cached scan of today's checkpoint."""
+    manifest = read_manifest(zoo.root)
+    return [n for n, e in manifest.items() if cached_scan(n, e, zoo.root, refresh) is None]
+
+
 def measure_scan(
     loaded: LoadedAgent, name: str, workers: int | None = None, one_pass: bool = False
 ) -> dict:
@@ -146,16 +153,15 @@ def write_results(
     paper = Zoo(root).paper_numbers()
     scans: dict[str, dict] = {}
     manifest = read_manifest(root)
+    todo = to_scan(zoo, refresh)
     if ray_address is not None:  # the scans to run fan out, one Ray task per agent
-        todo = {n: Zoo(root).resolve(n)[0] for n, e in manifest.items()
-                if cached_scan(n, e, root, refresh) is None}  # fmt: skip
-        for name, doc in ray_scans(todo, ray_address, on_agent).items():
+        files = {n: Zoo(root).resolve(n)[0] for n in todo}
+        for name, doc in ray_scans(files, ray_address, on_agent).items():
             atomic_write_bytes(scan_path(name, root), json.dumps(doc, indent=1).encode())
     for name, entry in manifest.items():
-        fresh = refresh and ray_address is None
-        if on_agent and ray_address is None and cached_scan(name, entry, root, fresh) is None:
+        if on_agent and ray_address is None and name in todo:
             on_agent(name)  # (as with Ray: only the agents scanned now)
-        scans[name] = ensure_scan(name, entry, root, fresh, one_pass)
+        scans[name] = ensure_scan(name, entry, root, refresh and ray_address is None, one_pass)
     lines = [
         "# Results: the paper's tables on robustcheck's zoo",
         "",

@@ -29,7 +29,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Scan every agent not cached (by sha256), with a bar over them, and write the page."""
-    from robustcheck.results import cached_scan, write_results
+    from robustcheck.results import to_scan, write_results
     from robustcheck.scan import check_one_pass
     from robustcheck.zoo import read_manifest
 
@@ -37,7 +37,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     check_one_pass(args.one_pass, args.ray)
     zoo = zoo_of(args)
     manifest = read_manifest(zoo.root)
-    todo = [n for n, e in manifest.items() if cached_scan(n, e, zoo.root, args.refresh) is None]
+    todo = to_scan(zoo, args.refresh)
     ctx.console.print(
         f"{len(manifest)} agents: {len(manifest) - len(todo)} scans cached, {len(todo)} to run"
     )
