@@ -35,6 +35,7 @@ _LAZY = {
     "robustness_radius": ("robustcheck.radius", "robustness_radius"),
     "fix_agent": ("robustcheck.fix", "fix_agent"),
     "Requirement": ("robustcheck.fix", "Requirement"),
+    "FixConfig": ("robustcheck.fix", "FixConfig"),
     "strategies": ("robustcheck.strategies", None),
     "wrappers": ("robustcheck.wrappers", None),
     "AdversarialObservation": ("robustcheck.wrappers", "AdversarialObservation"),

@@ -104,10 +104,13 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
     dashed, the kept epoch marked."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5))
-    x = list(range(len(o.log) + 1))
-    series = [("clean", o.before[0].mean, [row.eval_return for row in o.log], o.clean_floor)]
+    # epoch 0 is the input; a from-scratch run has no evaluations before its schedule
+    # settles (those epochs are left out)
+    rows = [(i + 1, row) for i, row in enumerate(o.log) if row.eval_return is not None]
+    x = [0] + [i for i, _ in rows]
+    series = [("clean", o.before[0].mean, [row.eval_return for _, row in rows], o.clean_floor)]
     series += [
-        (str(c.attack), c.mean, [row.req_returns[i] for row in o.log], c.min_return)
+        (str(c.attack), c.mean, [row.req_returns[i] for _, row in rows], c.min_return)
         for i, c in enumerate(o.before[1:])
     ]
     for label, start, returns, thr in series:
@@ -116,7 +119,8 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
             ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
     if o.selected_epoch_number is not None:
         ax.axvline(o.selected_epoch_number, color="0.5", lw=0.8, ls=":", label="kept epoch")
-    ax.set_xlabel("fine-tuning epoch (0: the input agent)")
+    trained = "training epoch, from scratch" if o.stage == "from scratch" else "fine-tuning epoch"
+    ax.set_xlabel(f"{trained} (0: the input agent)")
     ax.set_ylabel("discounted return (max 31.8)")
     ax.set_ylim(0, 33)
     ax.set_title(f"robustcheck fix {o.agent}: {o.status} ({o.defense})", fontsize=10)

@@ -83,13 +83,16 @@ def _worst(checks: list[dict[str, Any]]) -> float:
 
 def cell(doc: dict[str, Any] | None) -> str:
     """One fix in a few words: its verdict, the best attack's return before → after, and
-    the clean return's change. For ``auto``: the defence it chose."""
+    the clean return's change. For ``auto``: the defence it chose; ``from scratch`` when
+    the kept agent was trained from scratch (``fix --from-scratch``)."""
     if doc is None:
         return "not run"
     before, after = doc["before"], doc["after"]
     if len(before) < 2:  # nothing was measured (status "cannot fix": its error says why)
         return f"{doc['status']}: {doc.get('error') or 'no checks'}"
     chosen = f" ({doc['defense']})" if doc.get("defense_reason") else ""
+    if doc.get("stage") == "from scratch":  # fine-tuning did not fix it (--from-scratch)
+        chosen += " from scratch"
     verdict = "**fixed**" if doc["status"] == "fixed" else str(doc["status"])
     if not after:  # already robust: nothing was fine-tuned
         return f"{verdict}: {_worst(before):.2f}"

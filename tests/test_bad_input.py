@@ -140,6 +140,8 @@ def _cases() -> list[tuple[list[str], str]]:
         ([*FIX, "--clean-tolerance", "1.5"], "--clean-tolerance"),
         ([*FIX, "--stop-margin", "-0.1"], "--stop-margin"),
         ([*FIX, "--select-seeds", "-1"], "--select-seeds"),
+        ([*FIX, "--from-scratch", "sometimes"], "--from-scratch"),
+        (["fix", f"{ZOO}+scaa", *FIX[2:], "--from-scratch"], "made by a fix"),
         ([*FIX, "--attack", "none"], "clean evaluation"),
         (["fix", "--from-report", "missing.json"], "missing.json"),
         (["zoo", "remove", ZOO], "embedded default"),

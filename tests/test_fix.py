@@ -326,7 +326,7 @@ def test_a_fix_stops_early_only_with_a_margin_over_every_threshold():
     from robustcheck.algos.callbacks import StopWhen
     from robustcheck.algos.rows import EpochRow
     from robustcheck.fix import FixConfig
-    from robustcheck.fix.core import fix_callbacks
+    from robustcheck.fix.callbacks import fix_callbacks
 
     reqs = [Requirement(SCR, 20.87), Requirement("sa-pgd(eps=0.1)", 20.87)]
     bare = EpochRow(7, eval_return=30.17, req_returns=[20.97, 29.60])

@@ -428,6 +428,8 @@ def test_a_fix_that_could_not_run_is_a_cell_not_a_crash(tmp_path):
     real = reach_ddpg_sareg_outcome()
     real["before"][0]["mean"] = 0.2
     assert cell(real).endswith("clean 0.20 → 29.70 (plain ≈ 0)")
+    assert "from scratch" not in cell(real)
+    assert cell({**real, "stage": "from scratch"}).startswith("not fixed from scratch: 9.45 → ")
 
 
 def test_seed_fixes_named_for_a_recipe_count_the_zoo_agent_as_seed_0(tmp_path):

@@ -82,6 +82,7 @@ def train(
     callbacks: TrainCallback | Iterable[TrainCallback] | None = None,
     checkpoint: Checkpointer | None = None,
     warm_start: WarmStart | None = None,
+    normalizer: GCAgent | None = None,
     device: str = "cpu",
 ) -> TrainOutcome:
     """Train an agent offline on ``data`` with the algorithm ``spec`` describes.
@@ -90,7 +91,10 @@ def train(
     :func:`~robustcheck.algos.callbacks.default_callbacks` (clean evaluation on
     ``env_id``, early stopping, evaluation critic). ``checkpoint`` saves every epoch and,
     with ``resume``, continues a run: the result equals an uninterrupted one.
-    ``warm_start`` fine-tunes a trained agent instead of a fresh one. ``device`` (``cpu``,
+    ``warm_start`` fine-tunes a trained agent instead of a fresh one. ``normalizer``: a
+    fresh agent takes this agent's input normaliser instead of fitting one to ``data``
+    (``robustcheck fix --from-scratch``: a defence trained from scratch then measures ε
+    in the statistics of the agent it replaces). ``device`` (``cpu``,
     ``cuda``, ``cuda:N``; :func:`~robustcheck.evaluation.check_device`) holds the networks,
     the minibatches and the per-epoch evaluations; checkpoints are written from CPU
     copies, so they load anywhere. CPU is the tested path: the same seed gives the same
@@ -111,12 +115,14 @@ def train(
     # the same recipe, and a CPU checkpoint's metadata stays what it was; a CUDA one says
     # "device" (below).
     dev = check_device(device)
+    if warm_start is not None and normalizer is not None:
+        raise ValueError("a warm start keeps its own normaliser: give warm_start or normalizer")
     torch.manual_seed(seeding.derive(seeding.TRAIN, cfg.seed, 0))  # seeds CUDA's generators too
     relabel = spec.default_relabel if cfg.relabel is None else cfg.relabel
     sampler = HERSampler(data, relabel, seed=seeding.derive(seeding.TRAIN, cfg.seed, 2), device=dev)
     # built (and its normaliser fitted) on the CPU, then moved: the same initial weights
     # on every device, and on the device before any optimiser takes its parameters
-    agent = _initial_agent(spec, data, sampler, cfg, warm_start).to(dev)
+    agent = _initial_agent(spec, data, sampler, cfg, warm_start, normalizer).to(dev)
     algo = spec.build(agent, cfg)
     warmup = _warmup_updates(algo, warm_start)
     cbs = _as_callbacks(callbacks, env_id, cfg)
@@ -192,14 +198,25 @@ def _initial_agent(
     sampler: HERSampler,
     cfg: TrainConfig,
     warm_start: WarmStart | None,
+    normalizer: GCAgent | None = None,
 ) -> GCAgent:
-    """A fresh agent with its normaliser fitted to ``data``, or a copy of the warm one."""
+    """A fresh agent with its normaliser fitted to ``data`` (or ``normalizer``'s), or a
+    copy of the warm one."""
     obs_dim, goal_dim, action_dim = data.obs.shape[-1], data.g.shape[-1], data.actions.shape[-1]
     if warm_start is not None:
         return _warm_copy(warm_start, obs_dim, goal_dim, action_dim)
     agent = GCAgent(obs_dim, goal_dim, action_dim, critic=spec.trains_critic)
     # Stats first: algorithms copy the agent into target networks when they are built.
-    fit_normalizer(agent, data, sampler, cfg.seed)
+    if normalizer is None:
+        fit_normalizer(agent, data, sampler, cfg.seed)
+    else:
+        if (normalizer.obs_dim, normalizer.goal_dim) != (obs_dim, goal_dim):
+            raise UsageError(
+                f"the normaliser's agent takes (obs {normalizer.obs_dim}, goal "
+                f"{normalizer.goal_dim}) but the dataset has ({obs_dim}, {goal_dim})"
+            )
+        agent.s_norm.load_state_dict(normalizer.s_norm.state_dict())
+        agent.g_norm.load_state_dict(normalizer.g_norm.state_dict())
     return agent
 
 

@@ -52,7 +52,8 @@ def outcome_table(o: FixOutcome) -> Any:
 
     title = f"{o.agent} on {o.env_id}: {o.status}"
     if o.defense:
-        title += f" ({o.defense.upper()}, {o.epochs} epoch(s)"
+        scratch = " trained from scratch" if o.stage == "from scratch" else ""
+        title += f" ({o.defense.upper()}{scratch}, {o.epochs} epoch(s)"
         if o.selected_epoch_number is not None:
             kept = "best" if o.why_nothing_written else "kept"
             title += f", {kept} epoch {o.selected_epoch_number}"
@@ -136,9 +137,10 @@ def _one(
         data_task = None
 
         def tick(done: int, total: int, row: EpochRow) -> None:
+            # (a from-scratch run evaluates no epoch before its schedule settles)
+            info = "" if row.eval_return is None else f"clean {row.eval_return:.2f}"
             worst = f"  worst attacked {min(row.req_returns):.2f}" if row.req_returns else ""
-            bar.update(task, completed=done, info=f"clean {row.eval_return:.2f}{worst}",
-                       visible=True)  # fmt: skip
+            bar.update(task, completed=done, total=total, info=info + worst, visible=True)
 
         def collecting(done: int, total: int) -> None:
             nonlocal data_task
@@ -181,6 +183,15 @@ def _fix_options(
 
 
 def _report_paths(o: FixOutcome, console: Any) -> None:
+    if len(o.stages) > 1:  # fine-tuning did not fix it; training from scratch ran too
+        for st in o.stages:
+            worst = min(c.mean - (c.min_return or 0) for c in st.after[1:])
+            kept = " (kept)" if st.stage == o.stage and o.out else ""
+            console.print(
+                f"{st.stage}: {st.status}{kept}, {st.algo}, {st.epochs} epochs, kept epoch "
+                f"{st.selected_epoch + 1}: clean {st.after[0].mean:.2f}, smallest margin "
+                f"over a threshold {worst:+.2f}"
+            )
     if o.status == "fixed":
         console.print(f"wrote {o.out} (log in {Path(o.out or '').name}.log.csv)")
     if o.exported:
@@ -193,13 +204,15 @@ def _report_paths(o: FixOutcome, console: Any) -> None:
         )
         console.print(
             f"[red]not fixed within the budget[/]: {saved} "
-            "(a larger --budget, another --defense or a milder threshold may help)"
+            "(a larger --budget, another --defense"
+            + (", --from-scratch" if o.from_scratch else "")
+            + " or a milder threshold may help)"
         )
         if o.from_scratch:
             console.print(
-                "or train the defence from scratch with the agent's recorded recipe (and "
-                "train's own settings of the defence), then re-check it (robustcheck scan, "
-                f"or this fix on it): {o.from_scratch}",
+                "--from-scratch trains the defence from scratch with the agent's recorded "
+                "recipe and re-verifies it here (--from-scratch only: without fine-tuning "
+                f"first); by hand, with train's own settings of the defence: {o.from_scratch}",
                 soft_wrap=True,
             )
 
@@ -365,6 +378,16 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "zip input: a copy of it with the new policy weights)",
     )
     fx.add_argument("--budget", type=int, default=d.budget, help="most epochs (default 20)")
+    fx.add_argument(
+        "--from-scratch",
+        nargs="?",
+        const="fallback",
+        default=d.from_scratch,
+        choices=["fallback", "only"],
+        help="when fine-tuning ends not fixed, train the defence from scratch with the "
+        "agent's recorded recipe, chosen and re-verified the same way; 'only': instead of "
+        "fine-tuning",
+    )
     add_schedule_options(fx, d, epochs=False)
     fx.add_argument(
         "--clean-tolerance",

@@ -6,7 +6,7 @@
    composition; it says which and why) and fine-tune the agent's own weights, through the
    shared training loop
    (:func:`robustcheck.algos.training.train`) with the fix's callbacks
-   (:func:`robustcheck.fix.core.fix_callbacks`), on the data
+   (:func:`robustcheck.fix.callbacks.fix_callbacks`), on the data
    :func:`~robustcheck.fix.data.fine_tuning_data` finds: a dataset the user names, the
    agent's recorded one (regenerated into the cache when missing), or its own noisy
    rollouts. Any agent: robustcheck's own, an SB3 zip (its actor and critics, and
@@ -17,16 +17,22 @@
    return has not dropped more than ``clean_tolerance``, or when the budget ends.
 4. Re-verify the kept agent with exactly the requirements' evaluations and write it
    atomically with its provenance (parent sha256, defence, settings, before/after).
+5. With ``FixConfig.from_scratch`` (``--from-scratch``): when fine-tuning ends not fixed
+   (``only``: instead of it), train the defended algorithm from scratch with the agent's
+   recorded recipe, in its input statistics, chosen, stopped and re-verified the same way
+   (no epoch before SAReg's ε ramp ends); the first stage that fixes the agent is
+   written, else the better attempt (:attr:`FixOutcome.stages` reports each).
 
 The input is only ever read. Work in progress lives in ``<out>.fixing/`` (checkpoint,
 resume state, log); ``--out`` appears only when the fix has finished, so a kill leaves no
 partial file there and ``--resume`` continues.
 
 Modules: :mod:`~robustcheck.fix.requirements` (what must hold),
-:mod:`~robustcheck.fix.config` (settings), :mod:`~robustcheck.fix.selection` (ranking
-epochs), :mod:`~robustcheck.fix.workdir` (files and resume), :mod:`~robustcheck.fix.data`
-(the fine-tuning data),
-:mod:`~robustcheck.fix.core` (:func:`fix_agent`).
+:mod:`~robustcheck.fix.config` (settings), :mod:`~robustcheck.fix.defense` (which
+defence), :mod:`~robustcheck.fix.callbacks` and :mod:`~robustcheck.fix.selection`
+(judging and ranking epochs), :mod:`~robustcheck.fix.workdir` (files and resume),
+:mod:`~robustcheck.fix.data` (the fine-tuning data), :mod:`~robustcheck.fix.scratch` (the
+recorded recipe), :mod:`~robustcheck.fix.core` (:func:`fix_agent`).
 
 Example:
     >>> import robustcheck as rc
@@ -41,15 +47,10 @@ Example:
 from __future__ import annotations
 
 from robustcheck.fix.config import FixConfig
-from robustcheck.fix.core import (
-    attack_label,
-    auto_defense,
-    choose_defense,
-    fix_agent,
-    hardened_critic,
-)
+from robustcheck.fix.core import fix_agent, hardened_critic
 from robustcheck.fix.data import FixData, fine_tuning_data
-from robustcheck.fix.outcome import FIXED, NOT_FIXED, Check, FixOutcome
+from robustcheck.fix.defense import attack_label, auto_defense, choose_defense
+from robustcheck.fix.outcome import FIXED, NOT_FIXED, Check, FixOutcome, StageSummary
 from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
 from robustcheck.fix.selection import CLEAN_FIRST, improved, score, slack, why_not_improved
 from robustcheck.fix.workdir import best_attempt_path, work_dir
@@ -63,6 +64,7 @@ __all__ = [
     "FixData",
     "FixOutcome",
     "Requirement",
+    "StageSummary",
     "attack_label",
     "auto_defense",
     "best_attempt_path",

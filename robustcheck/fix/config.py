@@ -9,6 +9,7 @@ from typing import Any
 from robustcheck.algos.names import DEFENSES, AlgoName
 from robustcheck.attacks import Attack, parse
 from robustcheck.errors import UsageError
+from robustcheck.fix.scratch import SCRATCH_MODES
 
 PAPER_DEFENSES = ("scaa", "sar", "scaa+sar")
 """The defences that existed before the smoothness regulariser: their plans do not record
@@ -22,7 +23,7 @@ class FixConfig:
 
     defense: str = "auto"
     """``auto`` (matched to the failing attacks: SCR → SCAA, SA and Uniform → SAReg, SimSR
-    agents → SAR, several → their composition; :func:`robustcheck.fix.core.auto_defense`)
+    agents → SAR, several → their composition; :func:`robustcheck.fix.defense.auto_defense`)
     or one of :data:`~robustcheck.algos.names.DEFENSES` (``scaa``, ``sar``, ``scaa+sar``,
     ``sareg``, ``sareg+scaa``, ``sar+sareg``, ``sar+sareg+scaa``)."""
     budget: int = 20
@@ -78,6 +79,15 @@ class FixConfig:
     difficulty, and differently under each attack (FetchReach GCSL under SA-PGD: 16.21
     against 10.85). ``False``: the thresholds as given (the behaviour before this field;
     such plans resume with it)."""
+    from_scratch: str = "never"
+    """``fallback``: when fine-tuning ends not fixed, train the defended algorithm from
+    scratch with the agent's recorded recipe (its ``meta["train"]``: epochs, schedule,
+    seed, patience) on the fix's data and in the agent's input statistics, choosing and
+    stopping at epochs as the fine-tuning does (none before SAReg's ε ramp has ended),
+    then re-verify it; the first stage that fixes the agent is written, else the better
+    attempt. ``only``: train from scratch without fine-tuning first. ``never`` (the
+    default): fine-tune only. SAReg from scratch takes SA-DDPG's schedule (ε off for the
+    first half of the updates, ramped to 3/4), in the failing attacks' balls."""
     select_seeds: tuple[int, ...] = ()
     """Evaluation seeds for choosing and stopping at an epoch (each requirement's episodes
     per seed); empty: the requirements' own seeds. Held-out seeds keep the final
@@ -108,6 +118,10 @@ class FixConfig:
                 raise UsageError(
                     f"--algo {self.algo}: name the algorithm only; the defence is --defense"
                 )
+        if self.from_scratch not in SCRATCH_MODES:
+            raise UsageError(
+                f"--from-scratch {self.from_scratch!r}: choose {', '.join(SCRATCH_MODES[1:])}"
+            )
         if any(int(x) < 0 for x in self.select_seeds):
             raise UsageError(f"--select-seeds must be non-negative, got {list(self.select_seeds)}")
 
@@ -125,4 +139,6 @@ class FixConfig:
             del d["stop_margin"]
         if not self.calibrate:  # and one without it used the thresholds as given
             del d["calibrate"]
+        if self.from_scratch == "never":  # and one without it only fine-tuned
+            del d["from_scratch"]
         return dict(json.loads(json.dumps(d)))

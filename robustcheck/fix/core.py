@@ -1,5 +1,6 @@
-"""``fix_agent``: evaluate, choose the defence, fine-tune through the shared training
-loop with a fix callback, re-verify and write the result (see :mod:`robustcheck.fix`)."""
+"""``fix_agent``: evaluate, choose the defence, fine-tune (or train from scratch) through
+the shared training loop with the fix's callbacks, re-verify and write the result (see
+:mod:`robustcheck.fix`)."""
 
 from __future__ import annotations
 
@@ -7,46 +8,46 @@ import shutil
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Any, cast
 
 from robustcheck.agent import GCAgent, InputStats, LoadedAgent
 from robustcheck.agents import export_sb3, to_mlp
 from robustcheck.agents import load as agents_load
-from robustcheck.algos.callbacks import (
-    CallbackList,
-    EpochHook,
-    FitEvalCritic,
-    KeepBest,
-    Progress,
-    StopWhen,
-    TrainCallback,
-)
+from robustcheck.algos.callbacks import EpochHook
 from robustcheck.algos.checkpointer import Checkpointer
 from robustcheck.algos.config import TrainConfig
-from robustcheck.algos.eval_critic import fit_eval_critic
-from robustcheck.algos.names import DEFENSE_ORDER, DEFENSES, AlgoName
+from robustcheck.algos.names import AlgoName
 from robustcheck.algos.rows import EpochRow
-from robustcheck.algos.run import TrainRun
 from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.algos.training import WarmStart, train
 from robustcheck.api import AgentRef, resolve_agent
-from robustcheck.attacks import SCRFGSM, SCRPGD, Attack
-from robustcheck.checkpoint import load_trainer_tensors
-from robustcheck.data.dataset import load_dataset, resolve_dataset
-from robustcheck.defenses.registry import defended_algorithm, fine_tunable
-from robustcheck.defenses.sareg import ROWS, STEPS, SAReg, threat_ball
-from robustcheck.envs import check_env_id, goal_task
+from robustcheck.checkpoint import load_tensors, load_trainer_tensors
+from robustcheck.data.dataset import Transitions, load_dataset, resolve_dataset
+from robustcheck.defenses.registry import fine_tunable
+from robustcheck.defenses.sareg import TRAIN_RAMP, SAReg
+from robustcheck.envs import EnvLike, check_env_id, goal_task
 from robustcheck.errors import CheckpointError, UsageError
 from robustcheck.evaluation import check_compatible, check_device, rollout_stats
+from robustcheck.fix.callbacks import fix_callbacks, rank
 from robustcheck.fix.config import FixConfig
 from robustcheck.fix.data import ROLLOUT_NOISE, FixData, check_rollout_settings, fine_tuning_data
+from robustcheck.fix.defense import (
+    Defense,
+    attack_label,
+    auto_defense,
+    choose_defense,
+    defense_name,
+    sareg_balls,
+)
 from robustcheck.fix.evaluator import Evaluator, selection_thresholds
-from robustcheck.fix.outcome import CANNOT_FIX, Check, FixOutcome
-from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
-from robustcheck.fix.scratch import from_scratch_command
-from robustcheck.fix.selection import holds_with_margin, improved, score, why_not_improved
+from robustcheck.fix.outcome import CANNOT_FIX, Check, FixOutcome, StageSummary
+from robustcheck.fix.requirements import Requirement, check_requirements
+from robustcheck.fix.scratch import from_scratch_command, scratch_recipe
+from robustcheck.fix.selection import improved, row_of, score, why_not_improved
 from robustcheck.fix.workdir import (
+    SCRATCH_CHECKPOINT,
     WORK_CHECKPOINT,
     best_attempt_path,
     check_paths,
@@ -59,6 +60,18 @@ from robustcheck.fix.workdir import (
 )
 from robustcheck.mlp import MLPAgent
 from robustcheck.zoo import Zoo
+
+__all__ = [  # the defence's names, long importable from here
+    "Defense",
+    "attack_label",
+    "auto_defense",
+    "choose_defense",
+    "defense_name",
+    "fix_agent",
+    "fix_callbacks",
+    "fix_task",
+    "sareg_balls",
+]
 
 
 def fix_agent(
@@ -142,6 +155,7 @@ def fix_agent(
     reqs = _check_requirements(parent, given, task.max_return, task.horizon)
     trainable = _trainable(parent)
     algo, algo_reason = fine_tuning_algorithm(parent, trainable, cfg)
+    recipe = None if cfg.from_scratch == "never" else scratch_recipe(parent.meta, parent.name)
     zip_path = _export_source(parent, out, export, overwrite)
     meta = parent.meta
     stats = None
@@ -183,67 +197,88 @@ def fix_agent(
     if not resume:
         write_plan(work, _path_of(parent), parent.sha256, plan, before, command)
     attacks = defense.train_attacks
-    say(
-        f"hardening {parent.name} with {defense.name.upper()} ({defense.spec.name}) on "
-        f"{fdata.note}: up to {cfg.budget} epochs × {cfg.cycles * cfg.batches} updates, "
-        f"stopping early once every attack is {cfg.stop_margin:.0%} above its threshold"
-        + (f"; augmentation {', '.join(map(str, attacks))}" if attacks else "")
-        + (
-            f"; smoothness regulariser κ = {defense.sareg.kappa:g}, ε ramped over the first "
-            f"{defense.sareg.ramp[1]:.0%} of the updates"
-            if defense.sareg
-            else ""
+    if cfg.from_scratch != "only":
+        say(
+            f"hardening {parent.name} with {defense.name.upper()} ({defense.spec.name}) on "
+            f"{fdata.note}: up to {cfg.budget} epochs × {cfg.cycles * cfg.batches} updates, "
+            f"stopping early once every attack is {cfg.stop_margin:.0%} above its threshold"
+            + (f"; augmentation {', '.join(map(str, attacks))}" if attacks else "")
+            + (
+                f"; smoothness regulariser κ = {defense.sareg.kappa:g}, ε ramped over the first "
+                f"{defense.sareg.ramp[1]:.0%} of the updates"
+                if defense.sareg
+                else ""
+            )
         )
-    )
 
-    # 3. Fine-tune through the shared training loop, evaluating after each epoch.
+    # 3. Harden: fine-tune through the shared training loop, evaluating after each epoch,
+    # and (cfg.from_scratch) train the defence from scratch with the recorded recipe.
     provenance = _provenance(parent, fdata, defense, plan, command)
     refresh_q = trainable.q is not None and not defense.spec.trains_critic
     selector, select_floor, outcome.select_thresholds = _selection(
         evaluator, parent, cfg, clean_floor, before, say
     )
-    tcfg = fine_tuning_config(cfg, defense, refresh_q)
     sa_reqs = any(r.attack.needs_critic for r in reqs)
-    callbacks = fix_callbacks(
-        selector,
-        select_floor,
-        name=f"{parent.name} (fixing)",
-        refit_critic_updates=cfg.critic_updates if refresh_q and sa_reqs else 0,
-        eval_critic_updates=tcfg.eval_critic_updates,
-        on_epoch=on_epoch,
-        stop_margin=cfg.stop_margin,
-    )
-    trained = train(
-        defense.spec,
-        data,
-        env,
-        tcfg,
-        callbacks=callbacks,
-        # killed in the first epoch: no state yet, and a fresh start is the same run
-        checkpoint=Checkpointer(
-            work / WORK_CHECKPOINT, meta=provenance, resume=resume and _has_state(work)
-        ),
-        warm_start=WarmStart(trainable, _trainer_of(parent), cfg.warmup_updates, stats),
-        device=device,  # the fine-tuning runs where the evaluations do
-    )
+    stage = partial(
+        _stage, name=parent.name, data=data, env=env, evaluator=evaluator, selector=selector,
+        select_floor=select_floor, clean_floor=clean_floor, stop_margin=cfg.stop_margin,
+        work=work, resume=resume, provenance=provenance, device=device, on_epoch=on_epoch,
+        say=say,
+    )  # fmt: skip
+    stages: list[Stage] = []
+    if cfg.from_scratch != "only":
+        tcfg = fine_tuning_config(cfg, defense, refresh_q)
+        stages.append(
+            stage(
+                FINE_TUNING,
+                defense.spec,
+                tcfg,
+                WORK_CHECKPOINT,
+                refit=cfg.critic_updates if refresh_q and sa_reqs else 0,
+                warm_start=WarmStart(trainable, _trainer_of(parent), cfg.warmup_updates, stats),
+            )
+        )
+    if recipe is not None and not (stages and stages[0].fixed):
+        # SA-DDPG's from-scratch schedule in the failing attacks' balls; the same
+        # selection; the agent's own input statistics, so ε means what it meant before
+        scratch = choose_defense(meta, failing, cfg, algo=algo, ramp=TRAIN_RAMP)
+        tcfg = replace(recipe, extra={**recipe.extra, "fix": scratch.name})
+        first = scratch.spec.settled_epoch(tcfg)
+        say(
+            f"training {scratch.spec.name} from scratch with {parent.name}'s recorded recipe "
+            f"on {fdata.note}: up to {tcfg.epochs} epochs × {tcfg.cycles * tcfg.batches} "
+            f"updates{f', patience {tcfg.patience}' if tcfg.patience else ''}, in its input "
+            "statistics; epochs chosen and stopped as the fine-tuning's"
+            + (f", from epoch {first + 1} (SAReg's ε ramp ends there)" if first else "")
+        )
+        stages.append(
+            stage(
+                FROM_SCRATCH,
+                scratch.spec,
+                tcfg,
+                SCRATCH_CHECKPOINT,
+                refit=cfg.critic_updates if sa_reqs and not scratch.spec.trains_critic else 0,
+                normalizer=cast(GCAgent, trainable),
+                patience=tcfg.patience,
+                min_epochs=tcfg.min_epochs,
+            )
+        )
 
-    # 4. Re-verify with the requirements' own evaluations; write the result.
-    hardened = LoadedAgent(trained.agent, {"name": f"{parent.name} (hardened)"})
-    say("re-verifying the hardened agent with the requirements' evaluations")
-    after = evaluator.checks(hardened)
-    fixed = all(c.passed for c in after) and after[0].mean >= clean_floor
-    log = trained.log
-    # the epoch the callbacks kept: ranked as they ranked it (the selection's own,
-    # possibly calibrated, thresholds), so the reported epoch is the one written
-    selected = max(range(len(log)), key=lambda i: score(log[i], selector.reqs, select_floor))
+    # 4. Keep the first stage that fixed the agent, else the better attempt; write it.
+    kept = next((s for s in stages if s.fixed), None) or max(
+        stages, key=lambda s: score(row_of(s.after), reqs, clean_floor)
+    )
+    after, log, fixed = kept.after, kept.log, kept.fixed
     outcome.status = "fixed" if fixed else "not fixed"
     outcome.after, outcome.log = after, log
-    outcome.defense, outcome.algo = defense.name, defense.spec.name
+    outcome.defense, outcome.algo = defense.name, kept.spec.name
     outcome.fine_tuning_data = fdata.note
     outcome.defense_reason = defense.reason or None
-    outcome.epochs, outcome.selected_epoch, outcome.clean_floor = len(log), selected, clean_floor
+    outcome.epochs, outcome.selected_epoch = len(log), kept.selected
+    outcome.clean_floor, outcome.stage = clean_floor, kept.name
+    outcome.stages = [s.summary() for s in stages]
     outcome.select_seeds = list(cfg.select_seeds)
-    if not fixed:  # the next step: the defence trained from scratch, as the paper does
+    if not fixed and recipe is None:  # the next step: the defence trained from scratch
         # (its own rollouts are fine-tuning data, not the recipe: the recorded dataset stays)
         own = None if fdata.origin == "rollouts" else str(data_path)
         outcome.from_scratch = from_scratch_command(
@@ -253,41 +288,48 @@ def fix_agent(
         # A "best attempt" worse than the input would only mislead: keep nothing.
         outcome.why_nothing_written = why_not_improved(before, after, reqs, clean_floor)
         say(
-            f"no fine-tuning epoch improved on {parent.name}: "
+            f"no {' or '.join(s.name for s in stages)} epoch improved on {parent.name}: "
             f"{outcome.why_nothing_written}; nothing written"
         )
         shutil.rmtree(work, ignore_errors=True)
         outcome.wall_s = time.perf_counter() - t_start
         return outcome
     target = out if fixed else best_attempt_path(out)
-    status = "fixed" if fixed else "not fixed"
+    critic = (
+        hardened_critic(meta, refresh_q, cfg)
+        if kept.name == FINE_TUNING
+        else load_tensors(work / kept.checkpoint)[1].get("critic")  # train's own record
+    )
     write_hardened(
         target,
-        trained.agent,
+        kept.agent,
         work,
         {
             **provenance,
             "env_id": env_id,
             **({"env_kwargs": kwargs} if kwargs else {}),
-            "algo": defense.spec.name,
-            "train": asdict(tcfg),
-            "critic": hardened_critic(meta, refresh_q, cfg),
+            "algo": kept.spec.name,
+            "train": asdict(kept.cfg),
+            "critic": critic,
             "epochs_done": len(log),
-            "selected_epoch": selected,
+            "selected_epoch": kept.selected,
             "fix": {
                 **provenance["fix"],
-                "status": status,
+                "status": outcome.status,
                 "before": [asdict(c) for c in before],
                 "after": [asdict(c) for c in after],
                 "epochs": len(log),
-                "selected_epoch": selected,
+                "selected_epoch": kept.selected,
                 "from_scratch": outcome.from_scratch,
+                "stage": kept.name,
+                "stages": [asdict(x) for x in outcome.stages],
             },
         },
+        checkpoint=kept.checkpoint,
     )
     outcome.out = str(target)
     if zip_path is not None:  # before the work is removed: a kill here still resumes
-        hardened_mlp = cast(MLPAgent, trained.agent)  # an SB3 input trains as its MLP form
+        hardened_mlp = cast(MLPAgent, kept.agent)  # an SB3 input trains as its MLP form
         exported = export_sb3(zip_path, hardened_mlp, target.with_suffix(".zip"), overwrite=True)
         outcome.exported = exported["out"]
         say(
@@ -295,9 +337,103 @@ def fix_agent(
             f"({len(exported['replaced'])} policy tensors replaced, "
             f"{len(exported['kept'])} other entries copied byte for byte)"
         )
-    finish_work(target, work)
+    finish_work(target, work, checkpoint=kept.checkpoint)
     outcome.wall_s = time.perf_counter() - t_start
     return outcome
+
+
+FINE_TUNING, FROM_SCRATCH = "fine-tuning", "from scratch"
+"""The two ways a fix trains a hardened agent (:attr:`FixOutcome.stage`)."""
+
+
+@dataclass
+class Stage:
+    """One way a fix trained a hardened agent, re-verified."""
+
+    name: str
+    """:data:`FINE_TUNING` or :data:`FROM_SCRATCH`."""
+    spec: AlgorithmSpec
+    cfg: TrainConfig
+    checkpoint: str
+    """Its checkpoint's file name in the work directory."""
+    agent: GCAgent
+    log: list[EpochRow]
+    selected: int
+    """Index into ``log`` of the kept epoch."""
+    after: list[Check]
+    """The requirements' own evaluations of the kept epoch."""
+    fixed: bool
+
+    def summary(self) -> StageSummary:
+        """What the outcome reports of it."""
+        return StageSummary(
+            self.name, self.spec.name, len(self.log), self.selected,
+            "fixed" if self.fixed else "not fixed", self.after,
+        )  # fmt: skip
+
+
+def _stage(
+    kind: str,
+    spec: AlgorithmSpec,
+    tcfg: TrainConfig,
+    checkpoint: str,
+    *,
+    name: str,
+    data: Transitions,
+    env: EnvLike,
+    evaluator: Evaluator,
+    selector: Evaluator,
+    select_floor: float,
+    clean_floor: float,
+    stop_margin: float,
+    work: Path,
+    resume: bool,
+    provenance: dict[str, Any],
+    device: str,
+    on_epoch: EpochHook | None,
+    say: Callable[[str], None],
+    refit: int,
+    warm_start: WarmStart | None = None,
+    normalizer: GCAgent | None = None,
+    patience: int = 0,
+    min_epochs: int = 0,
+) -> Stage:
+    """Train ``spec`` with the fix's callbacks (selection on ``selector``), its
+    checkpoint ``work/checkpoint`` (resumed when it has a state), then re-verify the kept
+    epoch with the requirements' own evaluations."""
+    callbacks = fix_callbacks(
+        selector,
+        select_floor,
+        name=f"{name} (fixing)",
+        refit_critic_updates=refit,
+        eval_critic_updates=tcfg.eval_critic_updates,
+        on_epoch=on_epoch,
+        stop_margin=stop_margin,
+        patience=patience,
+        min_epochs=min_epochs,
+        first_fit_updates=tcfg.eval_critic_updates,
+    )
+    path = work / checkpoint
+    trained = train(
+        spec,
+        data,
+        env,
+        tcfg,
+        callbacks=callbacks,
+        # killed in the first epoch: no state yet, and a fresh start is the same run
+        checkpoint=Checkpointer(path, meta=provenance, resume=resume and _has_state(path)),
+        warm_start=warm_start,
+        normalizer=normalizer,
+        device=device,  # the training runs where the evaluations do
+    )
+    say(f"re-verifying the {kind} agent with the requirements' evaluations")
+    after = evaluator.checks(LoadedAgent(trained.agent, {"name": f"{name} (hardened)"}))
+    log = trained.log
+    # the epoch the callbacks kept: ranked as they ranked it (the selection's own,
+    # possibly calibrated, thresholds), so the reported epoch is the one written
+    selected = max(range(len(log)), key=lambda i: rank(log[i], selector.reqs, select_floor))
+    fixed = all(c.passed for c in after) and after[0].mean >= clean_floor
+    return Stage(kind, spec, tcfg, checkpoint, trained.agent, log, selected, after, fixed)
 
 
 def fix_task(
@@ -317,26 +453,8 @@ def fix_task(
         return FixOutcome(name, str(options.get("env_id")), CANNOT_FIX, [], error=str(e))
 
 
-def _has_state(work: Path) -> bool:
-    return (work / (WORK_CHECKPOINT + ".state")).exists()
-
-
-@dataclass(frozen=True)
-class Defense:
-    """The defence a fix applies and the algorithm it fine-tunes with."""
-
-    name: str
-    """One of :data:`~robustcheck.algos.names.DEFENSES` (``scaa``, ``sar``, ``sareg``, …)."""
-    spec: AlgorithmSpec
-    """The fine-tuning algorithm (the parent's, defended)."""
-    train_attacks: tuple[Attack, ...]
-    """SCAA's augmentation attacks (empty without SCAA)."""
-    simsr_extra: Mapping[str, Any]
-    """The parent's SimSR settings (``simsr_weight``, ``simsr_scale``, …), kept."""
-    reason: str = ""
-    """Why ``auto`` chose it (``""`` when ``--defense`` named it)."""
-    sareg: SAReg | None = None
-    """The smoothness regulariser's settings (``None`` without SAReg)."""
+def _has_state(checkpoint: Path) -> bool:
+    return checkpoint.with_name(checkpoint.name + ".state").exists()
 
 
 def _provenance(
@@ -405,126 +523,6 @@ def _selection(
     return selector, floor, thresholds
 
 
-STATE_ADVERSARIAL = "sareg"
-SCR_DEFENSE = "scaa"
-_LABELS = {"uniform": "Uniform", "sa-fgsm": "SA-FGSM", "sa-pgd": "SA-PGD",
-           "scr-fgsm": "SCR-FGSM", "scr-pgd": "SCR-PGD"}  # fmt: skip
-_NEG_LABELS = {"-s+g": "<−s,g>", "s-g": "<s,−g>", "-s-g": "<−s,−g>"}
-
-
-def attack_label(a: Attack) -> str:
-    """How the paper's tables name an attack: ``SA-PGD``, ``SCR-PGD <s,−g>``, ``Uniform``.
-
-    Example:
-        >>> from robustcheck.attacks import parse
-        >>> attack_label(parse("scr-pgd(eps=0.1, neg=s-g)")), attack_label(parse("sa-fgsm"))
-        ('SCR-PGD <s,−g>', 'SA-FGSM')
-    """
-    label = _LABELS.get(a.kind, a.kind)
-    neg = getattr(a, "neg", None)
-    return f"{label} {_NEG_LABELS.get(neg, neg)}" if neg else label
-
-
-def _listed(labels: Sequence[str]) -> str:
-    unique = list(dict.fromkeys(labels))
-    return unique[0] if len(unique) == 1 else ", ".join(unique[:-1]) + " and " + unique[-1]
-
-
-def auto_defense(parent_algo: AlgoName, failing: Sequence[Attack]) -> tuple[str, str]:
-    """``--defense auto``: the defence matched to the failing attacks, and why.
-
-    SCR failures → SCAA (trained against their SCR-PGD twins); SA and Uniform failures
-    (state-adversarial: the action moves) → SAReg; a SimSR agent → SAR (the paper's
-    defence of its representation); several → their composition.
-
-    Example:
-        >>> from robustcheck.attacks import parse
-        >>> failing = [parse("uniform"), parse("sa-pgd"), parse("scr-pgd(neg=s-g)")]
-        >>> auto_defense(AlgoName("ddpg"), failing)
-        ('sareg+scaa', 'Uniform and SA-PGD failed (sareg), SCR-PGD <s,−g> failed (scaa)')
-        >>> auto_defense(AlgoName("gofar", simsr=True), [parse("scr-fgsm(neg=-s+g)")])
-        ('scaa+sar', 'SimSR agent (sar), SCR-FGSM <−s,g> failed (scaa)')
-    """
-    scr = [a for a in failing if isinstance(a, (SCRFGSM, SCRPGD))]
-    # everything else moves the action through the state (SA through a critic, uniform
-    # noise; any future kind): the smoothness regulariser is the matched defence
-    state_adv = [a for a in failing if not isinstance(a, (SCRFGSM, SCRPGD))]
-    parts: set[str] = set()
-    why: list[str] = []
-    if parent_algo.simsr:
-        parts.add("sar")
-        why.append("SimSR agent (sar)")
-    if state_adv:
-        parts.add(STATE_ADVERSARIAL)
-        why.append(f"{_listed([attack_label(a) for a in state_adv])} failed (sareg)")
-    if scr:
-        parts.add(SCR_DEFENSE)
-        why.append(f"{_listed([attack_label(a) for a in scr])} failed (scaa)")
-    if not parts:  # nothing failed: the fix would have stopped before choosing
-        parts.add(SCR_DEFENSE)
-        why.append("no failing attack (scaa, the paper's default)")
-    return defense_name(parts), ", ".join(why)
-
-
-def defense_name(parts: set[str] | Sequence[str]) -> str:
-    """The spelling in :data:`~robustcheck.algos.names.DEFENSES` of a set of defences
-    (``{"scaa", "sar"}`` → ``scaa+sar``, the name that defence has always had)."""
-    want = set(parts)
-    for name in DEFENSES:
-        if set(name.split("+")) == want:
-            return name
-    return "+".join(d for d in DEFENSE_ORDER if d in want)  # refused by AlgoName.defended
-
-
-def sareg_balls(failing: Sequence[Attack]) -> tuple[Attack, ...]:
-    """SAReg's inner-maximisation balls: the threat model (ε, target, space, goal ε) of
-    every failing attack, once each."""
-    balls: list[Attack] = []
-    for a in failing:
-        b = threat_ball(a, STEPS)
-        if b not in balls:
-            balls.append(b)
-    return tuple(balls)
-
-
-def choose_defense(
-    meta: Mapping[str, Any],
-    failing: Sequence[Attack],
-    cfg: FixConfig,
-    algo: AlgoName | None = None,
-) -> Defense:
-    """``cfg.defense`` (``auto``: :func:`auto_defense`) on the parent's algorithm (or
-    ``algo``, the one :func:`fine_tuning_algorithm` chose): SCAA trained against the
-    failing attacks' SCR-PGD twins, SAReg in their balls with ε ramped over
-    ``cfg.sareg_ramp`` of the budget."""
-    parent_algo = algo if algo is not None else fine_tunable(str(meta.get("algo")))
-    reason = ""
-    if cfg.defense == "auto":
-        name, reason = auto_defense(parent_algo, failing)
-    else:
-        name = cfg.defense
-    parts = set(name.split("+"))
-    attacks = tuple(training_attacks(failing, cfg)) if "scaa" in parts else ()
-    sareg = (
-        SAReg(sareg_balls(failing), cfg.kappa, ROWS, (0.0, cfg.sareg_ramp))
-        if STATE_ADVERSARIAL in parts
-        else None
-    )
-    # a SimSR agent keeps the SimSR settings it was trained with
-    parent_extra = (meta.get("train") or {}).get("extra") or {}
-    simsr_extra = {k: v for k, v in parent_extra.items() if k.startswith("simsr_")}
-    spec = defended_algorithm(
-        parent_algo,
-        name,
-        attacks,
-        twins=cfg.twins,
-        beta=cfg.beta,
-        simsr_weight=float(simsr_extra.get("simsr_weight", 1.0)),
-        sareg=sareg,
-    )
-    return Defense(name, spec, attacks, simsr_extra, reason, sareg)
-
-
 def fine_tuning_config(cfg: FixConfig, defense: Defense, refresh_q: bool) -> TrainConfig:
     """The training settings of the fine-tuning (recorded in the hardened agent)."""
     return TrainConfig(
@@ -538,56 +536,6 @@ def fine_tuning_config(cfg: FixConfig, defense: Defense, refresh_q: bool) -> Tra
         eval_critic_updates=cfg.critic_updates if refresh_q else 0,
         extra={**defense.simsr_extra, "fix": defense.name},
     )
-
-
-class FixEvaluation(TrainCallback):
-    """After each fine-tuning epoch: the clean check and every requirement (on the
-    selection seeds), recorded into the row as ``eval_return``, ``eval_success`` and
-    ``req_returns``. With ``refit_critic_updates``, the evaluation critic is refitted to
-    the policy first: SA attacks need Q of the policy being fine-tuned."""
-
-    def __init__(self, evaluator: Evaluator, name: str, refit_critic_updates: int = 0):
-        self.evaluator, self.name, self.refit = evaluator, name, refit_critic_updates
-
-    def on_epoch_end(self, run: TrainRun, row: EpochRow) -> None:
-        if self.refit:
-            fit_eval_critic(run.agent, run.data, run.cfg, self.refit, warm=True)
-        checks = self.evaluator.checks(LoadedAgent(run.agent, {"name": self.name}))
-        row.eval_return, row.eval_success = checks[0].mean, checks[0].success
-        row.req_returns = [c.mean for c in checks[1:]]
-
-
-def fix_callbacks(
-    evaluator: Evaluator,
-    clean_floor: float,
-    *,
-    name: str,
-    refit_critic_updates: int,
-    eval_critic_updates: int,
-    on_epoch: EpochHook | None,
-    stop_margin: float = 0.0,
-) -> CallbackList:
-    """A fix's callbacks: evaluate each epoch (:class:`FixEvaluation`), keep the epoch of
-    the best :func:`~robustcheck.fix.selection.score`, stop once every requirement holds
-    with ``stop_margin`` (:func:`~robustcheck.fix.selection.holds_with_margin`), report
-    progress, refit the evaluation critic at the end."""
-    reqs = evaluator.reqs
-
-    def fix_score(row: EpochRow) -> float:
-        return score(row, reqs, clean_floor)
-
-    def done(row: EpochRow) -> bool:
-        return holds_with_margin(row, reqs, clean_floor, stop_margin)
-
-    callbacks: list[TrainCallback] = [
-        FixEvaluation(evaluator, name, refit_critic_updates),
-        KeepBest(fix_score, label="selection score"),
-        StopWhen(done),
-    ]
-    if on_epoch is not None:
-        callbacks.append(Progress(on_epoch))
-    callbacks.append(FitEvalCritic(eval_critic_updates))
-    return CallbackList(callbacks)
 
 
 def hardened_critic(meta: Mapping[str, Any], refreshed: bool, cfg: FixConfig) -> str | None:

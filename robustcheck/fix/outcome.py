@@ -37,6 +37,29 @@ class Check:
 
 
 @dataclass
+class StageSummary:
+    """One way the fix trained a hardened agent (fine-tuning, or from scratch), re-verified."""
+
+    stage: str
+    """``fine-tuning`` or ``from scratch``."""
+    algo: str
+    """The algorithm it trained."""
+    epochs: int
+    """Epochs run."""
+    selected_epoch: int
+    """The kept epoch (0: its first)."""
+    status: str
+    """``fixed`` or ``not fixed``."""
+    after: list[Check]
+    """The requirements' evaluations of its kept epoch (clean first)."""
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> StageSummary:
+        """From :func:`dataclasses.asdict`'s form (a checkpoint's or a JSON's)."""
+        return cls(**{**d, "after": [Check(**c) for c in d["after"]]})
+
+
+@dataclass
 class FixOutcome:
     """What :func:`~robustcheck.fix.fix_agent` did: before/after checks, the defence,
     where the agent went."""
@@ -97,6 +120,12 @@ class FixOutcome:
     the defence; ``None`` when the input records no train command: an imported agent, an
     agent of ``robustcheck reproduce``)."""
 
+    stage: str | None = None
+    """Which stage made the kept agent: ``fine-tuning`` or ``from scratch``
+    (``FixConfig.from_scratch``)."""
+    stages: list[StageSummary] = field(default_factory=list)
+    """Every stage run, in order (fine-tuning, then from scratch when it did not fix)."""
+
     @classmethod
     def from_checkpoint(cls, path: str | Path, wall_s: float = 0.0) -> FixOutcome:
         """The outcome a hardened checkpoint records (what ``--resume`` of a fix stopped
@@ -120,6 +149,8 @@ class FixOutcome:
             epochs=int(fix.get("epochs", 0)),
             selected_epoch=fix.get("selected_epoch"),
             from_scratch=fix.get("from_scratch"),
+            stage=fix.get("stage", "fine-tuning"),
+            stages=[StageSummary.from_dict(x) for x in fix.get("stages") or []],
             wall_s=wall_s,
         )
 
@@ -141,4 +172,5 @@ class FixOutcome:
         d["after"] = [asdict(c) for c in self.after]
         d["select_seeds"] = list(self.select_seeds)
         d["log"] = [row.to_dict() for row in self.log]
+        d["stages"] = [asdict(x) for x in self.stages]
         return {**d, "exit_code": self.exit_code}

@@ -1,11 +1,17 @@
-"""An agent's recorded training recipe with some flags replaced: how a defence is trained
-from scratch (the paper trains its defended agents so) when fine-tuning cannot fix the
-agent, and how the zoo scripts train other seeds of a recipe."""
+"""An agent's recorded training recipe: its settings, which ``fix --from-scratch`` trains
+the defence with (the paper trains its defended agents so) when fine-tuning cannot fix
+the agent, and its command line with some flags replaced, which a fix that ends not fixed
+prints and the zoo scripts train other seeds of a recipe with."""
 
 from __future__ import annotations
 
 import shlex
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import fields
+from typing import Any
+
+from robustcheck.algos.config import TrainConfig
+from robustcheck.errors import UsageError
 
 _PREFIX = ("robustcheck", "train")
 _RUN_ONLY = ("--overwrite", "--resume")
@@ -64,3 +70,41 @@ def from_scratch_command(
     overrides = ["--algo", algo, "--out", out, *(["--dataset", dataset] if dataset else [])]
     words = recorded_train(command, overrides)
     return None if words is None else shlex.join([*_PREFIX, *words])
+
+
+SCRATCH_MODES = ("never", "fallback", "only")
+"""``FixConfig.from_scratch``: never train the defence from scratch; train it when
+fine-tuning ends not fixed; train it instead of fine-tuning."""
+
+
+def scratch_recipe(meta: Mapping[str, Any], name: str) -> TrainConfig:
+    """The training settings an agent robustcheck trained records (``meta["train"]``):
+    what ``fix --from-scratch`` trains the defended algorithm with. Raises
+    :class:`UsageError` naming why there is none: an agent a fix made (its settings are a
+    fine-tuning's), an imported one, or one from before the record.
+
+    Example:
+        >>> scratch_recipe({"train": {"epochs": 50, "patience": 10}}, "a").patience
+        10
+        >>> scratch_recipe({"source": {"kind": "stable-baselines3"}}, "m.zip")
+        Traceback (most recent call last):
+        ...
+        robustcheck.errors.UsageError: m.zip records no training recipe (...): ...
+    """
+    if meta.get("fix"):
+        parent = (meta.get("parent") or {}).get("name") or "the agent it came from"
+        raise UsageError(
+            f"{name} was made by a fix, whose training is a fine-tuning, not a recipe: "
+            f"fix {parent} with --from-scratch instead"
+        )
+    recorded = meta.get("train")
+    if meta.get("source") or not isinstance(recorded, Mapping):
+        raise UsageError(
+            f"{name} records no training recipe (robustcheck did not train it): "
+            "--from-scratch retrains an agent robustcheck trained; drop it"
+        )
+    known = {f.name for f in fields(TrainConfig)}
+    try:
+        return TrainConfig(**{k: v for k, v in recorded.items() if k in known})
+    except (TypeError, ValueError, UsageError) as e:
+        raise UsageError(f"{name}'s recorded training settings are unreadable ({e})") from None

@@ -27,6 +27,8 @@ from robustcheck.mlp import MLPAgent
 
 WORK_CHECKPOINT = "agent.safetensors"
 """The fine-tuning's checkpoint inside the work directory."""
+SCRATCH_CHECKPOINT = "scratch.safetensors"
+"""The checkpoint of the training from scratch (``--from-scratch``) inside it."""
 
 
 def work_dir(out: Path) -> Path:
@@ -147,20 +149,38 @@ def finished_fix(work: Path, target: Path) -> bool:
     )
 
 
-def finish_work(target: Path, work: Path) -> None:
-    """The steps after the result is written: its training log beside it, ``work``
-    removed (also what a ``--resume`` of a fix stopped here does)."""
+def finish_work(target: Path, work: Path, checkpoint: str | None = None) -> None:
+    """The steps after the result is written: the training log of its ``checkpoint``
+    in ``work`` beside it (default: the one ``target`` records), ``work`` removed (also
+    what a ``--resume`` of a fix stopped here does)."""
+    if checkpoint is None:
+        checkpoint = _written_from(target)
     for suffix in (".log.csv", ".log.json"):
-        log = work / f"{WORK_CHECKPOINT}{suffix}"
+        log = work / f"{checkpoint}{suffix}"
         if log.exists():
             shutil.copyfile(log, target.with_name(target.name + suffix))
     shutil.rmtree(work, ignore_errors=True)
 
 
 def write_hardened(
-    target: Path, agent: GCAgent | MLPAgent, work: Path, meta: dict[str, Any]
+    target: Path,
+    agent: GCAgent | MLPAgent,
+    work: Path,
+    meta: dict[str, Any],
+    checkpoint: str = WORK_CHECKPOINT,
 ) -> None:
-    """The result at ``target``, atomically (then :func:`finish_work`). The trainer's own
-    networks travel along, so the result can be fixed again."""
-    trainer = load_trainer_tensors(work / WORK_CHECKPOINT)
+    """The result at ``target``, atomically (then :func:`finish_work`), trained in
+    ``work/checkpoint``. The trainer's own networks travel along, so the result can be
+    fixed again."""
+    trainer = load_trainer_tensors(work / checkpoint)
     save_agent(target, agent, meta, trainer=trainer)
+
+
+def _written_from(target: Path) -> str:
+    """The work checkpoint a fix's result came from: the from-scratch one when the result
+    says so, else the fine-tuning's."""
+    try:
+        stage = (load_tensors(target)[1].get("fix") or {}).get("stage")
+    except (OSError, ValueError, CheckpointError):
+        stage = None
+    return SCRATCH_CHECKPOINT if stage == "from scratch" else WORK_CHECKPOINT
