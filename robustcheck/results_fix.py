@@ -16,8 +16,10 @@ import statistics
 from pathlib import Path
 from typing import Any
 
-COLUMNS = ("scaa", "sareg", "auto")
-"""The table's defence columns, in order (``auto``: the attack-matched choice)."""
+COLUMNS = ("scaa", "sareg", "auto", "scratch")
+"""The table's defence columns, in order (``auto``: the attack-matched choice;
+``scratch``: auto's defence trained from scratch with the agent's recorded recipe,
+``fix --defense auto --from-scratch only``, where fine-tuning did not fix the agent)."""
 PATTERN = "fix18-*.json"
 SEED_NAME = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
 """A zoo name of an extra trained seed: ``<base>-seed<k>`` (``robustcheck reproduce``'s)."""
@@ -128,8 +130,10 @@ def defence_table(
         "episodes, the clean return within 5 %; epochs chosen on held-out seeds 100–104 "
         "(`agents/make_defended_sareg.sh`, outcomes in `results/fix18-*.json`). Each cell: "
         "verdict, the best attack's return plain → defended, the clean return; `auto` names "
-        "the defence it chose. Agents: every plain agent with a clean return ≥ 2 × its "
-        "task's do-nothing floor.",
+        "the defence it chose; `scratch`: that defence trained from scratch with the agent's "
+        "recorded recipe and judged the same way (`--defense auto --from-scratch only`, "
+        "`.runs/s15-scratch.sh`), run where fine-tuning did not fix the agent. Agents: every "
+        "plain agent with a clean return ≥ 2 × its task's do-nothing floor.",
         "",
         f"Fixes run: {len(fixes)}; fixed: {len(done)}.",
         "",

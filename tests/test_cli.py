@@ -226,6 +226,13 @@ def test_progress_in_a_log_file_is_plain_lines():
         "collect FetchPush-v4: 45/100 [1:30]",
         "collect FetchPush-v4: 100/100 [1:40] done",
     ]
+    buf.truncate(0), buf.seek(0)
+    with bar:  # a total that changes on the way (fix: fine-tuning, then from scratch)
+        task = bar.add_task("fix", total=20, info="")
+        bar.update(task, completed=20, total=100)
+        now[0] += 30
+        bar.update(task, completed=50, total=100)
+    assert buf.getvalue().splitlines() == ["fix: 50/100 [0:30]"]
 
 
 def test_recorded_command_is_the_from_scratch_recipe():

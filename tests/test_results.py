@@ -325,7 +325,7 @@ def test_the_table_by_defence_reads_each_fix_outcome_and_names_what_is_not_run(t
     rows = defence_table(scans, floors, tmp_path, 1.0)
     assert "Fixes run: 2; fixed: 1." in rows
     (push,) = [r for r in rows if r.startswith("| FetchPush")]
-    assert push == "| FetchPush-v4/gofar | not run | not run | not run |"
+    assert push == "| FetchPush-v4/gofar | not run | not run | not run | not run |"
     (reach,) = [r for r in rows if r.startswith("| FetchReach")]
     assert reach.startswith("| FetchReach-v4/ddpg (20.87) | not run | not fixed: 9.45 → 20.03;")
     assert "clean 29.82 → 29.70 (-0.4%) | **fixed** (sareg+scaa): 9.45 → 20.03" in reach
@@ -351,7 +351,7 @@ def test_fixes_of_training_seeds_are_aggregated_over_the_seeds(tmp_path):
     rows = defence_seeds_table(tmp_path)
     assert rows[-1] == (
         "| FetchReach-v4/ddpg (2) | not run | 1/2 fixed: 9.45 ± 0.00 → 21.03 ± 1.00; "
-        "clean -0.4% | not run |"
+        "clean -0.4% | not run | not run |"
     )
     scans = {"FetchReach-v4/ddpg": {"env_id": "FetchReach-v4", **doc(29.82)}}
     names = [r.split(" ")[1] for r in defence_table(scans, {}, tmp_path, 1.0) if r[:3] == "| F"]

@@ -155,10 +155,18 @@ class LogProgress:
     def advance(self, task_id: int, advance: float = 1) -> None:
         self.update(task_id, completed=self.tasks[task_id]["completed"] + advance)
 
-    def update(self, task_id: int, completed: float | None = None, **fields: Any) -> None:
+    def update(
+        self,
+        task_id: int,
+        completed: float | None = None,
+        total: float | None = None,
+        **fields: Any,
+    ) -> None:
         t = self.tasks[task_id]
         if completed is not None:
             t["completed"] = completed
+        if total is not None:  # (a fix's training from scratch runs longer than its budget)
+            t["total"] = total
         t["fields"].update(fields)
         done = t["total"] is not None and t["completed"] >= t["total"]
         if done or self.clock() - t["last"] >= self.every:
