@@ -100,8 +100,8 @@ def plot_training(
 
 
 def plot_fix(path: str | Path, o: FixOutcome) -> None:
-    """Clean and attacked returns per fine-tuning epoch (epoch 0: before), thresholds
-    dashed, the kept epoch marked."""
+    """Clean and attacked returns per epoch of the kept stage (fine-tuning, or training
+    from scratch; epoch 0: before), thresholds dashed, the kept epoch marked."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5))
     # epoch 0 is the input; a from-scratch run has no evaluations before its schedule

@@ -49,7 +49,8 @@ def test_a_fix_that_fine_tuning_cannot_make_trains_the_defence_from_scratch(
 ):
     """A threshold no 40-episode agent meets: fine-tuning ends not fixed, then SAReg is
     trained from scratch on the recorded recipe (4 epochs; ε ramps over updates 1/2..3/4,
-    so only epoch 4 may be judged) and re-verified; both stages are reported."""
+    so only epoch 4 may be judged) and re-verified; both stages are reported. A run
+    killed in the second stage resumes to the same outcome."""
     out = tmp_path / "hard.safetensors"
     outputs = ["--json", str(tmp_path / "fix.json"), "--plot", str(tmp_path / "fix.png")]
     code = main(["fix", parent, "--attack", SA, "--min-return", "25", *RUN, *TINY,
@@ -64,15 +65,35 @@ def test_a_fix_that_fine_tuning_cannot_make_trains_the_defence_from_scratch(
     assert "training gcsl+sareg from scratch" in err and "from epoch 4" in err
     assert doc["from_scratch"] is None  # it ran: no command to suggest
     assert not work_dir(out).exists()
-    if doc["stage"] == "from scratch":  # its log: nothing judged while ε was ramping
+    if doc["epochs"] == 4:  # the log of the better stage, from scratch: nothing judged
+        # while ε was ramping
         assert [r.get("eval_return") is None for r in doc["log"]] == [True] * 3 + [False]
     if doc["out"]:  # the better attempt, from the stage the outcome names
         meta = load_tensors(doc["out"])[1]
         assert meta["fix"]["stage"] == doc["stage"]
         assert meta["fix"]["stages"] == doc["stages"]
+        if doc["stage"] == "from scratch":  # its provenance: the schedule it trained with
+            assert meta["fix"]["sareg"]["ramp"] == [0.5, 0.75]
         assert (tmp_path / "fix.png").read_bytes()[:4] == b"\x89PNG"
     else:
         assert doc["why_nothing_written"]
+
+    # killed in the training from scratch (after the fine-tuning finished), then resumed:
+    # the same stages, numbers and verdict as the uninterrupted run above
+    def kill_in_scratch_epoch_3(done, total, row):
+        if total == 4 and done == 3:
+            raise _Killed
+
+    reqs = [Requirement(SA, 25.0, (0,), 2)]
+    cfg = FixConfig(budget=1, cycles=2, batches=5, batch_size=128, critic_updates=20,
+                    from_scratch="fallback")  # fmt: skip
+    again = tmp_path / "again.safetensors"
+    with pytest.raises(_Killed):
+        fix_agent(parent, reqs, again, cfg, workers=1, on_epoch=kill_in_scratch_epoch_3,
+                  say=lambda _: None)  # fmt: skip
+    resumed = fix_agent(parent, reqs, again, cfg, workers=1, resume=True, say=lambda _: None)
+    assert resumed.to_dict()["stages"] == doc["stages"]
+    assert (resumed.status, resumed.stage) == (doc["status"], doc["stage"])
 
 
 class _Killed(Exception):
@@ -80,7 +101,7 @@ class _Killed(Exception):
 
 
 def test_a_killed_training_from_scratch_resumes_to_the_same_agent(tmp_path, parent):
-    """``--from-scratch only`` with SCAA under an SA requirement: every epoch is judged,
+    """``from_scratch="only"`` with SCAA under an SA requirement: every epoch is judged,
     with a selection critic the GCSL agent borrows (fitted at the first epoch, refitted
     warm after). Killed in epoch 3 and resumed, the result equals an uninterrupted run's."""
     reqs = [Requirement(SA, 25.0, (0,), 2)]
@@ -140,3 +161,16 @@ def test_the_mode_is_validated_and_old_plans_stay_resumable():
     assert FixConfig(from_scratch="fallback").to_dict()["from_scratch"] == "fallback"
     with pytest.raises(UsageError, match="--from-scratch"):
         FixConfig(from_scratch="always")
+
+
+def test_a_restored_selection_critic_is_saved_again_until_it_is_used():
+    """Resumed with more epochs before the first one judged, a run saves its state again
+    before the selection critic is rebuilt: the restored tensors must stay in it."""
+    from robustcheck.fix.callbacks import SELECTION_CRITIC, FixEvaluation
+
+    saved = {SELECTION_CRITIC + "net.0.weight": torch.ones(2, 3)}
+    ev = FixEvaluation(evaluator=None, name="a", refit_critic_updates=5)  # type: ignore[arg-type]
+    assert ev.state() == ({}, {})
+    ev.restore({**saved, "best.x": torch.zeros(1)}, {})
+    tensors, _ = ev.state()
+    assert tensors.keys() == saved.keys() and torch.equal(*tensors.values(), *saved.values())

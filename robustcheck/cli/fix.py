@@ -211,7 +211,7 @@ def _report_paths(o: FixOutcome, console: Any) -> None:
         if o.from_scratch:
             console.print(
                 "--from-scratch trains the defence from scratch with the agent's recorded "
-                "recipe and re-verifies it here (--from-scratch only: without fine-tuning "
+                "recipe and re-verifies it here (--from-scratch-only: without fine-tuning "
                 f"first); by hand, with train's own settings of the defence: {o.from_scratch}",
                 soft_wrap=True,
             )
@@ -380,13 +380,19 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     fx.add_argument("--budget", type=int, default=d.budget, help="most epochs (default 20)")
     fx.add_argument(
         "--from-scratch",
-        nargs="?",
+        dest="from_scratch",
+        action="store_const",
         const="fallback",
         default=d.from_scratch,
-        choices=["fallback", "only"],
         help="when fine-tuning ends not fixed, train the defence from scratch with the "
-        "agent's recorded recipe, chosen and re-verified the same way; 'only': instead of "
-        "fine-tuning",
+        "agent's recorded recipe, chosen and re-verified the same way",
+    )
+    fx.add_argument(
+        "--from-scratch-only",
+        dest="from_scratch",
+        action="store_const",
+        const="only",
+        help="train the defence from scratch with the recorded recipe, without fine-tuning",
     )
     add_schedule_options(fx, d, epochs=False)
     fx.add_argument(

@@ -87,9 +87,8 @@ class FixEvaluation(TrainCallback):
         return critic.to(next(agent.parameters()).device)
 
     def state(self) -> CallbackState:
-        if self.critic is None:
-            return {}, {}
-        sd = self.critic.state_dict()
+        # (restored but not yet used again: the restored tensors, so a save keeps them)
+        sd = self.critic.state_dict() if self.critic is not None else self._saved
         return {SELECTION_CRITIC + k: v.detach().cpu() for k, v in sd.items()}, {}
 
     def restore(self, tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> None:

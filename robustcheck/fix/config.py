@@ -19,7 +19,10 @@ SAREG_FIELDS = ("kappa", "sareg_ramp")
 
 @dataclass(frozen=True)
 class FixConfig:
-    """Settings of one fix (everything that changes the hardened weights)."""
+    """Settings of one fix (everything that changes the hardened weights). The schedule
+    (``budget``, ``cycles``, ``batches``, ``batch_size``, ``lr``, ``seed``) is the
+    fine-tuning's; a training from scratch (``from_scratch``) takes the agent's recorded
+    recipe's instead."""
 
     defense: str = "auto"
     """``auto`` (matched to the failing attacks: SCR → SCAA, SA and Uniform → SAReg, SimSR
@@ -65,7 +68,9 @@ class FixConfig:
     checkpoints)."""
     critic_updates: int = 1000
     """Agents whose algorithm has no Q critic (GCSL, GoFAR): TD updates refitting their
-    evaluation critic to the fine-tuned policy (before each SA evaluation and at the end)."""
+    evaluation critic to the policy being trained (before each SA evaluation; when
+    fine-tuning, at the end too: from scratch, the final critic takes the recipe's
+    ``eval_critic_updates``, as ``robustcheck train`` fits it)."""
     seed: int = 0
     """Seed of minibatch sampling, the attacks' randomness and any rollout collection."""
     algo: str | None = None

@@ -19,8 +19,8 @@ from robustcheck.algos.callbacks import EpochHook
 from robustcheck.algos.checkpointer import Checkpointer
 from robustcheck.algos.config import TrainConfig
 from robustcheck.algos.names import AlgoName
+from robustcheck.algos.registry import BASE_SPECS
 from robustcheck.algos.rows import EpochRow
-from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.algos.training import WarmStart, train
 from robustcheck.api import AgentRef, resolve_agent
 from robustcheck.checkpoint import load_tensors, load_trainer_tensors
@@ -42,7 +42,14 @@ from robustcheck.fix.defense import (
     sareg_balls,
 )
 from robustcheck.fix.evaluator import Evaluator, selection_thresholds
-from robustcheck.fix.outcome import CANNOT_FIX, Check, FixOutcome, StageSummary
+from robustcheck.fix.outcome import (
+    CANNOT_FIX,
+    FINE_TUNING,
+    FROM_SCRATCH,
+    Check,
+    FixOutcome,
+    StageSummary,
+)
 from robustcheck.fix.requirements import Requirement, check_requirements
 from robustcheck.fix.scratch import from_scratch_command, scratch_recipe
 from robustcheck.fix.selection import improved, row_of, score, why_not_improved
@@ -114,9 +121,13 @@ def fix_agent(
     agent already meets every requirement. ``export="sb3"`` (an SB3 zip input) also
     writes the result as an SB3 zip beside it (``<out stem>.zip``,
     :func:`robustcheck.agents.export_sb3`). Raises :class:`UsageError` on bad input,
-    before any evaluation. ``on_epoch(done, total, row)`` reports each fine-tuning epoch,
+    before any evaluation. ``on_epoch(done, total, row)`` reports each training epoch,
     ``on_collect(done, total)`` a data collection. ``device`` runs the evaluations and the
-    fine-tuning (:func:`~robustcheck.algos.training.train`).
+    training (:func:`~robustcheck.algos.training.train`). With ``cfg.from_scratch``, a fix
+    that fine-tuning does not make (or, ``only``, every fix) trains the defence from
+    scratch with the agent's recorded recipe, judged the same way; ``on_epoch`` reports
+    its epochs too, with their own total, and :attr:`FixOutcome.stages` reports each
+    stage.
     """
     t_start = time.perf_counter()
     cfg = cfg or FixConfig()
@@ -155,7 +166,7 @@ def fix_agent(
     reqs = _check_requirements(parent, given, task.max_return, task.horizon)
     trainable = _trainable(parent)
     algo, algo_reason = fine_tuning_algorithm(parent, trainable, cfg)
-    recipe = None if cfg.from_scratch == "never" else scratch_recipe(parent.meta, parent.name)
+    recipe = _scratch_recipe(parent, trainable, algo, reqs, cfg, rollouts)
     zip_path = _export_source(parent, out, export, overwrite)
     meta = parent.meta
     stats = None
@@ -213,7 +224,6 @@ def fix_agent(
 
     # 3. Harden: fine-tune through the shared training loop, evaluating after each epoch,
     # and (cfg.from_scratch) train the defence from scratch with the recorded recipe.
-    provenance = _provenance(parent, fdata, defense, plan, command)
     refresh_q = trainable.q is not None and not defense.spec.trains_critic
     selector, select_floor, outcome.select_thresholds = _selection(
         evaluator, parent, cfg, clean_floor, before, say
@@ -222,8 +232,8 @@ def fix_agent(
     stage = partial(
         _stage, name=parent.name, data=data, env=env, evaluator=evaluator, selector=selector,
         select_floor=select_floor, clean_floor=clean_floor, stop_margin=cfg.stop_margin,
-        work=work, resume=resume, provenance=provenance, device=device, on_epoch=on_epoch,
-        say=say,
+        work=work, resume=resume, device=device, on_epoch=on_epoch, say=say,
+        provenance=lambda d: _provenance(parent, fdata, d, plan, command),
     )  # fmt: skip
     stages: list[Stage] = []
     if cfg.from_scratch != "only":
@@ -231,7 +241,7 @@ def fix_agent(
         stages.append(
             stage(
                 FINE_TUNING,
-                defense.spec,
+                defense,
                 tcfg,
                 WORK_CHECKPOINT,
                 refit=cfg.critic_updates if refresh_q and sa_reqs else 0,
@@ -254,7 +264,7 @@ def fix_agent(
         stages.append(
             stage(
                 FROM_SCRATCH,
-                scratch.spec,
+                scratch,
                 tcfg,
                 SCRATCH_CHECKPOINT,
                 refit=cfg.critic_updates if sa_reqs and not scratch.spec.trains_critic else 0,
@@ -271,11 +281,11 @@ def fix_agent(
     after, log, fixed = kept.after, kept.log, kept.fixed
     outcome.status = "fixed" if fixed else "not fixed"
     outcome.after, outcome.log = after, log
-    outcome.defense, outcome.algo = defense.name, kept.spec.name
+    outcome.defense, outcome.algo = defense.name, kept.defense.spec.name
     outcome.fine_tuning_data = fdata.note
     outcome.defense_reason = defense.reason or None
     outcome.epochs, outcome.selected_epoch = len(log), kept.selected
-    outcome.clean_floor, outcome.stage = clean_floor, kept.name
+    outcome.clean_floor = clean_floor
     outcome.stages = [s.summary() for s in stages]
     outcome.select_seeds = list(cfg.select_seeds)
     if not fixed and recipe is None:  # the next step: the defence trained from scratch
@@ -295,6 +305,8 @@ def fix_agent(
         outcome.wall_s = time.perf_counter() - t_start
         return outcome
     target = out if fixed else best_attempt_path(out)
+    outcome.stage = kept.name
+    provenance = _provenance(parent, fdata, kept.defense, plan, command)
     critic = (
         hardened_critic(meta, refresh_q, cfg)
         if kept.name == FINE_TUNING
@@ -308,7 +320,7 @@ def fix_agent(
             **provenance,
             "env_id": env_id,
             **({"env_kwargs": kwargs} if kwargs else {}),
-            "algo": kept.spec.name,
+            "algo": kept.defense.spec.name,
             "train": asdict(kept.cfg),
             "critic": critic,
             "epochs_done": len(log),
@@ -342,17 +354,15 @@ def fix_agent(
     return outcome
 
 
-FINE_TUNING, FROM_SCRATCH = "fine-tuning", "from scratch"
-"""The two ways a fix trains a hardened agent (:attr:`FixOutcome.stage`)."""
-
-
 @dataclass
 class Stage:
     """One way a fix trained a hardened agent, re-verified."""
 
     name: str
-    """:data:`FINE_TUNING` or :data:`FROM_SCRATCH`."""
-    spec: AlgorithmSpec
+    """:data:`~robustcheck.fix.outcome.FINE_TUNING` or
+    :data:`~robustcheck.fix.outcome.FROM_SCRATCH`."""
+    defense: Defense
+    """What it trained: the defence, its algorithm (``defense.spec``), balls and ramp."""
     cfg: TrainConfig
     checkpoint: str
     """Its checkpoint's file name in the work directory."""
@@ -367,14 +377,14 @@ class Stage:
     def summary(self) -> StageSummary:
         """What the outcome reports of it."""
         return StageSummary(
-            self.name, self.spec.name, len(self.log), self.selected,
+            self.name, self.defense.spec.name, len(self.log), self.selected,
             "fixed" if self.fixed else "not fixed", self.after,
         )  # fmt: skip
 
 
 def _stage(
     kind: str,
-    spec: AlgorithmSpec,
+    defense: Defense,
     tcfg: TrainConfig,
     checkpoint: str,
     *,
@@ -388,7 +398,7 @@ def _stage(
     stop_margin: float,
     work: Path,
     resume: bool,
-    provenance: dict[str, Any],
+    provenance: Callable[[Defense], dict[str, Any]],
     device: str,
     on_epoch: EpochHook | None,
     say: Callable[[str], None],
@@ -398,7 +408,7 @@ def _stage(
     patience: int = 0,
     min_epochs: int = 0,
 ) -> Stage:
-    """Train ``spec`` with the fix's callbacks (selection on ``selector``), its
+    """Train ``defense.spec`` with the fix's callbacks (selection on ``selector``), its
     checkpoint ``work/checkpoint`` (resumed when it has a state), then re-verify the kept
     epoch with the requirements' own evaluations."""
     callbacks = fix_callbacks(
@@ -414,6 +424,7 @@ def _stage(
         first_fit_updates=tcfg.eval_critic_updates,
     )
     path = work / checkpoint
+    spec = defense.spec
     trained = train(
         spec,
         data,
@@ -421,19 +432,20 @@ def _stage(
         tcfg,
         callbacks=callbacks,
         # killed in the first epoch: no state yet, and a fresh start is the same run
-        checkpoint=Checkpointer(path, meta=provenance, resume=resume and _has_state(path)),
+        checkpoint=Checkpointer(path, meta=provenance(defense), resume=resume and _has_state(path)),
         warm_start=warm_start,
         normalizer=normalizer,
         device=device,  # the training runs where the evaluations do
     )
-    say(f"re-verifying the {kind} agent with the requirements' evaluations")
+    what = "fine-tuned agent" if kind == FINE_TUNING else "agent trained from scratch"
+    say(f"re-verifying the {what} with the requirements' evaluations")
     after = evaluator.checks(LoadedAgent(trained.agent, {"name": f"{name} (hardened)"}))
     log = trained.log
     # the epoch the callbacks kept: ranked as they ranked it (the selection's own,
     # possibly calibrated, thresholds), so the reported epoch is the one written
     selected = max(range(len(log)), key=lambda i: rank(log[i], selector.reqs, select_floor))
     fixed = all(c.passed for c in after) and after[0].mean >= clean_floor
-    return Stage(kind, spec, tcfg, checkpoint, trained.agent, log, selected, after, fixed)
+    return Stage(kind, defense, tcfg, checkpoint, trained.agent, log, selected, after, fixed)
 
 
 def fix_task(
@@ -451,6 +463,42 @@ def fix_task(
     except (UsageError, CheckpointError) as e:
         name = str(agent) if isinstance(agent, (str, Path)) else LoadedAgent.of(agent).name
         return FixOutcome(name, str(options.get("env_id")), CANNOT_FIX, [], error=str(e))
+
+
+def _scratch_recipe(
+    parent: LoadedAgent,
+    trainable: GCAgent | MLPAgent,
+    algo: AlgoName,
+    reqs: Sequence[Requirement],
+    cfg: FixConfig,
+    rollouts: int | None,
+) -> TrainConfig | None:
+    """The recipe ``cfg.from_scratch`` trains with (``None``: never), refused before any
+    work where a training from scratch could not run to its verdict."""
+    if cfg.from_scratch == "never":
+        return None
+    recipe = scratch_recipe(parent.meta, parent.name)
+    if not isinstance(trainable, GCAgent):
+        raise UsageError(f"{parent.name} is no robustcheck agent: --from-scratch cannot train it")
+    if rollouts is not None:
+        raise UsageError(
+            "--from-scratch trains on the recipe's data, not on rollouts: drop --rollouts "
+            "(or --from-scratch)"
+        )
+    # a fresh GCSL/GoFAR agent has no critic until the recipe's evaluation critic is fitted
+    if not BASE_SPECS[algo.base].trains_critic:
+        needs = [str(a) for a in cfg.train_attacks if a.needs_critic]
+        if needs:
+            raise UsageError(
+                f"--train-attack {needs[0]} needs a critic, which {algo.base} trained from "
+                "scratch does not have while it trains: train against scr-* attacks"
+            )
+        if recipe.eval_critic_updates <= 0 and any(r.attack.needs_critic for r in reqs):
+            raise UsageError(
+                f"{parent.name}'s recipe fits no evaluation critic (eval_critic_updates 0), "
+                "which the SA requirements need: drop --from-scratch or the SA attacks"
+            )
+    return recipe
 
 
 def _has_state(checkpoint: Path) -> bool:

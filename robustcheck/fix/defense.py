@@ -19,12 +19,13 @@ from robustcheck.fix.requirements import training_attacks
 
 @dataclass(frozen=True)
 class Defense:
-    """The defence a fix applies and the algorithm it fine-tunes with."""
+    """The defence a fix applies and the algorithm it trains (fine-tuning, or from
+    scratch)."""
 
     name: str
     """One of :data:`~robustcheck.algos.names.DEFENSES` (``scaa``, ``sar``, ``sareg``, …)."""
     spec: AlgorithmSpec
-    """The fine-tuning algorithm (the parent's, defended)."""
+    """The algorithm trained (the parent's, defended)."""
     train_attacks: tuple[Attack, ...]
     """SCAA's augmentation attacks (empty without SCAA)."""
     simsr_extra: Mapping[str, Any]

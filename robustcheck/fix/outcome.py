@@ -11,6 +11,8 @@ from robustcheck.checkpoint import load_tensors
 
 FIXED, NOT_FIXED = 0, 1
 """The CLI's exit codes: fixed (or nothing to fix), not fixed within the budget."""
+FINE_TUNING, FROM_SCRATCH = "fine-tuning", "from scratch"
+"""The two ways a fix trains a hardened agent (:attr:`FixOutcome.stage`)."""
 CANNOT_FIX = "cannot fix"
 """The status of an agent a ``--from-report`` run could not fix at all (``error`` says why)."""
 
@@ -81,7 +83,7 @@ class FixOutcome:
     """Why ``--defense auto`` chose it (the failing attacks it is matched to); ``None``
     when ``--defense`` named it."""
     algo: str | None = None
-    """The fine-tuning algorithm's name (the hardened agent's ``algo``)."""
+    """The algorithm the kept stage trained (the hardened agent's ``algo``)."""
     out: str | None = None
     """Where the hardened agent (or the best attempt) was written."""
     exported: str | None = None
@@ -89,9 +91,9 @@ class FixOutcome:
     fine_tuning_data: str | None = None
     """What the agent was fine-tuned on (one line: a dataset, or its own rollouts)."""
     epochs: int = 0
-    """Fine-tuning epochs run."""
+    """Epochs the kept stage ran (fine-tuning, or training from scratch)."""
     selected_epoch: int | None = None
-    """Index into ``log`` of the epoch chosen (0: the first fine-tuning epoch)."""
+    """Index into ``log`` of the epoch chosen (0: the stage's first epoch)."""
     wall_s: float = 0.0
     """Seconds the whole fix took."""
     clean_floor: float | None = None
@@ -103,7 +105,8 @@ class FixOutcome:
     requirement (:func:`~robustcheck.fix.evaluator.selection_thresholds`; the given ones
     when not calibrated)."""
     log: list[EpochRow] = field(default_factory=list)
-    """Per-epoch evaluations of the fine-tuning (``eval_return``, ``req_returns``)."""
+    """Per-epoch evaluations of the kept stage (``eval_return``, ``req_returns``; none
+    before a from-scratch schedule settles)."""
     why_nothing_written: str | None = None
     """Set when the fix kept no agent: why its best epoch was not better than the input."""
     error: str | None = None
@@ -114,15 +117,16 @@ class FixOutcome:
     one): which agent ``before`` measured, so a table of outcomes can tell when the agent
     of that name has changed since."""
     from_scratch: str | None = None
-    """When not fixed: the ``robustcheck train`` command that trains the defended
+    """When not fixed and no training from scratch ran (``FixConfig.from_scratch`` is
+    ``never``): the ``robustcheck train`` command that trains the defended
     algorithm from scratch with the input's recorded recipe, writing ``out``
     (:func:`~robustcheck.fix.scratch.from_scratch_command`, with ``train``'s settings of
     the defence; ``None`` when the input records no train command: an imported agent, an
     agent of ``robustcheck reproduce``)."""
 
     stage: str | None = None
-    """Which stage made the kept agent: ``fine-tuning`` or ``from scratch``
-    (``FixConfig.from_scratch``)."""
+    """Which stage made the agent written to :attr:`out`: :data:`FINE_TUNING` or
+    :data:`FROM_SCRATCH` (``FixConfig.from_scratch``); ``None`` when nothing was written."""
     stages: list[StageSummary] = field(default_factory=list)
     """Every stage run, in order (fine-tuning, then from scratch when it did not fix)."""
 
@@ -149,7 +153,7 @@ class FixOutcome:
             epochs=int(fix.get("epochs", 0)),
             selected_epoch=fix.get("selected_epoch"),
             from_scratch=fix.get("from_scratch"),
-            stage=fix.get("stage", "fine-tuning"),
+            stage=fix.get("stage", FINE_TUNING),
             stages=[StageSummary.from_dict(x) for x in fix.get("stages") or []],
             wall_s=wall_s,
         )

@@ -21,7 +21,7 @@ from robustcheck.checkpoint import (
 )
 from robustcheck.errors import CheckpointError, UsageError
 from robustcheck.fix.config import FixConfig
-from robustcheck.fix.outcome import Check
+from robustcheck.fix.outcome import FROM_SCRATCH, Check
 from robustcheck.fix.requirements import Requirement
 from robustcheck.mlp import MLPAgent
 
@@ -183,4 +183,4 @@ def _written_from(target: Path) -> str:
         stage = (load_tensors(target)[1].get("fix") or {}).get("stage")
     except (OSError, ValueError, CheckpointError):
         stage = None
-    return SCRATCH_CHECKPOINT if stage == "from scratch" else WORK_CHECKPOINT
+    return SCRATCH_CHECKPOINT if stage == FROM_SCRATCH else WORK_CHECKPOINT
