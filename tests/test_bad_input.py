@@ -141,6 +141,7 @@ def _cases() -> list[tuple[list[str], str]]:
         ([*FIX, "--stop-margin", "-0.1"], "--stop-margin"),
         ([*FIX, "--select-seeds", "-1"], "--select-seeds"),
         ([*FIX, "--from-scratch", "--rollouts", "5"], "drop --rollouts"),
+        ([*FIX, "--from-scratch", "--from-scratch-only"], "not allowed with"),
         (
             [
                 "fix",

@@ -378,7 +378,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "zip input: a copy of it with the new policy weights)",
     )
     fx.add_argument("--budget", type=int, default=d.budget, help="most epochs (default 20)")
-    fx.add_argument(
+    scratch = fx.add_mutually_exclusive_group()
+    scratch.add_argument(
         "--from-scratch",
         dest="from_scratch",
         action="store_const",
@@ -387,7 +388,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="when fine-tuning ends not fixed, train the defence from scratch with the "
         "agent's recorded recipe, chosen and re-verified the same way",
     )
-    fx.add_argument(
+    scratch.add_argument(
         "--from-scratch-only",
         dest="from_scratch",
         action="store_const",
