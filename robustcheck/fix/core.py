@@ -285,7 +285,7 @@ def fix_agent(
     outcome.fine_tuning_data = fdata.note
     outcome.defense_reason = defense.reason or None
     outcome.epochs, outcome.selected_epoch = len(log), kept.selected
-    outcome.clean_floor = clean_floor
+    outcome.clean_floor, outcome.stage = clean_floor, kept.name
     outcome.stages = [s.summary() for s in stages]
     outcome.select_seeds = list(cfg.select_seeds)
     if not fixed and recipe is None:  # the next step: the defence trained from scratch
@@ -305,7 +305,6 @@ def fix_agent(
         outcome.wall_s = time.perf_counter() - t_start
         return outcome
     target = out if fixed else best_attempt_path(out)
-    outcome.stage = kept.name
     provenance = _provenance(parent, fdata, kept.defense, plan, command)
     critic = (
         hardened_critic(meta, refresh_q, cfg)

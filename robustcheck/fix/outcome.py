@@ -125,8 +125,9 @@ class FixOutcome:
     agent of ``robustcheck reproduce``)."""
 
     stage: str | None = None
-    """Which stage made the agent written to :attr:`out`: :data:`FINE_TUNING` or
-    :data:`FROM_SCRATCH` (``FixConfig.from_scratch``); ``None`` when nothing was written."""
+    """Which stage :attr:`after` measured, and made the agent written to :attr:`out`
+    when one was: :data:`FINE_TUNING` or :data:`FROM_SCRATCH` (``FixConfig.from_scratch``;
+    the first that fixed the agent, else the better); ``None`` when none ran."""
     stages: list[StageSummary] = field(default_factory=list)
     """Every stage run, in order (fine-tuning, then from scratch when it did not fix)."""
 
