@@ -19,7 +19,7 @@ from typing import Any
 COLUMNS = ("scaa", "sareg", "auto", "scratch")
 """The table's defence columns, in order (``auto``: the attack-matched choice;
 ``scratch``: auto's defence trained from scratch with the agent's recorded recipe,
-``fix --defense auto --from-scratch-only``, where fine-tuning did not fix the agent)."""
+``fix --defense auto --from-scratch-only``, where SAReg fine-tuning did not fix the agent)."""
 PATTERN = "fix18-*.json"
 SEED_NAME = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
 """A zoo name of an extra trained seed: ``<base>-seed<k>`` (``robustcheck reproduce``'s)."""
@@ -132,7 +132,8 @@ def defence_table(
         "verdict, the best attack's return plain → defended, the clean return; `auto` names "
         "the defence it chose; `scratch`: that defence trained from scratch with the agent's "
         "recorded recipe and judged the same way (the same command with `--defense auto "
-        "--from-scratch-only`), run where fine-tuning did not fix the agent. Agents: every "
+        "--from-scratch-only`), run where the `sareg` fine-tuning did not fix the agent. "
+        "Agents: every "
         "plain agent with a clean return ≥ 2 × its task's do-nothing floor.",
         "",
         f"Fixes run: {len(fixes)}; fixed: {len(done)}.",
