@@ -113,6 +113,15 @@ def test_a_fix_stopped_in_any_window_ends_as_if_never_stopped(
         done = _fix(out, data_dir, resume=True)
     assert done.status == full.status and not work_dir(out).exists()
     assert [c.mean for c in done.after] == [c.mean for c in full.after]
+
+    # the whole report, as the uninterrupted fix gave it (a resume that only finished
+    # reads it back from the checkpoint and its log)
+    def report(o):  # (timings and the output's directory aside)
+        d = {k: v for k, v in o.to_dict().items() if k not in ("out", "wall_s")}
+        d["from_scratch"] = d["from_scratch"].replace(str(Path(o.out).parent), "DIR")
+        return {**d, "log": [{k: v for k, v in r.items() if k != "train_s"} for r in d["log"]]}
+
+    assert report(done) == report(full)
     _same(_weights(best_attempt_path(out)), full_weights)
     assert Path(str(best_attempt_path(out)) + ".log.csv").exists()
 

@@ -332,6 +332,10 @@ def fix_agent(
                 "epochs": len(log),
                 "selected_epoch": kept.selected,
                 "from_scratch": outcome.from_scratch,
+                # what the outcome reports, so a resume that only finishes reports it too
+                "clean_floor": clean_floor,
+                "select_thresholds": outcome.select_thresholds,
+                "fine_tuning_data": fdata.note,
                 "stage": kept.name,
                 "stages": [asdict(x) for x in outcome.stages],
             },

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -133,10 +134,13 @@ class FixOutcome:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, wall_s: float = 0.0) -> FixOutcome:
-        """The outcome a hardened checkpoint records (what ``--resume`` of a fix stopped
-        after its final write reports)."""
+        """The outcome a hardened checkpoint records, with the epoch log beside it (what
+        ``--resume`` of a fix stopped after its final write reports: what the
+        uninterrupted fix reported, for checkpoints written since they record it all)."""
         meta = load_tensors(path)[1]
         fix = meta["fix"]
+        log_path = Path(path).with_name(Path(path).name + ".log.json")  # (finish_work's copy)
+        log = json.loads(log_path.read_text()) if log_path.exists() else []
         return cls(
             agent=str((meta.get("parent") or {}).get("name")),
             env_id=str(meta["env_id"]),
@@ -155,6 +159,11 @@ class FixOutcome:
             selected_epoch=fix.get("selected_epoch"),
             from_scratch=fix.get("from_scratch"),
             stage=fix.get("stage", FINE_TUNING),
+            log=[EpochRow.from_dict(r) for r in log],
+            clean_floor=fix.get("clean_floor"),
+            select_seeds=list((fix.get("config") or {}).get("select_seeds") or []),
+            select_thresholds=list(fix.get("select_thresholds") or []),
+            fine_tuning_data=fix.get("fine_tuning_data"),
             stages=[StageSummary.from_dict(x) for x in fix.get("stages") or []],
             wall_s=wall_s,
         )
