@@ -148,6 +148,9 @@ def test_a_fresh_agent_takes_the_given_normaliser(reach_data):
 
 def test_only_agents_robustcheck_trained_have_a_recipe():
     assert scratch_recipe({"train": {"epochs": 7, "seed": 3, "new_field": 1}}, "a").epochs == 7
+    # as long as the agent's own run, early stopping included; never longer than its config
+    assert scratch_recipe({"train": {"epochs": 100}, "epochs_done": 23}, "a").epochs == 23
+    assert scratch_recipe({"train": {"epochs": 100}, "epochs_done": 100}, "a").epochs == 100
     with pytest.raises(UsageError, match="made by a fix"):
         scratch_recipe({"train": {}, "fix": {"status": "fixed"}, "parent": {"name": "p"}}, "h")
     with pytest.raises(UsageError, match="no training recipe"):

@@ -86,13 +86,14 @@ class FixConfig:
     such plans resume with it)."""
     from_scratch: str = "never"
     """``fallback``: when fine-tuning ends not fixed, train the defended algorithm from
-    scratch with the agent's recorded recipe (its ``meta["train"]``: epochs, schedule,
-    seed, patience) on the fix's data and in the agent's input statistics, choosing and
-    stopping at epochs as the fine-tuning does (none before SAReg's ε ramp has ended),
-    then re-verify it; the first stage that fixes the agent is written, else the better
-    attempt. ``only``: train from scratch without fine-tuning first. ``never`` (the
-    default): fine-tune only. SAReg from scratch takes SA-DDPG's schedule (ε off for the
-    first half of the updates, ramped to 3/4), in the failing attacks' balls."""
+    scratch with the agent's recorded recipe (its ``meta["train"]``: schedule, seed,
+    patience, over as many epochs as its own run had) on the fix's data and in the
+    agent's input statistics, choosing and stopping at epochs as the fine-tuning does
+    (none before SAReg's ε ramp has ended), then re-verify it; the first stage that
+    fixes the agent is written, else the better attempt. ``only``: train from scratch
+    without fine-tuning first. ``never`` (the default): fine-tune only. SAReg from
+    scratch takes SA-DDPG's schedule (ε off for the first half of the updates, ramped to
+    3/4), in the failing attacks' balls."""
     select_seeds: tuple[int, ...] = ()
     """Evaluation seeds for choosing and stopping at an epoch (each requirement's episodes
     per seed); empty: the requirements' own seeds. Held-out seeds keep the final

@@ -256,7 +256,8 @@ def fix_agent(
         first = scratch.spec.settled_epoch(tcfg)
         say(
             f"training {scratch.spec.name} from scratch with {parent.name}'s recorded recipe "
-            f"on {fdata.note}: up to {tcfg.epochs} epochs × {tcfg.cycles * tcfg.batches} "
+            f"on {fdata.note}: up to {tcfg.epochs} epochs (its own run's length) × "
+            f"{tcfg.cycles * tcfg.batches} "
             f"updates{f', patience {tcfg.patience}' if tcfg.patience else ''}, in its input "
             "statistics; epochs chosen and stopped as the fine-tuning's"
             + (f", from epoch {first + 1} (SAReg's ε ramp ends there)" if first else "")

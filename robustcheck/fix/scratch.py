@@ -78,14 +78,20 @@ fine-tuning ends not fixed; train it instead of fine-tuning."""
 
 
 def scratch_recipe(meta: Mapping[str, Any], name: str) -> TrainConfig:
-    """The training settings an agent robustcheck trained records (``meta["train"]``):
-    what ``fix --from-scratch`` trains the defended algorithm with. Raises
-    :class:`UsageError` naming why there is none: an agent a fix made (its settings are a
-    fine-tuning's), an imported one, or one from before the record.
+    """The training settings an agent robustcheck trained records (``meta["train"]``),
+    over the length its run had (``epochs_done``: early stopping ended FetchReach GoFAR
+    at epoch 23 of 100): what ``fix --from-scratch`` trains the defended algorithm with,
+    so it trains as long as the agent it replaces did, SAReg's ε schedule scaled to that.
+    (Over the full 100, Reach GoFAR + SAReg was judged only from epoch 76, long after the
+    plain run had stopped, and lost its clean return at κ = 3 and at κ = 0.3 alike.)
+    Raises :class:`UsageError` naming why there is none: an agent a fix made (its
+    settings are a fine-tuning's), an imported one, or one from before the record.
 
     Example:
         >>> scratch_recipe({"train": {"epochs": 50, "patience": 10}}, "a").patience
         10
+        >>> scratch_recipe({"train": {"epochs": 100}, "epochs_done": 23}, "a").epochs
+        23
         >>> scratch_recipe({"source": {"kind": "stable-baselines3"}}, "m.zip")
         Traceback (most recent call last):
         ...
@@ -104,7 +110,11 @@ def scratch_recipe(meta: Mapping[str, Any], name: str) -> TrainConfig:
             "--from-scratch retrains an agent robustcheck trained; drop it"
         )
     known = {f.name for f in fields(TrainConfig)}
+    settings = {k: v for k, v in recorded.items() if k in known}
+    ran = meta.get("epochs_done")
+    if isinstance(ran, int) and 0 < ran < int(settings.get("epochs", ran + 1)):
+        settings["epochs"] = ran
     try:
-        return TrainConfig(**{k: v for k, v in recorded.items() if k in known})
+        return TrainConfig(**settings)
     except (TypeError, ValueError, UsageError) as e:
         raise UsageError(f"{name}'s recorded training settings are unreadable ({e})") from None
