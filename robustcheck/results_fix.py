@@ -16,6 +16,8 @@ import statistics
 from pathlib import Path
 from typing import Any
 
+from robustcheck.fix.outcome import FROM_SCRATCH
+
 COLUMNS = ("scaa", "sareg", "auto", "scratch")
 """The table's defence columns, in order (``auto``: the attack-matched choice;
 ``scratch``: auto's defence trained from scratch with the agent's recorded recipe,
@@ -93,7 +95,7 @@ def cell(doc: dict[str, Any] | None) -> str:
     if len(before) < 2:  # nothing was measured (status "cannot fix": its error says why)
         return f"{doc['status']}: {doc.get('error') or 'no checks'}"
     chosen = f" ({doc['defense']})" if doc.get("defense_reason") else ""
-    if doc.get("stage") == "from scratch":  # fine-tuning did not fix it (--from-scratch)
+    if doc.get("stage") == FROM_SCRATCH:  # fine-tuning did not fix it (--from-scratch)
         chosen += " from scratch"
     verdict = "**fixed**" if doc["status"] == "fixed" else str(doc["status"])
     if not after:  # already robust: nothing was fine-tuned

@@ -270,8 +270,6 @@ def fix_agent(
                 SCRATCH_CHECKPOINT,
                 refit=cfg.critic_updates if sa_reqs and not scratch.spec.trains_critic else 0,
                 normalizer=cast(GCAgent, trainable),
-                patience=tcfg.patience,
-                min_epochs=tcfg.min_epochs,
             )
         )
 
@@ -409,8 +407,6 @@ def _stage(
     refit: int,
     warm_start: WarmStart | None = None,
     normalizer: GCAgent | None = None,
-    patience: int = 0,
-    min_epochs: int = 0,
 ) -> Stage:
     """Train ``defense.spec`` with the fix's callbacks (selection on ``selector``), its
     checkpoint ``work/checkpoint`` (resumed when it has a state), then re-verify the kept
@@ -423,8 +419,9 @@ def _stage(
         eval_critic_updates=tcfg.eval_critic_updates,
         on_epoch=on_epoch,
         stop_margin=stop_margin,
-        patience=patience,
-        min_epochs=min_epochs,
+        # (a fine-tuning's config has none; a recipe's early stopping is the recipe's)
+        patience=tcfg.patience,
+        min_epochs=tcfg.min_epochs,
         first_fit_updates=tcfg.eval_critic_updates,
     )
     path = work / checkpoint
