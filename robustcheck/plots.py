@@ -119,7 +119,9 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
             ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
     if o.selected_epoch_number is not None:
         ax.axvline(o.selected_epoch_number, color="0.5", lw=0.8, ls=":", label="kept epoch")
-    trained = "training epoch, from scratch" if o.stage == "from scratch" else "fine-tuning epoch"
+    from robustcheck.fix.outcome import FROM_SCRATCH  # (the fix's modules: only when plotting one)
+
+    trained = "training epoch, from scratch" if o.stage == FROM_SCRATCH else "fine-tuning epoch"
     ax.set_xlabel(f"{trained} (0: the input agent)")
     ax.set_ylabel("discounted return (max 31.8)")
     ax.set_ylim(0, 33)

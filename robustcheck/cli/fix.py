@@ -36,6 +36,7 @@ from robustcheck.cli.common import (
 )
 from robustcheck.errors import UsageError
 from robustcheck.fix import FixConfig, FixOutcome, Requirement, fix_agent
+from robustcheck.fix.outcome import FROM_SCRATCH
 from robustcheck.options import ENV_KWARGS_HELP, env_kwargs, int_list, seeds_text
 
 HELP = "harden an agent that fails robustness requirements (SCAA / SAR / SAReg fine-tuning)"
@@ -52,7 +53,7 @@ def outcome_table(o: FixOutcome) -> Any:
 
     title = f"{o.agent} on {o.env_id}: {o.status}"
     if o.defense:
-        scratch = " trained from scratch" if o.stage == "from scratch" else ""
+        scratch = " trained from scratch" if o.stage == FROM_SCRATCH else ""
         title += f" ({o.defense.upper()}{scratch}, {o.epochs} epoch(s)"
         if o.selected_epoch_number is not None:
             kept = "best" if o.why_nothing_written else "kept"

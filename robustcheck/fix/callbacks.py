@@ -11,6 +11,7 @@ from typing import Any
 import torch
 
 from robustcheck.agent import Critic, GCAgent, LoadedAgent
+from robustcheck.algos.base import device_of
 from robustcheck.algos.callbacks import (
     CallbackList,
     CallbackState,
@@ -84,7 +85,7 @@ class FixEvaluation(TrainCallback):
             # training's random stream must not move, so a resumed run stays the same run
             critic = Critic(agent.obs_dim + agent.goal_dim, agent.action_dim, agent.normalize)
         critic.load_state_dict(self._saved)
-        return critic.to(next(agent.parameters()).device)
+        return critic.to(device_of(agent))
 
     def state(self) -> CallbackState:
         # (restored but not yet used again: the restored tensors, so a save keeps them)
