@@ -45,7 +45,13 @@
 # all 18 fixes ≤ 7.5 h sequentially (plus ≈ 1.5 h of dataset collection), about half on
 # two cores with two fixes at a time (each is 1 torch thread + its env threads).
 #
-#   bash agents/make_defended_sareg.sh [DEFENSE ...]        (default: sareg auto scaa; scaa: the paper's defence under the same requirement, the baseline column of RESULTS.md's table by defence)
+# scratch (the table's last column; runs only where the agent's `auto` fine-tuning ended
+# not fixed): the defence auto chooses, trained from scratch with the agent's recorded
+# recipe and judged the same way, 2 threads (training, not evaluation, dominates):
+#
+#   robustcheck fix AGENT $F --min-return T --defense auto --from-scratch-only --threads 2 --out agents/<env>/<algo>+auto.scratch.safetensors
+#
+#   bash agents/make_defended_sareg.sh [DEFENSE ...]        (default: sareg auto scaa; scaa: the paper's defence under the same requirement, the baseline column of RESULTS.md's table by defence; scratch: above)
 #   BUDGET=20 FIX_ARGS="--sareg-ramp 0.25" bash agents/make_defended_sareg.sh sareg
 #   RERUN=1 bash agents/make_defended_sareg.sh sareg   (also re-run fixes that kept nothing)
 set -euo pipefail
@@ -81,6 +87,14 @@ for defense in $DEFENSES; do
     # the zoo's <algo>+scaa are the paper's defence under its SCR requirement: this
     # requirement's SCAA goes beside them, not over them
     [ "$defense" = scaa ] && stem="$stem.worst"
+    args=(--defense "$defense" --threads 1)
+    if [ "$defense" = scratch ]; then
+      stem="agents/$env/$algo+auto.scratch"
+      args=(--defense auto --from-scratch-only --threads 2)
+      # only where fine-tuning with auto's defence was run and did not fix the agent
+      python -c "import json, sys; d = json.load(open(sys.argv[1])); sys.exit(d['status'] == 'fixed')" \
+          "agents/results/fix18-$env-$algo-auto.json" 2>/dev/null || continue
+    fi
     out="$stem.safetensors"
     json="agents/results/fix18-$env-$algo-$defense.json"
     # an outcome measured on an earlier agent of this name (retrained since): set its
@@ -98,8 +112,8 @@ for defense in $DEFENSES; do
     rm -f "$json"  # (rewritten by the fix: its absence afterwards means it crashed)
     set +e
     # shellcheck disable=SC2086
-    robustcheck fix "$name" --attack "worst(eps=0.1)" --min-return "$thr" --defense "$defense" \
-        --seeds 0-4 --select-seeds 100-104 --episodes 10 --budget "$BUDGET" --threads 1 \
+    robustcheck fix "$name" --attack "worst(eps=0.1)" --min-return "$thr" "${args[@]}" \
+        --seeds 0-4 --select-seeds 100-104 --episodes 10 --budget "$BUDGET" \
         --out "$out" --json "$json" \
         --plot "agents/results/fix18-$env-$algo-$defense.png" $FIX_ARGS $resume
     code=$?

@@ -100,32 +100,43 @@ def plot_training(
 
 
 def plot_fix(path: str | Path, o: FixOutcome) -> None:
-    """Clean and attacked returns per epoch of the kept stage (fine-tuning, or training
-    from scratch; epoch 0: before), thresholds dashed, the kept epoch marked."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8, 5))
-    # epoch 0 is the input; a from-scratch run has no evaluations before its schedule
-    # settles (those epochs are left out)
-    rows = [(i + 1, row) for i, row in enumerate(o.log) if row.eval_return is not None]
-    x = [0] + [i for i, _ in rows]
-    series = [("clean", o.before[0].mean, [row.eval_return for _, row in rows], o.clean_floor)]
-    series += [
-        (str(c.attack), c.mean, [row.req_returns[i] for _, row in rows], c.min_return)
-        for i, c in enumerate(o.before[1:])
-    ]
-    for label, start, returns, thr in series:
-        (line,) = ax.plot(x, [start, *returns], marker="o", label=label)
-        if thr is not None:
-            ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
-    if o.selected_epoch_number is not None:
-        ax.axvline(o.selected_epoch_number, color="0.5", lw=0.8, ls=":", label="kept epoch")
+    """Clean and attacked returns per epoch, one panel per stage the fix ran (fine-tuning,
+    and training from scratch when that ran too; epoch 0: the input), thresholds dashed,
+    each stage's best epoch marked."""
     from robustcheck.fix.outcome import FROM_SCRATCH  # (the fix's modules: only when plotting one)
 
-    trained = "training epoch, from scratch" if o.stage == FROM_SCRATCH else "fine-tuning epoch"
-    ax.set_xlabel(f"{trained} (0: the input agent)")
-    ax.set_ylabel("discounted return (max 31.8)")
-    ax.set_ylim(0, 33)
-    ax.set_title(f"robustcheck fix {o.agent}: {o.status} ({o.defense})", fontsize=10)
-    ax.legend(fontsize=7, loc="lower right")
+    plt = pyplot()
+    # (outcomes written before stages kept their logs: the kept stage's log alone)
+    panels: list[tuple[str | None, list[EpochRow], int | None]]
+    panels = [(s.stage, s.log, s.selected_epoch) for s in o.stages if s.log] or [
+        (o.stage, o.log, o.selected_epoch)
+    ]
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(6.5 * len(panels) + 1.5, 5), sharey=True, squeeze=False
+    )
+    for ax, (stage, log, selected) in zip(axes[0], panels, strict=True):
+        # a from-scratch run has no evaluations before its schedule settles (left out)
+        rows = [(i + 1, row) for i, row in enumerate(log) if row.eval_return is not None]
+        x = [0] + [i for i, _ in rows]
+        series = [("clean", o.before[0].mean, [r.eval_return for _, r in rows], o.clean_floor)]
+        series += [
+            (str(c.attack), c.mean, [r.req_returns[i] for _, r in rows], c.min_return)
+            for i, c in enumerate(o.before[1:])
+        ]
+        for label, start, returns, thr in series:
+            (line,) = ax.plot(x, [start, *returns], marker="o", label=label)
+            if thr is not None:
+                ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
+        if selected is not None:
+            kept = stage == o.stage and o.out is not None
+            mark = "kept epoch" if kept else "its best epoch (not kept)"
+            ax.axvline(selected + 1, color="0.5", lw=0.8, ls=":", label=mark)
+        trained = "training epoch, from scratch" if stage == FROM_SCRATCH else "fine-tuning epoch"
+        ax.set_xlabel(f"{trained} (0: the input agent)")
+        ax.set_ylim(0, 33)
+        ax.xaxis.get_major_locator().set_params(integer=True)  # (epochs)
+        ax.legend(fontsize=7, loc="lower right")
+    axes[0][0].set_ylabel("discounted return (max 31.8)")
+    fig.suptitle(f"robustcheck fix {o.agent}: {o.status} ({o.defense})", fontsize=10)
     fig.tight_layout()
     save_png(fig, path)

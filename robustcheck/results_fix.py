@@ -21,7 +21,7 @@ from robustcheck.fix.outcome import FROM_SCRATCH
 COLUMNS = ("scaa", "sareg", "auto", "scratch")
 """The table's defence columns, in order (``auto``: the attack-matched choice;
 ``scratch``: auto's defence trained from scratch with the agent's recorded recipe,
-``fix --defense auto --from-scratch-only``, where SAReg fine-tuning did not fix the agent)."""
+``fix --defense auto --from-scratch-only``, where auto's fine-tuning did not fix the agent)."""
 PATTERN = "fix18-*.json"
 SEED_NAME = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
 """A zoo name of an extra trained seed: ``<base>-seed<k>`` (``robustcheck reproduce``'s)."""
@@ -134,7 +134,8 @@ def defence_table(
         "verdict, the best attack's return plain → defended, the clean return; `auto` names "
         "the defence it chose; `scratch`: that defence trained from scratch with the agent's "
         "recorded recipe and judged the same way (the same command with `--defense auto "
-        "--from-scratch-only`), run where the `sareg` fine-tuning did not fix the agent. "
+        "--from-scratch-only`), run where the `auto` fine-tuning did not fix the agent "
+        "(`make_defended_sareg.sh scratch`; on Reach GoFAR(SimSR) also where `sareg` did not). "
         "Agents: every "
         "plain agent with a clean return ≥ 2 × its task's do-nothing floor.",
         "",

@@ -6,6 +6,7 @@ same agent as an uninterrupted run; agents without a recipe are refused."""
 from __future__ import annotations
 
 import json
+import struct
 
 import pytest
 import torch
@@ -62,6 +63,9 @@ def test_a_fix_that_fine_tuning_cannot_make_trains_the_defence_from_scratch(
     assert [s["algo"] for s in doc["stages"]] == ["gcsl+sareg", "gcsl+sareg"]
     scratch = doc["stages"][1]
     assert scratch["epochs"] == 4 and scratch["selected_epoch"] == 3  # the one settled epoch
+    # each stage keeps its own epoch log; the outcome's is the kept stage's
+    assert [len(s["log"]) for s in doc["stages"]] == [1, 4]
+    assert next(s["log"] for s in doc["stages"] if s["stage"] == doc["stage"]) == doc["log"]
     assert "training gcsl+sareg from scratch" in err and "from epoch 4" in err
     assert doc["from_scratch"] is None  # it ran: no command to suggest
     assert not work_dir(out).exists()
@@ -74,9 +78,11 @@ def test_a_fix_that_fine_tuning_cannot_make_trains_the_defence_from_scratch(
         assert meta["fix"]["stages"] == doc["stages"]
         if doc["stage"] == "from scratch":  # its provenance: the schedule it trained with
             assert meta["fix"]["sareg"]["ramp"] == [0.5, 0.75]
-        assert (tmp_path / "fix.png").read_bytes()[:4] == b"\x89PNG"
     else:
         assert doc["why_nothing_written"]
+    png = (tmp_path / "fix.png").read_bytes()  # one panel per stage, side by side
+    width, height = struct.unpack(">II", png[16:24])
+    assert png[:4] == b"\x89PNG" and width > 2.5 * height
 
     # killed in the training from scratch (after the fine-tuning finished), then resumed:
     # the same stages, numbers and verdict as the uninterrupted run above
@@ -92,12 +98,17 @@ def test_a_fix_that_fine_tuning_cannot_make_trains_the_defence_from_scratch(
         fix_agent(parent, reqs, again, cfg, workers=1, on_epoch=kill_in_scratch_epoch_3,
                   say=lambda _: None)  # fmt: skip
     resumed = fix_agent(parent, reqs, again, cfg, workers=1, resume=True, say=lambda _: None)
-    assert resumed.to_dict()["stages"] == doc["stages"]
+    assert _untimed(resumed.to_dict()["stages"]) == _untimed(doc["stages"])
     assert (resumed.status, resumed.stage) == (doc["status"], doc["stage"])
 
 
 class _Killed(Exception):
     pass
+
+
+def _untimed(stages):
+    """Stage summaries with their epochs' wall times aside (runs differ in those only)."""
+    return [{**s, "log": [r | {"train_s": 0} for r in s["log"]]} for s in stages]
 
 
 def test_a_killed_training_from_scratch_resumes_to_the_same_agent(tmp_path, parent):

@@ -119,7 +119,11 @@ def test_a_fix_stopped_in_any_window_ends_as_if_never_stopped(
     def report(o):  # (timings and the output's directory aside)
         d = {k: v for k, v in o.to_dict().items() if k not in ("out", "wall_s")}
         d["from_scratch"] = d["from_scratch"].replace(str(Path(o.out).parent), "DIR")
-        return {**d, "log": [{k: v for k, v in r.items() if k != "train_s"} for r in d["log"]]}
+        stages = [{**st, "log": untimed(st["log"])} for st in d["stages"]]
+        return {**d, "log": untimed(d["log"]), "stages": stages}
+
+    def untimed(log):
+        return [{k: v for k, v in r.items() if k != "train_s"} for r in log]
 
     assert report(done) == report(full)
     _same(_weights(best_attempt_path(out)), full_weights)

@@ -336,7 +336,7 @@ def fix_agent(
                 "select_thresholds": outcome.select_thresholds,
                 "fine_tuning_data": fdata.note,
                 "stage": kept.name,
-                "stages": [asdict(x) for x in outcome.stages],
+                "stages": [x.to_dict() for x in outcome.stages],
             },
         },
         checkpoint=kept.checkpoint,
@@ -380,7 +380,7 @@ class Stage:
         """What the outcome reports of it."""
         return StageSummary(
             self.name, self.defense.spec.name, len(self.log), self.selected,
-            "fixed" if self.fixed else "not fixed", self.after,
+            "fixed" if self.fixed else "not fixed", self.after, self.log,
         )  # fmt: skip
 
 

@@ -55,11 +55,28 @@ class StageSummary:
     """``fixed`` or ``not fixed``."""
     after: list[Check]
     """The requirements' evaluations of its kept epoch (clean first)."""
+    log: list[EpochRow] = field(default_factory=list)
+    """Its per-epoch evaluations (the kept stage's are also :attr:`FixOutcome.log`), so
+    the stage that was not kept still shows how it went."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """As JSON-ready values (log rows in the training log's columns)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["after"] = [asdict(c) for c in self.after]
+        d["log"] = [row.to_dict() for row in self.log]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> StageSummary:
-        """From :func:`dataclasses.asdict`'s form (a checkpoint's or a JSON's)."""
-        return cls(**{**d, "after": [Check(**c) for c in d["after"]]})
+        """:meth:`to_dict`'s inverse (a checkpoint's or a JSON's; one written before
+        stages kept their logs has none)."""
+        return cls(
+            **{
+                **d,
+                "after": [Check(**c) for c in d["after"]],
+                "log": [EpochRow.from_dict(r) for r in d.get("log", [])],
+            }
+        )
 
 
 @dataclass
@@ -186,5 +203,5 @@ class FixOutcome:
         d["after"] = [asdict(c) for c in self.after]
         d["select_seeds"] = list(self.select_seeds)
         d["log"] = [row.to_dict() for row in self.log]
-        d["stages"] = [asdict(x) for x in self.stages]
+        d["stages"] = [x.to_dict() for x in self.stages]
         return {**d, "exit_code": self.exit_code}
