@@ -72,6 +72,21 @@ def test_bad_checkpoints_exit_2(capsys, tmp_path):
         assert code == 2 and msg in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["scan", ZOO],
+        ["fix", ZOO, "--attack", "sa-pgd(eps=0.1)", "--min-return", "25", "--out", "h.safetensors"],
+    ],
+)
+def test_a_plot_without_matplotlib_is_refused_before_any_work(capsys, tmp_path, monkeypatch, argv):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # (import fails, as uninstalled)
+    code, out, err = run(capsys, *argv, "--plot", "p.png")
+    assert code == 2 and "matplotlib" in err and len(err.strip().splitlines()) == 1, err
+    assert "evaluating" not in out + err and list(tmp_path.iterdir()) == []
+
+
 def test_scan_writes_json_and_plot(capsys, tmp_path):
     js, png = tmp_path / "scan.json", tmp_path / "scan.png"
     code, out, err = run(

@@ -319,9 +319,13 @@ _OUTPUT_KINDS = {"--json": "json", "--plot": "png"}
 def check_output(path: str | Path | None, flag: str) -> None:
     """Refuse an output path that cannot be written, before any work: a directory, a
     missing directory, or an existing file that is not an earlier output of the same kind
-    (a ``--json`` never replaces a checkpoint)."""
+    (a ``--json`` never replaces a checkpoint); a ``--plot`` without matplotlib."""
     if not path:
         return
+    if flag == "--plot":  # (not after an hour of training)
+        from robustcheck.plots import pyplot
+
+        pyplot()
     target = Path(path)
     if target.is_dir():
         raise UsageError(f"{flag} {path} is a directory: give a file path")
