@@ -18,6 +18,8 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import torch
 from torch import nn
 
+from robustcheck.errors import UsageError
+
 HIDDEN = 256
 CLIP_RANGE = 5.0
 STD_EPS = 1e-2  # GoFAR's normaliser floors the std at 0.01
@@ -189,6 +191,13 @@ class LoadedAgent:
         metadata an adapter declares (its ``meta`` attribute), or with its type's name."""
         if isinstance(agent, LoadedAgent):
             return agent
+        missing = [a for a in ("obs_dim", "goal_dim", "act") if not hasattr(agent, a)]
+        if missing:  # (a bare torch actor knows neither its input layout nor its sizes)
+            raise UsageError(
+                f"a {type(agent).__name__} is not an agent (no {', '.join(missing)}): wrap a "
+                "torch actor with rc.agents.from_torch(actor, obs_dim, goal_dim), or pass a "
+                "zoo name, a checkpoint or an SB3 zip"
+            )
         declared = getattr(type(agent), "declares_meta", False) and getattr(agent, "meta", None)
         return cls(agent, dict(declared) if declared else {"name": type(agent).__name__})
 

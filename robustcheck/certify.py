@@ -41,7 +41,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import torch
 from torch import nn
@@ -49,6 +49,12 @@ from torch import nn
 from robustcheck.agent import Agent, GCAgent, LoadedAgent, WithInputStats
 from robustcheck.attacks import Attack, GradientAttack
 from robustcheck.errors import UsageError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    Batch = torch.Tensor | np.ndarray
+    """A batch of raw states or goals, ``(n, dim)``: a tensor or an array."""
 
 __all__ = [
     "METHODS",
@@ -124,8 +130,8 @@ class ActionChange(GradientAttack):
 
 def empirical_change(
     agent: Agent | LoadedAgent,
-    s: torch.Tensor,
-    g: torch.Tensor,
+    s: Batch,
+    g: Batch,
     threat: Attack,
     *,
     steps: int = 20,
@@ -136,7 +142,7 @@ def empirical_change(
     so the answer is deterministic); step ``2.5·ε/steps``. A lower bound of the true
     maximum."""
     net = LoadedAgent.of(agent).agent
-    s, g = s.detach().float(), g.detach().float()
+    s, g = _batch(s), _batch(g)
     common: dict[str, Any] = dict(
         eps=threat.eps,
         target=threat.target,
@@ -193,6 +199,11 @@ class PolicyNet:
         if self.scale is None or self.shift is None:
             return a
         return a * self.scale.double() + self.shift.double()
+
+
+def _batch(x: Batch) -> torch.Tensor:
+    """A float32 tensor of ``x`` (tensors and numpy arrays alike), outside any graph."""
+    return torch.as_tensor(x).detach().float()
 
 
 def _unwrap(agent: Agent) -> Agent:
@@ -413,8 +424,8 @@ def _feature_box(
 
 def action_bounds(
     agent: Agent | LoadedAgent,
-    s: torch.Tensor,
-    g: torch.Tensor,
+    s: Batch,
+    g: Batch,
     threat: Attack,
     *,
     method: str = "crown",
@@ -432,7 +443,7 @@ def action_bounds(
     inner = LoadedAgent.of(agent).agent
     net = policy_network(inner)
     _check_layers(net)
-    s, g = s.detach().float(), g.detach().float()
+    s, g = _batch(s), _batch(g)
     if s.ndim != 2 or g.ndim != 2 or len(s) != len(g):
         raise UsageError(f"states and goals must be (n, dim) batches, got {s.shape} and {g.shape}")
     if s.shape[-1] != inner.obs_dim or g.shape[-1] != inner.goal_dim:
@@ -457,8 +468,8 @@ def action_bounds(
 
 def certified_bound(
     agent: Agent | LoadedAgent,
-    s: torch.Tensor,
-    g: torch.Tensor,
+    s: Batch,
+    g: Batch,
     threat: Attack,
     *,
     method: str = "crown",

@@ -43,6 +43,10 @@ ENV_VAR = "ROBUSTCHECK_ZOO"
 PACKAGED = Path(__file__).resolve().parent / "_agents"
 """The zoo inside the installed package: the default agent(s)."""
 
+FULL_ZOO_HINT = (
+    "the full zoo is the repository's agents/ (pass --zoo DIR or set ROBUSTCHECK_ZOO to use it)"
+)
+"""What a user of the installed wheel alone is told when a zoo agent is not there."""
 CHECKOUT = Path(__file__).resolve().parents[1] / "agents"
 """The full zoo of a repository checkout (absent in an installed wheel)."""
 
@@ -169,7 +173,8 @@ class Zoo:
             if d.writable:
                 return d.path
         raise UsageError(
-            "no writable zoo directory: pass --zoo DIR (or set ROBUSTCHECK_ZOO) to choose one"
+            "no writable zoo directory (the installed package's agents are read-only): pass "
+            "--zoo DIR (or set ROBUSTCHECK_ZOO) to choose one"
         )
 
     def entries(self) -> dict[str, dict[str, Any]]:
@@ -190,10 +195,19 @@ class Zoo:
                 out.setdefault(name, (entry, d))
         return out
 
+    @property
+    def packaged_only(self) -> bool:
+        """Whether the search path holds only the installed package's default agents."""
+        return all(d.source == "package" for d in self.dirs)
+
+    def _full_zoo_hint(self) -> str:
+        return f"; {FULL_ZOO_HINT}" if self.packaged_only else ""
+
     def _unknown(self, name: str) -> UsageError:
         known = _some(self.entries())
         return UsageError(
             f"{name!r} is not in the zoo: `robustcheck zoo list` names them ({known})"
+            + self._full_zoo_hint()
         )
 
     def resolve(self, name_or_path: str | Path) -> tuple[Path, str]:
@@ -207,7 +221,10 @@ class Zoo:
         if path.suffix == ".safetensors" or path.exists():
             return path, path.stem if path.exists() else ref
         known = _some(located)
-        raise UsageError(f"{ref!r} is neither a zoo agent nor a file: zoo agents are {known}")
+        raise UsageError(
+            f"{ref!r} is neither a zoo agent nor a file: zoo agents are {known}"
+            + self._full_zoo_hint()
+        )
 
     def load(self, name_or_path: str | Path) -> LoadedAgent:
         """Load a zoo agent or a checkpoint file with its metadata."""

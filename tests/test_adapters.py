@@ -569,6 +569,9 @@ def test_from_torch_sequential_actor():
     assert z_s.shape == one_s.shape == (10,) and z_g.shape == one_g.shape == (3,)
     r = evaluate(agent, "FetchReach-v4", "uniform(eps=0.1)", episodes=2)
     assert isinstance(r, Result) and r.returns.shape == (1, 2)
+    # the bare module is no agent: the error names the wrapper, before any work
+    with pytest.raises(UsageError, match=r"Sequential is not an agent .*from_torch"):
+        evaluate(net, "FetchReach-v4", None, episodes=2)
 
 
 def test_from_torch_needs_an_encoder_for_other_modules():

@@ -117,6 +117,11 @@ def test_the_bound_is_zero_at_zero_eps_and_grows_with_eps(reach_agent, reach_bat
         assert all(a < b for a, b in itertools.pairwise(means)), (method, means)
         if method == "ibp":  # intervals are inclusion-monotone: per state, too
             assert all((a <= b + 1e-12).all() for a, b in itertools.pairwise(bounds))
+    # numpy batches are bounded as the same tensors
+    ball = Uniform(eps=0.1)
+    as_arrays = certified_bound(reach_agent, s.numpy(), g.numpy(), ball)
+    assert torch.equal(as_arrays, certified_bound(reach_agent, s, g, ball))
+    assert empirical_change(reach_agent, s.numpy()[:8], g.numpy()[:8], ball).shape == (8,)
 
 
 def test_action_bounds_contain_every_action_of_the_ball(reach_agent, reach_batch):

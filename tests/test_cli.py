@@ -32,6 +32,8 @@ def run(capsys, *argv):
         (["scan", ZOO, "--attack", "fgsm(eps=0.1)"], "unknown attack"),
         (["scan", ZOO, "--attack", "scr-pgd(eps=nan)"], "finite"),
         (["scan", "no/such-agent"], "neither a zoo agent nor a file"),
+        (["atacks"], "unknown command 'atacks' (did you mean attacks?)"),
+        (["resluts", "--seeds", "0"], "did you mean results?"),
         (["collect", "--env", "FetchFly-v4", "--out", "x"], "unknown env id"),
         (
             [*TRAIN, "--threads", "-1"],

@@ -11,6 +11,7 @@ User mistakes print one line naming the problem and the fix and exit with code 2
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import os
 import sys
@@ -27,7 +28,7 @@ COMMANDS: dict[str, str] = {
     "attacks": "list every attack kind with its keys, defaults and meaning",
     "collect": "collect an offline dataset (Minari format)",
     "train": "train an agent offline on a dataset",
-    "fix": "harden an agent that fails robustness requirements (SCAA / SAR fine-tuning)",
+    "fix": "harden an agent that fails robustness requirements (SCAA, SAR, SAReg; re-verified)",
     "results": "scan the whole zoo and write agents/RESULTS.md",
     "reproduce": "train and scan several seeds (the paper's protocol)",
     "zoo": "list the agent zoo, show one entry (its commands), add a trained agent or remove one",
@@ -63,7 +64,8 @@ def build_parser(full: Iterable[str] | None = None) -> argparse.ArgumentParser:
     wanted = set(COMMANDS if full is None else full)
     p = Parser(
         prog="robustcheck",
-        description="Adversarial robustness tests for goal-conditioned RL agents (Fetch tasks).",
+        description="Adversarial robustness tests for goal-conditioned RL agents on any "
+        f"Gymnasium goal env (the Fetch tasks built in). Without a command: {DEFAULT_COMMAND}.",
     )
     p.add_argument("--version", action="version", version=f"robustcheck {__version__}")
     sub = p.add_subparsers(dest="command", metavar="{" + ",".join(COMMANDS) + "}")
@@ -86,10 +88,26 @@ def _which(argv: list[str]) -> str | None:
     return DEFAULT_COMMAND  # `robustcheck --seeds 0-4`: options of the default command
 
 
+def _mistyped_command(argv: list[str]) -> str | None:
+    """Why a first word that is close to a command's name, and neither a zoo name (they
+    have a ``/``) nor a file, is refused rather than scanned as an agent."""
+    word = argv[0] if argv else ""
+    if not word or word.startswith("-") or word in COMMANDS or "/" in word or "." in word:
+        return None
+    close = difflib.get_close_matches(word, COMMANDS, n=1, cutoff=0.7)
+    if not close or os.path.exists(word):
+        return None
+    return f"unknown command {word!r} (did you mean {close[0]}?): see robustcheck --help"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``robustcheck`` console script."""
     argv = list(sys.argv[1:] if argv is None else argv)
     command = _which(argv)
+    typo = _mistyped_command(argv)
+    if typo:
+        print(f"robustcheck: error: {typo}", file=sys.stderr)
+        return 2
     if command is not None and (not argv or argv[0] not in COMMANDS):
         argv = [command, *argv]
     parser = build_parser(full=[command] if command else [])

@@ -369,7 +369,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--algo",
         default=None,
         help="fine-tuning algorithm: ddpg, gcsl or gofar (±-simsr); default: the agent's own, "
-        "or for an agent another tool trained ddpg with critics, gcsl without",
+        "or gcsl for an agent another tool trained (its critics, if any, refitted for the SA "
+        "evaluations; --algo ddpg fine-tunes actor and critics by DDPG+HER)",
     )
     fx.add_argument(
         "--export",

@@ -98,6 +98,7 @@ def _list(zoo: Any, entries: dict[str, dict[str, Any]], args: argparse.Namespace
     from rich.table import Table
 
     from robustcheck.results import paper_nature, planned
+    from robustcheck.zoo import FULL_ZOO_HINT
 
     check_output(args.json_path, "--json")
     if args.json_path:
@@ -131,11 +132,8 @@ def _list(zoo: Any, entries: dict[str, dict[str, Any]], args: argparse.Namespace
             line += " · missing " + "; ".join(f"{e}: {', '.join(a)}" for e, a in missing.items())
         lines.append(line)
     lines.append("search path: " + "; ".join(f"{d.path} [{d.source}]" for d in zoo.dirs))
-    if all(d.source == "package" for d in zoo.dirs):
-        lines.append(
-            "only the packaged default agents: the full zoo is the repository's agents/ "
-            "(pass --zoo DIR or set ROBUSTCHECK_ZOO to use it)"
-        )
+    if zoo.packaged_only:
+        lines.append(f"only the packaged default agents: {FULL_ZOO_HINT}")
     for line in lines:
         print(line)
     return 0
