@@ -145,7 +145,7 @@ def test_the_search_path_explicit_then_env_var_then_checkout_then_package(tmp_zo
     assert zoo.source_of("FetchPush-v4/gofar").source == "checkout"
     only_package = Zoo([d for d in zoo.dirs if d.source == "package"])
     assert set(only_package.entries()) == {"FetchReach-v4/ddpg", "FetchReach-v4/gcsl"}
-    with pytest.raises(UsageError, match="no writable zoo directory .*read-only"):
+    with pytest.raises(UsageError, match=r"no writable zoo directory .*read-only"):
         only_package.remove("FetchReach-v4/gcsl")
     # a user of the wheel alone is told where the rest of the zoo is; a checkout's is not
     with pytest.raises(UsageError, match="full zoo is the repository's agents/"):
