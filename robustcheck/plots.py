@@ -5,6 +5,7 @@ Every plot is written atomically: a killed run never leaves half a PNG.
 
 from __future__ import annotations
 
+import textwrap
 from io import BytesIO
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -75,7 +76,7 @@ def plot_scan(
         ax.set_ylabel("discounted return")
         ax.set_ylim(bottom=0)
         ax.legend(fontsize=8, ncol=2)
-    ax.set_title(title, fontsize=10)
+    ax.set_title(textwrap.fill(title, 85), fontsize=10)  # (names and notes run long)
     fig.tight_layout()
     save_png(fig, path)
 

@@ -95,6 +95,11 @@ def scan_agents(
     statistics) needs a single agent."""
     check_variant(attacks, target, space, update, columns)
     check_one_pass(one_pass, ray)
+    if attacks and len(eps_values) > 1:  # (each row would run the same specs again)
+        raise UsageError(
+            "several ε values make one row of the paper's attack set each: your own attacks "
+            "(--attack) carry their ε in their specs (eps=); give one --eps value or none"
+        )
     if stats is not None and len(agents) != 1:
         raise UsageError("stats= are one agent's input statistics: scan one agent with them")
     plans = []

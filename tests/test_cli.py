@@ -33,6 +33,7 @@ def run(capsys, *argv):
         (["scan", ZOO, "--attack", "scr-pgd(eps=nan)"], "finite"),
         (["scan", "no/such-agent"], "neither a zoo agent nor a file"),
         (["atacks"], "unknown command 'atacks' (did you mean attacks?)"),
+        (["scan", ZOO, "--attack", "uniform(eps=0.2)", "--eps", "0.05,0.1"], "carry their ε"),
         (["resluts", "--seeds", "0"], "did you mean results?"),
         (["collect", "--env", "FetchFly-v4", "--out", "x"], "unknown env id"),
         (
@@ -97,8 +98,6 @@ def test_scan_writes_json_and_plot(capsys, tmp_path):
         ZOO,
         "--episodes",
         "2",
-        "--eps",
-        "0.05,0.1",
         "--attack",
         "uniform(eps=0.1)",
         "--attack",
@@ -114,6 +113,9 @@ def test_scan_writes_json_and_plot(capsys, tmp_path):
     assert len(doc["attacks"]["0.1"]) == 2
     assert png.read_bytes()[:4] == b"\x89PNG"
     assert "Nature" in out
+    words = " ".join(out.split())  # (the title wraps): the specs' own ε, not --eps's
+    assert "each attack's own ε, target and space" in words and "as given" in out
+    assert "SA attacks used" not in out + err  # no SA attack ran: no critic to name
 
 
 def test_scan_refuses_unwritable_json_before_evaluating(capsys, tmp_path):

@@ -64,7 +64,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         metavar="PKL",
         help="(SB3 zip) the VecNormalize file it was trained behind (read without unpickling)",
     )
-    sc.add_argument("--eps", default="0.1", help="ε values, comma-separated (default 0.1)")
+    sc.add_argument(
+        "--eps",
+        default="0.1",
+        help="ε values of the paper's attack set and of --certify, comma-separated (default "
+        "0.1; an --attack spec carries its own eps=)",
+    )
     sc.add_argument("--space", choices=SPACES, default="norm", help="ε space (default %(default)s)")
     sc.add_argument(
         "--target", choices=TARGETS, default="state", help="perturbed input (default state)"
@@ -172,8 +177,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
 
         loaded, _, env_id, _ = agents[0]
         clean, table = scans[0]
-        note = _space_note(table, args.space)
-        plot_scan(args.plot_path, clean, table, title=f"{loaded.name} on {env_id} ({note})")
+        note = _space_note(table, args)
+        plot_scan(args.plot_path, clean, table, title=f"{loaded.name} on {env_id}: {note}")
         console.print(f"wrote {args.plot_path}")
     return 0
 
@@ -195,11 +200,15 @@ def _resolve(name: str, args: argparse.Namespace, given: Any) -> tuple[Any, Any,
     return loaded, env, env_id, goal
 
 
-def _space_note(table: Any, space: str) -> str:
-    stats = next((r.stats_source for row in table.values() for _, r in row), None)
-    if space == "norm":
-        return f"ε in the normalised input space (statistics: {stats})"
-    return "ε in the raw observation space"
+def _space_note(table: Any, args: argparse.Namespace) -> str:
+    """What the title says of ε: the paper set's target and space, or the given specs'."""
+    stats = next((r.stats_source for row in table.values() for _, r in row if r.stats_source), None)
+    of_stats = f" (statistics: {stats})" if stats else ""
+    if args.attack:
+        return f"each attack's own ε, target and space{of_stats}"
+    if args.space == "norm":
+        return f"target={args.target}, ε in the normalised input space{of_stats}"
+    return f"target={args.target}, ε in the raw observation space"
 
 
 def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argparse.Namespace,
@@ -213,8 +222,8 @@ def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argpar
     )  # fmt: skip
     t = Table(
         title=f"{loaded.name} on {goal.label}: discounted return (γ=0.98, {goal.horizon} "
-        f"steps, max {goal.max_return:.1f}), target={args.target}{variant}, "
-        f"{_space_note(table, args.space)}, {len(args.seeds)} seed(s) × {args.episodes} "
+        f"steps, max {goal.max_return:.1f}){variant}, "
+        f"{_space_note(table, args)}, {len(args.seeds)} seed(s) × {args.episodes} "
         "episodes"
     )
     t.add_column("ε")
@@ -227,7 +236,8 @@ def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argpar
         for _, r in row:
             cell = f"{r.mean:.2f} ± {r.std:.2f}"
             cells.append(f"[bold red]{cell}[/]" if r.mean == worst else cell)
-        t.add_row(f"{eps:g}", f"{clean.mean:.2f} ± {clean.std:.2f}", *cells)
+        label = "as given" if args.attack else f"{eps:g}"
+        t.add_row(label, f"{clean.mean:.2f} ± {clean.std:.2f}", *cells)
     print_wide(t, width=200, stderr=False)
     certs = None
     if args.certify:
@@ -239,8 +249,9 @@ def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argpar
         )  # fmt: skip
         print_wide(certify_table(certs), width=200, stderr=False)
     console = ctx.console
-    if loaded.agent.q is not None and loaded.critic:
-        console.print(f"SA attacks used the {loaded.critic}.")
+    critic = next((r.critic for row in table.values() for _, r in row if r.critic), None)
+    if critic:  # (only when an SA attack ran)
+        console.print(f"SA attacks used the {critic}.")
     if goal.dense or not goal.uses_threshold:
         console.print(f"The metric's reward: {goal.reward_note}.", markup=False, highlight=False)
     return certs
