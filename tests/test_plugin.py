@@ -152,6 +152,23 @@ def test_precedence_cli_over_env_over_ini_over_profile_over_marker(pytester, mon
     assert "EPISODES 2" in pytester.runpytest("-s", "--robustcheck-profile", "fast").stdout.str()
 
 
+@pytest.mark.parametrize(
+    "args, env",
+    [(["--robustcheck-seeds", "x"], {}), (["--robustcheck-episodes", "0"], {}),
+     ([], {"ROBUSTCHECK_EPISODES": "abc"}),
+     (["--robustcheck-report", "no/such/dir/r.json"], {})],
+)  # fmt: skip
+def test_a_bad_option_value_is_one_usage_error_at_start_up(pytester, monkeypatch, args, env):
+    for k, v in env.items():
+        monkeypatch.setenv(k, v)
+    pytester.makepyfile("def test_a(robustness):\n    pass\n\ndef test_b(robustness):\n    pass\n")
+    result = pytester.runpytest(*args)
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    err = result.stderr.str()
+    assert err.count("robustcheck: ") == 1 and "Traceback" not in err, err
+    assert not (pytester.path / "no").exists()
+
+
 def test_impossible_threshold_is_a_clear_error(pytester):
     pytester.makepyfile(
         f"def test_x(robustness):\n"

@@ -92,6 +92,13 @@ def pytest_configure(config: pytest.Config) -> None:
         "robustness(episodes=None, seeds=None, min_return=None, workers=None): per-test "
         "defaults for robustcheck evaluations (command line, env vars and ini win)",
     )
+    for opt in EVAL_OPTIONS:  # a bad value is one usage error now, not one per test
+        _setting(config, opt, None)
+    report = config.getoption("robustcheck_report") or config.getini("robustcheck_report")
+    if report and (Path(report).is_dir() or not Path(report).parent.is_dir()):
+        raise pytest.UsageError(  # (before the run, not after it; no directory made)
+            f"robustcheck: cannot write the report {report}: give a file in an existing directory"
+        )
     config.stash[STATE] = _State()
     config.pluginmanager.register(_Collector(config), "robustcheck-collector")
 
