@@ -58,12 +58,13 @@ def test_failing_scr_assertion_is_fixed_and_then_passes(capsys, tmp_path, small_
     src = resolve(ZOO)[0]
     sha = file_sha256(src)
     out = tmp_path / "hardened.safetensors"
-    code, _, err = run(
+    code, stdout, err = run(
         capsys, "fix", ZOO, "--attack", SCR, "--min-return", str(MIN_RETURN),
         "--dataset", small_reach_data, "--budget", "3", *SMALL, "--out", str(out),
         "--json", str(tmp_path / "fix.json"), "--plot", str(tmp_path / "fix.png"),
     )  # fmt: skip
     assert code == 0, err
+    assert "fixed" in stdout and "after" in stdout  # the before/after table: the result
     assert (tmp_path / "fix.png").read_bytes()[:4] == b"\x89PNG"
     assert file_sha256(src) == sha  # the input is only read
     assert not work_dir(out).exists()
@@ -607,3 +608,25 @@ def test_the_recorded_recipe_drops_run_flags_and_own_outputs_and_refuses_no_comm
     assert recorded_train("robustcheck fix A --out b") is None  # a fix: no recipe
     assert recorded_train('robustcheck train --env "E') is None  # not a command line
     assert from_scratch_command(None, "ddpg+scaa", "x") is None
+
+
+def test_an_earlier_best_attempt_in_the_way_is_named_as_such(tmp_path):
+    from robustcheck.fix.workdir import check_paths
+
+    out = tmp_path / "h.safetensors"
+    best_attempt_path(out).write_bytes(b"x")  # a not-fixed run's output, not --out itself
+    with pytest.raises(UsageError, match=r"best attempt of an earlier fix to --out .*h\.saf"):
+        check_paths(None, out, resume=False, overwrite=False)
+    assert check_paths(None, out, resume=False, overwrite=True) == work_dir(out)
+
+
+def test_sar_on_an_agent_trained_without_simsr_says_it_adds_the_loss(tmp_path, small_reach_data):
+    from robustcheck import fix
+
+    said: list[str] = []
+    cfg = fix.FixConfig(defense="sar", budget=1, cycles=1, batches=2, batch_size=64)
+    req = Requirement(SCR, 31.0, seeds=(0,), episodes=1)
+    outcome = rc.fix_agent(ZOO, [req], tmp_path / "h.safetensors", cfg,
+                           dataset=small_reach_data, workers=1, say=said.append)  # fmt: skip
+    assert outcome.algo == "ddpg-simsr+sar"
+    assert any("not trained with: the fix adds it (ddpg-simsr+sar)" in m for m in said), said

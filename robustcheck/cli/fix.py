@@ -110,7 +110,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         Requirement(spec, args.min_return, tuple(args.seeds), args.episodes) for spec in args.attack
     ]
     outcome = _one(args.agent, reqs, Path(args.out), cfg, args, ctx, export=args.export)
-    print_wide(outcome_table(outcome))
+    print_wide(outcome_table(outcome), stderr=False)  # the result, as scan's table
     _report_paths(outcome, ctx.console)
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(outcome.to_dict(), indent=1))
@@ -277,10 +277,11 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
             console.print(f"[red]cannot fix {group.agent}[/]: {e}")
             outcomes.append(outcome)
             continue
-        print_wide(outcome_table(outcome))
+        print_wide(outcome_table(outcome), stderr=False)
         _report_paths(outcome, console)
-        if outcome.log:
+        if outcome.log:  # its epochs' curve, whether or not an agent was written
             plot_fix(out.with_suffix(".png"), outcome)
+            console.print(f"wrote {out.with_suffix('.png')}")
         outcomes.append(outcome)
     if made and out_dir.is_dir() and not any(out_dir.iterdir()):
         out_dir.rmdir()  # nothing was written: leave no empty directory behind
@@ -303,7 +304,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
             f"{worst_a:+.2f}" if worst_a is not None else "—",
             ", ".join(p for p in (o.out, o.exported) if p) or "—",
         )
-    print_wide(summary)
+    print_wide(summary, stderr=False)
     console.print("(worst: the smallest margin over a threshold; ≥ 0 passes)")
     if args.json_path:
         doc = {"report": str(args.from_report), "fixes": [o.to_dict() for o in outcomes]}

@@ -199,6 +199,11 @@ def fix_agent(
     defense = choose_defense(meta, failing, cfg, algo=algo)
     if cfg.defense == "auto":
         say(f"defence auto → {defense.name}: {defense.reason}")
+    if "sar" in defense.name.split("+") and not algo.simsr:  # (said, not silently done)
+        say(
+            f"SAR regularises SimSR's representation loss, which {parent.name} was not "
+            f"trained with: the fix adds it ({defense.spec.name})"
+        )
     fdata = fine_tuning_data(
         parent, env_id, env_kwargs=kwargs, dataset=dataset, rollouts=rollouts, noise=rollout_noise,
         seed=cfg.seed, zoo=zoo, say=say, progress=on_collect, workers=workers,
@@ -298,7 +303,7 @@ def fix_agent(
         outcome.why_nothing_written = why_not_improved(before, after, reqs, clean_floor)
         say(
             f"no {' or '.join(s.name for s in stages)} epoch improved on {parent.name}: "
-            f"{outcome.why_nothing_written}; nothing written"
+            f"{outcome.why_nothing_written}; no agent written"
         )
         shutil.rmtree(work, ignore_errors=True)
         outcome.wall_s = time.perf_counter() - t_start

@@ -70,7 +70,10 @@ def check_paths(src: Path | None, out: Path, resume: bool, overwrite: bool) -> P
                 "--resume to finish it"
             )
         if path.exists() and not overwrite:
-            raise UsageError(f"{path} already exists: choose another --out or pass --overwrite")
+            what = "" if path == out else f" (the best attempt of an earlier fix to --out {out})"
+            raise UsageError(
+                f"{path} already exists{what}: choose another --out or pass --overwrite"
+            )
     if work.exists() and not (work / "plan.json").exists():
         shutil.rmtree(work)  # an older robustcheck's plan, killed before it was written
     if resume and not (work / "plan.json").exists():
