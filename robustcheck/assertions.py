@@ -17,7 +17,7 @@ from robustcheck.zoo import Zoo
 class RobustnessError(AssertionError):
     """An agent's return under attack fell below its threshold."""
 
-    def __init__(self, message: str, result: Result, min_return: float):
+    def __init__(self, message: str, result: Result, min_return: float | None):
         super().__init__(message)
         self.result, self.min_return = result, min_return
 
@@ -69,7 +69,7 @@ def format_table(
 
 def assert_robust(
     result: Result,
-    min_return: float,
+    min_return: float | None = None,
     *,
     clean: Result | None = None,
     max_drop: float | None = None,
@@ -78,7 +78,8 @@ def assert_robust(
     """Fail unless ``result``'s mean discounted return is at least ``min_return``.
 
     ``max_drop`` (with ``clean``) also bounds the fractional drop from the clean return;
-    ``min_success`` the final-step success rate.
+    ``min_success`` the final-step success rate. Any of the three alone is a requirement;
+    none is a :class:`UsageError`.
     Returns the result, so assertions chain. A threshold above the attainable maximum
     (≈ 31.8) is a :class:`UsageError`, not a failure.
 
@@ -88,9 +89,12 @@ def assert_robust(
         >>> rc.assert_robust(r, min_return=25)  # doctest: +SKIP
     """
     __tracebackhide__ = True
-    min_return = check_threshold(min_return, result.max_return, result.horizon)
+    if min_return is None and max_drop is None and min_success is None:
+        raise UsageError("give a requirement: min_return=, max_drop= (with clean=) or min_success=")
+    if min_return is not None:
+        min_return = check_threshold(min_return, result.max_return, result.horizon)
     problems = []
-    if result.mean < min_return:
+    if min_return is not None and result.mean < min_return:
         problems.append(f"mean return {result.mean:.2f} < min_return {min_return:g}")
     if max_drop is not None:
         if clean is None:

@@ -111,6 +111,16 @@ def _sniff(path: Path, head: bytes) -> None:
             f"{path} is {kind}, not a robustcheck checkpoint: robustcheck never unpickles "
             f"files. Save agents with robustcheck (safetensors).{hint}"
         )
+    other = next((k for magic, k in _OTHER_FILES if head.lstrip()[: len(magic)] == magic), None)
+    if other:  # (a report or a plot given as the agent)
+        raise CheckpointError(
+            f"{path} is {other}, not a robustcheck checkpoint: give a .safetensors agent, a zoo "
+            "name or an SB3 zip"
+        )
+
+
+_OTHER_FILES = ((b"\x89PNG", "a PNG image"), (b"{", "JSON"), (b"[", "JSON"), (b"#", "text"))
+"""Leading bytes of files a user may pass as an agent by mistake."""
 
 
 def load_tensors(path: str | os.PathLike[str]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:

@@ -125,7 +125,8 @@ def env_kwargs(text: str) -> dict[str, Any]:
 
 ENV_KWARGS_HELP = (
     "JSON object of gym.make keyword arguments for --env, e.g. "
-    "'{\"continuing_task\": false}' (default: the registered ones)"
+    "'{\"continuing_task\": false}' (default: those the agent was trained with, else the "
+    "registered ones)"
 )
 """Help text of ``--env-kwargs`` (every command that makes an env)."""
 
@@ -159,6 +160,12 @@ class Option:
     @property
     def dest(self) -> str:
         return self.name.replace("-", "_")
+
+    @property
+    def shown_default(self) -> str:
+        """The default as a user writes it (``[0, 1]`` → ``0,1``; ``""`` for none)."""
+        d = self.default
+        return ",".join(map(str, d)) if isinstance(d, list) else str(d)
 
 
 EVAL_OPTIONS: tuple[Option, ...] = (

@@ -70,7 +70,12 @@ def test_bad_checkpoints_exit_2(capsys, tmp_path):
     tampered.write_bytes(good[:-4] + bytes(b ^ 0xFF for b in good[-4:]))
     pkl = tmp_path / "agent.safetensors"
     pkl.write_bytes(pickle.dumps({"weights": [1, 2, 3]}))
-    for path, msg in ((truncated, "truncated"), (tampered, "integrity"), (pkl, "pickle")):
+    report = tmp_path / "report.json"
+    report.write_text('{"version": 1, "evaluations": []}')
+    png = tmp_path / "scan.png"
+    png.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(64))
+    for path, msg in ((truncated, "truncated"), (tampered, "integrity"), (pkl, "pickle"),
+                      (report, "is JSON, not a"), (png, "is a PNG image, not a")):  # fmt: skip
         code, _, err = run(capsys, "scan", str(path), "--episodes", "1")
         assert code == 2 and msg in err and "Traceback" not in err
 
@@ -381,3 +386,19 @@ def test_simsr_trains_with_the_bounded_scale_unless_told_the_literal_one(tmp_pat
     assert bounded_scale(0.98) == pytest.approx(0.02)
     agent = GCAgent(10, 3, 4)
     assert WithSimSR(GCSL(agent, TrainConfig()), agent, TrainConfig()).scale == 1.0
+
+
+def test_a_scan_of_an_agent_that_never_succeeds_says_so(capsys, tmp_path):
+    import torch
+
+    from robustcheck.agent import GCAgent
+    from robustcheck.checkpoint import save_agent
+
+    torch.manual_seed(0)
+    path = tmp_path / "untrained.safetensors"
+    save_agent(path, GCAgent(10, 3, 4), {"env_id": "FetchReach-v4", "algo": "ddpg"})
+    code, _, err = run(capsys, "scan", str(path), "--episodes", "2", "--attack", "uniform")
+    assert code == 0, err
+    assert "No clean episode succeeded" in " ".join(err.split())
+    code, _, err = run(capsys, "scan", ZOO, "--episodes", "2", "--attack", "uniform")
+    assert "No clean episode succeeded" not in err  # the zoo agent does

@@ -131,6 +131,11 @@ def test_assertion_helpers(zoo_agent):
         rc.assert_robust(broken, min_return=0, min_success=0.5)
     with pytest.raises(RobustnessError, match="dropped"):
         rc.assert_robust(broken, min_return=0, clean=clean, max_drop=0.5)
+    with pytest.raises(RobustnessError, match="dropped"):  # a requirement on its own
+        rc.assert_robust(broken, clean=clean, max_drop=0.5)
+    assert rc.assert_robust(clean, clean=clean, max_drop=0.0) is clean
+    with pytest.raises(UsageError, match="give a requirement"):
+        rc.assert_robust(clean)
     with pytest.raises(RobustnessError, match="not the more robust"):
         rc.assert_more_robust(broken, clean, clean_a=clean, clean_b=clean)
     with pytest.raises(UsageError, match="can never be met"):

@@ -173,7 +173,7 @@ def test_only_agents_robustcheck_trained_have_a_recipe():
 def test_the_mode_is_validated_and_old_plans_stay_resumable():
     assert "from_scratch" not in FixConfig().to_dict()  # plans before the option resume
     assert FixConfig(from_scratch="fallback").to_dict()["from_scratch"] == "fallback"
-    with pytest.raises(UsageError, match="--from-scratch"):
+    with pytest.raises(UsageError, match=r"from_scratch .always.: choose never, fallback, only"):
         FixConfig(from_scratch="always")
 
 

@@ -59,7 +59,7 @@ def pytest_addoption(parser: pytest.Parser) -> None:
             dest=f"robustcheck_{opt.dest}",
             default=None,
             help=f"{opt.help} (env ROBUSTCHECK_{opt.dest.upper()}, ini robustcheck_{opt.dest}; "
-            f"default {opt.default})",
+            f"default {opt.shown_default or 'none'})",
         )
         parser.addini(f"robustcheck_{opt.dest}", opt.help, default=None)
     group.addoption(

@@ -6,7 +6,7 @@ import argparse
 import json
 from typing import Any
 
-from robustcheck.cli.common import Context, print_wide
+from robustcheck.cli.common import Context, plain, print_wide
 
 HELP = "list every attack kind with its keys, defaults and meaning"
 
@@ -51,10 +51,10 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         keys = "\n".join(
             f"{x.name} ({_fmt(x.default)}"
             + (f"; also {', '.join(x.aliases)}" if x.aliases else "")
-            + f"): {x.doc}"
+            + f"): {plain(x.doc)}"
             for x in k.keys
         )
-        what = k.doc + ("\n(needs a critic Q(s, g, a))" if k.needs_critic else "")
+        what = plain(k.doc) + ("\n(needs a critic Q(s, g, a))" if k.needs_critic else "")
         table.add_row(k.name, what, keys or "—")
     print_wide(table, width=140, stderr=False)
     print("aliases: clean, nature = none; worst-of = worst. Example: " + kinds[-2].example)

@@ -28,7 +28,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--expert-fraction",
         type=float,
         default=0.0,
-        help="share of scripted-expert episodes, the rest random (default %(default)s; "
+        help="share of scripted-expert episodes, the rest by --policy (default %(default)s; "
         "the paper: 0.1 for the object tasks; the experts are the Fetch tasks' only)",
     )
     add_expert_exploration(co)

@@ -62,6 +62,16 @@ def console() -> Any:
     return Console(stderr=True)
 
 
+def plain(text: str) -> str:
+    """Docstring text for the terminal: ``code`` marks dropped (``x`` → x).
+
+    Example:
+        >>> plain("``eps_goal`` sets ``x + U(−ε, ε)``")
+        'eps_goal sets x + U(−ε, ε)'
+    """
+    return text.replace("``", "")
+
+
 def print_wide(table: Any, width: int = 120, stderr: bool = True) -> None:
     """Print a rich table without wrapping its cells (attack specs, agent names), whatever
     width a pipe reports; on stderr, or stdout for a command's main output."""
@@ -190,7 +200,8 @@ class LogProgress:
 def add_eval_options(p: argparse.ArgumentParser) -> None:
     """``--episodes --seeds --workers --device --zoo``: shared with the pytest plugin."""
     for opt in EVAL_OPTIONS:
-        p.add_argument(f"--{opt.name}", type=opt.type, default=opt.default, help=opt.help)
+        shown = f" (default {opt.shown_default})" if opt.shown_default else ""
+        p.add_argument(f"--{opt.name}", type=opt.type, default=opt.default, help=opt.help + shown)
 
 
 def add_env_options(

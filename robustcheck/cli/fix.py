@@ -30,6 +30,7 @@ from robustcheck.cli.common import (
     add_threads,
     check_output,
     config_from_args,
+    plain,
     print_wide,
     set_threads,
     zoo_of,
@@ -39,7 +40,7 @@ from robustcheck.fix import FixConfig, FixOutcome, Requirement, fix_agent
 from robustcheck.fix.outcome import FROM_SCRATCH
 from robustcheck.options import ENV_KWARGS_HELP, env_kwargs, int_list, seeds_text
 
-HELP = "harden an agent that fails robustness requirements (SCAA / SAR / SAReg fine-tuning)"
+HELP = "harden an agent that fails robustness requirements (SCAA, SAR, SAReg; re-verified)"
 
 
 def fix_config(args: argparse.Namespace) -> FixConfig:
@@ -321,7 +322,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     fx = sub.add_parser(
         "fix",
         help=HELP,
-        description=__doc__,
+        description=plain(f"{HELP}.\n\n{(__doc__ or '').split(chr(10), 2)[2]}"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     fx.add_argument("agent", nargs="?", help="zoo name, checkpoint or SB3 zip to harden")
@@ -472,7 +473,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--from-report", default=None, help="a pytest --robustcheck-report JSON: fix its failures"
     )
     fx.add_argument(
-        "--out-dir", default="hardened", help="(--from-report) where hardened agents go"
+        "--out-dir",
+        default="hardened",
+        help="(--from-report) where hardened agents go (default hardened/)",
     )
     add_ray_option(fx, "(--from-report) fix the agents, on a filesystem the workers share,")
     fx.add_argument(

@@ -249,6 +249,11 @@ def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argpar
         )  # fmt: skip
         print_wide(certify_table(certs), width=200, stderr=False)
     console = ctx.console
+    if clean.success_rate == 0:  # (an untrained agent: a table of zeros says nothing)
+        console.print(
+            f"No clean episode succeeded: {loaded.name} does not solve {goal.label}, so the "
+            "attacks have nothing to take away; train it further before testing robustness."
+        )
     critic = next((r.critic for row in table.values() for _, r in row if r.critic), None)
     if critic:  # (only when an SA attack ran)
         console.print(f"SA attacks used the {critic}.")

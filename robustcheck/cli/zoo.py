@@ -53,6 +53,12 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     """Run one zoo action."""
     zoo = zoo_of(args)
     console = ctx.console
+    if (args.action or "list") == "list" and args.name:  # (`zoo list extra`, `zoo NAME`)
+        raise UsageError(
+            f"zoo list takes no NAME ({args.name!r}): robustcheck zoo show NAME shows one entry"
+        )
+    if args.action in ("show", "remove") and args.checkpoint:
+        raise UsageError(f"zoo {args.action} takes one NAME: drop {args.checkpoint!r}")
     if args.action == "remove":
         if not args.name:
             raise UsageError("usage: robustcheck zoo remove NAME")
@@ -78,7 +84,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
             console.print(f"converted {entry['converted_from']['file']} to {entry['file']}")
         console.print(
             f"added {args.name}: clean return {c['mean']:.2f} ± {c['std']:.2f}, "
-            f"success {c['success_rate']:.2f} ({len(args.seeds)} seeds × {args.episodes} episodes)"
+            f"success {c['success_rate']:.2f} ({len(args.seeds)} seed(s) × {args.episodes} "
+            "episodes)"
         )
         return 0
     entries = zoo.entries()

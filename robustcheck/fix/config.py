@@ -126,7 +126,8 @@ class FixConfig:
                 )
         if self.from_scratch not in SCRATCH_MODES:
             raise UsageError(
-                f"--from-scratch {self.from_scratch!r}: choose {', '.join(SCRATCH_MODES[1:])}"
+                f"from_scratch {self.from_scratch!r}: choose {', '.join(SCRATCH_MODES)} "
+                "(the CLI's --from-scratch is fallback, --from-scratch-only only)"
             )
         if any(int(x) < 0 for x in self.select_seeds):
             raise UsageError(f"--select-seeds must be non-negative, got {list(self.select_seeds)}")

@@ -216,7 +216,8 @@ def fix_agent(
     if cfg.from_scratch != "only":
         say(
             f"hardening {parent.name} with {defense.name.upper()} ({defense.spec.name}) on "
-            f"{fdata.note}: up to {cfg.budget} epochs × {cfg.cycles * cfg.batches} updates, "
+            f"{fdata.note}: up to {cfg.budget} epoch{'s' * (cfg.budget != 1)} × "
+            f"{cfg.cycles * cfg.batches} updates, "
             f"stopping early once every attack is {cfg.stop_margin:.0%} above its threshold"
             + (f"; augmentation {', '.join(map(str, attacks))}" if attacks else "")
             + (
@@ -261,7 +262,8 @@ def fix_agent(
         first = scratch.spec.settled_epoch(tcfg)
         say(
             f"training {scratch.spec.name} from scratch with {parent.name}'s recorded recipe "
-            f"on {fdata.note}: up to {tcfg.epochs} epochs (its own run's length) × "
+            f"on {fdata.note}: up to {tcfg.epochs} epoch{'s' * (tcfg.epochs != 1)} (its own run's "
+            "length) × "
             f"{tcfg.cycles * tcfg.batches} "
             f"updates{f', patience {tcfg.patience}' if tcfg.patience else ''}, in its input "
             "statistics; epochs chosen and stopped as the fine-tuning's"
