@@ -164,8 +164,8 @@ def test_the_min_return_message_names_the_maximum_and_the_maximum_itself_is_allo
         robustness_radius(_NeverEvaluated(), ENV, min_return=40)  # type: ignore[arg-type]
     msg = str(info.value)
     assert "40" in msg and f"{MAX_RETURN:.1f}" in msg and "maximum" in msg
-    for ok in (0.0, MAX_RETURN):  # valid: validation passes and evaluation is reached
-        with pytest.raises(AttributeError):
+    for ok in (0.0, MAX_RETURN):  # valid: the threshold passes, the object is then refused
+        with pytest.raises(UsageError, match="_NeverEvaluated is not an agent"):
             robustness_radius(_NeverEvaluated(), ENV, min_return=ok)  # type: ignore[arg-type]
 
 
