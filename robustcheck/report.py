@@ -61,15 +61,18 @@ class FailureGroup:
     """Its failing requirements (duplicates merged)."""
     problem: str | None = None
     """Why it cannot be fixed from this report (its file changed since), if so."""
+    env_kwargs: dict[str, Any] | None = None
+    """The make kwargs its tests ran the env with (``None``: the registered ones, or a
+    report written before they were recorded)."""
 
 
 def group_failures(records: list[dict[str, Any]]) -> list[FailureGroup]:
-    """Failing records, grouped per (agent, env), in report order. An agent whose
+    """Failing records, grouped per (agent, env, env kwargs), in report order. An agent whose
     recorded file changed since the report is kept with a ``problem``, not raised, so a
     mixed report still fixes the others."""
     from robustcheck.checkpoint import file_sha256
 
-    groups: dict[tuple[str, str], FailureGroup] = {}
+    groups: dict[tuple[str, str, str], FailureGroup] = {}
     for rec in records:
         ref, problem = rec["agent"], None
         path = rec.get("agent_path")
@@ -84,8 +87,11 @@ def group_failures(records: list[dict[str, Any]]) -> list[FailureGroup]:
         req = Requirement(
             rec["attack"], float(rec["min_return"]), tuple(rec["seeds"]), int(rec["episodes"])
         )
-        key = (ref, rec["env_id"])
-        group = groups.setdefault(key, FailureGroup(rec["agent"], rec["env_id"], ref, [], problem))
+        kwargs = rec.get("env_kwargs") or None
+        key = (ref, rec["env_id"], json.dumps(kwargs, sort_keys=True))
+        group = groups.setdefault(
+            key, FailureGroup(rec["agent"], rec["env_id"], ref, [], problem, kwargs)
+        )
         if req not in group.reqs:
             group.reqs.append(req)
     return list(groups.values())

@@ -630,3 +630,16 @@ def test_sar_on_an_agent_trained_without_simsr_says_it_adds_the_loss(tmp_path, s
                            dataset=small_reach_data, workers=1, say=said.append)  # fmt: skip
     assert outcome.algo == "ddpg-simsr+sar"
     assert any("not trained with: the fix adds it (ddpg-simsr+sar)" in m for m in said), said
+
+
+def test_a_reports_env_kwargs_group_and_reach_the_fix():
+    """Records of one agent on the same env id with other make kwargs are fixed apart,
+    each on its own env (a report from before the kwargs were recorded reads as none)."""
+    from robustcheck.report import group_failures
+
+    rec = {"agent": "a", "env_id": "PointMaze_UMaze-v3", "attack": SCR, "seeds": [0],
+           "episodes": 2, "min_return": 1.0, "passed": False}  # fmt: skip
+    groups = group_failures(
+        [rec, {**rec, "env_kwargs": {"continuing_task": False}}, {**rec, "env_kwargs": None}]
+    )
+    assert [g.env_kwargs for g in groups] == [None, {"continuing_task": False}]

@@ -115,6 +115,7 @@ def test_report_summary_and_failure_table(run_suite, pytester):
     assert scr["passed"] is False and scr["episodes"] == 2 and scr["min_return"] == 28
     assert len(scr["returns"][0]) == 2 and len(scr["agent_sha256"]) == 64
     assert scr["agent_path"].endswith("ddpg.safetensors")
+    assert scr["env_kwargs"] is None and scr["horizon"] == 50  # the env as it was made
     assert evals["uniform(eps=0.05, target=state)"]["passed"] is True
 
 

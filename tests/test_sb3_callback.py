@@ -20,10 +20,10 @@ from robustcheck.integrations.sb3 import RobustnessEvalCallback, log_key  # noqa
 ATTACKS = ["scr-pgd(eps=0.1, neg=s-g)", "uniform(eps=0.1)"]
 
 
-def tiny_td3(tmp_path):
+def tiny_td3(tmp_path, formats=("csv",), **make):
     model = sb3.TD3(
         "MultiInputPolicy",
-        import_gym().make("FetchReach-v4"),
+        import_gym().make("FetchReach-v4", **make),
         learning_starts=40,
         train_freq=20,
         gradient_steps=2,
@@ -31,16 +31,19 @@ def tiny_td3(tmp_path):
         seed=0,
         device="cpu",
     )
-    model.set_logger(configure(str(tmp_path / "log"), ["csv"]))
+    model.set_logger(configure(str(tmp_path / "log"), list(formats)))
     return model
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
-def test_callback_logs_attacked_returns_and_keeps_the_best_model(tmp_path):
-    model = tiny_td3(tmp_path)
+def test_callback_logs_attacked_returns_and_keeps_the_best_model(tmp_path, capsys):
+    model = tiny_td3(tmp_path, formats=("csv", "stdout"))
     cb = RobustnessEvalCallback(ATTACKS, eval_freq=50, episodes=2,
                                 best_model_save_path=tmp_path / "best")  # fmt: skip
     model.learn(150, callback=cb)
+    # SB3's stdout table (36-character keys): the clean and worst returns, nothing cut
+    shown = capsys.readouterr().out
+    assert "worst/return" in shown and "clean/return" in shown and "scr-pgd" not in shown
     assert [t for t, _ in cb.evaluations] == [50, 100, 150]
     rows = list(csv.DictReader((tmp_path / "log" / "progress.csv").open()))
     keys = {k for row in rows for k, v in row.items() if v != ""}
@@ -57,10 +60,12 @@ def test_callback_logs_attacked_returns_and_keeps_the_best_model(tmp_path):
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
 def test_callback_stops_training_at_the_threshold(tmp_path):
-    model = tiny_td3(tmp_path)
+    model = tiny_td3(tmp_path, max_episode_steps=20)
     cb = RobustnessEvalCallback(ATTACKS[:1], eval_freq=50, episodes=1, stop_at_return=0.0)
     model.learn(500, callback=cb)
     assert len(cb.evaluations) == 1 and model.num_timesteps == 50
+    assert cb.task.horizon == 20  # the training env's TimeLimit, not the registered 50
+    assert cb.last_results[str(rc.attacks.parse(ATTACKS[0]))].horizon == 20
 
 
 def test_bad_callback_arguments_are_usage_errors():

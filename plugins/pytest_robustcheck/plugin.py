@@ -305,6 +305,8 @@ def _record(
         "agent_path": result.agent_path,
         "agent_sha256": result.agent_sha256,
         "env_id": result.env_id,
+        "env_kwargs": result.env_kwargs,  # (what `fix --from-report` re-makes the env with)
+        "horizon": result.horizon,
         "attack": result.attack,
         "ensemble": result.ensemble,
         "space": result.space,

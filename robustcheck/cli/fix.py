@@ -132,6 +132,7 @@ def _one(
     ctx: Context,
     env_id: str | None = None,
     export: str | None = None,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> FixOutcome:
     console = ctx.console
     with ctx.progress() as bar:
@@ -155,7 +156,7 @@ def _one(
             reqs,
             out,
             cfg,
-            **_fix_options(args, ctx, env_id, export),
+            **_fix_options(args, ctx, env_id, export, env_kwargs),
             say=lambda m: console.print(m),
             on_epoch=tick,
             on_collect=collecting,
@@ -163,13 +164,17 @@ def _one(
 
 
 def _fix_options(
-    args: argparse.Namespace, ctx: Context, env_id: str | None, export: str | None
+    args: argparse.Namespace,
+    ctx: Context,
+    env_id: str | None,
+    export: str | None,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The keyword arguments of :func:`fix_agent` the command line gives (picklable:
-    they travel to Ray tasks too)."""
+    they travel to Ray tasks too); ``env_id``/``env_kwargs``: a report's, over the flags."""
     return dict(
         env_id=env_id or args.env,
-        env_kwargs=args.env_kwargs,
+        env_kwargs=env_kwargs if env_kwargs is not None else args.env_kwargs,
         dataset=args.dataset,
         rollouts=args.rollouts,
         rollout_noise=args.rollout_noise,
@@ -256,7 +261,8 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         calls = (
             (groups[i].ref, groups[i].reqs, str(out_dir / fixed_name(groups[i].ref)), cfg,
              _fix_options(args, ctx, groups[i].env_id,
-                          args.export if agents.is_sb3_zip(groups[i].ref) else None))
+                          args.export if agents.is_sb3_zip(groups[i].ref) else None,
+                          groups[i].env_kwargs))
             for i in todo
         )  # fmt: skip
         ray_done = dict(zip(todo, run_tasks(fix_task, calls, args.ray), strict=True))
@@ -272,7 +278,8 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
                     raise UsageError(outcome.error or "cannot fix")
             else:
                 out_dir.mkdir(parents=True, exist_ok=True)
-                outcome = _one(group.ref, group.reqs, out, cfg, args, ctx, group.env_id, export)
+                outcome = _one(group.ref, group.reqs, out, cfg, args, ctx, group.env_id, export,
+                               group.env_kwargs)  # fmt: skip
         except (UsageError, CheckpointError) as e:  # this agent only: the others still run
             outcome = FixOutcome(group.agent, group.env_id, CANNOT_FIX, [], error=str(e))
             console.print(f"[red]cannot fix {group.agent}[/]: {e}")

@@ -19,6 +19,9 @@ Logged keys (``prefix`` default ``robustness``), each at the model's ``num_times
 * ``robustness/worst/return``: the lowest attacked mean return, what ``stop_at_return``
   and the best model are judged by.
 
+The per-attack keys go to tensorboard, csv and json; SB3's stdout table (``verbose=1``)
+shows the clean and worst keys only, as it cuts keys to 36 characters.
+
 Example:
     >>> from stable_baselines3 import TD3  # doctest: +SKIP
     >>> cb = RobustnessEvalCallback(["scr-pgd(eps=0.1, neg=s-g)"], eval_freq=5_000,
@@ -152,8 +155,14 @@ class RobustnessEvalCallback(BaseCallback):
                 "the training env has no registered spec: pass env= (an id, a factory or an "
                 "env object) to RobustnessEvalCallback"
             )
-        registered = gym.spec(spec.id).kwargs if spec.id in gym.registry else {}
+        known = gym.spec(spec.id) if spec.id in gym.registry else None
+        registered = known.kwargs if known is not None else {}
         extra = {k: v for k, v in spec.kwargs.items() if registered.get(k, object()) != v}
+        # (a TimeLimit given to make is the spec's attribute, not one of its kwargs)
+        if spec.max_episode_steps is not None and (
+            known is None or spec.max_episode_steps != known.max_episode_steps
+        ):
+            extra["max_episode_steps"] = spec.max_episode_steps
         return str(spec.id), extra or None
 
     def agent(self) -> LoadedAgent:
@@ -184,8 +193,11 @@ class RobustnessEvalCallback(BaseCallback):
         p = self.prefix
         for label, r in results.items():
             key = "clean" if label == "clean" else log_key(label)
-            self.logger.record(f"{p}/{key}/return", r.mean)
-            self.logger.record(f"{p}/{key}/success", r.success_rate)
+            # SB3's stdout table cuts keys to 36 characters, and two specs' cut keys
+            # collide: per-attack keys go to the other formats, clean and worst to all
+            hide = None if label == "clean" else ("stdout", "log")
+            self.logger.record(f"{p}/{key}/return", r.mean, exclude=hide)
+            self.logger.record(f"{p}/{key}/success", r.success_rate, exclude=hide)
         worst = min(r.mean for label, r in results.items() if label != "clean")
         self.logger.record(f"{p}/worst/return", worst)
         self.logger.dump(self.num_timesteps)
