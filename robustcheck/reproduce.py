@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -171,6 +171,27 @@ def collect_command(p: Protocol, data_dir: Path) -> str:
     )
 
 
+def _check_finished(ckpt: Path, algo: str, cfg: TrainConfig) -> None:
+    """Refuse a finished checkpoint of this seed trained with another algorithm or other
+    settings (a changed ``--epochs`` too: a finished run does not continue): reusing it
+    would report an agent of another recipe under this one."""
+    if not ckpt.exists() or ckpt.with_name(ckpt.name + ".state").exists():
+        return  # nothing there, or unfinished (its resume checks the settings itself)
+    _, meta = load_agent_file(ckpt)
+    saved = meta.get("train") or {}
+    now = json.loads(json.dumps(asdict(cfg)))  # as the checkpoint stored it (tuples → lists)
+    changed = [k for k, v in now.items() if k in saved and saved[k] != v]
+    if meta.get("algo") not in (None, algo):
+        changed.insert(0, "algo")
+        saved, now = {**saved, "algo": meta["algo"]}, {**now, "algo": algo}
+    if changed:
+        diff = ", ".join(f"{k} {saved[k]!r} → {now[k]!r}" for k in changed)
+        raise UsageError(
+            f"{ckpt} was trained with other settings ({diff}): choose another --out-dir, or "
+            "delete it to train this seed again"
+        )
+
+
 def shared_dataset(p: Protocol, out_dir: Path) -> tuple[Path, Transitions]:
     """The one dataset every seed trains on (collected once, then reused)."""
     share = recipe_suffix(p.env_id, p.expert_fraction, p.expert_noise, p.expert_random)
@@ -212,14 +233,17 @@ def reproduce(
         raise UsageError(f"--out-dir {out} is a file: give a directory")
     algo = get_algorithm(p.algo)
     out.mkdir(parents=True, exist_ok=True)
+    extra = with_default_scale(p.algo, p.train.extra, p.train.gamma)
+    cfgs = {seed: replace(p.train, seed=seed, extra=extra) for seed in p.seeds}
+    for seed, cfg in cfgs.items():  # a finished seed is reused only if it is this recipe
+        _check_finished(out / f"{p.algo}-seed{seed}.safetensors", p.algo, cfg)
     data_dir, data = shared_dataset(p, out)
     per_seed: dict[int, dict[str, float]] = {}
     for seed in p.seeds:
         ckpt = out / f"{p.algo}-seed{seed}.safetensors"
         state = ckpt.with_name(ckpt.name + ".state")
         if not (ckpt.exists() and not state.exists()):  # not finished yet
-            extra = with_default_scale(p.algo, p.train.extra, p.train.gamma)
-            cfg = replace(p.train, seed=seed, extra=extra)
+            cfg = cfgs[seed]
 
             def tick(done: int, total: int, row: EpochRow, seed: int = seed) -> None:
                 if on_epoch:

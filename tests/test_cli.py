@@ -217,6 +217,13 @@ def test_reproduce_runs_the_protocol_over_seeds(capsys, tmp_path):
     a = load_dataset(meta["dataset"]["path"], "FetchReach-v4")
     b = load_dataset(again, "FetchReach-v4")
     assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    # the same out-dir with another recipe: refused before any work, nothing replaced
+    before = (out / "gcsl-seed0.safetensors").read_bytes()
+    argv = ["reproduce", "--env", "FetchReach-v4", "--algo", "gcsl", "--seeds", "0,1",
+            "--out-dir", str(out), "--data-episodes", "40", "--epochs", "2"]  # fmt: skip
+    code, _, err = run(capsys, *argv)
+    assert code == 2 and "was trained with other settings (" in err and "epochs 1 → 2" in err
+    assert (out / "gcsl-seed0.safetensors").read_bytes() == before
 
 
 def test_no_arguments_scans_the_embedded_default(capsys):
