@@ -237,6 +237,7 @@ def test_not_certified(robustness):
     from robustcheck.report import read_report
 
     assert read_report(report) == []  # nothing the fixer could harden for
+    assert "requirement(s) failed; to harden" not in result.stdout.str()  # nor a hint to
 
 
 def test_scan_certify_prints_the_bound_beside_pgd(capsys, tmp_path):

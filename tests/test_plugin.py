@@ -154,19 +154,20 @@ def test_precedence_cli_over_env_over_ini_over_profile_over_marker(pytester, mon
 
 
 @pytest.mark.parametrize(
-    "args, env",
-    [(["--robustcheck-seeds", "x"], {}), (["--robustcheck-episodes", "0"], {}),
-     ([], {"ROBUSTCHECK_EPISODES": "abc"}),
-     (["--robustcheck-report", "no/such/dir/r.json"], {})],
+    "args, env, names",
+    [(["--robustcheck-seeds", "x"], {}, "for --robustcheck-seeds"),
+     (["--robustcheck-episodes", "0"], {}, "for --robustcheck-episodes"),
+     ([], {"ROBUSTCHECK_EPISODES": "abc"}, "for ROBUSTCHECK_EPISODES"),
+     (["--robustcheck-report", "no/such/dir/r.json"], {}, "cannot write the report")],
 )  # fmt: skip
-def test_a_bad_option_value_is_one_usage_error_at_start_up(pytester, monkeypatch, args, env):
+def test_a_bad_option_value_is_one_usage_error_at_start_up(pytester, monkeypatch, args, env, names):
     for k, v in env.items():
         monkeypatch.setenv(k, v)
     pytester.makepyfile("def test_a(robustness):\n    pass\n\ndef test_b(robustness):\n    pass\n")
     result = pytester.runpytest(*args)
     assert result.ret == pytest.ExitCode.USAGE_ERROR
     err = result.stderr.str()
-    assert err.count("robustcheck: ") == 1 and "Traceback" not in err, err
+    assert err.count("robustcheck: ") == 1 and names in err and "Traceback" not in err, err
     assert not (pytester.path / "no").exists()
 
 

@@ -106,11 +106,15 @@ def pytest_configure(config: pytest.Config) -> None:
 def _setting(config: pytest.Config, opt: Option, marker: pytest.Mark | None) -> Any:
     """CLI > env var > ini > profile > marker > default, parsed with the option's type
     (``--robustcheck-profile fast`` is asked for on this run, so it beats a test's marker)."""
-    raw = config.getoption(f"robustcheck_{opt.dest}")
+    raw, source = config.getoption(f"robustcheck_{opt.dest}"), f"--robustcheck-{opt.name}"
     if raw is None:
-        raw = os.environ.get(f"ROBUSTCHECK_{opt.dest.upper()}") or None
+        source = f"ROBUSTCHECK_{opt.dest.upper()}"
+        raw = os.environ.get(source) or None
     if raw is None:
-        raw = config.getini(f"robustcheck_{opt.dest}") or None
+        raw, source = (
+            config.getini(f"robustcheck_{opt.dest}") or None,
+            f"ini robustcheck_{opt.dest}",
+        )
     if raw is None:
         profile = config.getoption("robustcheck_profile") or config.getini("robustcheck_profile")
         if profile == "fast" and opt.dest in FAST_PROFILE:
@@ -123,7 +127,7 @@ def _setting(config: pytest.Config, opt: Option, marker: pytest.Mark | None) -> 
         return opt.type(raw) if isinstance(raw, str) else raw
     except (TypeError, ValueError):
         raise pytest.UsageError(
-            f"robustcheck: bad value {raw!r} for {opt.name}: {opt.help}"
+            f"robustcheck: bad value {raw!r} for {source}: {opt.help}"
         ) from None
 
 
@@ -539,8 +543,10 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
     if path:
         _write_report(path, records)
         tr.write_line(f"robustcheck report: {path}")
-    failed = sum(r["passed"] is False and not r.get("expected_failure") for r in records)
-    known = sum(r["passed"] is False and bool(r.get("expected_failure")) for r in records)
+    # (certified bounds are not returns: `fix --from-report` leaves them out, so the hint does)
+    fixable = [r for r in records if r.get("kind") != "certified"]
+    failed = sum(r["passed"] is False and not r.get("expected_failure") for r in fixable)
+    known = sum(r["passed"] is False and bool(r.get("expected_failure")) for r in fixable)
     if failed:
         how = (
             f"robustcheck fix --from-report {path}"
