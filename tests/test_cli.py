@@ -33,7 +33,9 @@ def run(capsys, *argv):
         (["scan", ZOO, "--attack", "scr-pgd(eps=nan)"], "finite"),
         (["scan", "no/such-agent"], "neither a zoo agent nor a file"),
         (["atacks"], "unknown command 'atacks' (did you mean attacks?)"),
-        (["scan", ZOO, "--attack", "uniform(eps=0.2)", "--eps", "0.05,0.1"], "carry their ε"),
+        (["scan", ZOO, "--attack", "uniform(eps=0.2)", "--eps", "0.05,0.1"], "carry eps="),
+        (["scan", ZOO, "--attack", "scr-pgd", "--eps", "0.3", "--space", "raw"], "--eps, --space"),
+        (["scan", ZOO, "--attack", "scr-pgd", "--target", "goal"], "--target: the paper's"),
         (["resluts", "--seeds", "0"], "did you mean results?"),
         (["collect", "--env", "FetchFly-v4", "--out", "x"], "unknown env id"),
         (

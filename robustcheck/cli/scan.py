@@ -66,13 +66,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     )
     sc.add_argument(
         "--eps",
-        default="0.1",
+        default=None,
         help="ε values of the paper's attack set and of --certify, comma-separated (default "
         "0.1; an --attack spec carries its own eps=)",
     )
-    sc.add_argument("--space", choices=SPACES, default="norm", help="ε space (default %(default)s)")
+    sc.add_argument("--space", choices=SPACES, default=None, help="ε space (default norm)")
     sc.add_argument(
-        "--target", choices=TARGETS, default="state", help="perturbed input (default state)"
+        "--target", choices=TARGETS, default=None, help="perturbed input (default state)"
     )
     sc.add_argument(
         "--attack",
@@ -124,6 +124,16 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from robustcheck.scan import check_one_pass, check_variant, columns, scan_agents, scan_doc
     from robustcheck.zoo import DEFAULT_AGENT
 
+    given = [f for f, v in (("--eps", args.eps), ("--space", args.space),
+                            ("--target", args.target)) if v is not None]  # fmt: skip
+    if args.attack and given and not args.certify:
+        raise UsageError(
+            f"{', '.join(given)}: the paper's attack set (and --certify's ball) takes these; "
+            "your own attacks (--attack) carry eps=, space= and target= in their specs"
+        )
+    # (the defaults, once the check above has seen what was given)
+    args.eps = "0.1" if args.eps is None else args.eps
+    args.space, args.target = args.space or "norm", args.target or "state"
     eps_values = parse_eps_list(args.eps)
     attacks = [parse(a) for a in args.attack] if args.attack else None
     check_variant(attacks, args.target, args.space, args.update, args.columns)
