@@ -74,7 +74,8 @@ def evaluate(
 ) -> Result:
     """:func:`robustcheck.evaluation.evaluate` (same keyword ``options``: ``episodes``,
     ``seeds``, ``workers``, ``device``, …), taking zoo names, checkpoint paths and SB3 zips
-    too (:func:`resolve_agent`; a zip is converted for ``env_id``).
+    too (:func:`resolve_agent`; a zip is converted for ``env_id``). On the agent's own env
+    id, ``env_kwargs`` defaults to the make kwargs it was trained with (as ``scan``'s).
 
     Example:
         >>> import robustcheck as rc
@@ -82,4 +83,8 @@ def evaluate(
         >>> r.agent, r.attack
         ('FetchReach-v4/ddpg', 'none')
     """
-    return evaluate_agent(resolve_agent(agent, zoo, env_id), env_id, attack, **options)
+    loaded = resolve_agent(agent, zoo, env_id)
+    recorded = loaded.meta.get("env_kwargs")
+    if recorded and options.get("env_kwargs") is None and env_id == loaded.env_id:
+        options["env_kwargs"] = recorded
+    return evaluate_agent(loaded, env_id, attack, **options)

@@ -347,3 +347,11 @@ def test_import_records_the_env_kwargs_of_an_sb3_model(tmp_path, capsys):
     assert code == 0, capsys.readouterr().err
     meta = load_tensors(out)[1]
     assert meta["env_id"] == MAZE and meta["env_kwargs"] == kwargs
+    # on its own env, named or not, the agent is evaluated with the kwargs it records
+    assert rc.evaluate(str(out), MAZE, None, episodes=1).env_kwargs == kwargs
+    assert rc.evaluate(str(out), MAZE, None, episodes=1, env_kwargs={}).env_kwargs is None
+    for env in ([], ["--env", MAZE]):
+        code = main(["scan", str(out), *env, "--attack", "none", "--episodes", "1",
+                     "--json", str(tmp_path / "s.json")])  # fmt: skip
+        assert code == 0 and json.loads((tmp_path / "s.json").read_text())["clean"][
+            "env_kwargs"] == kwargs  # fmt: skip

@@ -124,11 +124,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from robustcheck.scan import check_one_pass, check_variant, columns, scan_agents, scan_doc
     from robustcheck.zoo import DEFAULT_AGENT
 
-    given = [f for f, v in (("--eps", args.eps), ("--space", args.space),
+    shaping = [f for f, v in (("--eps", args.eps), ("--space", args.space),
                             ("--target", args.target)) if v is not None]  # fmt: skip
-    if args.attack and given and not args.certify:
+    if args.attack and shaping and not args.certify:
         raise UsageError(
-            f"{', '.join(given)}: the paper's attack set (and --certify's ball) takes these; "
+            f"{', '.join(shaping)}: the paper's attack set (and --certify's ball) takes these; "
             "your own attacks (--attack) carry eps=, space= and target= in their specs"
         )
     # (the defaults, once the check above has seen what was given)
@@ -204,8 +204,11 @@ def _resolve(name: str, args: argparse.Namespace, given: Any) -> tuple[Any, Any,
     if not (args.env or loaded.env_id):
         raise UsageError(f"{loaded.name} does not record its env: pass --env ENV_ID")
     env_id = args.env or loaded.env_id or ""
-    # the kwargs the agent was trained with travel in its metadata
-    env = given if given is not None else env_task(env_id, loaded.meta.get("env_kwargs"))
+    # the kwargs the agent was trained with travel in its metadata: its env, named or not,
+    # is made with them unless --env-kwargs says otherwise
+    recorded = loaded.meta.get("env_kwargs")
+    own_env = args.env_kwargs is None and env_id == loaded.env_id
+    env = env_task(env_id, recorded) if given is None or (own_env and recorded) else given
     goal = check_compatible(loaded.agent, env)  # before the progress bar: one line
     return loaded, env, env_id, goal
 
