@@ -125,8 +125,8 @@ def env_kwargs(text: str) -> dict[str, Any]:
 
 ENV_KWARGS_HELP = (
     "JSON object of gym.make keyword arguments for --env, e.g. "
-    "'{\"continuing_task\": false}' (default: those the agent was trained with, else the "
-    "registered ones)"
+    "'{\"continuing_task\": false}' (default: those the agent or the dataset records, "
+    "else the registered ones)"
 )
 """Help text of ``--env-kwargs`` (every command that makes an env)."""
 

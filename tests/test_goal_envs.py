@@ -231,6 +231,11 @@ def test_collect_with_a_noisy_agent_and_train_on_variable_length_data(tmp_path, 
                       eval_critic_updates=0)  # fmt: skip
     out = train(get_algorithm("gcsl"), data, task, cfg)
     assert out.log[0].eval_return is not None
+    # what the dataset records beyond the registered kwargs: `train` makes its env so
+    from robustcheck.data.dataset import dataset_env_kwargs
+
+    assert dataset_env_kwargs(path, POINTMAZE) == {**CORRIDOR, "continuing_task": False}
+    assert dataset_env_kwargs(path, "FetchReach-v4") is None
 
 
 def test_minari_datasets_load_by_id_from_the_local_store_only(tmp_path, monkeypatch):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -110,7 +111,12 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     from robustcheck.algos.simsr import with_default_scale
     from robustcheck.algos.training import train
     from robustcheck.checkpoint import load_tensors
-    from robustcheck.data.dataset import dataset_info, load_dataset, resolve_dataset
+    from robustcheck.data.dataset import (
+        dataset_env_kwargs,
+        dataset_info,
+        load_dataset,
+        resolve_dataset,
+    )
     from robustcheck.defenses.registry import get_algorithm
     from robustcheck.evaluation import check_device
 
@@ -144,6 +150,10 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     extra = {k: v for k, v in simsr.items() if v is not None and v != 1.0}
     extra |= {"simsr_joint": True} if args.simsr_joint else {}
     cfg = replace(config_from_args(TrainConfig, args), extra=extra)  # validated before the data
+    recorded = None if args.env_kwargs is not None else dataset_env_kwargs(args.dataset, args.env)
+    if recorded:  # the env the data was collected on, not the registered one
+        env = env_task(args.env, recorded)
+        ctx.console.print(f"env kwargs from the dataset: {json.dumps(recorded)}")
     data = load_dataset(args.dataset, env)
     meta = {
         "dataset": {

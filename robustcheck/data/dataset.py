@@ -286,6 +286,19 @@ def _spec_env(info: dict[str, Any]) -> tuple[str | None, dict[str, Any]]:
         return None, {}
 
 
+def dataset_env_kwargs(path: str | os.PathLike[str], env_id: str) -> dict[str, Any] | None:
+    """The make kwargs a dataset collected on ``env_id`` records beyond the registered
+    ones (``{"continuing_task": False}``), or ``None``: what ``train`` makes its
+    evaluation env with unless told otherwise."""
+    spec_env, kwargs = _spec_env(dataset_info(path))
+    if spec_env != env_id:
+        return None
+    gym = import_gym()
+    registered = gym.spec(env_id).kwargs if env_id in gym.registry else {}
+    extra = {k: v for k, v in kwargs.items() if registered.get(k, object()) != v}
+    return extra or None
+
+
 def load_dataset(
     path: str | os.PathLike[str],
     env_id: EnvLike | None = None,
