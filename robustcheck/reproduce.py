@@ -91,8 +91,11 @@ class Protocol:
 
 def paper_expert_fraction(env_id: str) -> float:
     """The paper's share of scripted-expert episodes in the data: none on FetchReach
-    (random data, as GoFAR's), 10 % on the object tasks."""
-    return 0.0 if env_id == "FetchReach-v4" else 0.1
+    (random data, as GoFAR's), 10 % on the object tasks; none on an env without a
+    scripted expert (any other goal env: random data)."""
+    from robustcheck.data.experts import EXPERTS
+
+    return 0.1 if env_id in EXPERTS and env_id != "FetchReach-v4" else 0.0
 
 
 def recipe_suffix(env_id: str, share: float, noise: float = 0.0, rand: float = 0.0) -> str:

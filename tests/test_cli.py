@@ -365,6 +365,8 @@ def test_reproduce_data_recipes_other_than_the_papers_and_a_mismatched_dataset(t
     assert path.name == "data-FetchReach-v4-e0.5-s0" and len(data.obs) == 4
     assert dataset_info(path)["robustcheck_recipe"]["expert_fraction"] == 0.5
     assert Protocol("FetchReach-v4", "gcsl").expert_fraction == 0.0  # the paper's
+    assert Protocol("FetchPush-v4", "gcsl").expert_fraction == 0.1
+    assert Protocol("PointMaze_UMaze-v3", "gcsl").expert_fraction == 0.0  # no expert there
     with pytest.raises(UsageError, match="holds another dataset"):
         shared_dataset(Protocol("FetchReach-v4", "gcsl", data_episodes=5, expert_share=0.5),
                        tmp_path)  # fmt: skip

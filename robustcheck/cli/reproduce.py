@@ -16,7 +16,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
     t = TrainConfig()
     rp = sub.add_parser("reproduce", help=HELP, description=HELP)
-    rp.add_argument("--env", required=True, help="Fetch env id, e.g. FetchReach-v4")
+    rp.add_argument("--env", required=True, help="goal env id, e.g. FetchReach-v4")
     rp.add_argument("--algo", default="ddpg", help="algorithm (default %(default)s)")
     common.add_protocol_seeds(rp, "training seeds, one agent each")
     rp.add_argument("--out-dir", required=True, help="datasets, checkpoints and reproduce.json")
@@ -33,7 +33,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         type=float,
         default=None,
         help="share of scripted-expert episodes in the data (default: the paper's, 0 on "
-        "FetchReach and 0.1 otherwise)",
+        "FetchReach and 0.1 on the other Fetch tasks; 0 on envs without a scripted expert)",
     )
     common.add_expert_exploration(rp)
     common.add_schedule_options(rp, t)
