@@ -42,6 +42,7 @@ BAD_ATTACKS = [
     "scr-pgd(random_start=maybe)",
     "scr-pgd(steps=1.5)",
     "scr-pgd(eps=0.1",
+    "scr-pgd(eps=0.1, eps_goal=0.05)",
 ]
 BAD_ENVS = ["FetchFly-v4", "CartPole-v1", "fetchreach-v4"]
 BAD_DEVICES = ["cuda", "tpu", "nope:0"]

@@ -71,6 +71,9 @@ class Attack:
             raise UsageError(f"target must be one of {', '.join(TARGETS)}, got {self.target!r}")
         if self.space not in SPACES:
             raise UsageError(f"space must be one of {', '.join(SPACES)}, got {self.space!r}")
+        if self.eps_goal is not None and self.target == "state":  # (it would do nothing)
+            raise UsageError("eps_goal is the goal's radius: with target=state drop it, or "
+                             "perturb the goal too (target=both)")  # fmt: skip
 
     # -- geometry ------------------------------------------------------------------------
     def scales(self, agent: Agent) -> tuple[torch.Tensor, torch.Tensor]:
