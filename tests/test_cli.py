@@ -413,3 +413,9 @@ def test_a_scan_of_an_agent_that_never_succeeds_says_so(capsys, tmp_path):
     assert "No clean episode succeeded" in " ".join(err.split())
     code, _, err = run(capsys, "scan", ZOO, "--episodes", "2", "--attack", "uniform")
     assert "No clean episode succeeded" not in err  # the zoo agent does
+
+
+def test_a_worst_column_names_the_member_that_won(capsys):
+    code, out, err = run(capsys, "scan", ZOO, "--attack", "worst(eps=0.1)", "--episodes", "1")
+    assert code == 0, err
+    assert "(SCR-FGSM <s,−g>)" in out  # the zoo agent's worst attack, from its scan table

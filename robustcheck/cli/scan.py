@@ -248,6 +248,11 @@ def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argpar
         cells = []
         for _, r in row:
             cell = f"{r.mean:.2f} ± {r.std:.2f}"
+            if r.ensemble:  # worst(...): which member it was
+                from robustcheck.attacks import parse
+                from robustcheck.fix.defense import attack_label
+
+                cell += f" ({attack_label(parse(r.attack))})"
             cells.append(f"[bold red]{cell}[/]" if r.mean == worst else cell)
         label = "as given" if args.attack else f"{eps:g}"
         t.add_row(label, f"{clean.mean:.2f} ± {clean.std:.2f}", *cells)
