@@ -344,8 +344,12 @@ def test_attacks_lists_every_kind_from_the_spec_registry(capsys):
     assert keys["steps"]["default"] == 10 and keys["neg"]["default"] == "-s-g"
     assert "Negative tuple" in keys["neg"]["doc"] and not scr["needs_critic"]
     assert all(parse(k["example"]) == parse(k["example"]).__class__() for k in doc)
+    aliases = {a: k["kind"] for k in doc for a in k["aliases"]}
+    assert aliases == {"clean": "none", "nature": "none", "worst-of": "worst"}
+    assert all(type(parse(a)) is KINDS[kind] for a, kind in aliases.items())
     code, out, _ = run(capsys, "attacks")
     assert code == 0 and "scr-pgd" in out and "needs a critic" in out
+    assert "``" not in out  # docstrings' code marks dropped for the terminal
 
 
 def test_output_paths_are_checked_before_any_work(capsys, tmp_path):

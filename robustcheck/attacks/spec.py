@@ -133,6 +133,8 @@ class Kind:
     """Every key it takes."""
     needs_critic: bool
     """Whether it needs the agent's critic Q(s, g, a)."""
+    aliases: tuple[str, ...] = ()
+    """Other names a spec may give the kind (``clean``, ``nature`` for ``none``)."""
 
     @property
     def example(self) -> str:
@@ -189,5 +191,6 @@ def catalogue() -> list[Kind]:
         )
         keys = () if name == "none" else keys
         doc = (inspect.getdoc(cls) or "").split("\n\n", 1)[0]
-        out.append(Kind(name, " ".join(doc.split()), keys, bool(cls.needs_critic)))
+        aliases = tuple(a for a, k in _ALIASES.items() if k == name)
+        out.append(Kind(name, " ".join(doc.split()), keys, bool(cls.needs_critic), aliases))
     return out

@@ -34,6 +34,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
                 "kind": k.name,
                 "doc": k.doc,
                 "needs_critic": k.needs_critic,
+                "aliases": list(k.aliases),
                 "example": k.example,
                 "keys": [
                     {"name": x.name, "default": x.default, "doc": x.doc, "aliases": list(x.aliases)}
@@ -57,7 +58,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         what = plain(k.doc) + ("\n(needs a critic Q(s, g, a))" if k.needs_critic else "")
         table.add_row(k.name, what, keys or "—")
     print_wide(table, width=140, stderr=False)
-    print("aliases: clean, nature = none; worst-of = worst. Example: " + kinds[-2].example)
+    aliases = "; ".join(f"{', '.join(k.aliases)} = {k.name}" for k in kinds if k.aliases)
+    print(f"aliases: {aliases}. Example: {kinds[-2].example}")
     print(
         "key aliases (torchattacks, ART, CleverHans): alpha, eps_step, eps_iter = step (the "
         "step size, in ε's space); max_iter, nb_iter = steps"
