@@ -34,7 +34,7 @@ def check_threshold(min_return: float, max_return: float = MAX_RETURN, horizon: 
     if value > max_return:
         raise UsageError(
             f"min_return={value:g} can never be met: the largest attainable discounted return "
-            f"over {horizon} steps with γ=0.98 is {max_return:.1f} (reward 1 at every step)"
+            f"on this env ({horizon} steps, γ=0.98) is {max_return:.1f}"
         )
     return value
 

@@ -178,7 +178,7 @@ def robustness_radius(
     if min_return < 0 or min_return > task.max_return:
         raise UsageError(
             f"min_return must be between 0 and the maximum attainable return "
-            f"{task.max_return:.1f} (reward 1 at all {task.horizon} steps, γ = 0.98), "
+            f"{task.max_return:.1f} ({task.horizon} steps, γ = 0.98), "
             f"got {min_return:g}"
         )
     lo, hi, tol = _check_float("lo", lo), _check_float("hi", hi), _check_float("tol", tol)

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from robustcheck.envs import EPISODE_STEPS, max_return
+from robustcheck.envs import EPISODE_STEPS, attainable_return, max_return
 
 MAX_RETURN = max_return(EPISODE_STEPS)
 """The largest attainable discounted return of the 50-step Fetch tasks (reward 1 at every
@@ -51,7 +51,7 @@ class Result:
     @property
     def max_return(self) -> float:
         """The largest attainable discounted return over :attr:`horizon` steps."""
-        return max_return(self.horizon)
+        return attainable_return(self.horizon, self.env_kwargs)
 
     @property
     def per_seed_mean(self) -> np.ndarray:

@@ -264,12 +264,12 @@ def test_scan_cli_on_pointmaze_with_env_kwargs(tmp_path, capsys, maze_agent):
     code = main(["scan", str(ckpt), "--env", POINTMAZE, "--env-kwargs", kwargs,
                  "--episodes", "1", "--json", str(out)])  # fmt: skip
     text = capsys.readouterr().out
-    assert code == 0 and "300 steps, max 49.9" in text
+    assert code == 0 and "300 steps, max 1.0" in text  # it ends at the goal: reward once
     doc = json.loads(out.read_text())
     assert doc["clean"]["horizon"] == 300 and doc["clean"]["env_kwargs"] == {
         "continuing_task": False
     }
-    assert doc["clean"]["max_return"] == pytest.approx(max_return(300))
+    assert doc["clean"]["max_return"] == 1.0  # (attainable_return: not max_return(300))
     assert len(doc["attacks"]["0.1"]) == 9  # uniform, SA-FGSM/PGD (it has a critic), 6 SCR
 
 
@@ -322,6 +322,10 @@ def test_radius_and_fix_thresholds_are_bounded_by_the_envs_own_maximum(tmp_path)
     with pytest.raises(UsageError, match=r"can never be met.*49\.9"):
         rc.fix_agent(actor, [rc.Requirement("uniform(eps=0.1)", 60.0)],
                      tmp_path / "x.safetensors", env_id=MAZE)  # fmt: skip
+    # a maze that ends at its goal earns the reward once: 2 can never be met there
+    with pytest.raises(UsageError, match=r"can never be met.* is 1\.0"):
+        rc.fix_agent(actor, [rc.Requirement("uniform(eps=0.1)", 2.0)], tmp_path / "x.safetensors",
+                     env_id=MAZE, env_kwargs={"continuing_task": False})  # fmt: skip
     assert list(tmp_path.iterdir()) == []
 
 

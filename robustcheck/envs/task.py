@@ -112,6 +112,23 @@ def max_return(horizon: int = EPISODE_STEPS, gamma: float = GAMMA) -> float:
     return float((gamma ** np.arange(horizon)).sum())
 
 
+def attainable_return(
+    horizon: int = EPISODE_STEPS, env_kwargs: Mapping[str, Any] | None = None
+) -> float:
+    """The largest discounted return an env made with ``env_kwargs`` allows:
+    :func:`max_return` over its horizon, or 1 for a maze made to end at its goal
+    (``continuing_task=False``: the episode stops at the step that reaches it, whose
+    reward is the only one, ``γ^t ≤ 1``).
+
+    Example:
+        >>> round(attainable_return(300), 2), attainable_return(300, {"continuing_task": False})
+        (49.88, 1.0)
+    """
+    if (env_kwargs or {}).get("continuing_task") is False:
+        return 1.0
+    return max_return(horizon)
+
+
 def split_obs(obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """The agent's two inputs of a goal dict observation: ``(observation, desired_goal)``."""
     return obs["observation"], obs["desired_goal"]
@@ -238,8 +255,8 @@ class GoalTask:
 
     @property
     def max_return(self) -> float:
-        """The largest attainable discounted return over :attr:`horizon` steps."""
-        return max_return(self.horizon)
+        """The largest attainable discounted return (:func:`attainable_return`)."""
+        return attainable_return(self.horizon, self.env_kwargs)
 
     def make(self) -> Any:
         """A new env of this task, ready to reset and step."""
