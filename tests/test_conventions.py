@@ -84,6 +84,11 @@ def test_alias_misuse_is_one_clear_error():
         parse("scr-pgd(step=0.01, alpha=0.02)")
     with pytest.raises(UsageError, match="has no parameter 'alpha'"):
         parse("uniform(eps=0.1, alpha=0.02)")
+    # the typing slips the message names, not as a bad number
+    with pytest.raises(UsageError, match="holds two keys: separate them by ','"):
+        parse("scr-pgd(eps=0.1 neg=s-g)")
+    with pytest.raises(UsageError, match="unbalanced parentheses"):
+        parse("scr-pgd(eps=0.1))")
 
 
 def test_aliases_are_documented_in_the_catalogue(capsys):

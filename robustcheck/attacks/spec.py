@@ -96,6 +96,10 @@ def parse(spec: str | Attack) -> Attack:
             raise UsageError(
                 f"attack spec {spec!r} sets {key} twice ({written} is {key}): give it once"
             )
+        if "=" in raw:  # `eps=0.1 neg=s-g`: two keys where a comma is missing
+            raise UsageError(f"attack spec {spec!r}: {part!r} holds two keys: separate them by ','")
+        if ")" in raw or "(" in raw:
+            raise UsageError(f"attack spec {spec!r}: unbalanced parentheses near {part!r}")
         kwargs[key] = _value(key, raw, allowed[key])
     return cls(**kwargs)
 
