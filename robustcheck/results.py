@@ -150,7 +150,7 @@ def write_results(
     each agent's table steps in one lockstep pass here (the same numbers)."""
     check_one_pass(one_pass, ray_address)
     root = zoo.root
-    paper = Zoo(root).paper_numbers()
+    paper = zoo.paper_numbers()  # (a user's zoo has none: the package's, on the search path)
     scans: dict[str, dict] = {}
     manifest = read_manifest(root)
     todo = to_scan(zoo, refresh)

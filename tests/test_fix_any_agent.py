@@ -208,6 +208,12 @@ def test_a_mixed_report_fixes_what_it_can_and_names_what_it_cannot(capsys, tmp_p
     assert status["nobody/else"][0] == "cannot fix" and "nobody/else" in status["nobody/else"][1]
     assert not out_dir.exists()  # nothing written, not even an empty directory
     assert "cannot fix" in out + err
+    # the example CI workflow's layout: the JSON inside --out-dir, which is kept for it
+    code, out, err = run(capsys, "fix", "--from-report", report, "--out-dir", out_dir,
+                         "--json", out_dir / "fix.json")  # fmt: skip
+    assert code == 1 and "Traceback" not in err, err
+    assert [p.name for p in out_dir.iterdir()] == ["fix.json"]
+    assert len(json.loads((out_dir / "fix.json").read_text())["fixes"]) == 3
 
 
 @pytest.mark.slow

@@ -233,6 +233,7 @@ def test_the_results_command_reuses_cached_scans_and_writes_the_page(tmp_path, c
     for name in ("FetchReach-v4/ddpg", "FetchReach-v4/gcsl"):
         shutil.copyfile(scan_path(name, checkout), scan_path(name, tmp_path))
     shutil.copyfile(checkout / "results" / "floors.json", tmp_path / "results" / "floors.json")
+    (tmp_path / "paper_numbers.json").unlink()  # a user's zoo: the package's numbers serve
     before = {p: p.read_bytes() for p in (tmp_path / "results").glob("scan-*.json")}
     assert main(["results", "--zoo", str(zoo.root)]) == 0
     err = capsys.readouterr().err

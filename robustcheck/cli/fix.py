@@ -234,6 +234,12 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     console = ctx.console
     if args.agent or args.attack:
         raise UsageError("--from-report takes the agents and attacks from the report: drop them")
+    # the JSON may go into --out-dir, which is made (or kept) for it; elsewhere, checked now
+    json_in_out = bool(args.json_path) and (
+        Path(args.json_path).resolve().parent == Path(args.out_dir).resolve()
+    )
+    if not json_in_out:
+        check_output(args.json_path, "--json")
     failing = read_report(args.from_report, include_xfail=args.include_xfail)
     if not failing:
         known = len(read_report(args.from_report, include_xfail=True))
@@ -291,7 +297,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
             plot_fix(out.with_suffix(".png"), outcome)
             console.print(f"wrote {out.with_suffix('.png')}")
         outcomes.append(outcome)
-    if made and out_dir.is_dir() and not any(out_dir.iterdir()):
+    if made and out_dir.is_dir() and not any(out_dir.iterdir()) and not json_in_out:
         out_dir.rmdir()  # nothing was written: leave no empty directory behind
     from rich.table import Table
 
@@ -316,7 +322,10 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     console.print("(worst: the smallest margin over a threshold; ≥ 0 passes)")
     if args.json_path:
         doc = {"report": str(args.from_report), "fixes": [o.to_dict() for o in outcomes]}
+        if json_in_out:
+            out_dir.mkdir(parents=True, exist_ok=True)
         Path(args.json_path).write_text(json.dumps(doc, indent=1))
+        console.print(f"wrote {args.json_path}")
     return max(o.exit_code for o in outcomes)
 
 
