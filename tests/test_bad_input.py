@@ -138,6 +138,7 @@ def _cases() -> list[tuple[list[str], str]]:
         ([*FIX[:7], "hard.pt"], ".safetensors"),
         ([*FIX, "--defense", "nope"], "--defense"),
         ([*FIX, "--budget", "0"], "--budget"),
+        ([*FIX, "--batch-size", "0"], "--batch-size"),  # (it was caught after evaluating)
         ([*FIX, "--clean-tolerance", "1.5"], "--clean-tolerance"),
         ([*FIX, "--stop-margin", "-0.1"], "--stop-margin"),
         ([*FIX, "--select-seeds", "-1"], "--select-seeds"),

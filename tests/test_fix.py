@@ -643,3 +643,17 @@ def test_a_reports_env_kwargs_group_and_reach_the_fix():
         [rec, {**rec, "env_kwargs": {"continuing_task": False}}, {**rec, "env_kwargs": None}]
     )
     assert [g.env_kwargs for g in groups] == [None, {"continuing_task": False}]
+
+
+def test_a_library_fix_config_is_checked_as_the_command_line_is():
+    from robustcheck import fix
+
+    bad_configs = [(dict(twins="triple"), "twins"), (dict(beta=-1.0), "beta"),
+                   (dict(batch_size=0), "batch-size"), (dict(budget=1.5), "budget"),
+                   (dict(seed=-3), "--fix-seed"), (dict(select_seeds="5-1"), "empty")]  # fmt: skip
+    for bad, match in bad_configs:
+        with pytest.raises(UsageError, match=match):
+            fix.FixConfig(**bad)
+    # the command line's spellings of one spec and a seed range read as it does
+    cfg = fix.FixConfig(train_attacks=SCR, select_seeds="100-102")
+    assert [str(a) for a in cfg.train_attacks] == [SCR] and cfg.select_seeds == (100, 101, 102)

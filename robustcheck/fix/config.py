@@ -8,8 +8,21 @@ from typing import Any
 
 from robustcheck.algos.names import DEFENSES, AlgoName
 from robustcheck.attacks import Attack, parse
+from robustcheck.defenses.scaa import TWINS
 from robustcheck.errors import UsageError
 from robustcheck.fix.scratch import SCRATCH_MODES
+from robustcheck.options import int_list
+
+_COUNTS = {"budget": 1, "cycles": 1, "batches": 1, "batch_size": 1, "warmup_updates": 0,
+           "critic_updates": 0, "seed": 0}  # fmt: skip
+"""The integer settings and their least values."""
+
+
+def _flag(name: str) -> str:
+    """A setting as both faces name it: ``batch_size (--batch-size)``."""
+    flag = "fix-seed" if name == "seed" else name.replace("_", "-")
+    return f"{name} (--{flag})"
+
 
 PAPER_DEFENSES = ("scaa", "sar", "scaa+sar")
 """The defences that existed before the smoothness regulariser: their plans do not record
@@ -100,14 +113,29 @@ class FixConfig:
     re-verification on the requirements' seeds an honest test, not the selection metric."""
 
     def __post_init__(self) -> None:
+        for name, least in _COUNTS.items():  # (a library caller gets what the CLI checks)
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < least:
+                raise UsageError(f"{_flag(name)} must be an integer ≥ {least}, got {value!r}")
+        if self.twins not in TWINS:
+            raise UsageError(
+                f"{_flag('twins')} must be one of {', '.join(TWINS)}, got {self.twins!r}"
+            )
+        if not 0.0 <= float(self.beta) < float("inf"):
+            raise UsageError(f"{_flag('beta')} must be a finite number ≥ 0, got {self.beta}")
+        if isinstance(self.train_attacks, (str, Attack)):  # one spec, not its letters
+            object.__setattr__(self, "train_attacks", (self.train_attacks,))
+        if isinstance(self.select_seeds, str):  # "100-104", as the command line writes it
+            try:
+                object.__setattr__(self, "select_seeds", tuple(int_list(self.select_seeds)))
+            except ValueError as e:
+                raise UsageError(f"{_flag('select_seeds')}: {e}") from None
         if self.defense not in ("auto", *DEFENSES):
             raise UsageError(
                 f"unknown --defense {self.defense!r}: choose auto, {', '.join(DEFENSES)}"
             )
         if self.lr is not None and not 0.0 < self.lr < 1.0:
             raise UsageError(f"--lr must be in (0, 1), got {self.lr}")
-        if int(self.budget) < 1:
-            raise UsageError(f"--budget must be at least 1 epoch, got {self.budget}")
         if not (0.0 <= self.kappa < float("inf")):
             raise UsageError(f"--kappa must be a finite number ≥ 0, got {self.kappa}")
         if not 0.0 <= self.sareg_ramp <= 1.0:
