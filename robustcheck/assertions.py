@@ -146,6 +146,9 @@ def assert_more_robust(a: Result, b: Result, *, clean_a: Result, clean_b: Result
             f"({a.attack} [{threat_model(a)}] vs {b.attack} [{threat_model(b)}]): evaluate "
             "both with the same attack and, for agents without a normaliser, the same stats="
         )
+    problem = _unlike(a, b, clean_a, clean_b)
+    if problem:
+        raise UsageError(f"assert_more_robust compares like with like: {problem}")
     kept_a = a.mean / max(clean_a.mean, 1e-9)
     kept_b = b.mean / max(clean_b.mean, 1e-9)
     if kept_a <= kept_b:
@@ -158,6 +161,25 @@ def assert_more_robust(a: Result, b: Result, *, clean_a: Result, clean_b: Result
             a,
             0.0,
         )
+
+
+def _unlike(a: Result, b: Result, clean_a: Result, clean_b: Result) -> str | None:
+    """What makes the comparison meaningless (``None``: nothing): another attack, env or
+    episodes, or a clean result that is not its agent's clean evaluation on them."""
+    if a.attack != b.attack:
+        return f"{a.agent} ran {a.attack}, {b.agent} {b.attack}: evaluate both with one attack"
+    if a.env_id != b.env_id:
+        return f"{a.agent} ran on {a.env_id}, {b.agent} on {b.env_id}"
+    for r, clean in ((a, clean_a), (b, clean_b)):
+        if clean.attack != "none":
+            return f"clean result of {r.agent} is an attacked one ({clean.attack})"
+        if clean.agent != r.agent:
+            return f"the clean result given for {r.agent} is {clean.agent}'s"
+    runs = [(r, list(r.seeds), r.episodes) for r in (a, b, clean_a, clean_b)]
+    if len({str((s, e)) for _, s, e in runs}) > 1:
+        shown = "; ".join(f"{r.agent} {r.attack}: seeds {s} × {e}" for r, s, e in runs)
+        return f"the results ran on different episodes ({shown}): use the same seeds and episodes"
+    return None
 
 
 # -- certified bounds ----------------------------------------------------------------------------

@@ -137,7 +137,15 @@ def test_assertion_helpers(zoo_agent):
     with pytest.raises(UsageError, match="give a requirement"):
         rc.assert_robust(clean)
     with pytest.raises(RobustnessError, match="not the more robust"):
+        rc.assert_more_robust(broken, broken, clean_a=clean, clean_b=clean)
+    # like with like only: one attack, clean results of the same agents and episodes
+    with pytest.raises(UsageError, match="evaluate both with one attack"):
         rc.assert_more_robust(broken, clean, clean_a=clean, clean_b=clean)
+    with pytest.raises(UsageError, match="is an attacked one"):
+        rc.assert_more_robust(broken, broken, clean_a=broken, clean_b=clean)
+    other_seed = rc.evaluate(zoo_agent, "FetchReach-v4", None, episodes=2, seeds=[3])
+    with pytest.raises(UsageError, match="different episodes"):
+        rc.assert_more_robust(broken, broken, clean_a=other_seed, clean_b=clean)
     with pytest.raises(UsageError, match="can never be met"):
         rc.assert_robust(clean, min_return=32)
 
