@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shlex
 import tempfile
 from collections.abc import Iterable, Mapping, Sequence
@@ -43,6 +44,8 @@ ENV_VAR = "ROBUSTCHECK_ZOO"
 PACKAGED = Path(__file__).resolve().parent / "_agents"
 """The zoo inside the installed package: the default agent(s)."""
 
+_NAME = re.compile(r"[A-Za-z0-9_.+\-]+/[A-Za-z0-9_.+\-]+")
+"""A zoo name: the env id, then the agent's name (``FetchReach-v4/gofar+auto.scratch``)."""
 FULL_ZOO_HINT = (
     "the full zoo is the repository's agents/ (pass --zoo DIR or set ROBUSTCHECK_ZOO to use it)"
 )
@@ -295,6 +298,8 @@ class Zoo:
         self._write(entries)
         ckpt = root / entry["file"]
         candidates = [ckpt, *(ckpt.with_name(ckpt.name + s) for s in (".log.csv", ".log.json"))]
+        if any(e.get("file") == entry["file"] for e in entries.values()):
+            candidates = []  # another entry names the same checkpoint: it stays
         removed = []
         for path in [*candidates, scan_path(name, root)]:
             if path.is_file():
@@ -322,6 +327,11 @@ class Zoo:
         that name is reused if it is the conversion of the same files, else refused."""
         from robustcheck.evaluation import evaluate  # the zoo's only use of evaluation
 
+        if not _NAME.fullmatch(name) or ".." in name:
+            raise UsageError(
+                f"zoo name {name!r}: write ENV/NAME (e.g. FetchReach-v4/ddpg-seed1: letters, "
+                "digits and . _ + - on each side of one /)"
+            )
         root = self.root
         path = Path(checkpoint).resolve()
         try:

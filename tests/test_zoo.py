@@ -119,8 +119,14 @@ def test_remove_drops_the_entry_and_its_files_and_refuses_what_others_need(tmp_z
     ]  # fmt: skip
     # gone: a clear error
     assert main(["zoo", "remove", "FetchReach-v4/child", "--zoo", str(tmp_zoo)]) == 2
+    # two names of one checkpoint: removing one keeps the file the other still names
+    zoo.add("FetchReach-v4/alias", tmp_zoo / "ddpg.safetensors", seeds=[0], episodes=1)
+    assert zoo.remove("FetchReach-v4/alias") == [] and (tmp_zoo / "ddpg.safetensors").exists()
     zoo.remove("FetchReach-v4/base")
     assert manifest(tmp_zoo) == {}
+    for bad in ("../escape", "tiny", "FetchReach-v4/tiny ", "a/b/c"):
+        with pytest.raises(UsageError, match="write ENV/NAME"):
+            zoo.add(bad, tmp_zoo / "ddpg.safetensors", seeds=[0], episodes=1)
 
 
 def test_the_real_zoos_default_agent_cannot_be_removed(capsys):
