@@ -288,9 +288,11 @@ def load_agent_file(path: str | os.PathLike[str]) -> tuple[Any, dict[str, Any]]:
     try:
         agent.load_state_dict(tensors, strict=True)
     except RuntimeError as e:
-        first = str(e).splitlines()[0] if str(e) else "shape mismatch"
+        # torch's first line names no tensor; its details (one line each) do
+        lines = [x.strip() for x in str(e).splitlines()[1:] if x.strip()]
+        detail = "; ".join(lines)[:300] or (str(e).splitlines() or ["shape mismatch"])[0]
         raise CheckpointError(
-            f"{path}: weights do not fit the agent its metadata describes ({first})"
+            f"{path}: weights do not fit the agent its metadata describes ({detail})"
         ) from None
     agent.eval()
     meta["path"] = str(path)

@@ -78,8 +78,8 @@ def test_metadata_that_does_not_fit_the_weights(tmp_path, reach_agent):
     path = tmp_path / "a.safetensors"
     agent = GCAgent(25, 3, 4)
     save_agent(path, agent, {"env_id": "FetchReach-v4", "algo": "ddpg", "obs_dim": 10})
-    with pytest.raises(CheckpointError, match="do not fit"):
-        load_agent_file(path)
+    with pytest.raises(CheckpointError, match=r"do not fit .*size mismatch for s_norm.mean"):
+        load_agent_file(path)  # (the message names the tensor)
 
 
 def test_header_length_with_a_pickle_like_first_byte_still_loads(tmp_path, reach_agent):

@@ -102,6 +102,14 @@ def _mistyped_command(argv: list[str]) -> str | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``robustcheck`` console script."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # (during start-up: importing torch, building the parser)
+        print("robustcheck: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     command = _which(argv)
     typo = _mistyped_command(argv)
