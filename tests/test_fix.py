@@ -80,7 +80,7 @@ def test_failing_scr_assertion_is_fixed_and_then_passes(capsys, tmp_path, small_
     assert meta["fix"]["after"][1]["mean"] == pytest.approx(after.mean)
     doc = json.loads((tmp_path / "fix.json").read_text())
     assert doc["status"] == "fixed" and doc["exit_code"] == 0
-    assert "before" in err and "after" in err  # the before/after table
+    assert "before" in stdout and "after" in stdout  # the table is the result: stdout
 
 
 def test_already_robust_agent_writes_nothing(capsys, tmp_path):
