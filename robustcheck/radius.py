@@ -78,6 +78,27 @@ class Radius:
         """The smallest ε at which the agent was measured to break."""
         return self.bracket[1]
 
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready values, as :meth:`Result.to_dict <robustcheck.result.Result.to_dict>`
+        gives (a non-finite ε, as ``above_range`` and ``broken_clean`` have, is ``None``:
+        the status says which).
+
+        Example:
+            >>> Radius(0.0625, (0.05, 0.0625), [(0.5, 1.2)], "scr-pgd(eps=0.0625)", 25.0,
+            ...        "found", "scr-pgd").to_dict()["breaks_at"]
+            0.0625
+        """
+
+        def finite(x: float) -> float | None:
+            return x if math.isfinite(x) else None
+
+        return {
+            "kind": self.kind, "status": self.status, "eps": finite(self.eps),
+            "holds_at": finite(self.holds_at), "breaks_at": finite(self.breaks_at),
+            "attack": self.attack, "min_return": self.min_return,
+            "evaluations": [[e, m] for e, m in self.evaluations],
+        }  # fmt: skip
+
     def mean_at(self, eps: float) -> float:
         """The mean return measured at ``eps`` (KeyError if it was not evaluated)."""
         for e, m in self.evaluations:

@@ -64,6 +64,9 @@ class FailureGroup:
     env_kwargs: dict[str, Any] | None = None
     """The make kwargs its tests ran the env with (``None``: the registered ones, or a
     report written before they were recorded)."""
+    gone: str | None = None
+    """The file the report recorded for it when that no longer exists (the name is tried
+    instead: a zoo name still loads on another machine)."""
 
 
 def group_failures(records: list[dict[str, Any]]) -> list[FailureGroup]:
@@ -76,6 +79,7 @@ def group_failures(records: list[dict[str, Any]]) -> list[FailureGroup]:
     for rec in records:
         ref, problem = rec["agent"], None
         path = rec.get("agent_path")
+        gone = path if path and not Path(path).exists() else None
         if path and Path(path).exists():
             ref = path
             sha = rec.get("agent_sha256")
@@ -90,7 +94,7 @@ def group_failures(records: list[dict[str, Any]]) -> list[FailureGroup]:
         kwargs = rec.get("env_kwargs") or None
         key = (ref, rec["env_id"], json.dumps(kwargs, sort_keys=True))
         group = groups.setdefault(
-            key, FailureGroup(rec["agent"], rec["env_id"], ref, [], problem, kwargs)
+            key, FailureGroup(rec["agent"], rec["env_id"], ref, [], problem, kwargs, gone)
         )
         if req not in group.reqs:
             group.reqs.append(req)

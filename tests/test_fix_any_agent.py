@@ -187,6 +187,23 @@ def _record(agent, attack, min_return, **extra):
             "min_return": min_return, "passed": False, **extra}  # fmt: skip
 
 
+def test_a_recorded_file_that_is_gone_is_named_unless_the_name_still_loads(capsys, tmp_path):
+    zoo_file = str(rc.Zoo.discover().resolve("FetchReach-v4/ddpg")[0])
+    recs = [_record("mine", SCR, 20.0, agent_path=str(tmp_path / "moved.safetensors")),
+            # another machine's path to a zoo agent: its name loads here
+            _record("FetchReach-v4/ddpg", "uniform(eps=0.01)", 10.0,
+                    agent_path="/elsewhere/" + Path(zoo_file).name)]  # fmt: skip
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps({"version": 1, "evaluations": recs}))
+    code, _, err = run(capsys, "fix", "--from-report", report, "--out-dir", tmp_path / "h",
+                       "--json", tmp_path / "f.json")  # fmt: skip
+    assert "Traceback" not in err
+    doc = {f["agent"]: f for f in json.loads((tmp_path / "f.json").read_text())["fixes"]}
+    assert code == 1 and "moved.safetensors, the file the report recorded for mine" in (
+        doc["mine"]["error"])  # fmt: skip
+    assert doc["FetchReach-v4/ddpg"]["status"] == "already robust"
+
+
 def test_a_mixed_report_fixes_what_it_can_and_names_what_it_cannot(capsys, tmp_path):
     changed = tmp_path / "a.safetensors"
     changed.write_bytes(rc.Zoo.discover().resolve("FetchReach-v4/ddpg")[0].read_bytes())

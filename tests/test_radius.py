@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import re
 
@@ -201,6 +202,11 @@ def test_radius_strings_for_each_status():
     )
     want = "scr-pgd radius 0 (clean return 12.30 is already below min_return 25)"
     assert str(broken) == want
+    # strict JSON for each status: a non-finite ε is null, the status says why
+    docs = [json.loads(json.dumps(r.to_dict(), allow_nan=False)) for r in (found, above, broken)]
+    assert [(d["status"], d["eps"], d["holds_at"], d["breaks_at"]) for d in docs] == [
+        ("found", 0.0625, 0.05, 0.0625), ("above_range", None, 0.3, None),
+        ("broken_clean", 0.0, None, 0.0)]  # fmt: skip
     assert hash(found) == hash(found)  # frozen and hashable despite the evaluations list
     with pytest.raises(AttributeError):
         found.eps = 0.1  # type: ignore[misc]

@@ -256,6 +256,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     made = not out_dir.exists()
     outcomes = []
     groups = group_failures(failing)
+    zoo = zoo_of(args)
     ray_done: dict[int, FixOutcome] = {}
     if args.ray is not None:  # the fixes as Ray tasks, one per agent (a shared filesystem)
         from robustcheck.distributed import run_tasks
@@ -278,6 +279,11 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         try:
             if group.problem:
                 raise UsageError(group.problem)
+            if group.gone and group.ref not in zoo:  # (a zoo name would still load)
+                raise UsageError(
+                    f"{group.gone}, the file the report recorded for {group.agent}, no longer "
+                    "exists, and that name is no zoo agent: re-run the tests for a fresh report"
+                )
             if i in ray_done:
                 outcome = ray_done[i]
                 if outcome.status == CANNOT_FIX:
