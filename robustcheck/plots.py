@@ -128,6 +128,7 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
             (line,) = ax.plot(x, [start, *returns], marker="o", label=label)
             if thr is not None:
                 ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
+        ax.plot([], [], ls="--", lw=0.8, color="0.4", label="threshold (clean: its floor)")
         if selected is not None:
             kept = stage == o.stage and o.out is not None
             mark = "kept epoch" if kept else "its best epoch (not kept)"
