@@ -22,7 +22,15 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from robustcheck.envs import FETCH_ENV_IDS, EnvLike, Episodes, GoalTask, goal_task, import_gym
+from robustcheck.envs import (
+    FETCH_ENV_IDS,
+    EnvLike,
+    Episodes,
+    GoalTask,
+    beyond_registered,
+    goal_task,
+    import_gym,
+)
 from robustcheck.errors import UsageError
 
 KEYS = ("observation", "achieved_goal", "desired_goal")
@@ -291,12 +299,7 @@ def dataset_env_kwargs(path: str | os.PathLike[str], env_id: str) -> dict[str, A
     ones (``{"continuing_task": False}``), or ``None``: what ``train`` makes its
     evaluation env with unless told otherwise."""
     spec_env, kwargs = _spec_env(dataset_info(path))
-    if spec_env != env_id:
-        return None
-    gym = import_gym()
-    registered = gym.spec(env_id).kwargs if env_id in gym.registry else {}
-    extra = {k: v for k, v in kwargs.items() if registered.get(k, object()) != v}
-    return extra or None
+    return (beyond_registered(env_id, kwargs) or None) if spec_env == env_id else None
 
 
 def load_dataset(

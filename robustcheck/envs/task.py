@@ -129,6 +129,19 @@ def attainable_return(
     return max_return(horizon)
 
 
+def beyond_registered(env_id: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """The make ``kwargs`` of ``env_id`` that differ from its registered ones (all of them
+    for an id that is not registered): what a GoalTask, a checkpoint and a report record.
+
+    Example:
+        >>> beyond_registered("FetchReach-v4", {"reward_type": "sparse", "n_substeps": 10})
+        {'n_substeps': 10}
+    """
+    gym = import_gym()
+    registered = gym.spec(env_id).kwargs if env_id in gym.registry else {}
+    return {k: v for k, v in kwargs.items() if registered.get(k, object()) != v}
+
+
 def split_obs(obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """The agent's two inputs of a goal dict observation: ``(observation, desired_goal)``."""
     return obs["observation"], obs["desired_goal"]
@@ -458,8 +471,7 @@ def _task_of_object(env: Any, horizon: int | None) -> GoalTask:
     steps = horizon or _time_limit(env)
     standard = all(n in _STANDARD_WRAPPERS for n in _wrapper_names(env))
     if spec is not None and spec.id in import_gym().registry and standard:
-        registered = import_gym().spec(spec.id).kwargs
-        extra = {k: v for k, v in spec.kwargs.items() if registered.get(k, object()) != v}
+        extra = beyond_registered(spec.id, spec.kwargs)
         try:
             return goal_task(spec.id, check_env_kwargs(extra), horizon=steps)
         except UsageError:

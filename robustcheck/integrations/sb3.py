@@ -43,7 +43,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from robustcheck.agent import LoadedAgent
 from robustcheck.agents import from_sb3
 from robustcheck.attacks import Attack, parse
-from robustcheck.envs import EnvLike, goal_task
+from robustcheck.envs import EnvLike, beyond_registered, goal_task
 from robustcheck.errors import UsageError
 from robustcheck.evaluation import Result, evaluate
 
@@ -156,8 +156,7 @@ class RobustnessEvalCallback(BaseCallback):
                 "env object) to RobustnessEvalCallback"
             )
         known = gym.spec(spec.id) if spec.id in gym.registry else None
-        registered = known.kwargs if known is not None else {}
-        extra = {k: v for k, v in spec.kwargs.items() if registered.get(k, object()) != v}
+        extra = beyond_registered(spec.id, spec.kwargs)
         # (a TimeLimit given to make is the spec's attribute, not one of its kwargs)
         if spec.max_episode_steps is not None and (
             known is None or spec.max_episode_steps != known.max_episode_steps
