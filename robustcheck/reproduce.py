@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +19,7 @@ import numpy as np
 
 from robustcheck.algos import TrainConfig
 from robustcheck.algos.callbacks import Progress, default_callbacks
-from robustcheck.algos.checkpointer import Checkpointer
+from robustcheck.algos.checkpointer import Checkpointer, settings_diff
 from robustcheck.algos.rows import EpochRow
 from robustcheck.algos.simsr import with_default_scale
 from robustcheck.algos.training import train
@@ -181,14 +181,10 @@ def _check_finished(ckpt: Path, algo: str, cfg: TrainConfig) -> None:
     if not ckpt.exists() or ckpt.with_name(ckpt.name + ".state").exists():
         return  # nothing there, or unfinished (its resume checks the settings itself)
     _, meta = load_agent_file(ckpt)
-    saved = meta.get("train") or {}
-    now = json.loads(json.dumps(asdict(cfg)))  # as the checkpoint stored it (tuples → lists)
-    changed = [k for k, v in now.items() if k in saved and saved[k] != v]
+    diff = settings_diff(meta.get("train") or {}, cfg)
     if meta.get("algo") not in (None, algo):
-        changed.insert(0, "algo")
-        saved, now = {**saved, "algo": meta["algo"]}, {**now, "algo": algo}
-    if changed:
-        diff = ", ".join(f"{k} {saved[k]!r} → {now[k]!r}" for k in changed)
+        diff = ", ".join(filter(None, [f"algo {meta['algo']!r} → {algo!r}", diff]))
+    if diff:
         raise UsageError(
             f"{ckpt} was trained with other settings ({diff}): choose another --out-dir, or "
             "delete it to train this seed again"

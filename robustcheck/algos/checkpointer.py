@@ -157,6 +157,15 @@ def data_fingerprint(data: Transitions) -> str:
     return h.hexdigest()
 
 
+def settings_diff(saved: dict[str, Any], cfg: TrainConfig, free: tuple[str, ...] = ()) -> str:
+    """``"key old → new, …"`` for each setting of ``cfg`` that a recorded config (a resume
+    state's, a checkpoint's ``meta["train"]``) holds otherwise, ``free`` ones aside; ``""``
+    when none differs (keys the record predates are not compared)."""
+    now = json.loads(json.dumps(asdict(cfg)))  # as the record stored it (tuples → lists)
+    changed = [k for k, v in now.items() if k in saved and k not in free and saved[k] != v]
+    return ", ".join(f"{k} {saved[k]!r} → {now[k]!r}" for k in changed)
+
+
 def check_resumable(
     st: dict[str, Any], path: Path, algo: str, cfg: TrainConfig, data: Transitions
 ) -> None:
@@ -167,12 +176,9 @@ def check_resumable(
             f"{path} is a training of {st['algo']}, not {algo}: resume with --algo "
             f"{st['algo']}, or start over with --overwrite"
         )
-    saved = st.get("config") or {}
-    now = json.loads(json.dumps(asdict(cfg)))  # as the state stored it (tuples → lists)
-    free = ("epochs", "patience", "min_epochs")  # a longer or shorter budget: the same run
-    changed = [k for k, v in now.items() if k in saved and k not in free and saved[k] != v]
-    if changed:
-        diff = ", ".join(f"{k} {saved[k]!r} → {now[k]!r}" for k in changed)
+    # a longer or shorter budget: the same run
+    diff = settings_diff(st.get("config") or {}, cfg, free=("epochs", "patience", "min_epochs"))
+    if diff:
         raise UsageError(
             f"{path} was started with other settings ({diff}): resume with the same "
             "options, or start over with --overwrite"
