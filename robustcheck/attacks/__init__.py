@@ -9,6 +9,7 @@ Example:
 
 from robustcheck.attacks.base import DEFAULT_SPACE, SPACES, TARGETS, Attack, GradientAttack
 from robustcheck.attacks.kinds import (
+    KIND_LABELS,
     KINDS,
     NEGATIVES,
     SAFGSM,
@@ -18,12 +19,14 @@ from robustcheck.attacks.kinds import (
     NoAttack,
     Uniform,
     WorstOf,
+    attack_label,
 )
 from robustcheck.attacks.spec import parse, parse_many
 
 __all__ = [
     "DEFAULT_SPACE",
     "KINDS",
+    "KIND_LABELS",
     "NEGATIVES",
     "SAFGSM",
     "SAPGD",
@@ -36,6 +39,7 @@ __all__ = [
     "NoAttack",
     "Uniform",
     "WorstOf",
+    "attack_label",
     "parse",
     "parse_many",
 ]

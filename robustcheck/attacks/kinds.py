@@ -181,6 +181,25 @@ once: they perturb the state, as the text says (``python agents/paper_claims.py
 --trace``; the claims each variant makes hold are in agents/FINDINGS.md)."""
 
 
+KIND_LABELS: dict[str, str] = {"uniform": "Uniform", "sa-fgsm": "SA-FGSM", "sa-pgd": "SA-PGD",
+           "scr-fgsm": "SCR-FGSM", "scr-pgd": "SCR-PGD"}  # fmt: skip
+"""How the paper's tables name each attack kind."""
+_NEG_LABELS = {"-s+g": "<−s,g>", "s-g": "<s,−g>", "-s-g": "<−s,−g>"}
+
+
+def attack_label(a: Attack) -> str:
+    """How the paper's tables name an attack: ``SA-PGD``, ``SCR-PGD <s,−g>``, ``Uniform``.
+
+    Example:
+        >>> from robustcheck.attacks import parse
+        >>> attack_label(parse("scr-pgd(eps=0.1, neg=s-g)")), attack_label(parse("sa-fgsm"))
+        ('SCR-PGD <s,−g>', 'SA-FGSM')
+    """
+    label = KIND_LABELS.get(a.kind, a.kind)
+    neg = getattr(a, "neg", None)
+    return f"{label} {_NEG_LABELS.get(neg, neg)}" if neg else label
+
+
 def paper_attack_set(
     eps: float,
     target: str = "state",
@@ -207,13 +226,11 @@ def paper_attack_set(
             "or use --columns stated"
         )
     common: dict = dict(eps=eps, target=target, space=space, eps_goal=eps_goal)
-    cols: list[tuple[str, Attack]] = [("Uniform", Uniform(**common))]
+    cols: list[tuple[str, Attack]] = [(KIND_LABELS["uniform"], Uniform(**common))]
     if has_critic:
-        cols += [
-            ("SA-FGSM", SAFGSM(update=update, **common)),
-            ("SA-PGD", SAPGD(update=update, **common)),
-        ]
-    for label, cls in (("SCR-FGSM", SCRFGSM), ("SCR-PGD", SCRPGD)):
+        cols += [(KIND_LABELS[c.kind], c(update=update, **common)) for c in (SAFGSM, SAPGD)]
+    for cls in (SCRFGSM, SCRPGD):
+        label = KIND_LABELS[cls.kind]
         for n in NEGATIVES:
             on = TRACED.get((label, n), target) if columns == "traced" else target
             name = f"{label} {n}" if on == target else f"{label} {n} ({on})"

@@ -249,8 +249,7 @@ def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argpar
         for _, r in row:
             cell = f"{r.mean:.2f} ± {r.std:.2f}"
             if r.ensemble:  # worst(...): which member it was
-                from robustcheck.attacks import parse
-                from robustcheck.fix.defense import attack_label
+                from robustcheck.attacks import attack_label, parse
 
                 cell += f" ({attack_label(parse(r.attack))})"
             cells.append(f"[bold red]{cell}[/]" if r.mean == worst else cell)

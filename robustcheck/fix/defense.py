@@ -10,7 +10,7 @@ from typing import Any
 
 from robustcheck.algos.names import DEFENSE_ORDER, DEFENSES, AlgoName
 from robustcheck.algos.spec import AlgorithmSpec
-from robustcheck.attacks import SCRFGSM, SCRPGD, Attack
+from robustcheck.attacks import SCRFGSM, SCRPGD, Attack, attack_label
 from robustcheck.defenses.registry import defended_algorithm, fine_tunable
 from robustcheck.defenses.sareg import ROWS, STEPS, SAReg, threat_ball
 from robustcheck.fix.config import FixConfig
@@ -38,22 +38,6 @@ class Defense:
 
 STATE_ADVERSARIAL = "sareg"
 SCR_DEFENSE = "scaa"
-_LABELS = {"uniform": "Uniform", "sa-fgsm": "SA-FGSM", "sa-pgd": "SA-PGD",
-           "scr-fgsm": "SCR-FGSM", "scr-pgd": "SCR-PGD"}  # fmt: skip
-_NEG_LABELS = {"-s+g": "<−s,g>", "s-g": "<s,−g>", "-s-g": "<−s,−g>"}
-
-
-def attack_label(a: Attack) -> str:
-    """How the paper's tables name an attack: ``SA-PGD``, ``SCR-PGD <s,−g>``, ``Uniform``.
-
-    Example:
-        >>> from robustcheck.attacks import parse
-        >>> attack_label(parse("scr-pgd(eps=0.1, neg=s-g)")), attack_label(parse("sa-fgsm"))
-        ('SCR-PGD <s,−g>', 'SA-FGSM')
-    """
-    label = _LABELS.get(a.kind, a.kind)
-    neg = getattr(a, "neg", None)
-    return f"{label} {_NEG_LABELS.get(neg, neg)}" if neg else label
 
 
 def _listed(labels: Sequence[str]) -> str:
