@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -255,8 +256,13 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         raise UsageError(f"--out-dir {out_dir} is a file: give a directory")
     made = not out_dir.exists()
     outcomes = []
-    groups = group_failures(failing)
     zoo = zoo_of(args)
+    groups = [  # a recorded file that is gone, and a name that is no zoo agent: say so
+        replace(g, problem=f"{g.gone}, the file the report recorded for {g.agent}, no longer "
+                "exists, and that name is no zoo agent: re-run the tests for a fresh report")
+        if g.gone and not g.problem and g.ref not in zoo else g
+        for g in group_failures(failing)
+    ]  # fmt: skip
     ray_done: dict[int, FixOutcome] = {}
     if args.ray is not None:  # the fixes as Ray tasks, one per agent (a shared filesystem)
         from robustcheck.distributed import run_tasks
@@ -279,11 +285,6 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         try:
             if group.problem:
                 raise UsageError(group.problem)
-            if group.gone and group.ref not in zoo:  # (a zoo name would still load)
-                raise UsageError(
-                    f"{group.gone}, the file the report recorded for {group.agent}, no longer "
-                    "exists, and that name is no zoo agent: re-run the tests for a fresh report"
-                )
             if i in ray_done:
                 outcome = ray_done[i]
                 if outcome.status == CANNOT_FIX:
