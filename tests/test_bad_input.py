@@ -43,6 +43,8 @@ BAD_ATTACKS = [
     "scr-pgd(steps=1.5)",
     "scr-pgd(eps=0.1",
     "scr-pgd(eps=0.1, eps_goal=0.05)",
+    "sa-fgsm(steps=5)",
+    "none(eps=0.1)",
 ]
 BAD_ENVS = ["FetchFly-v4", "CartPole-v1", "fetchreach-v4"]
 BAD_DEVICES = ["cuda", "tpu", "nope:0"]

@@ -91,6 +91,26 @@ def test_alias_misuse_is_one_clear_error():
         parse("scr-pgd(eps=0.1))")
 
 
+def test_specs_that_would_run_something_else_are_refused():
+    # FGSM with steps is PGD under another name; a report must say what ran
+    with pytest.raises(UsageError, match=r"takes one step.*write sa-pgd\(steps=5\)"):
+        parse("sa-fgsm(steps=5)")
+    with pytest.raises(UsageError, match=r"write scr-pgd\(steps=3\)"):
+        parse("scr-fgsm(eps=0.1, steps=3)")
+    assert parse("sa-fgsm(steps=1)") == parse("sa-fgsm")
+    # the clean evaluation perturbs nothing: its ε would be a silent no-op
+    with pytest.raises(UsageError, match="takes no parameters: write none"):
+        parse("none(eps=0.1)")
+    assert str(parse("clean()")) == "none"
+
+
+def test_choice_values_are_case_insensitive():
+    a = parse("scr-pgd(eps=0.1, Target=State, neg=-S-G, Space=NORM, update=Sign)")
+    assert a == parse("scr-pgd(eps=0.1, target=state, neg=-s-g)")
+    with pytest.raises(UsageError, match="target must be one of"):
+        parse("sa-pgd(target=States)")
+
+
 def test_aliases_are_documented_in_the_catalogue(capsys):
     from robustcheck.cli import main
 

@@ -56,6 +56,15 @@ class Uniform(Attack):
         return adv[..., : s.shape[-1]], adv[..., s.shape[-1] :]
 
 
+def _one_step(a: GradientAttack) -> None:
+    """FGSM is one step: more steps is PGD, under its own name (reports say what ran)."""
+    if a.steps != 1:
+        pgd = a.kind.replace("fgsm", "pgd")
+        raise UsageError(
+            f"{a.kind} takes one step, got steps={a.steps}: write {pgd}(steps={a.steps})"
+        )
+
+
 @dataclass(frozen=True, repr=False)
 class _SA(GradientAttack):
     """Zhang et al. (2020): minimise ``Q(s, g, π(V(s), V(g)))``, Q at the clean input."""
@@ -78,6 +87,10 @@ class SAFGSM(_SA):
 
     kind: ClassVar[str] = "sa-fgsm"
     steps: int = 1
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _one_step(self)
 
     def spec_items(self):  # type: ignore[no-untyped-def]
         return [(k, v) for k, v in super().spec_items() if k != "steps" or v != 1]
@@ -137,6 +150,10 @@ class SCRFGSM(_SCR):
 
     kind: ClassVar[str] = "scr-fgsm"
     steps: int = 1
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _one_step(self)
 
     def spec_items(self):  # type: ignore[no-untyped-def]
         return [(k, v) for k, v in super().spec_items() if k != "steps" or v != 1]

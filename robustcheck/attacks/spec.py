@@ -52,7 +52,7 @@ def _value(key: str, raw: str, default: Any) -> Any:
             return float(raw)
         except ValueError:
             raise UsageError(f"{key} must be a number, got {raw!r}") from None
-    return raw
+    return raw.lower()  # the choices (target, space, neg, update) are lower-case names
 
 
 def parse(spec: str | Attack) -> Attack:
@@ -80,6 +80,10 @@ def parse(spec: str | Attack) -> Attack:
     allowed = {f.name: f.default for f in fields(cls)}
     kwargs: dict[str, Any] = {}
     body = (m.group(2) or "").strip()
+    if kind == "none" and body:  # the clean evaluation perturbs nothing: a key means a typo
+        raise UsageError(
+            f"attack spec {spec!r}: the clean evaluation takes no parameters: write none"
+        )
     for part in filter(None, (p.strip() for p in body.split(","))):
         if "=" not in part:
             raise UsageError(f"attack spec {spec!r}: expected key=value, got {part!r}")
