@@ -51,6 +51,7 @@ def plot_scan(
     eps = sorted(table)
     labels = [label for label, _ in table[eps[0]]]
     fig, ax = plt.subplots(figsize=(8, 5))
+    top = clean.max_return  # (the env's largest attainable return, not Fetch's 31.8)
     if len(eps) == 1:
         row = table[eps[0]]
         names = ["Nature (clean)", *labels]
@@ -60,9 +61,9 @@ def plot_scan(
         colors = ["0.6"] + ["tab:red" if m == worst else "tab:blue" for m in means[1:]]
         ax.barh(names[::-1], means[::-1], xerr=stds[::-1], color=colors[::-1], capsize=3)
         for y, (m, sd) in enumerate(zip(means[::-1], stds[::-1])):
-            ax.text(m + sd + 0.3, y, f"{m:.2f}", va="center", fontsize=8)
-        ax.set_xlabel(f"discounted return at ε = {eps[0]:g} (max 31.8)")
-        ax.set_xlim(0, 33)
+            ax.text(m + sd + top / 100, y, f"{m:.2f}", va="center", fontsize=8)
+        ax.set_xlabel(f"discounted return at ε = {eps[0]:g} (max {top:.1f})")
+        ax.set_xlim(0, top * 1.04)
     else:
         for i, label in enumerate(labels):
             means = [table[e][i][1].mean for e in eps]
@@ -82,10 +83,15 @@ def plot_scan(
 
 
 def plot_training(
-    path: str | Path, log: list[EpochRow], selected: int | None, algo: str, env_id: str
+    path: str | Path,
+    log: list[EpochRow],
+    selected: int | None,
+    algo: str,
+    env_id: str,
+    max_return: float,
 ) -> None:
     """The clean evaluation return after each epoch, the kept epoch marked (epochs counted
-    from 1, as the progress bar counts them)."""
+    from 1, as the progress bar counts them); ``max_return``: the env's attainable return."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot([r.epoch + 1 for r in log], [r.eval_return for r in log], marker=".")
@@ -93,8 +99,8 @@ def plot_training(
         ax.axvline(selected + 1, color="0.5", ls=":", label=f"kept epoch {selected + 1}")
         ax.legend(fontsize=8)
     ax.set_xlabel("epoch")
-    ax.set_ylabel("clean evaluation return (max 31.8)")
-    ax.set_ylim(0, 33)
+    ax.set_ylabel(f"clean evaluation return (max {max_return:.1f})")
+    ax.set_ylim(0, max_return * 1.04)
     ax.set_title(f"robustcheck train {algo} on {env_id}", fontsize=10)
     fig.tight_layout()
     save_png(fig, path)
@@ -112,6 +118,7 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
     panels = [(s.stage, s.log, s.selected_epoch) for s in o.stages if s.log] or [
         (o.stage, o.log, o.selected_epoch)
     ]
+    top = o.max_return
     fig, axes = plt.subplots(
         1, len(panels), figsize=(6.5 * len(panels) + 1.5, 5), sharey=True, squeeze=False
     )
@@ -135,10 +142,10 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
             ax.axvline(selected + 1, color="0.5", lw=0.8, ls=":", label=mark)
         trained = "training epoch, from scratch" if stage == FROM_SCRATCH else "fine-tuning epoch"
         ax.set_xlabel(f"{trained} (0: the input agent)")
-        ax.set_ylim(0, 33)
+        ax.set_ylim(0, top * 1.04)
         ax.xaxis.get_major_locator().set_params(integer=True)  # (epochs)
         ax.legend(fontsize=7, loc="lower right")
-    axes[0][0].set_ylabel("discounted return (max 31.8)")
+    axes[0][0].set_ylabel(f"discounted return (max {top:.1f})")
     fig.suptitle(f"robustcheck fix {o.agent}: {o.status} ({o.defense})", fontsize=10)
     fig.tight_layout()
     save_png(fig, path)

@@ -195,9 +195,21 @@ def test_bad_envs_are_one_clear_usage_error(maze_agent):
         rc.evaluate(maze_agent, POINTMAZE, env_kwargs=[1])
     with pytest.raises(UsageError, match="env_kwargs apply to an env id"):
         rc.evaluate(maze_agent, lambda: gym.make(POINTMAZE), env_kwargs={"continuing_task": False})
-    with pytest.raises(UsageError, match="reset_target"):
-        rc.evaluate(maze_agent, POINTMAZE, episodes=4,
-                    env_kwargs={**CORRIDOR, "reset_target": True})  # fmt: skip
+    # a maze that moves its goal once reached: refused when the env is made, before any step
+    with pytest.raises(UsageError, match=r"moves its goal once it is reached \(reset_target"):
+        goal_task(POINTMAZE, {**CORRIDOR, "reset_target": True})
+
+    class MovesItsGoal(gym.Wrapper):  # another env that moves its goal: caught at that step
+        def step(self, action):
+            obs, *rest = self.env.step(action)
+            self.t = getattr(self, "t", 0) + 1
+            if self.t >= 3:
+                obs = {**obs, "desired_goal": obs["desired_goal"] + 1.0}
+            return (obs, *rest)
+
+    with pytest.raises(UsageError, match="moved its desired goal during an episode"):
+        rc.evaluate(maze_agent, lambda: MovesItsGoal(gym.make(POINTMAZE, **CORRIDOR)),
+                    episodes=2)  # fmt: skip
     with pytest.raises(UsageError, match="no scripted expert for PointMaze_UMaze-v3: the experts"):
         collect(POINTMAZE, 2, expert_fraction=0.5)
 
@@ -255,16 +267,23 @@ def test_minari_datasets_load_by_id_from_the_local_store_only(tmp_path, monkeypa
 
 
 @pytest.mark.slow
-def test_scan_cli_on_pointmaze_with_env_kwargs(tmp_path, capsys, maze_agent):
+def test_scan_cli_on_pointmaze_with_env_kwargs(tmp_path, capsys, maze_agent, monkeypatch):
+    pytest.importorskip("matplotlib")
+    from robustcheck import plots
     from robustcheck.cli import main
 
+    axes = []  # the plot's axes, caught before the PNG is written
+    monkeypatch.setattr(plots, "save_png", lambda fig, path: axes.extend(fig.axes))
     ckpt = rc.agents.save(maze_agent, tmp_path / "pd.safetensors", env_id=POINTMAZE)
     out = tmp_path / "scan.json"
     kwargs = json.dumps({"continuing_task": False})
     code = main(["scan", str(ckpt), "--env", POINTMAZE, "--env-kwargs", kwargs,
-                 "--episodes", "1", "--json", str(out)])  # fmt: skip
+                 "--episodes", "1", "--json", str(out), "--plot", str(tmp_path / "p.png")],
+                )  # fmt: skip
     text = capsys.readouterr().out
     assert code == 0 and "300 steps, max 1.0" in text  # it ends at the goal: reward once
+    # the plot's scale is this env's, not Fetch's 31.8
+    assert "(max 1.0)" in axes[0].get_xlabel() and axes[0].get_xlim()[1] < 1.1
     doc = json.loads(out.read_text())
     assert doc["clean"]["horizon"] == 300 and doc["clean"]["env_kwargs"] == {
         "continuing_task": False

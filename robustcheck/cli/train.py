@@ -186,8 +186,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         f"{last['eval_success']:.2f} ({cfg.eval_episodes} episodes); log in {out.name}.log.csv"
     )
     if args.plot_path:
+        from robustcheck.envs import attainable_return
         from robustcheck.plots import plot_training
 
-        plot_training(args.plot_path, outcome.log, saved.get("selected_epoch"), args.algo, args.env)
+        top = attainable_return(env.horizon, env.env_kwargs)
+        selected = saved.get("selected_epoch")
+        plot_training(args.plot_path, outcome.log, selected, args.algo, env.label, top)
         ctx.console.print(f"wrote {args.plot_path}")
     return 0

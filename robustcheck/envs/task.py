@@ -543,6 +543,12 @@ def _build(
     low, high = np.asarray(act.low, np.float64), np.asarray(act.high, np.float64)
     if not (np.isfinite(low).all() and np.isfinite(high).all()):
         raise UsageError(f"{label} has unbounded actions ({act}): robustcheck needs finite bounds")
+    if getattr(raw, "reset_target", False) is True:  # gymnasium-robotics' mazes; (other
+        # envs that move their goal are caught at the step that moves it)
+        raise UsageError(
+            f"{label} moves its goal once it is reached (reset_target=True): robustcheck "
+            "evaluates fixed-goal episodes; make it with --env-kwargs '{\"reset_target\": false}'"
+        )
     if steps is None:
         raise UsageError(
             f"{label} has no max_episode_steps: pass horizon= (or make it with "

@@ -186,6 +186,7 @@ def fix_agent(
             say(f"ε in norm space: statistics of {stats.source}, kept for every evaluation")
         before = evaluator.checks(parent)
     outcome = FixOutcome(parent.name, env_id, "already robust", before, agent_sha256=parent.sha256)
+    outcome.max_return = task.max_return
     if all(c.passed for c in before):
         say(f"{parent.name} already meets every requirement: nothing to fix, nothing written")
         outcome.wall_s = time.perf_counter() - t_start
@@ -340,6 +341,7 @@ def fix_agent(
                 "from_scratch": outcome.from_scratch,
                 # what the outcome reports, so a resume that only finishes reports it too
                 "clean_floor": clean_floor,
+                "max_return": outcome.max_return,
                 "select_thresholds": outcome.select_thresholds,
                 "fine_tuning_data": fdata.note,
                 "stage": kept.name,

@@ -9,6 +9,7 @@ from typing import Any
 
 from robustcheck.algos.rows import EpochRow
 from robustcheck.checkpoint import load_tensors
+from robustcheck.result import MAX_RETURN
 
 FIXED, NOT_FIXED = 0, 1
 """The CLI's exit codes: fixed (or nothing to fix), not fixed within the budget."""
@@ -148,6 +149,9 @@ class FixOutcome:
     the first that fixed the agent, else the better); ``None`` when none ran."""
     stages: list[StageSummary] = field(default_factory=list)
     """Every stage run, in order (fine-tuning, then from scratch when it did not fix)."""
+    max_return: float = MAX_RETURN
+    """The env's largest attainable discounted return (the scale of every return here;
+    :func:`~robustcheck.envs.attainable_return`)."""
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, wall_s: float = 0.0) -> FixOutcome:
@@ -182,6 +186,7 @@ class FixOutcome:
             select_thresholds=list(fix.get("select_thresholds") or []),
             fine_tuning_data=fix.get("fine_tuning_data"),
             stages=[StageSummary.from_dict(x) for x in fix.get("stages") or []],
+            max_return=float(fix.get("max_return", MAX_RETURN)),
             wall_s=wall_s,
         )
 
