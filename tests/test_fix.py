@@ -585,6 +585,12 @@ def test_failing_sa_requirement_is_fixed_by_the_smoothness_regulariser(
     assert doc["status"] == "fixed" and doc["defense"] == "sareg" and doc["algo"] == "ddpg+sareg"
     assert doc["before"][1]["mean"] < 29.2 <= doc["after"][1]["mean"] and doc["epochs"] == 1
     assert doc["log"][0]["sareg_loss"] > 0
+    # the epoch's margin (what the progress line shows): its lowest over threshold and floor
+    row = doc["log"][0]
+    assert row["margin"] == pytest.approx(
+        min(row["eval_return"] - doc["clean_floor"], row["req0_return"] - 29.2)
+    )
+    assert row["margin"] >= 0  # the epoch that fixed it (selected on the same seeds)
     meta = load_tensors(out)[1]
     assert meta["algo"] == "ddpg+sareg" and meta["fix"]["defense"] == "sareg"
     assert meta["fix"]["sareg"] == {

@@ -19,7 +19,7 @@ from typing import Any
 from robustcheck.checkpoint import atomic_write_bytes
 
 _REQ = re.compile(r"req(\d+)_return")
-_EVALS = ("eval_return", "eval_success", "eval_distance")
+_EVALS = ("eval_return", "eval_success", "eval_distance", "margin")
 
 
 @dataclass
@@ -49,6 +49,9 @@ class EpochRow:
     """Mean final distance to the goal of that evaluation."""
     req_returns: list[float] = field(default_factory=list)
     """``robustcheck fix``: the mean return under each requirement's attack, in order."""
+    margin: float | None = None
+    """``robustcheck fix``: the epoch's smallest margin over the thresholds it is selected
+    by (the clean floor included), in return units; ``≥ 0``: every requirement holds there."""
 
     def to_dict(self) -> dict[str, Any]:
         """The row as the CSV/JSON logs and checkpoint metadata hold it (unset fields

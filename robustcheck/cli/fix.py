@@ -143,8 +143,9 @@ def _one(
         def tick(done: int, total: int, row: EpochRow) -> None:
             # (a from-scratch run evaluates no epoch before its schedule settles)
             info = "" if row.eval_return is None else f"clean {row.eval_return:.2f}"
-            worst = f"  worst attacked {min(row.req_returns):.2f}" if row.req_returns else ""
-            bar.update(task, completed=done, total=total, info=info + worst, visible=True)
+            # the margin, not the lowest return: each attack has its own threshold
+            margin = "" if row.margin is None else f"  margin {row.margin:+.2f} (≥ 0 passes)"
+            bar.update(task, completed=done, total=total, info=info + margin, visible=True)
 
         def collecting(done: int, total: int) -> None:
             nonlocal data_task

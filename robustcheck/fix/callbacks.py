@@ -27,7 +27,7 @@ from robustcheck.algos.rows import EpochRow
 from robustcheck.algos.run import TrainRun
 from robustcheck.fix.evaluator import Evaluator
 from robustcheck.fix.requirements import Requirement
-from robustcheck.fix.selection import holds_with_margin, score
+from robustcheck.fix.selection import holds_with_margin, score, slack
 
 SELECTION_CRITIC = "selection_critic."
 """Prefix of the from-scratch selection critic's tensors in the resume state."""
@@ -54,8 +54,10 @@ class FixEvaluation(TrainCallback):
         name: str,
         refit_critic_updates: int = 0,
         first_fit_updates: int = 0,
+        clean_floor: float = -math.inf,
     ):
         self.evaluator, self.name, self.refit = evaluator, name, refit_critic_updates
+        self.clean_floor = clean_floor
         self.first_fit = first_fit_updates or refit_critic_updates
         self.critic: Critic | None = None
         self._saved: dict[str, torch.Tensor] = {}
@@ -74,6 +76,7 @@ class FixEvaluation(TrainCallback):
         checks = self.evaluator.checks(LoadedAgent(agent, {"name": self.name}))
         row.eval_return, row.eval_success = checks[0].mean, checks[0].success
         row.req_returns = [c.mean for c in checks[1:]]
+        row.margin = slack(row, self.evaluator.reqs, self.clean_floor)
         if borrowed:
             self.critic, agent.critic = agent.critic, None
 
@@ -127,7 +130,7 @@ def fix_callbacks(
         )
 
     callbacks: list[TrainCallback] = [
-        FixEvaluation(evaluator, name, refit_critic_updates, first_fit_updates),
+        FixEvaluation(evaluator, name, refit_critic_updates, first_fit_updates, clean_floor),
         KeepBest(fix_score, patience=patience, min_epochs=min_epochs, label="selection score"),
         StopWhen(done),
     ]
