@@ -333,7 +333,10 @@ class Zoo:
                 "digits and . _ + - on each side of one /)"
             )
         root = self.root
-        path = Path(checkpoint).resolve()
+        path = Path(checkpoint)
+        if not path.is_absolute() and not path.exists() and (root / path).exists():
+            path = root / path  # relative to the zoo, as the manifest's commands write it
+        path = path.resolve()
         try:
             rel = path.relative_to(root.resolve())
         except ValueError:

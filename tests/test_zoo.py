@@ -64,6 +64,17 @@ def test_hardened_agents_record_the_fix_and_their_parent(tmp_zoo):
     assert entry["train_command"] == parent["train_command"]  # how the parent was made
 
 
+def test_the_recorded_add_command_runs_from_outside_the_zoo(tmp_zoo, monkeypatch, capsys):
+    from robustcheck.cli import main
+
+    entry = add_to_zoo("FetchReach-v4/ddpg", tmp_zoo / "ddpg.safetensors", tmp_zoo,
+                       seeds=[0], episodes=1)  # fmt: skip
+    monkeypatch.chdir(tmp_zoo.parent)  # the file is relative to the zoo, not to here
+    argv = entry["clean"]["command"].split()[1:]
+    assert main([*argv, "--episodes", "1", "--zoo", str(tmp_zoo)]) == 0, capsys.readouterr().err
+    assert manifest(tmp_zoo)["FetchReach-v4/ddpg"]["file"] == "ddpg.safetensors"
+
+
 def test_add_refuses_files_outside_the_zoo(tmp_zoo, tmp_path_factory):
     outside = tmp_path_factory.mktemp("elsewhere") / "a.safetensors"
     shutil.copy(tmp_zoo / "ddpg.safetensors", outside)

@@ -29,7 +29,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "checkpoint",
         nargs="?",
         help="(add) checkpoint inside the zoo directory, or an SB3 .zip there (with --env: "
-        "converted to a checkpoint beside it)",
+        "converted to a checkpoint beside it); a relative path not found here is read "
+        "from the zoo directory, as the manifest's commands write it",
     )
     z.add_argument("--env", default=None, help="(add) env id of an SB3 zip")
     z.add_argument(
