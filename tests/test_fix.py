@@ -593,6 +593,9 @@ def test_failing_sa_requirement_is_fixed_by_the_smoothness_regulariser(
     assert row["margin"] >= 0  # the epoch that fixed it (selected on the same seeds)
     meta = load_tensors(out)[1]
     assert meta["algo"] == "ddpg+sareg" and meta["fix"]["defense"] == "sareg"
+    # it records the data it was fine-tuned on (its own recipe), not its parent's recipe
+    assert meta["dataset"]["origin"] == "given"
+    assert meta["dataset"]["recipe"] == {"env_id": "FetchReach-v4"}
     assert meta["fix"]["sareg"] == {
         "balls": ["action-pgd(eps=0.1, target=state, steps=5, random_start=true)"],
         "kappa": 3.0, "ramp": [0.0, 0.5], "rows": 32,

@@ -524,8 +524,12 @@ def _provenance(
 ) -> dict[str, Any]:
     """What the hardened agent records of how it was made (beside its training config)."""
     meta = parent.meta
+    # the parent's dataset record (its recipe, collect command) only where the fix
+    # fine-tuned on that data; other data records its own recipe, or none
+    same = data.origin in ("recorded", "regenerated")
+    parents = (meta.get("dataset") or {}) if same else {}
     return {
-        "dataset": {**(meta.get("dataset") or {}), **data.provenance()},
+        "dataset": {**parents, **data.provenance()},
         "parent": {k: meta.get(k) for k in ("name", "sha256", "algo")} | {"path": parent.path},
         "fix": {
             "defense": defense.name,

@@ -24,7 +24,7 @@ from filelock import FileLock
 from robustcheck import cache
 from robustcheck.agent import LoadedAgent
 from robustcheck.data.collect import collect, recipe
-from robustcheck.data.dataset import resolve_dataset, save_dataset
+from robustcheck.data.dataset import dataset_info, resolve_dataset, save_dataset
 from robustcheck.errors import UsageError
 from robustcheck.zoo import Zoo
 
@@ -109,7 +109,8 @@ def fine_tuning_data(
         raise UsageError("--dataset and --rollouts both name the fine-tuning data: give one")
     if dataset:
         path = resolve_dataset(dataset)
-        return FixData(path, "given", f"the dataset {dataset}")
+        own = dataset_info(path).get("robustcheck_recipe") or {}  # (none: a foreign dataset)
+        return FixData(path, "given", f"the dataset {dataset}", own)
     if rollouts is None:
         found = _recorded(parent, zoo or Zoo.discover(), say, progress, workers)
         if found is not None:
