@@ -371,6 +371,7 @@ class _Run:
     name: str
     sha: str | None
     path: str | None
+    vecnormalize: dict[str, str] | None
 
     @classmethod
     def plan(
@@ -402,7 +403,7 @@ class _Run:
         )
         return cls(task, loaded, attack, [int(s) for s in seeds], episodes, ep_seeds, noise,
                    torch.device(device), stats_source, given.critic, name, given.sha256,
-                   given.path)  # fmt: skip
+                   given.path, given.meta.get("vecnormalize"))  # fmt: skip
 
     def act(self, t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
         """The actions at step ``t`` of the episodes ``slots`` (indices into ``ep_seeds``)."""
@@ -432,6 +433,7 @@ class _Run:
             critic=self.critic_note if self.attack.needs_critic else None,
             stats_source=self.stats_source,
             agent_path=self.path,
+            vecnormalize=self.vecnormalize,
             horizon=task.horizon,
             env_kwargs=dict(task.env_kwargs) if task.env_kwargs else None,
             reward=task.reward_note,

@@ -67,6 +67,8 @@ class FailureGroup:
     gone: str | None = None
     """The file the report recorded for it when that no longer exists (the name is tried
     instead: a zoo name still loads on another machine)."""
+    vecnormalize: str | None = None
+    """The VecNormalize file its SB3 zip was tested with (``None``: none)."""
 
 
 def group_failures(records: list[dict[str, Any]]) -> list[FailureGroup]:
@@ -75,7 +77,8 @@ def group_failures(records: list[dict[str, Any]]) -> list[FailureGroup]:
     mixed report still fixes the others."""
     from robustcheck.checkpoint import file_sha256
 
-    groups: dict[tuple[str, str, str], FailureGroup] = {}
+    groups: dict[tuple[str, str, str, str | None], FailureGroup] = {}
+    success_only: dict[tuple[str, str, str, str | None], tuple[str, str]] = {}
     for rec in records:
         ref, problem = rec["agent"], None
         path = rec.get("agent_path")
@@ -88,17 +91,50 @@ def group_failures(records: list[dict[str, Any]]) -> list[FailureGroup]:
                     f"{path} has changed since the report was written (sha256 differs): "
                     "re-run the tests to get a fresh report"
                 )
+        vn = rec.get("vecnormalize") or {}
+        kwargs = rec.get("env_kwargs") or None
+        key = (ref, rec["env_id"], json.dumps(kwargs, sort_keys=True), vn.get("path"))
+        if rec["min_return"] is None:  # a success-rate requirement alone (min_success): the
+            # fixer hardens for returns; said only if nothing else of the agent failed
+            success_only.setdefault(key, (rec.get("test", rec["agent"]), rec["agent"]))
+            continue
         req = Requirement(
             rec["attack"], float(rec["min_return"]), tuple(rec["seeds"]), int(rec["episodes"])
         )
-        kwargs = rec.get("env_kwargs") or None
-        key = (ref, rec["env_id"], json.dumps(kwargs, sort_keys=True))
+        if vn and not problem:  # part of the agent: the zip alone is another agent
+            problem = _vecnormalize_problem(vn)
         group = groups.setdefault(
-            key, FailureGroup(rec["agent"], rec["env_id"], ref, [], problem, kwargs, gone)
+            key,
+            FailureGroup(
+                rec["agent"], rec["env_id"], ref, [], problem, kwargs, gone, vn.get("path")
+            ),
         )
         if req not in group.reqs:
             group.reqs.append(req)
+    for key, (test, agent) in success_only.items():
+        if key not in groups:
+            why = (f"{test} requires a success rate only (min_success): the fixer hardens for "
+                   "a return threshold; add min_return= or max_drop= to the test")  # fmt: skip
+            groups[key] = FailureGroup(agent, key[1], key[0], [], why)
     return list(groups.values())
+
+
+def _vecnormalize_problem(vn: dict[str, Any]) -> str | None:
+    """Why the VecNormalize file a record names cannot be used (gone, or changed)."""
+    from robustcheck.checkpoint import file_sha256
+
+    path = str(vn.get("path"))
+    if not Path(path).is_file():
+        return (
+            f"{path}, the VecNormalize file the agent was tested with, no longer exists: "
+            "re-run the tests for a fresh report"
+        )
+    if vn.get("sha256") and file_sha256(path) != vn["sha256"]:
+        return (
+            f"{path} (VecNormalize) has changed since the report was written (sha256 "
+            "differs): re-run the tests to get a fresh report"
+        )
+    return None
 
 
 def fixed_name(agent_ref: str) -> str:

@@ -39,6 +39,9 @@ class Result:
     """Where the statistics behind ``norm``-space ε came from (``None``: clean or raw)."""
     agent_path: str | None = None
     """The file the agent was loaded from, if any (reports can repeat the run from it)."""
+    vecnormalize: dict[str, str] | None = None
+    """The VecNormalize file an SB3 zip was loaded with (``path``, ``sha256``): part of the
+    agent, so a report re-loads the zip with it."""
     members: list[Result] = field(default_factory=list)
     ensemble: str | None = None
     horizon: int = EPISODE_STEPS

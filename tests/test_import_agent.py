@@ -290,3 +290,45 @@ def test_object(robustness):
         assert r["agent_path"] == str(zip_path)
         assert r["agent_sha256"] == _sha(zip_path)
         assert r["agent"] == "td3"
+
+
+def test_a_report_of_a_zip_behind_vecnormalize_fixes_it_with_that_file(
+    sb3, pytester, monkeypatch, capsys
+):
+    """The VecNormalize file is part of an SB3 agent: the report records it (path and
+    sha256) and ``fix --from-report`` loads the zip with it, not the zip alone (which
+    measured another agent: the input without its normalisation)."""
+    import shutil
+
+    from robustcheck.cli import fix as fix_cli
+
+    _, zip_path = sb3["td3"]
+    vn = pytester.path / "vn.pkl"
+    shutil.copy(sb3["venv"][1], vn)
+    pytester.makepyfile(
+        test_vn=f"""
+def test_vn(gcrl_agent, robustness):
+    agent = gcrl_agent({str(zip_path)!r}, env_id="FetchReach-v4", vecnormalize={str(vn)!r})
+    robustness.assert_robust(agent, None, "uniform(eps=0.05)", max_drop=0.0, min_return=31)
+"""
+    )
+    report = pytester.path / "report.json"
+    result = pytester.runpytest(
+        "-p", "no:xdist", "--robustcheck-episodes", "1", f"--robustcheck-report={report}"
+    )
+    result.assert_outcomes(failed=1)
+    (rec,) = json.loads(report.read_text())["evaluations"]
+    assert rec["vecnormalize"] == {"path": str(vn), "sha256": _sha(vn)}
+    assert rec["min_return"] == 31  # the stricter of min_return and max_drop's threshold
+
+    seen = []
+    monkeypatch.setattr(fix_cli, "_one", lambda *a, **kw: seen.append(a) or (_ for _ in ()).throw(
+        UsageError("stop here")))  # fmt: skip
+    assert main(["fix", "--from-report", str(report), "--out-dir", str(pytester.path / "h")]) == 1
+    assert seen[0][0] == str(zip_path) and seen[0][-1] == str(vn)  # the zip, with its file
+    code = main(["fix", "--from-report", str(report), "--vecnormalize", str(vn)])
+    assert code == 2 and "drop --vecnormalize" in capsys.readouterr().err
+    vn.write_bytes(vn.read_bytes() + b"\0")  # changed since the report: not fixed blindly
+    seen.clear()
+    assert main(["fix", "--from-report", str(report), "--out-dir", str(pytester.path / "h")]) == 1
+    assert not seen and "(VecNormalize) has changed since the report" in capsys.readouterr().out

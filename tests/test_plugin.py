@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+import robustcheck as rc
+
 pytest_plugins = ["pytester"]
 
 
@@ -179,6 +181,50 @@ def test_impossible_threshold_is_a_clear_error(pytester):
     result = pytester.runpytest("--robustcheck-episodes", "1")
     result.assert_outcomes(failed=1)
     assert "can never be met" in result.stdout.str() and "31.8" in result.stdout.str()
+
+
+def test_the_fixture_takes_the_librarys_requirements(pytester):
+    """``max_drop`` (against the clean return it evaluates, or ``clean=``) and
+    ``min_success`` as :func:`robustcheck.assert_robust` takes them; the report records
+    max_drop's return threshold (what ``fix --from-report`` hardens for) and a
+    success-only requirement as one the fixer names instead of hardening."""
+    pytester.makepyfile(
+        f"""
+SCR = "scr-pgd(eps=0.3, target=state, neg=s-g)"
+
+def test_drop(robustness):
+    robustness.assert_robust("{ZOO}", "FetchReach-v4", SCR, max_drop=0.01)
+
+def test_success(robustness):
+    robustness.assert_robust("{ZOO}", "FetchReach-v4", SCR, min_success=1.0)
+
+def test_uniform_drop_ok(robustness):
+    robustness.assert_robust("{ZOO}", "FetchReach-v4", "uniform(eps=0.01)", max_drop=0.5)
+
+def test_none_given(robustness):
+    robustness.assert_robust("{ZOO}", "FetchReach-v4", SCR)
+"""
+    )
+    report = pytester.path / "report.json"
+    result = pytester.runpytest(
+        "-p", "no:xdist", "--robustcheck-episodes", "1", f"--robustcheck-report={report}"
+    )
+    result.assert_outcomes(passed=1, failed=3)
+    out = result.stdout.str()
+    assert "more than max_drop 1%" in out and "< min_success 1" in out
+    assert "give a requirement: min_return=, max_drop= or min_success=" in out
+    recs = {r["test"].split("::")[1]: r for r in json.loads(report.read_text())["evaluations"]
+            if r["attack"] != "none"}  # fmt: skip
+    clean = rc.evaluate(ZOO, "FetchReach-v4", None, episodes=1, seeds=[0])  # (the contrast
+    # evaluation is not one of the tests' records)
+    assert recs["test_drop"]["min_return"] == pytest.approx(0.99 * clean.mean)
+    assert recs["test_success"]["min_return"] is None
+    assert recs["test_success"]["min_success"] == 1.0 and not recs["test_success"]["passed"]
+    assert recs["test_uniform_drop_ok"]["passed"] is True
+    from robustcheck.report import group_failures, read_report
+
+    (group,) = group_failures(read_report(report))  # one agent; the success test adds nothing
+    assert [r.min_return for r in group.reqs] == [recs["test_drop"]["min_return"]]
 
 
 @pytest.mark.slow

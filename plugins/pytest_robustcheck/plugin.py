@@ -155,12 +155,21 @@ class Robustness:
         attack: Any = None,
         *,
         min_return: float | None = None,
+        max_drop: float | None = None,
+        min_success: float | None = None,
+        clean: Any = None,
         episodes: int | None = None,
         seeds: list[int] | None = None,
         env_kwargs: dict[str, Any] | None = None,
     ) -> Any:
-        """Evaluate (and with ``min_return``, assert); every call lands in the report.
-        ``env_id`` is any goal env id (made with ``env_kwargs``), a factory or an env."""
+        """Evaluate (and with a requirement, assert); every call lands in the report.
+        ``env_id`` is any goal env id (made with ``env_kwargs``), a factory or an env.
+
+        The requirements are :func:`robustcheck.assert_robust`'s: ``min_return``,
+        ``max_drop`` (the fractional drop from ``clean``, evaluated here under the same
+        protocol when not given) and ``min_success``. The report records ``max_drop`` as
+        the return threshold it means (``(1 − max_drop) × clean``), which
+        ``robustcheck fix --from-report`` hardens for."""
         __tracebackhide__ = True
         from robustcheck.agent import LoadedAgent
         from robustcheck.assertions import RobustnessError, assert_robust, check_threshold
@@ -174,6 +183,8 @@ class Robustness:
             raise pytest.UsageError("robustness.evaluate: pass env_id for agents without metadata")
         if min_return is None and self._marker is not None:
             min_return = self._marker.kwargs.get("min_return")
+        if max_drop is not None and not (isinstance(max_drop, (int, float)) and 0 <= max_drop <= 1):
+            raise pytest.UsageError(f"max_drop is a fraction in [0, 1], got {max_drop!r}")
         if min_return is not None:  # checked against this env's attainable maximum
             from robustcheck.envs import goal_task
 
@@ -189,23 +200,32 @@ class Robustness:
             kw["env_kwargs"] = env_kwargs
         t0 = time.perf_counter()
         result = evaluate(agent, env_id, attack, **kw)
+        if max_drop is not None and clean is None:
+            clean = self.clean(agent, env_id, **kw)
+        # the return threshold the test means (max_drop's, when it is the stricter)
+        threshold = min_return
+        if max_drop is not None and clean.mean > 0:
+            by_drop = (1.0 - max_drop) * clean.mean
+            threshold = by_drop if threshold is None else max(threshold, by_drop)
         passed: bool | None = None
         error: RobustnessError | None = None
-        if min_return is not None:
+        if min_return is not None or max_drop is not None or min_success is not None:
             try:
-                assert_robust(result, min_return)
+                assert_robust(result, min_return, clean=clean, max_drop=max_drop,
+                              min_success=min_success)  # fmt: skip
                 passed = True
             except RobustnessError as e:
                 passed, error = False, e
-        _record(self._request.node, result, min_return, passed, time.perf_counter() - t0)
+        _record(self._request.node, result, threshold, passed, time.perf_counter() - t0,
+                min_success)  # fmt: skip
         if error is not None:
-            clean = self.clean(agent, env_id, **kw)
+            clean = clean if clean is not None else self.clean(agent, env_id, **kw)
             from robustcheck.assertions import format_table
 
             raise RobustnessError(
-                str(error).split("\n", 1)[0] + "\n" + format_table(result, min_return, clean),
+                str(error).split("\n", 1)[0] + "\n" + format_table(result, threshold, clean),
                 result,
-                float(min_return or 0),
+                float(threshold or 0),
             )
         return result
 
@@ -214,16 +234,23 @@ class Robustness:
         agent: Any,
         env_id: str | None,
         attack: Any,
-        min_return: float,
+        min_return: float | None = None,
         *,
+        max_drop: float | None = None,
+        min_success: float | None = None,
+        clean: Any = None,
         episodes: int | None = None,
         seeds: list[int] | None = None,
         env_kwargs: dict[str, Any] | None = None,
     ) -> Any:
-        """``evaluate`` with a threshold: fails the test with the table if not met."""
+        """``evaluate`` with a requirement (``min_return``, ``max_drop``, ``min_success``:
+        :func:`robustcheck.assert_robust`'s): fails the test with the table if not met."""
         __tracebackhide__ = True
+        if min_return is None and max_drop is None and min_success is None:
+            raise pytest.UsageError("give a requirement: min_return=, max_drop= or min_success=")
         return self.evaluate(
-            agent, env_id, attack, min_return=min_return, episodes=episodes, seeds=seeds,
+            agent, env_id, attack, min_return=min_return, max_drop=max_drop,
+            min_success=min_success, clean=clean, episodes=episodes, seeds=seeds,
             env_kwargs=env_kwargs,
         )  # fmt: skip
 
@@ -298,7 +325,12 @@ RECORDED = pytest.StashKey[set]()
 
 
 def _record(
-    item: pytest.Item, result: Any, min_return: float | None, passed: bool | None, secs: float
+    item: pytest.Item,
+    result: Any,
+    min_return: float | None,
+    passed: bool | None,
+    secs: float,
+    min_success: float | None = None,
 ) -> None:
     """One evaluation as a report record on the test item (it travels with the test
     report, so the summary and the JSON are the same under xdist)."""
@@ -308,6 +340,7 @@ def _record(
         "agent": result.agent,
         "agent_path": result.agent_path,
         "agent_sha256": result.agent_sha256,
+        "vecnormalize": result.vecnormalize,  # (an SB3 zip's: `fix --from-report` loads it too)
         "env_id": result.env_id,
         "env_kwargs": result.env_kwargs,  # (what `fix --from-report` re-makes the env with)
         "horizon": result.horizon,
@@ -323,6 +356,7 @@ def _record(
         "std": result.std,
         "ci95": list(result.ci()),
         "min_return": min_return,
+        "min_success": min_success,
         "passed": passed,
         "seconds": round(secs, 3),
         "critic": result.critic,

@@ -134,6 +134,7 @@ def _one(
     env_id: str | None = None,
     export: str | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    vecnormalize: str | None = None,
 ) -> FixOutcome:
     console = ctx.console
     with ctx.progress() as bar:
@@ -158,7 +159,7 @@ def _one(
             reqs,
             out,
             cfg,
-            **_fix_options(args, ctx, env_id, export, env_kwargs),
+            **_fix_options(args, ctx, env_id, export, env_kwargs, vecnormalize),
             say=lambda m: console.print(m),
             on_epoch=tick,
             on_collect=collecting,
@@ -171,9 +172,11 @@ def _fix_options(
     env_id: str | None,
     export: str | None,
     env_kwargs: dict[str, Any] | None = None,
+    vecnormalize: str | None = None,
 ) -> dict[str, Any]:
     """The keyword arguments of :func:`fix_agent` the command line gives (picklable:
-    they travel to Ray tasks too); ``env_id``/``env_kwargs``: a report's, over the flags."""
+    they travel to Ray tasks too); ``env_id``/``env_kwargs``/``vecnormalize``: a
+    report's, over the flags."""
     return dict(
         env_id=env_id or args.env,
         env_kwargs=env_kwargs if env_kwargs is not None else args.env_kwargs,
@@ -181,7 +184,7 @@ def _fix_options(
         rollouts=args.rollouts,
         rollout_noise=args.rollout_noise,
         export=export,
-        vecnormalize=args.vecnormalize,
+        vecnormalize=vecnormalize or args.vecnormalize,
         resume=args.resume,
         overwrite=args.overwrite,
         workers=args.workers or None,
@@ -236,6 +239,11 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     console = ctx.console
     if args.agent or args.attack:
         raise UsageError("--from-report takes the agents and attacks from the report: drop them")
+    if args.vecnormalize:  # (one file for every agent of the report would be wrong for most)
+        raise UsageError(
+            "--from-report loads each SB3 zip with the VecNormalize file its tests used, as "
+            "the report records it: drop --vecnormalize"
+        )
     # the JSON may go into --out-dir, which is made (or kept) for it; elsewhere, checked now
     json_in_out = bool(args.json_path) and (
         Path(args.json_path).resolve().parent == Path(args.out_dir).resolve()
@@ -276,7 +284,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
             (groups[i].ref, groups[i].reqs, str(out_dir / fixed_name(groups[i].ref)), cfg,
              _fix_options(args, ctx, groups[i].env_id,
                           args.export if agents.is_sb3_zip(groups[i].ref) else None,
-                          groups[i].env_kwargs))
+                          groups[i].env_kwargs, groups[i].vecnormalize))
             for i in todo
         )  # fmt: skip
         ray_done = dict(zip(todo, run_tasks(fix_task, calls, args.ray), strict=True))
@@ -293,7 +301,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
             else:
                 out_dir.mkdir(parents=True, exist_ok=True)
                 outcome = _one(group.ref, group.reqs, out, cfg, args, ctx, group.env_id, export,
-                               group.env_kwargs)  # fmt: skip
+                               group.env_kwargs, group.vecnormalize)  # fmt: skip
         except (UsageError, CheckpointError) as e:  # this agent only: the others still run
             outcome = FixOutcome(group.agent, group.env_id, CANNOT_FIX, [], error=str(e))
             console.print(f"[red]cannot fix {group.agent}[/]: {e}")
