@@ -167,6 +167,16 @@ class GCAgent(nn.Module):
         self.g_norm.fit(g)
 
 
+def check_finite(actions: Any, name: str, where: str) -> None:
+    """A :class:`UsageError` if any action (a tensor or an array) is NaN or inf: no env is
+    stepped with one."""
+    if not bool(torch.as_tensor(actions).isfinite().all()):
+        raise UsageError(
+            f"{name}'s policy returned NaN or inf actions {where}: check its weights and its "
+            "input handling (robustcheck never steps an env with them)"
+        )
+
+
 @dataclass(frozen=True)
 class LoadedAgent:
     """An agent with its metadata: what a checkpoint or a zoo entry loads into.

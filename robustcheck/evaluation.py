@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from robustcheck import observe, seeding
-from robustcheck.agent import Agent, InputStats, LoadedAgent
+from robustcheck.agent import Agent, InputStats, LoadedAgent, check_finite
 from robustcheck.attacks import Attack, NoAttack, WorstOf, parse
 from robustcheck.envs import (
     EnvLike,
@@ -81,6 +81,32 @@ def check_compatible(
             f"env's are {want}; evaluate it on the env it was trained for"
         )
     return task
+
+
+def check_policy(loaded: LoadedAgent, attack: Attack | None = None) -> None:
+    """Call the policy once on a batch of two zero inputs, before any env is stepped: a
+    :class:`UsageError` names what it returned when that is not ``(batch, action_dim)``
+    finite floats as a torch tensor (a user's module returning numpy, the wrong number of
+    actions, NaN), and when ``attack`` needs ψ the agent's encoder is called too."""
+    agent = loaded.agent
+    dev = next(iter(agent.parameters()), torch.empty(0)).device if isinstance(
+        agent, torch.nn.Module) else torch.device("cpu")  # fmt: skip
+    s = torch.zeros(2, agent.obs_dim, device=dev)
+    g = torch.zeros(2, agent.goal_dim, device=dev)
+    want = f"a float torch tensor of shape (batch, {agent.action_dim})"
+    with torch.no_grad():
+        a = agent.act(s, g)
+        if not isinstance(a, torch.Tensor):
+            raise UsageError(f"{loaded.name}'s policy returned a {type(a).__name__}: return {want}")
+        if tuple(a.shape) != (2, agent.action_dim) or not a.is_floating_point():
+            raise UsageError(
+                f"{loaded.name}'s policy returned a {a.dtype} tensor of shape {tuple(a.shape)} "
+                f"for a batch of 2: return {want}"
+            )
+        check_finite(a, loaded.name, "on zero inputs")
+        members = attack.members() if isinstance(attack, WorstOf) else [attack]
+        if any(getattr(m, "neg", None) for m in members):  # SCR attacks use ψ
+            agent.encode(s, g)
 
 
 _depth = 0  # evaluate() calls in progress: only the outermost one is reported to observers
@@ -314,6 +340,7 @@ def _checked(
             "one evaluation: ask for fewer (the paper's protocol is 5 × 10)"
         )
     check_compatible(loaded.agent, task)
+    check_policy(loaded, attack)
     if attack.space == "norm" and not isinstance(attack, NoAttack):
         loaded = with_input_stats(loaded, task, stats)
     return loaded
@@ -413,7 +440,9 @@ class _Run:
         u = None if self.noise is None else torch.from_numpy(self.noise[slots, t]).to(dev)
         sa, ga = self.attack.perturb(agent_obj, st, gt, u)
         with torch.no_grad():
-            return agent_obj.act(sa, ga).cpu().numpy()
+            a = agent_obj.act(sa, ga).cpu().numpy()
+        check_finite(a, self.name, f"at step {t}")
+        return a
 
     def result(self, eps: Episodes, wall: float) -> Result:
         """The :class:`Result` of this evaluation's episodes ``eps``."""

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from robustcheck import seeding
-from robustcheck.agent import Agent, InputStats, LoadedAgent, WithInputStats
+from robustcheck.agent import Agent, InputStats, LoadedAgent, WithInputStats, check_finite
 from robustcheck.envs import EnvLike, goal_task, rollout
 from robustcheck.errors import UsageError
 
@@ -48,13 +48,16 @@ def rollout_stats(
 ) -> InputStats:
     """Per-dimension mean and std of the states and goals the agent sees in its own clean,
     seeded rollouts: the ``norm`` space of an agent without a normaliser (deterministic)."""
-    raw = LoadedAgent.of(agent).agent
+    loaded = LoadedAgent.of(agent)
+    raw = loaded.agent
     ep_seeds = seeding.episode_seeds(seed, episodes)
 
     def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            return raw.act(torch.as_tensor(s, dtype=torch.float32),
-                           torch.as_tensor(g, dtype=torch.float32)).numpy()  # fmt: skip
+            a = raw.act(torch.as_tensor(s, dtype=torch.float32),
+                        torch.as_tensor(g, dtype=torch.float32)).numpy()  # fmt: skip
+        check_finite(a, loaded.name, f"at step {t} of its clean rollouts")
+        return a
 
     eps = rollout(env_id, ep_seeds, act)
     states, goals = eps.states_and_goals()

@@ -574,15 +574,76 @@ def test_from_torch_sequential_actor():
         evaluate(net, "FetchReach-v4", None, episodes=2)
 
 
-def test_from_torch_needs_an_encoder_for_other_modules():
+def test_other_modules_run_every_attack_but_scr_without_an_encoder():
     class Actor(nn.Module):
         def forward(self, x: torch.Tensor) -> torch.Tensor:
-            return x[:, :4]
+            return torch.tanh(x[:, :4])
 
-    with pytest.raises(UsageError, match="encoder"):
-        from_torch(Actor(), obs_dim=10, goal_dim=3)
+    agent = from_torch(Actor(), obs_dim=10, goal_dim=3)  # action_dim: one call on zeros
+    assert agent.action_dim == 4
+    assert evaluate(agent, "FetchReach-v4", "uniform(eps=0.1)", episodes=1).returns.shape == (1, 1)
+    for attack in ("scr-pgd(eps=0.1)", "worst(eps=0.1)"):  # refused before any episode
+        with pytest.raises(UsageError, match="pass encoder=... to from_torch"):
+            evaluate(agent, "FetchReach-v4", attack, episodes=1)
     enc = nn.Identity()
     assert from_torch(Actor(), obs_dim=10, goal_dim=3, encoder=enc).encoder is enc
+
+
+def test_from_torch_evaluates_one_deterministic_policy_in_eval_mode():
+    torch.manual_seed(0)
+    drop = nn.Sequential(nn.Linear(13, 64), nn.Dropout(0.5), nn.ReLU(), nn.Linear(64, 4), nn.Tanh())
+    norm = nn.Sequential(nn.Linear(13, 16), nn.BatchNorm1d(16), nn.ReLU(), nn.Linear(16, 4))
+    for net in (drop, norm):
+        agent = from_torch(net, obs_dim=10, goal_dim=3)
+        assert not net.training  # dropout off, batch-norm statistics frozen
+        a, b = (evaluate(agent, "FetchReach-v4", None, episodes=2) for _ in range(2))
+        assert np.array_equal(a.final_distance, b.final_distance)
+    # the action count comes from the last Linear: a 2-action PointMaze actor
+    maze = from_torch(nn.Sequential(nn.Linear(6, 8), nn.ReLU(), nn.Linear(8, 2)), 4, 2)
+    assert maze.action_dim == 2
+
+
+def test_a_policy_that_returns_the_wrong_thing_is_named_before_any_episode(tmp_path):
+    class Returns(nn.Module):
+        def __init__(self, fn):
+            super().__init__()
+            self.fn = fn
+
+        def forward(self, x):
+            return self.fn(x)
+
+    cases = [
+        (lambda x: torch.tanh(x[:, :4]).numpy(), 4, "returned a ndarray: return a float torch"),
+        (lambda x: torch.tanh(x[0, :4]), 4, r"shape \(4,\) for a batch of 2"),
+        (lambda x: x[:, :4].long(), 4, "returned a torch.int64 tensor"),
+        (lambda x: torch.full((len(x), 4), float("nan")), 4, "NaN or inf actions on zero inputs"),
+    ]
+    for fn, dim, message in cases:
+        agent = from_torch(Returns(fn), 10, 3, action_dim=dim, encoder=nn.Identity())
+        with pytest.raises(UsageError, match=message):
+            evaluate(agent, "FetchReach-v4", None, episodes=1)
+    # NaN only on real observations (the gripper sits above 0.5 m): stopped at that step
+    late = Returns(lambda x: torch.where(x[:, :1] > 0.5, float("nan"), torch.tanh(x[:, :4])))
+    with pytest.raises(UsageError, match="NaN or inf actions at step 0"):
+        evaluate(from_torch(late, 10, 3, action_dim=4, encoder=nn.Identity()), "FetchReach-v4")
+    # weights that are NaN are not saved
+    net = nn.Sequential(nn.Linear(13, 8), nn.ReLU(), nn.Linear(8, 4))
+    with torch.no_grad():
+        net[2].bias[0] = float("nan")
+    with pytest.raises(UsageError, match=r"tensor actor.2.bias holds NaN or inf"):
+        agents.save(from_torch(net, 10, 3), tmp_path / "nan.safetensors", env_id="FetchReach-v4")
+    assert not (tmp_path / "nan.safetensors").exists()
+
+
+def test_from_torch_refuses_an_actor_of_other_inputs_when_wrapped():
+    sb3_layout = nn.Sequential(nn.Linear(16, 64), nn.ReLU(), nn.Linear(64, 4), nn.Tanh())
+    with pytest.raises(UsageError, match=r"first Linear takes 16 inputs.*= 13.*from_sb3"):
+        from_torch(sb3_layout, obs_dim=10, goal_dim=3)
+    for bad in ({"obs_dim": 0}, {"obs_dim": -1}, {"goal_dim": 2.5}):
+        with pytest.raises(UsageError, match="must be an integer ≥ 1"):
+            from_torch(sb3_layout, **({"obs_dim": 13, "goal_dim": 3} | bad))
+    with pytest.raises(UsageError, match="wraps a torch nn.Module, got function"):
+        from_torch(lambda x: x, 10, 3)
 
 
 def test_action_bounds_scale_the_squashed_action_and_map_back_for_the_critic(tmp_path):

@@ -170,6 +170,11 @@ def save(
             f"the agent's (obs, goal, action) dims are {have}, {env_id}'s are {want}: save it "
             "with the env it acts in"
         )
+    bad = next((k for k, t in raw.state_dict().items() if not bool(t.isfinite().all())), None)
+    if bad is not None:  # (its every action would be NaN: nothing to test, nothing to keep)
+        raise UsageError(
+            f"the agent's tensor {bad} holds NaN or inf: fix the model before saving it"
+        )
     carried = {k: v for k, v in base.items() if k not in _VOLATILE}
     record: dict[str, Any] = {**carried, "env_id": str(env_id)}
     if isinstance(raw, MLPAgent):

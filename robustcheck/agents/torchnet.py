@@ -19,7 +19,8 @@ class TorchAgent(nn.Module):
 
     ``actor`` maps raw ``concat(s, g)`` to actions. The representation ψ for SCR attacks
     is ``encoder(x)`` if given, else the output of the actor's first ``Linear`` + its
-    activation (the paper's layer 1). ``critic(concat(s, g), a)`` is optional.
+    activation (the paper's layer 1); an actor without either runs every attack but SCR.
+    ``critic(concat(s, g), a)`` is optional.
 
     Example:
         >>> class Actor(nn.Module):
@@ -45,14 +46,17 @@ class TorchAgent(nn.Module):
         super().__init__()
         self.actor_net, self.critic_net = actor, critic
         self.obs_dim, self.goal_dim, self.action_dim = obs_dim, goal_dim, action_dim
-        if encoder is None:
-            encoder = _first_layer(actor)
-        self.encoder = encoder
+        self.encoder = encoder if encoder is not None else _first_layer(actor)
         self.meta: dict[str, Any] = {"name": type(actor).__name__}
         """How reports name this agent (read through :meth:`LoadedAgent.of`)."""
 
     def encode(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
         """ψ(s, g): the representation layer's output on ``concat(s, g)``."""
+        if self.encoder is None:
+            raise UsageError(
+                "SCR attacks need the actor's representation layer, and this actor is not an "
+                "nn.Sequential starting with nn.Linear: pass encoder=... to from_torch"
+            )
         return self.encoder(torch.cat([s, g], -1))
 
     def act(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
@@ -73,27 +77,35 @@ class TorchAgent(nn.Module):
         return z_s, torch.ones(self.obs_dim), z_g, torch.ones(self.goal_dim)
 
 
-def _first_layer(net: nn.Module) -> nn.Module:
+def _first_layer(net: nn.Module) -> nn.Module | None:
+    """The first ``Linear`` and its activation, or ``None`` when the actor's layers are
+    not visible (then SCR attacks need an explicit encoder)."""
     if isinstance(net, nn.Sequential):
         mods = list(net)
         if mods and isinstance(mods[0], nn.Linear):
             return nn.Sequential(*mods[:2]) if len(mods) > 1 else mods[0]
-    raise UsageError(
-        "cannot find the representation layer of this actor (it is not an nn.Sequential "
-        "starting with nn.Linear): pass encoder=... explicitly"
-    )
+    return None
+
+
+def _linears(net: nn.Module) -> list[nn.Linear]:
+    return [m for m in net.modules() if isinstance(m, nn.Linear)]
 
 
 def from_torch(
     actor: nn.Module,
     obs_dim: int,
     goal_dim: int,
-    action_dim: int = 4,
+    action_dim: int | None = None,
     *,
     encoder: nn.Module | None = None,
     critic: nn.Module | None = None,
 ) -> MLPAgent | TorchAgent:
     """Wrap a torch actor on raw ``concat(s, g)``.
+
+    The modules are switched to eval mode (dropout off, batch-norm statistics frozen):
+    a test evaluates one deterministic policy. ``action_dim`` defaults to the last
+    ``Linear``'s outputs (else the actor is called once on zeros to see). The actor's
+    first ``Linear`` must take ``obs_dim + goal_dim`` inputs.
 
     An ``nn.Sequential`` of ``Linear`` layers and activations (a trailing ``Tanh``
     squashes) becomes an :class:`~robustcheck.mlp.MLPAgent`, which
@@ -108,6 +120,28 @@ def from_torch(
         >>> type(agent).__name__, agent.encode(torch.zeros(2, 10), torch.zeros(2, 3)).shape
         ('MLPAgent', torch.Size([2, 64]))
     """
+    for name, dim in (("obs_dim", obs_dim), ("goal_dim", goal_dim), ("action_dim", action_dim)):
+        if dim is not None and (not isinstance(dim, int) or isinstance(dim, bool) or dim < 1):
+            raise UsageError(f"{name} must be an integer ≥ 1, got {dim!r}")
+    if not isinstance(actor, nn.Module):
+        raise UsageError(
+            f"from_torch wraps a torch nn.Module, got {type(actor).__name__}: wrap a plain "
+            "function in an nn.Module whose forward maps concat(s, g) to actions"
+        )
+    for m in (actor, encoder, critic):
+        if m is not None:
+            m.eval()
+    layers = _linears(actor)
+    if layers and layers[0].in_features != obs_dim + goal_dim:
+        raise UsageError(
+            f"the actor's first Linear takes {layers[0].in_features} inputs, concat(s, g) has "
+            f"obs_dim + goal_dim = {obs_dim} + {goal_dim} = {obs_dim + goal_dim}: from_torch "
+            "wraps an actor on raw concat(s, g) (an SB3 model: robustcheck.agents.from_sb3)"
+        )
+    if action_dim is None:
+        action_dim = (
+            layers[-1].out_features if layers else _probed_actions(actor, obs_dim, goal_dim)
+        )
     plain_critic = critic is None or isinstance(critic, nn.Sequential)
     if isinstance(actor, nn.Sequential) and encoder is None and plain_critic:
         try:
@@ -129,6 +163,18 @@ def from_torch(
                 )
             return agent
     return TorchAgent(actor, obs_dim, goal_dim, action_dim, encoder, critic)
+
+
+def _probed_actions(actor: nn.Module, obs_dim: int, goal_dim: int) -> int:
+    """The number of actions the actor gives for one zero input."""
+    with torch.no_grad():
+        out = actor(torch.zeros(1, obs_dim + goal_dim))
+    if not isinstance(out, torch.Tensor) or out.dim() != 2:
+        raise UsageError(
+            f"the actor returned {type(out).__name__} of shape {getattr(out, 'shape', '?')} for "
+            "a batch of 1: return a float tensor of shape (batch, action_dim)"
+        )
+    return int(out.shape[1])
 
 
 def to_mlp(agent: Any) -> MLPAgent:
