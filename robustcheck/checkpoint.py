@@ -126,6 +126,11 @@ _OTHER_FILES = ((b"\x89PNG", "a PNG image"), (b"{", "JSON"), (b"[", "JSON"), (b"
 def load_tensors(path: str | os.PathLike[str]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """Read and validate a checkpoint written by :func:`save_tensors`."""
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(
+            f"{path} is a directory, not a checkpoint: give the .safetensors file (or an SB3 "
+            ".zip) in it"
+        )
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist (give a zoo name or a path)")
     data = path.read_bytes()

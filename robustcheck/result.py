@@ -115,8 +115,14 @@ class Result:
 
     def __str__(self) -> str:
         lo, hi = self.ci()
+        # an ensemble's numbers are its worst member's: say both, and how many ran
+        under = (
+            f"{self.ensemble} (worst of {len(self.members)} attacks: {self.attack})"
+            if self.ensemble
+            else self.attack
+        )
         return (
-            f"{self.agent} on {self.env_id} under {self.attack}: return {self.mean:.2f} ± "
+            f"{self.agent} on {self.env_id} under {under}: return {self.mean:.2f} ± "
             f"{self.std:.2f} (95% CI {lo:.2f}–{hi:.2f}), success {self.success_rate:.2f}, "
             f"{len(self.seeds)} seed(s) × {self.episodes} episodes"
         )

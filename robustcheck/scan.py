@@ -302,6 +302,15 @@ class Certification:
         """PGD's largest change over all the states."""
         return None if self.empirical is None else float(self.empirical.max())
 
+    def __repr__(self) -> str:
+        # one line, as Result's: the per-state arrays are in .bound / .empirical
+        pgd = "" if self.empirical_max is None else f", empirical_max={self.empirical_max:.4f}"
+        return (
+            f"Certification(agent={self.agent!r}, env_id={self.env_id!r}, {self.ball}, "
+            f"method={self.method!r}, states={self.n_states}, bound_max={self.bound_max:.4f}"
+            f"{pgd})"
+        )
+
     def statistic(self, which: str) -> float:
         """``max`` or ``mean`` of the bound (what an assertion compares with its threshold)."""
         if which not in STATISTICS:

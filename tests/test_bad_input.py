@@ -69,6 +69,7 @@ def _cases() -> list[tuple[list[str], str]]:
         (["scan", ZOO, "--attack", ATTACK, "--columns", "traced"], "--columns"),
         (["scan", ZOO, ZOO, "--plot", "p.png"], "--plot"),
         (["scan", ZOO, "no/such-agent"], "neither a zoo agent nor a file"),
+        (["scan", "."], "is a directory, not a checkpoint"),
         (["scan", ZOO, "--one-pass", "--ray"], "choose --one-pass or --ray"),
     ]
     for a in BAD_ATTACKS:

@@ -203,6 +203,11 @@ def test_what_cannot_be_bounded_is_refused_clearly(reach_batch):
 def test_assert_certified_passes_and_fails_with_the_table():
     cert = rc.assert_certified(ZOO, "FetchReach-v4", eps=0.0, max_action_change=0.0, episodes=1)
     assert cert.bound_max == 0.0 and cert.n_states == 50
+    assert repr(cert) == (  # one line, as a Result's (the arrays stay in .bound)
+        "Certification(agent='FetchReach-v4/ddpg', env_id='FetchReach-v4', eps=0, "
+        f"target=state, space=norm, method='crown', states=50, bound_max=0.0000"
+        f"{'' if cert.empirical_max is None else f', empirical_max={cert.empirical_max:.4f}'})"
+    )
     with pytest.raises(AssertionError, match="not certified") as e:
         rc.assert_certified(ZOO, "FetchReach-v4", eps=0.1, max_action_change=0.01, episodes=1)
     msg = str(e.value)

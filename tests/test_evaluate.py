@@ -90,6 +90,8 @@ def test_worst_of_picks_the_lowest_member(zoo_agent):
     assert len(r.members) == 9
     assert r.mean == min(m.mean for m in r.members)
     assert r.ensemble == "worst(eps=0.1, target=state)"
+    # its line says it is an ensemble, which member won, and how many ran
+    assert f"under worst(eps=0.1, target=state) (worst of 9 attacks: {r.attack}): " in str(r)
 
 
 def test_dimension_mismatch_is_a_usage_error(zoo_agent):

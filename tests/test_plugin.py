@@ -183,6 +183,18 @@ def test_impossible_threshold_is_a_clear_error(pytester):
     assert "can never be met" in result.stdout.str() and "31.8" in result.stdout.str()
 
 
+def test_a_bad_agent_name_fails_its_test_with_one_message_not_our_source(pytester):
+    pytester.makepyfile(
+        "def test_x(robustness):\n"
+        "    robustness.evaluate('FetchReach-v4/no-such', 'FetchReach-v4')\n"
+    )
+    result = pytester.runpytest("-p", "no:xdist", "--robustcheck-episodes", "1")
+    result.assert_outcomes(failed=1)
+    out = result.stdout.str()
+    assert "neither a zoo agent nor a file" in out
+    assert "resolve_agent" not in out and "def _load" not in out  # no robustcheck frames
+
+
 def test_the_fixture_takes_the_librarys_requirements(pytester):
     """``max_drop`` (against the clean return it evaluates, or ``clean=``) and
     ``min_success`` as :func:`robustcheck.assert_robust` takes them; the report records

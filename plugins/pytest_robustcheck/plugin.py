@@ -389,18 +389,24 @@ def _load(
     """Load an agent (a :class:`~robustcheck.agent.LoadedAgent`) once per process through
     :func:`robustcheck.api.resolve_agent`: a zoo name (``--robustcheck-zoo`` first, then
     the default search path), a checkpoint, or an SB3 zip converted for ``env_id``; a
-    file lock keeps xdist workers from racing."""
+    file lock keeps xdist workers from racing. A bad name or file fails the test with its
+    one-line message at the test's own line (not robustcheck's loading code)."""
+    __tracebackhide__ = True
     state = config.stash[STATE]
     key = (name, zoo_dir or "", env_id or "", vecnormalize or "")
     if key not in state.agents:
         from filelock import FileLock
 
         from robustcheck.api import resolve_agent
+        from robustcheck.errors import CheckpointError, UsageError
         from robustcheck.zoo import Zoo
 
         with FileLock(str(lock_path(config))):
             zoo = Zoo.discover(zoo_dir or None)
-            state.agents[key] = resolve_agent(name, zoo, env_id, vecnormalize=vecnormalize)
+            try:
+                state.agents[key] = resolve_agent(name, zoo, env_id, vecnormalize=vecnormalize)
+            except (UsageError, CheckpointError) as e:
+                raise type(e)(str(e)) from None  # (the message names the problem and fix)
     return state.agents[key]
 
 
