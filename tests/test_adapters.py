@@ -583,7 +583,7 @@ def test_other_modules_run_every_attack_but_scr_without_an_encoder():
     assert agent.action_dim == 4
     assert evaluate(agent, "FetchReach-v4", "uniform(eps=0.1)", episodes=1).returns.shape == (1, 1)
     for attack in ("scr-pgd(eps=0.1)", "worst(eps=0.1)"):  # refused before any episode
-        with pytest.raises(UsageError, match="pass encoder=... to from_torch"):
+        with pytest.raises(UsageError, match=r"pass encoder=\.\.\. to from_torch"):
             evaluate(agent, "FetchReach-v4", attack, episodes=1)
     enc = nn.Identity()
     assert from_torch(Actor(), obs_dim=10, goal_dim=3, encoder=enc).encoder is enc
@@ -642,7 +642,7 @@ def test_from_torch_refuses_an_actor_of_other_inputs_when_wrapped():
     for bad in ({"obs_dim": 0}, {"obs_dim": -1}, {"goal_dim": 2.5}):
         with pytest.raises(UsageError, match="must be an integer ≥ 1"):
             from_torch(sb3_layout, **({"obs_dim": 13, "goal_dim": 3} | bad))
-    with pytest.raises(UsageError, match="wraps a torch nn.Module, got function"):
+    with pytest.raises(UsageError, match=r"wraps a torch nn\.Module, got function"):
         from_torch(lambda x: x, 10, 3)
 
 
