@@ -170,6 +170,130 @@ def test_import_refuses_bad_input_with_one_line_and_writes_nothing(
     assert code == 2 and "unknown env id" in err
 
 
+def _saved(directory: Path, name: str, cls: Any, seed: int = 5, **kwargs: Any) -> tuple[Any, Path]:
+    """An SB3 ``MultiInputPolicy`` model of FetchReach with ``kwargs``, its weights moved
+    as ``make_sb3_zips`` moves them (so a wrong activation shows in the actions), saved."""
+    model = cls("MultiInputPolicy", import_gym().make(ENV), device="cpu", seed=0, **kwargs)
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in model.policy.parameters():
+            p.add_(0.3 * torch.randn(p.shape, generator=gen))
+    model.save(directory / f"{name}.zip")
+    return model, directory / f"{name}.zip"
+
+
+class _MyActivation(torch.nn.SiLU):  # a user's class: it may compute anything
+    pass
+
+
+@pytest.mark.parametrize(
+    ("algo", "activation"),
+    [("sac", torch.nn.ELU), ("td3", torch.nn.LeakyReLU), ("sac", torch.nn.GELU)],
+)
+def test_import_takes_every_activation_the_checkpoint_records(algo, activation, tmp_path, capsys):
+    sb3 = pytest.importorskip("stable_baselines3")
+    cls = {"sac": sb3.SAC, "td3": sb3.TD3}[algo]
+    kwargs = {"net_arch": [32, 32], "activation_fn": activation}
+    model, zip_path = _saved(tmp_path, algo, cls, policy_kwargs=kwargs, buffer_size=100)
+    out = tmp_path / "agent.safetensors"
+    code, text, err = run(capsys, "import", zip_path, "--env", ENV, "--out", out)
+    assert code == 0, err
+    assert f"({activation.__name__}; output tanh)" in text
+    obs = _obs()
+    want, _ = model.predict(obs, deterministic=True)
+    s, g = torch.as_tensor(obs["observation"]), torch.as_tensor(obs["desired_goal"])
+    got = agents.load(out).agent.act(s, g).detach().numpy()  # (through the checkpoint)
+    np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
+
+
+def test_import_refuses_an_activation_of_the_users_own(tmp_path, capsys):
+    sb3 = pytest.importorskip("stable_baselines3")
+    kwargs = {"net_arch": [8], "activation_fn": _MyActivation}
+    _, zip_path = _saved(tmp_path, "mine", sb3.SAC, policy_kwargs=kwargs, buffer_size=100)
+    out = tmp_path / "agent.safetensors"
+    code, _, err = run(capsys, "import", zip_path, "--env", ENV, "--out", out)
+    assert code == 2 and "_MyActivation" in err and "from_torch" in err, err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_a_zip_of_another_algorithm_is_refused_by_its_name(sb3, tmp_path, capsys, monkeypatch):
+    import pickle
+
+    import cloudpickle
+    from stable_baselines3 import A2C, PPO
+
+    ppo = _saved(tmp_path, "ppo", PPO, n_steps=64, batch_size=32)[1]
+    a2c = _saved(tmp_path, "a2c", A2C)[1]
+    sac = agents.from_sb3(sb3["sac"][1], ENV)
+
+    def unpickled(*_: Any, **__: Any) -> None:  # pragma: no cover - must never run
+        raise AssertionError("unpickled")
+
+    # the name comes from the zip's JSON: SB3's own loading (cloudpickle) is never used
+    monkeypatch.setattr(cloudpickle, "loads", unpickled)
+    monkeypatch.setattr(pickle, "loads", unpickled)
+    out = tmp_path / "agent.safetensors"
+    for path, message in (
+        (ppo, f"{ppo} is a PPO model (on-policy): robustcheck imports TD3, DDPG, SAC and TQC"),
+        (a2c, f"{a2c} is an A2C model (on-policy)"),
+    ):
+        code, text, err = run(capsys, "import", path, "--env", ENV, "--out", out)
+        assert code == 2 and message in err, err
+        assert len(err.strip().splitlines()) == 1 and "actor.mu" not in err and not text
+        code, text, err = run(capsys, "scan", path, "--env", ENV, "--episodes", 1)
+        assert code == 2 and message in err and not text, err
+    assert not out.exists()
+    with pytest.raises(UsageError, match="is a PPO model"):
+        agents.from_sb3(ppo, ENV, "sac")  # whatever algo= says
+    with pytest.raises(UsageError, match="is a PPO model"):
+        agents.export_sb3(ppo, sac, tmp_path / "x.zip")
+    assert not (tmp_path / "x.zip").exists()
+
+
+def test_export_counts_what_it_changed_and_fix_names_the_vecnormalize_file(
+    sb3, tmp_path, capsys, monkeypatch
+):
+    from robustcheck.agents.export import describe_export
+    from robustcheck.cli import fix as fix_cli
+    from robustcheck.fix import FixOutcome
+
+    _, zip_path = sb3["sac"]
+    agent = agents.from_sb3(zip_path, ENV)
+    with torch.no_grad():  # every actor and critic weight moves, as a fine-tuning's do
+        for p in [*agent.actor.parameters(), *agent.critics.parameters()]:
+            p.add_(0.01)
+    exported = tmp_path / "h.zip"
+    summary = agents.export_sb3(zip_path, agent, exported)
+    before = torch.load(io.BytesIO(zipfile.ZipFile(zip_path).read("policy.pth")),
+                        weights_only=True)  # fmt: skip
+    after = torch.load(io.BytesIO(zipfile.ZipFile(exported).read("policy.pth")), weights_only=True)
+    changed = [k for k in before if not torch.equal(before[k], after[k])]
+    online = [k for k in changed if k.startswith(("actor.", "critic."))]
+    targets = [k for k in changed if k.startswith("critic_target.")]
+    assert len(changed) == len(online) + len(targets) == 30  # (SAC: no actor target)
+    n_actor = sum(k.startswith("actor.") for k in online)
+    entries = len(zipfile.ZipFile(zip_path).namelist()) - 1
+    assert describe_export(summary) == (
+        f"{n_actor} actor and {len(online) - n_actor} critic tensors replaced, "
+        f"{len(targets)} target-network tensors set to them, {entries} other entries copied "
+        "byte for byte"
+    )
+
+    # the CLI's last word on the export names the VecNormalize file the zip runs with
+    vn = sb3["venv"][1]
+    out = tmp_path / "h.safetensors"
+    done = FixOutcome("sac", ENV, "fixed", [], out=str(out), exported=str(exported))
+    monkeypatch.setattr(fix_cli, "fix_agent", lambda *a, **kw: done)
+    argv = ["fix", zip_path, "--env", ENV, "--attack", "uniform(eps=0.1)", "--min-return", 1,
+            "--export", "sb3", "--out", out]  # fmt: skip
+    code, text, err = run(capsys, *argv, "--vecnormalize", vn)
+    said = "".join((text + err).split())  # (the console wraps long paths anywhere)
+    assert code == 0 and f"wrote{exported}(stable-baselines3:SAC.load/TD3.loadit" in said
+    assert f"VecNormalize.load('{vn}',venv)" in said and "unchanged" in said
+    code, text, err = run(capsys, *argv)
+    assert code == 0 and "VecNormalize" not in text + err
+
+
 # -- scan, evaluate, radius ------------------------------------------------------------------
 
 
@@ -201,6 +325,27 @@ def test_scan_of_a_zip_equals_scan_of_its_import(sb3, tmp_path, capsys):
     assert len({tuple(r["final_distance"][0]) for r in rows_a}) > 1  # the attacks differ
     code, _, err = run(capsys, "scan", zip_path, "--episodes", 1)
     assert code == 2 and "give the env id" in err and len(err.strip().splitlines()) == 1
+
+
+def test_one_vecnormalize_file_is_refused_for_several_agents(sb3, tmp_path, capsys):
+    (_, a), (_, b) = sb3["sac"], sb3["td3"]
+    out = tmp_path / "scan.json"
+    code, text, err = run(capsys, "scan", a, b, "--env", ENV, "--vecnormalize", sb3["venv"][1],
+                          "--episodes", 1, "--json", out)  # fmt: skip
+    assert code == 2 and "--vecnormalize belongs to one SB3 zip and 2 agents" in err, err
+    assert len(err.strip().splitlines()) == 1 and not text and not out.exists()
+
+
+def test_an_unsolved_zip_without_its_vecnormalize_file_is_told_to_pass_one(sb3, capsys):
+    _, zip_path = sb3["td3"]
+    args = ["scan", zip_path, "--env", ENV, "--attack", "uniform(eps=0.1)", "--episodes", 1]
+    hint = "if it was trained behind VecNormalize, pass --vecnormalize FILE"
+    code, _, err = run(capsys, *args)
+    said = " ".join(err.split())
+    assert code == 0 and "No clean episode succeeded" in said and hint in said, err
+    code, _, err = run(capsys, *args, "--vecnormalize", sb3["venv"][1])
+    said = " ".join(err.split())
+    assert code == 0 and "No clean episode succeeded" in said and hint not in said, err
 
 
 def test_library_faces_take_a_zip(sb3):

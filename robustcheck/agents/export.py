@@ -18,6 +18,13 @@ What is written:
 
 Nothing is unpickled: ``policy.pth`` is read with ``torch.load(weights_only=True)``
 (tensors only) and written with ``torch.save``; every other entry is copied unread.
+
+**Normalisation is not part of the zip.** An input trained behind ``VecNormalize`` keeps
+its statistics through a fix (the agent's normaliser is never refitted), so the exported
+zip runs with the input's own ``.pkl`` (:func:`load_hint` says so). An input without
+one had its ``norm``-space ε measured in statistics of its clean rollouts before the
+fix, which the hardened checkpoint records but a zip cannot carry: a scan of the
+exported zip measures ε in statistics re-measured from its own clean rollouts.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ import io
 import re
 import zipfile
 from collections import OrderedDict
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +45,7 @@ from robustcheck.agents.sb3 import (
     _FAMILY_NAME,
     _key_order,
     _read_entry,
+    check_algorithm,
     read_zip,
     sb3_layout,
     sb3_policy_tensors,
@@ -107,6 +116,7 @@ def export_sb3(
     if not out.parent.exists():
         raise UsageError(f"cannot write {out}: directory {out.parent} does not exist")
     zipped = read_zip(src)
+    check_algorithm(zipped.data, str(src))  # a PPO zip: named, not "no actor weights"
     state = zipped.state
     keys = _key_order(zipped.data, src)
     have = tuple(p.key for p in raw.inputs)
@@ -165,3 +175,48 @@ def export_sb3(
         zout.comment = zin.comment
     atomic_write_bytes(out, mem.getvalue())
     return {"out": str(out), "replaced": replaced, "targets": targets, "kept": kept}
+
+
+def _count(n: int, one: str, many: str) -> str:
+    return f"{n} {one if n == 1 else many}"
+
+
+def describe_export(summary: Mapping[str, Any]) -> str:
+    """What an :func:`export_sb3` ``summary`` changed, counted by kind: the online actor
+    and critic tensors given new values, the target-network copies set to them
+    (``critic_target.*``, TD3's ``actor_target.*``) and the entries copied unread.
+
+    Example:
+        >>> print(describe_export({"replaced": ["actor.mu.weight", "critic.qf0.0.weight"],
+        ...     "targets": ["critic_target.qf0.0.weight"], "kept": ["data"]}))
+        ... # doctest: +NORMALIZE_WHITESPACE
+        1 actor and 1 critic tensors replaced, 1 target-network tensor set to them,
+        1 other entry copied byte for byte
+    """
+    replaced = list(summary["replaced"])
+    actor = sum(k.startswith("actor.") for k in replaced)
+    targets = len(summary["targets"])
+    return (
+        f"{actor} actor and {len(replaced) - actor} critic tensors replaced, "
+        f"{_count(targets, 'target-network tensor', 'target-network tensors')} set to them, "
+        f"{_count(len(summary['kept']), 'other entry', 'other entries')} copied byte for byte"
+    )
+
+
+def load_hint(vecnormalize: str | Path | None = None) -> str:
+    """How SB3 runs an exported zip: ``SAC.load`` / ``TD3.load``, and, for an input
+    trained behind ``VecNormalize`` (``vecnormalize``: its file), with that same file:
+    the zip does not hold the statistics, and the fix left them unchanged.
+
+    Example:
+        >>> print(load_hint("vn.pkl"))  # doctest: +NORMALIZE_WHITESPACE
+        stable-baselines3: SAC.load / TD3.load it, with VecNormalize.load('vn.pkl', venv)
+        for its observations (the input's statistics: the fix left them unchanged)
+    """
+    hint = "stable-baselines3: SAC.load / TD3.load it"
+    if vecnormalize is None:
+        return hint
+    return (
+        f"{hint}, with VecNormalize.load({str(vecnormalize)!r}, venv) for its observations "
+        "(the input's statistics: the fix left them unchanged)"
+    )

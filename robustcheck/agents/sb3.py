@@ -5,7 +5,8 @@
   (tensors and plain containers only) and the networks are rebuilt from their shapes.
 * The few settings the weights do not show (activation function, dict key order, gSDE,
   action bounds, DDPG's TD3 settings, TQC's policy class) are read from the readable JSON
-  fields of the zip's ``data`` entry, never from its cloudpickled ``:serialized:`` blobs.
+  fields of the zip's ``data`` entry, never from its cloudpickled ``:serialized:`` blobs;
+  so is the algorithm that saved it, and a PPO, A2C, DQN, … zip is refused by that name.
 * A ``VecNormalize`` file (a pickle) is read by walking its opcodes
   (:mod:`robustcheck.safepickle`): its ``obs_rms`` mean/var, ``clip_obs`` and ``epsilon``
   become the agent's normaliser, so the agent's actions on raw observations equal SB3's
@@ -24,7 +25,7 @@ import io
 import json
 import re
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
@@ -52,6 +53,36 @@ ACHIEVED_GOAL_START = {
 
 ALGOS = ("td3", "ddpg", "sac", "tqc")
 """The SB3 algorithms whose ``MultiInputPolicy`` converts."""
+SUPPORTED = "TD3, DDPG, SAC and TQC"
+""":data:`ALGOS` as messages name them."""
+
+_POLICY_MODULES = {
+    "stable_baselines3.td3.policies": "TD3",  # DDPG's policy is TD3's
+    "stable_baselines3.sac.policies": "SAC",
+    "sb3_contrib.tqc.policies": "TQC",
+    "stable_baselines3.dqn.policies": "DQN",
+    "sb3_contrib.qrdqn.policies": "QRDQN",
+    "sb3_contrib.ars.policies": "ARS",
+    "sb3_contrib.crossq.policies": "CrossQ",
+    "sb3_contrib.common.recurrent.policies": "RecurrentPPO",
+    "sb3_contrib.common.maskable.policies": "MaskablePPO",
+}
+"""The module of a zip's ``policy_class`` → the algorithm that saved it (PPO, A2C and
+TRPO share ``stable_baselines3.common.policies``: their settings tell them apart)."""
+
+UNSUPPORTED = {
+    "PPO": "on-policy",
+    "A2C": "on-policy",
+    "TRPO": "on-policy",
+    "RecurrentPPO": "on-policy, recurrent",
+    "MaskablePPO": "on-policy, discrete actions",
+    "DQN": "discrete actions",
+    "QRDQN": "discrete actions",
+    "ARS": "random search over a linear or MLP policy",
+    "CrossQ": "batch-renormalised networks",
+}
+"""SB3 and sb3-contrib algorithms robustcheck does not convert, with why (what their
+message says)."""
 _FAMILY = {"td3": "td3", "ddpg": "td3", "sac": "sac", "tqc": "sac"}
 _FAMILY_NAME = {"td3": "TD3/DDPG", "sac": "SAC/TQC"}
 
@@ -267,19 +298,50 @@ def _parse_data(raw: bytes | None, path: Path) -> dict[str, Any]:
 
 
 def _activation(data: dict[str, Any], path: Path) -> type[nn.Module]:
+    """``policy_kwargs.activation_fn`` as SB3's JSON prints it (``"<class
+    'torch.nn.modules.activation.ELU'>"``): any of :data:`~robustcheck.mlp.ACTIVATIONS`.
+    SB3 builds it with no arguments (``activation_fn()``), so the torch defaults are the
+    settings the checkpoint records (ELU's ``alpha=1.0``, GELU's ``approximate='none'``)."""
     kwargs = data.get("policy_kwargs")
     name = kwargs.get("activation_fn") if isinstance(kwargs, dict) else None
     if name is None:
         return nn.ReLU  # SB3's default for TD3, DDPG, SAC and TQC
-    m = re.fullmatch(r"<class 'torch\.nn\.modules\.[\w.]*\.(\w+)'>", str(name))
-    if m is None or m.group(1) not in ACTIVATIONS or ACTIVATIONS[m.group(1)]:
-        choices = ", ".join(k for k, v in ACTIVATIONS.items() if not v)
+    m = re.fullmatch(r"<class '(torch\.nn\.modules\.[\w.]+)\.(\w+)'>", str(name))
+    # torch.nn's own class, by module too: a user class of the same name may compute anything
+    act = getattr(nn, m.group(2), None) if m is not None else None
+    if m is None or m.group(2) not in ACTIVATIONS or getattr(act, "__module__", "") != m.group(1):
         raise UsageError(
-            f"{path}: activation_fn {name} is not one of torch.nn's {choices}; "
+            f"{path}: activation_fn {name} is not one of torch.nn's {', '.join(ACTIVATIONS)}; "
             "wrap the network yourself with robustcheck.agents.from_torch"
         )
-    act: type[nn.Module] = getattr(nn, m.group(1))
-    return act
+    return cast(type[nn.Module], act)
+
+
+def model_algorithm(data: dict[str, Any]) -> str | None:
+    """The algorithm that saved an SB3 zip (``"PPO"``, ``"SAC"``, ``"DQN"``, …), read from
+    its ``data`` JSON (the policy class's module, printed in plain text beside its
+    cloudpickled blob, and the algorithm's settings): ``None`` when they do not say (a
+    policy class of the user's own)."""
+    policy_class = data.get("policy_class")
+    module = policy_class.get("__module__") if isinstance(policy_class, dict) else None
+    if module == "stable_baselines3.common.policies":  # ActorCriticPolicy: PPO, A2C, TRPO
+        if "cg_damping" in data:
+            return "TRPO"
+        return "PPO" if "clip_range" in data else "A2C"
+    return _POLICY_MODULES.get(str(module))
+
+
+def check_algorithm(data: dict[str, Any], what: str) -> None:
+    """Refuse a zip whose ``data`` JSON names an algorithm robustcheck does not convert
+    (:data:`UNSUPPORTED`), with that name: its weights would only show that they are not
+    a TD3/SAC actor's. ``what`` names the model in the message."""
+    name = model_algorithm(data)
+    if name in UNSUPPORTED:
+        article = "an" if name[0] in "AEIOU" else "a"  # (an A2C, an ARS)
+        raise UsageError(
+            f"{what} is {article} {name} model ({UNSUPPORTED[name]}): robustcheck imports "
+            f"{SUPPORTED} models (MultiInputPolicy)"
+        )
 
 
 def _key_order(data: dict[str, Any], path: Path) -> tuple[str, ...]:
@@ -313,6 +375,23 @@ def _bounds(data: dict[str, Any], key: str, n: int) -> list[float] | None:
     except (TypeError, ValueError):
         return None
     return out if len(out) == n else None
+
+
+def vecnormalize_hint(meta: Mapping[str, Any]) -> str | None:
+    """What to tell about an SB3 zip agent loaded without a VecNormalize file (``meta``: a
+    loaded agent's) when it solves nothing: a policy trained behind ``VecNormalize`` that
+    gets raw observations fails as an untrained one does. ``None`` for any other agent.
+
+    Example:
+        >>> vecnormalize_hint({"path": "m.zip", "source": {"kind": "stable-baselines3"}})
+        'if it was trained behind VecNormalize, pass --vecnormalize FILE'
+    """
+    source = meta.get("source")
+    if not isinstance(source, Mapping) or source.get("kind") != "stable-baselines3":
+        return None
+    if source.get("vecnormalize") or not str(meta.get("path") or "").lower().endswith(".zip"):
+        return None
+    return "if it was trained behind VecNormalize, pass --vecnormalize FILE"
 
 
 def _check_supported(data: dict[str, Any], state: dict[str, torch.Tensor], path: Path) -> None:
@@ -352,6 +431,7 @@ def sb3_layout(state: dict[str, torch.Tensor]) -> str:
 
 def _infer_algo(zipped: SB3Zip, algo: str | None) -> str:
     state, data, path = zipped.state, zipped.data, zipped.path
+    check_algorithm(data, str(path))
     if any(k.startswith("actor.latent_pi.") for k in state):
         family = "sac"
         policy_class = data.get("policy_class")

@@ -62,7 +62,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--vecnormalize",
         default=None,
         metavar="PKL",
-        help="(SB3 zip) the VecNormalize file it was trained behind (read without unpickling)",
+        help="(one SB3 zip) the VecNormalize file it was trained behind (read without unpickling)",
     )
     sc.add_argument(
         "--eps",
@@ -141,6 +141,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     if args.episodes < 1:
         raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
     names = args.agent or [DEFAULT_AGENT]
+    if len(names) > 1 and args.vecnormalize:  # (one file's statistics are one agent's)
+        raise UsageError(
+            f"--vecnormalize belongs to one SB3 zip and {len(names)} agents were given: scan "
+            "each zip with its own --vecnormalize"
+        )
     if len(names) > 1 and args.plot_path:
         raise UsageError("--plot draws one agent's scan: scan one agent, or drop --plot")
     check_output(args.json_path, "--json")
@@ -267,9 +272,14 @@ def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argpar
         print_wide(certify_table(certs), width=200, stderr=False)
     console = ctx.console
     if clean.success_rate == 0:  # (an untrained agent: a table of zeros says nothing)
+        from robustcheck.agents.sb3 import vecnormalize_hint
+
+        # (a zip trained behind VecNormalize, given raw observations, fails the same way)
+        hint = vecnormalize_hint(loaded.meta)
         console.print(
             f"No clean episode succeeded: {loaded.name} does not solve {goal.label}, so the "
-            "attacks have nothing to take away; train it further before testing robustness."
+            "attacks have nothing to take away; train it further before testing robustness"
+            + (f" ({hint})." if hint else ".")
         )
     critic = next((r.critic for row in table.values() for _, r in row if r.critic), None)
     if critic:  # (only when an SA attack ran)

@@ -8,7 +8,9 @@ and can stop training once the agent is robust enough.
 
 The model is converted as ``robustcheck import`` converts a saved one
 (:func:`robustcheck.agents.from_sb3`, VecNormalize statistics included): TD3, DDPG, SAC
-and sb3-contrib TQC with a ``MultiInputPolicy`` on a goal env.
+and sb3-contrib TQC with a ``MultiInputPolicy`` on a goal env. The conversion is tried
+once when training starts, so a model it cannot convert (a PPO, a custom activation) is
+refused before the first step, not at the first evaluation.
 
 Logged keys (``prefix`` default ``robustness``), each at the model's ``num_timesteps``:
 
@@ -44,10 +46,15 @@ from robustcheck.agent import LoadedAgent
 from robustcheck.agents import from_sb3
 from robustcheck.attacks import Attack, parse
 from robustcheck.envs import EnvLike, beyond_registered, goal_task
-from robustcheck.errors import UsageError
+from robustcheck.errors import CheckpointError, UsageError
 from robustcheck.evaluation import Result, evaluate
 
-__all__ = ["RobustnessEvalCallback", "log_key"]
+__all__ = ["BEST_MODEL", "BEST_VECNORMALIZE", "RobustnessEvalCallback", "log_key"]
+
+BEST_MODEL = "best_robust_model.zip"
+"""The file name of the best robust model in ``best_model_save_path``."""
+BEST_VECNORMALIZE = "best_robust_model_vecnormalize.pkl"
+"""The file name of its VecNormalize statistics (saved with it when training uses one)."""
 
 
 def log_key(attack: Attack | str) -> str:
@@ -74,7 +81,10 @@ class RobustnessEvalCallback(BaseCallback):
         episodes, seeds: the evaluation protocol (each seed gives ``episodes`` episodes).
         stop_at_return: stop training once the worst attacked mean return is at least this.
         best_model_save_path: a directory; whenever the worst attacked return improves,
-            the model is saved there as ``best_robust_model.zip``.
+            the model is saved there as ``best_robust_model.zip``, and, when it trains
+            behind ``VecNormalize``, that moment's statistics as
+            ``best_robust_model_vecnormalize.pkl`` (``VecNormalize.save``; what
+            ``robustcheck import --vecnormalize`` and ``VecNormalize.load`` read).
         clean: also evaluate without attack (logged under ``clean``).
         prefix: first part of the logged keys.
         workers: threads stepping the envs (``None``: one per core).
@@ -134,6 +144,8 @@ class RobustnessEvalCallback(BaseCallback):
             self.task = goal_task(self.env, self.env_kwargs)
         else:
             self.task = goal_task(*self._training_env())
+        # a model that does not convert: refused now (nothing made), not at the first evaluation
+        self.agent()
         if self.best_model_save_path is not None:
             self.best_model_save_path.mkdir(parents=True, exist_ok=True)
 
@@ -166,7 +178,11 @@ class RobustnessEvalCallback(BaseCallback):
 
     def agent(self) -> LoadedAgent:
         """The model as it is now, as a robustcheck agent (through a temporary zip, the
-        path ``robustcheck import`` takes)."""
+        path ``robustcheck import`` takes).
+
+        Raises :class:`~robustcheck.errors.UsageError` for a model that does not convert
+        (an algorithm other than TD3/DDPG/SAC/TQC, an activation or feature extractor
+        the format cannot record), naming the model, not the temporary file."""
         with tempfile.TemporaryDirectory(prefix="robustcheck-sb3-") as tmp:
             zip_path = Path(tmp) / "model.zip"
             self.model.save(zip_path)
@@ -175,9 +191,29 @@ class RobustnessEvalCallback(BaseCallback):
             if vn is not None:
                 vn_path = Path(tmp) / "vecnormalize.pkl"
                 vn.save(str(vn_path))
-            agent = from_sb3(zip_path, self.task, vecnormalize=vn_path)
+            try:
+                agent = from_sb3(zip_path, self.task, vecnormalize=vn_path)
+            except (UsageError, CheckpointError) as e:
+                # the temporary file means nothing to the user: name what they gave
+                what = "the model being trained"
+                text = str(e).replace(str(zip_path), what)
+                if vn_path is not None:
+                    text = text.replace(str(vn_path), "its VecNormalize statistics")
+                raise UsageError(f"RobustnessEvalCallback: {text}") from None
         name = f"{type(self.model).__name__}@{self.num_timesteps}"
         return LoadedAgent(agent, {**agent.meta, "name": name, "path": None, "sha256": None})
+
+    def _save_best(self, where: Path) -> None:
+        """The model and, behind VecNormalize, its statistics of this moment: the policy
+        acts on the observations those statistics normalise, so the one is of no use
+        without the other."""
+        vn = self.model.get_vec_normalize_env()
+        stats = where / BEST_VECNORMALIZE
+        if vn is not None:
+            vn.save(str(stats))
+        elif stats.exists():  # an earlier run's, which this model never saw: not its pair
+            stats.unlink()
+        self.model.save(where / BEST_MODEL)
 
     def evaluate_now(self) -> bool:
         """Evaluate, log and judge the model now; ``False`` when training should stop."""
@@ -207,7 +243,7 @@ class RobustnessEvalCallback(BaseCallback):
         if worst > self.best_return:
             self.best_return = worst
             if self.best_model_save_path is not None:
-                self.model.save(self.best_model_save_path / "best_robust_model")
+                self._save_best(self.best_model_save_path)
         if self.stop_at_return is not None and worst >= self.stop_at_return:
             if self.verbose:
                 print(f"robustcheck: worst attacked return {worst:.2f} ≥ {self.stop_at_return}")
