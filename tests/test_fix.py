@@ -263,6 +263,24 @@ def test_report_of_an_agent_that_changed_since_is_refused(capsys, tmp_path):
     assert "cannot fix a" in out + err and not out_dir.exists()
 
 
+@pytest.mark.parametrize(
+    "rec, message",
+    [
+        ({"agent": "Sequential", "agent_path": None}, "was an agent object in memory"),
+        ({"agent": "gone", "agent_path": "/no/such/a.safetensors"}, "no longer exists"),
+    ],
+)
+def test_report_agents_that_cannot_be_loaded_are_named(capsys, tmp_path, rec, message):
+    rec |= {"env_id": "FetchReach-v4", "attack": SCR, "seeds": [0], "episodes": 2,
+            "min_return": 20.0, "passed": False}  # fmt: skip
+    report = tmp_path / "r.json"
+    report.write_text(json.dumps({"version": 1, "evaluations": [rec]}))
+    out_dir = tmp_path / "hardened"
+    code, out, err = run(capsys, "fix", "--from-report", str(report), "--out-dir", str(out_dir))
+    assert code == 1 and message in out + err and "neither a zoo agent" not in out + err
+    assert not out_dir.exists()
+
+
 def test_a_best_attempt_must_beat_the_input():
     from robustcheck.fix import Check, improved
 

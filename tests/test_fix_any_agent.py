@@ -151,6 +151,24 @@ def test_fix_takes_an_agent_object(tmp_path):
         rc.fix_agent(actor, [req], out, say=lambda _: None)
 
 
+def test_a_fix_of_an_agent_that_never_succeeds_says_so(tmp_path):
+    """As scan does: an untrained torch actor (clean return 0) is hardened, but the fix
+    says first that there is nothing there for an attack to take away, and names where
+    the agent came from rather than "trained by None"."""
+    from robustcheck.fix import FixConfig
+
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(13, 16), nn.ReLU(), nn.Linear(16, 4), nn.Tanh())
+    said: list[str] = []
+    cfg = FixConfig(budget=1, cycles=1, batches=2, batch_size=32)
+    rc.fix_agent(agents.from_torch(net, 10, 3), [Requirement("uniform(eps=0.01)", 1.0,
+                 episodes=2)], tmp_path / "x.safetensors", cfg, env_id=ENV, rollouts=4,
+                 workers=1, say=said.append)  # fmt: skip
+    text = "\n".join(said)
+    assert "no clean episode succeeded: Sequential does not solve FetchReach-v4" in text
+    assert "was trained outside robustcheck (a plain torch actor)" in text and "None" not in text
+
+
 def test_threat_statistics_round_trip_through_a_checkpoint(tmp_path):
     net = nn.Sequential(nn.Linear(13, 16), nn.ReLU(), nn.Linear(16, 4))
     agent = agents.to_mlp(agents.from_torch(net, obs_dim=10, goal_dim=3))

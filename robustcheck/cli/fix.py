@@ -19,7 +19,7 @@ import argparse
 import json
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from robustcheck.algos.rows import EpochRow
 from robustcheck.cli.common import (
@@ -40,6 +40,10 @@ from robustcheck.errors import UsageError
 from robustcheck.fix import FixConfig, FixOutcome, Requirement, fix_agent
 from robustcheck.fix.outcome import FROM_SCRATCH
 from robustcheck.options import ENV_KWARGS_HELP, env_kwargs, int_list, seeds_text
+
+if TYPE_CHECKING:
+    from robustcheck.report import FailureGroup
+    from robustcheck.zoo import Zoo
 
 HELP = "harden an agent that fails robustness requirements (SCAA, SAR, SAReg; re-verified)"
 
@@ -113,7 +117,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     ]
     outcome = _one(args.agent, reqs, Path(args.out), cfg, args, ctx, export=args.export)
     print_wide(outcome_table(outcome), stderr=False)  # the result, as scan's table
-    _report_paths(outcome, ctx.console)
+    _report_paths(outcome, ctx.console, args.vecnormalize)
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(outcome.to_dict(), indent=1))
     if args.plot_path and outcome.log:
@@ -194,7 +198,11 @@ def _fix_options(
     )
 
 
-def _report_paths(o: FixOutcome, console: Any) -> None:
+def _report_paths(o: FixOutcome, console: Any, vecnormalize: str | None = None) -> None:
+    """Where the fix wrote what; ``vecnormalize``: the input zip's VecNormalize file, which
+    the exported zip runs with."""
+    from robustcheck.agents.export import load_hint
+
     if len(o.stages) > 1:  # fine-tuning did not fix it; training from scratch ran too
         for st in o.stages:
             worst = min(c.mean - (c.min_return or 0) for c in st.after[1:])
@@ -207,8 +215,8 @@ def _report_paths(o: FixOutcome, console: Any) -> None:
     if o.status == "fixed":
         console.print(f"wrote {o.out} (log in {Path(o.out or '').name}.log.csv)")
     if o.exported:
-        console.print(f"wrote {o.exported} (stable-baselines3: SAC.load / TD3.load it)")
-    elif o.status == "not fixed":
+        console.print(f"wrote {o.exported} ({load_hint(vecnormalize)})")
+    if o.status == "not fixed":  # (a best attempt's export above does not make it fixed)
         saved = (
             f"best attempt saved as {o.out}"
             if o.out
@@ -227,6 +235,20 @@ def _report_paths(o: FixOutcome, console: Any) -> None:
                 f"first); by hand, with train's own settings of the defence: {o.from_scratch}",
                 soft_wrap=True,
             )
+
+
+def _unloadable(g: FailureGroup, zoo: Zoo) -> FailureGroup:
+    """The group, with its problem said when its agent cannot be loaded: the recorded file
+    is gone and the name is no zoo agent, or the tests ran an object with no file."""
+    if g.problem or g.ref in zoo or Path(g.ref).exists():
+        return g
+    if g.gone:
+        why = (f"{g.gone}, the file the report recorded for {g.agent}, no longer exists, and "
+               "that name is no zoo agent: re-run the tests for a fresh report")  # fmt: skip
+    else:
+        why = (f"{g.agent} was an agent object in memory (the report records no file): save "
+               "it with rc.agents.save and test the checkpoint")  # fmt: skip
+    return replace(g, problem=why)
 
 
 def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
@@ -266,12 +288,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     made = not out_dir.exists()
     outcomes = []
     zoo = zoo_of(args)
-    groups = [  # a recorded file that is gone, and a name that is no zoo agent: say so
-        replace(g, problem=f"{g.gone}, the file the report recorded for {g.agent}, no longer "
-                "exists, and that name is no zoo agent: re-run the tests for a fresh report")
-        if g.gone and not g.problem and g.ref not in zoo else g
-        for g in group_failures(failing)
-    ]  # fmt: skip
+    groups = [_unloadable(g, zoo) for g in group_failures(failing)]
     ray_done: dict[int, FixOutcome] = {}
     if args.ray is not None:  # the fixes as Ray tasks, one per agent (a shared filesystem)
         from robustcheck.distributed import run_tasks
@@ -308,7 +325,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
             outcomes.append(outcome)
             continue
         print_wide(outcome_table(outcome), stderr=False)
-        _report_paths(outcome, console)
+        _report_paths(outcome, console, group.vecnormalize)
         if outcome.log:  # its epochs' curve, whether or not an agent was written
             plot_fix(out.with_suffix(".png"), outcome)
             console.print(f"wrote {out.with_suffix('.png')}")

@@ -15,6 +15,7 @@ from typing import Any, cast
 from robustcheck.agent import GCAgent, InputStats, LoadedAgent
 from robustcheck.agents import export_sb3, to_mlp
 from robustcheck.agents import load as agents_load
+from robustcheck.agents.export import describe_export
 from robustcheck.algos.callbacks import EpochHook
 from robustcheck.algos.checkpointer import Checkpointer
 from robustcheck.algos.config import TrainConfig
@@ -192,6 +193,15 @@ def fix_agent(
         outcome.wall_s = time.perf_counter() - t_start
         return outcome
 
+    if before[0].success == 0:  # (as scan says: an agent that never succeeds has nothing
+        # for an attack to take away, and a hardened copy of it is no more use)
+        from robustcheck.agents.sb3 import vecnormalize_hint
+
+        hint = vecnormalize_hint(parent.meta)
+        say(
+            f"no clean episode succeeded: {parent.name} does not solve {env_id}; train it "
+            "further before hardening it" + (f" ({hint})" if hint else "")
+        )
     # 2. Choose the defence and its training attacks; find the agent's data.
     clean_floor = (1.0 - cfg.clean_tolerance) * before[0].mean
     failing = [r.attack for r, c in zip(reqs, before[1:]) if not c.passed]
@@ -357,8 +367,7 @@ def fix_agent(
         outcome.exported = exported["out"]
         say(
             f"exported {exported['out']}: a copy of {zip_path.name} with the hardened weights "
-            f"({len(exported['replaced'])} policy tensors replaced, "
-            f"{len(exported['kept'])} other entries copied byte for byte)"
+            f"({describe_export(exported)})"
         )
     finish_work(target, work, checkpoint=kept.checkpoint)
     outcome.wall_s = time.perf_counter() - t_start
@@ -670,8 +679,14 @@ def fine_tuning_algorithm(
         if len(trainable.critics)
         else ""
     )
+    own = own if own not in ("None", "unknown") else str(getattr(parent.agent, "algo", own))
+    trained = (
+        f"trained by {own}"
+        if own not in ("None", "unknown", "torch")
+        else "trained outside robustcheck (a plain torch actor)"
+    )
     why = (
-        f"{parent.name} was trained by {own}: fine-tuning it with GCSL, supervised on its "
+        f"{parent.name} was {trained}: fine-tuning it with GCSL, supervised on its "
         f"relabelled data{critics} (--algo ddpg fine-tunes actor and critics by DDPG+HER)"
     )
     return AlgoName("gcsl"), why
