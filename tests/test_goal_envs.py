@@ -383,3 +383,27 @@ def test_import_records_the_env_kwargs_of_an_sb3_model(tmp_path, capsys):
                      "--json", str(tmp_path / "s.json")])  # fmt: skip
         assert code == 0 and json.loads((tmp_path / "s.json").read_text())["clean"][
             "env_kwargs"] == kwargs  # fmt: skip
+
+
+def test_train_plots_on_the_envs_own_scale(tmp_path, capsys, monkeypatch):
+    """``train --plot`` (with or without --env-kwargs) draws the return per epoch against
+    the env's attainable maximum: 1.0 for a maze that ends at its goal."""
+    pytest.importorskip("matplotlib")
+    from robustcheck import plots
+    from robustcheck.cli import main
+
+    axes = []
+    monkeypatch.setattr(plots, "save_png", lambda fig, path: axes.extend(fig.axes))
+    kwargs = json.dumps({**CORRIDOR, "continuing_task": False})
+    data = tmp_path / "d"
+    assert main(["collect", "--env", POINTMAZE, "--env-kwargs", kwargs, "--episodes", "4",
+                 "--out", str(data)]) == 0  # fmt: skip
+    small = ["--epochs", "1", "--cycles", "1", "--batches", "2", "--batch-size", "32",
+             "--eval-episodes", "1"]  # fmt: skip
+    for i, extra in enumerate(([], ["--env-kwargs", kwargs])):  # recorded in the data, or given
+        code = main(["train", "--env", POINTMAZE, "--algo", "ddpg", "--dataset", str(data),
+                     "--out", str(tmp_path / f"a{i}.safetensors"), "--plot",
+                     str(tmp_path / f"a{i}.png"), *small, *extra])  # fmt: skip
+        assert code == 0, capsys.readouterr().err
+        assert "(max 1.0)" in axes[-1].get_ylabel() and axes[-1].get_ylim()[1] < 1.1
+    assert "continuing_task" in axes[-1].get_title()

@@ -186,11 +186,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         f"{last['eval_success']:.2f} ({cfg.eval_episodes} episodes); log in {out.name}.log.csv"
     )
     if args.plot_path:
-        from robustcheck.envs import attainable_return
+        from robustcheck.envs import goal_task
         from robustcheck.plots import plot_training
 
-        top = attainable_return(env.horizon, env.env_kwargs)
+        task = goal_task(env)  # (env: the id, or the task made with its kwargs)
         selected = saved.get("selected_epoch")
-        plot_training(args.plot_path, outcome.log, selected, args.algo, env.label, top)
+        plot_training(args.plot_path, outcome.log, selected, args.algo, task.label, task.max_return)
         ctx.console.print(f"wrote {args.plot_path}")
     return 0
