@@ -221,6 +221,27 @@ class LoadedAgent:
         """The env the agent was trained for, when its metadata says."""
         return self._text("env_id")
 
+    def env_kwargs_on(
+        self, env_id: object, given: Mapping[str, Any] | None = None
+    ) -> Mapping[str, Any] | None:
+        """The make kwargs an evaluation of this agent on ``env_id`` uses: ``given`` when
+        given (as given: the env's maker validates them); else, on its own env id, the
+        kwargs it was trained with (its metadata's
+        ``env_kwargs``: a maze made to end at its goal); else ``None`` (the registered
+        ones). One rule for every command and API that makes its env.
+
+        Example:
+            >>> a = LoadedAgent(None, {"env_id": "E", "env_kwargs": {"continuing_task": False}})
+            >>> a.env_kwargs_on("E"), a.env_kwargs_on("F"), a.env_kwargs_on("E", {})
+            ({'continuing_task': False}, None, {})
+        """
+        if given is not None:
+            return given
+        recorded = self.meta.get("env_kwargs")
+        if recorded and isinstance(env_id, str) and env_id == self.env_id:
+            return dict(recorded)
+        return None
+
     @property
     def sha256(self) -> str | None:
         """sha256 of the checkpoint file it was loaded from, if any."""

@@ -84,7 +84,5 @@ def evaluate(
         ('FetchReach-v4/ddpg', 'none')
     """
     loaded = resolve_agent(agent, zoo, env_id)
-    recorded = loaded.meta.get("env_kwargs")
-    if recorded and options.get("env_kwargs") is None and env_id == loaded.env_id:
-        options["env_kwargs"] = recorded
+    options["env_kwargs"] = loaded.env_kwargs_on(env_id, options.get("env_kwargs"))
     return evaluate_agent(loaded, env_id, attack, **options)

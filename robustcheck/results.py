@@ -73,9 +73,12 @@ def measure_scan(
     """The results page's scan of one agent (the paper's set at ε = 0.1, 5 seeds × 10
     episodes) as its cached JSON document; ``one_pass``: its table in one lockstep pass
     (the same numbers)."""
+    from robustcheck.envs import goal_task
+
     env_id = str(loaded.env_id)
+    env = goal_task(env_id, loaded.env_kwargs_on(env_id))  # (the env it was trained on)
     clean, table = scan(
-        loaded, env_id, [EPS], episodes=EPISODES, seeds=SEEDS, workers=workers, one_pass=one_pass
+        loaded, env, [EPS], episodes=EPISODES, seeds=SEEDS, workers=workers, one_pass=one_pass
     )
     return {
         "agent": name,

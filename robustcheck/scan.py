@@ -19,7 +19,7 @@ from robustcheck.agent import Agent, InputStats, LoadedAgent
 from robustcheck.attacks import Attack, NoAttack, Uniform
 from robustcheck.attacks.kinds import paper_attack_set
 from robustcheck.certify import METHODS, action_bounds, empirical_change
-from robustcheck.envs import EPISODE_STEPS, EnvLike, rollout
+from robustcheck.envs import EnvLike, goal_task, rollout
 from robustcheck.errors import UsageError
 from robustcheck.evaluation import (
     Result,
@@ -384,7 +384,8 @@ def clean_states(
     agent: Agent | LoadedAgent, env_id: EnvLike, *, episodes: int = 10, seeds: Sequence[int] = (0,)
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The ``(s, g)`` the agent acts on in its clean test episodes (the reset seeds of
-    :func:`~robustcheck.evaluation.evaluate`): ``(seeds × episodes × 50, dim)``."""
+    :func:`~robustcheck.evaluation.evaluate`): every state each episode acted on (its own
+    length: 50 on Fetch, up to the horizon on an env that ends episodes)."""
     raw = LoadedAgent.of(agent).agent
     ep_seeds = np.concatenate([seeding.episode_seeds(int(x), episodes) for x in seeds])
 
@@ -394,8 +395,7 @@ def clean_states(
                            torch.as_tensor(g, dtype=torch.float32)).numpy()  # fmt: skip
 
     eps = rollout(env_id, ep_seeds, act)
-    s = eps.obs[:, :EPISODE_STEPS].reshape(-1, eps.obs.shape[-1])
-    g = np.repeat(eps.goal, EPISODE_STEPS, axis=0)
+    s, g = eps.acted_states_and_goals()
     return torch.as_tensor(s, dtype=torch.float32), torch.as_tensor(g, dtype=torch.float32)
 
 
@@ -425,13 +425,15 @@ def certify_scan(
         if not (isinstance(e, (int, float)) and math.isfinite(e) and e >= 0):
             raise UsageError(f"eps must be a finite number ≥ 0, got {e!r}")
     loaded = LoadedAgent.of(agent)
-    check_compatible(loaded.agent, env_id)
+    # its own env id: made with the kwargs it was trained with (as evaluate does)
+    env = goal_task(env_id, loaded.env_kwargs_on(env_id)) if isinstance(env_id, str) else env_id
+    task = check_compatible(loaded.agent, env)
     stats_source = None
     if space == "norm":
-        loaded = with_input_stats(loaded, env_id, stats)
+        loaded = with_input_stats(loaded, env, stats)
         stats_source = loaded.meta["stats_source"]
     t0 = time.perf_counter()
-    s, g = clean_states(loaded, env_id, episodes=episodes, seeds=seeds)
+    s, g = clean_states(loaded, env, episodes=episodes, seeds=seeds)
     t_states = time.perf_counter() - t0
     out = []
     for eps in eps_values:
@@ -446,7 +448,7 @@ def certify_scan(
                 loaded.name,
                 loaded.sha256,
                 loaded.path,
-                env_id,
+                task.env_id,
                 float(eps),
                 target,
                 space,

@@ -352,7 +352,9 @@ class Zoo:
             )
         agent, meta = load_agent_file(path)
         seeds = list(seeds)
-        clean = evaluate(agent, meta["env_id"], None, episodes=episodes, seeds=seeds)
+        kwargs = meta.get("env_kwargs") or None  # (the env it was trained on, as scan makes it)
+        clean = evaluate(agent, meta["env_id"], None, episodes=episodes, seeds=seeds,
+                         env_kwargs=kwargs)  # fmt: skip
         recipe = (meta.get("dataset") or {}).get("recipe") or {}
         entry = {
             "file": str(rel),

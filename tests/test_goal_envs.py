@@ -407,3 +407,38 @@ def test_train_plots_on_the_envs_own_scale(tmp_path, capsys, monkeypatch):
         assert code == 0, capsys.readouterr().err
         assert "(max 1.0)" in axes[-1].get_ylabel() and axes[-1].get_ylim()[1] < 1.1
     assert "continuing_task" in axes[-1].get_title()
+
+
+def test_every_face_makes_the_env_an_agent_records(tmp_path, maze_agent, monkeypatch, capsys):
+    """An agent trained on a maze that ends at its goal records those kwargs; zoo add,
+    the results page's scan, certification and collect --policy agent make that env
+    (returns ≤ 1, episodes that end), as rc.evaluate and scan do."""
+    from robustcheck import results
+    from robustcheck.cli import main
+    from robustcheck.data.dataset import dataset_env_kwargs
+    from robustcheck.scan import certify
+    from robustcheck.zoo import Zoo
+
+    kwargs = {**CORRIDOR, "continuing_task": False}
+    root = tmp_path / "zoo"
+    (root / POINTMAZE).mkdir(parents=True)
+    path = rc.agents.save(maze_agent, root / POINTMAZE / "pd.safetensors", env_id=POINTMAZE,
+                          meta={"env_kwargs": kwargs})  # fmt: skip
+    own = rc.evaluate(str(path), POINTMAZE, episodes=2)
+    assert own.max_return == 1.0 and own.env_kwargs == kwargs
+    entry = Zoo(root).add(f"{POINTMAZE}/pd", path, seeds=[0], episodes=2)
+    assert entry["clean"]["mean"] == own.mean <= 1.0
+
+    monkeypatch.setattr(results, "EPISODES", 1)
+    monkeypatch.setattr(results, "SEEDS", [0])
+    doc = results.measure_scan(rc.agents.load(path), f"{POINTMAZE}/pd")
+    assert all(max(map(max, c["returns"])) <= 1.0 for c in [doc["clean"], *doc["columns"].values()])
+
+    cert = certify(rc.agents.load(path), POINTMAZE, 0.1, episodes=2)  # its own env, its steps
+    assert 0 < cert.n_states < 2 * 300  # the episodes ended at their goals
+
+    data = tmp_path / "d"
+    assert main(["collect", "--env", POINTMAZE, "--policy", "agent", "--agent", str(path),
+                 "--episodes", "2", "--out", str(data)]) == 0  # fmt: skip
+    assert "env kwargs from pd" in capsys.readouterr().err
+    assert dataset_env_kwargs(str(data), POINTMAZE) == kwargs

@@ -181,6 +181,7 @@ class Robustness:
         env_id = env_id or agent.env_id
         if env_id is None:
             raise pytest.UsageError("robustness.evaluate: pass env_id for agents without metadata")
+        env_kwargs = agent.env_kwargs_on(env_id, env_kwargs)  # (its own env: as trained)
         if min_return is None and self._marker is not None:
             min_return = self._marker.kwargs.get("min_return")
         if max_drop is not None and not (isinstance(max_drop, (int, float)) and 0 <= max_drop <= 1):

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 from typing import Any
 
@@ -76,6 +77,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         from robustcheck.api import resolve_agent
 
         agent = resolve_agent(args.agent, zoo_of(args), args.env)
+        kwargs = agent.env_kwargs_on(args.env, args.env_kwargs)
+        if kwargs and args.env_kwargs is None:  # the env the acting agent was trained on
+            args.env_kwargs = kwargs
+            env = env_task(args.env, kwargs)
+            ctx.console.print(f"env kwargs from {agent.name}: {json.dumps(kwargs)}")
     with ctx.progress() as bar:
         task = bar.add_task(f"collect {args.env}", total=args.episodes, info="")
         eps = collect(

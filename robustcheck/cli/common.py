@@ -10,7 +10,7 @@ import dataclasses
 import json
 import shlex
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -219,7 +219,7 @@ def add_env_options(
     )
 
 
-def env_task(env_id: str, kwargs: dict[str, Any] | None) -> Any:
+def env_task(env_id: str, kwargs: Mapping[str, Any] | None) -> Any:
     """``--env``/``--env-kwargs`` checked (one clear error before any work): the env id
     when there are no kwargs (what the commands have always passed down), else its
     :class:`~robustcheck.envs.GoalTask`."""

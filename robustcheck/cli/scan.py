@@ -154,6 +154,14 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         raise UsageError("--env-kwargs needs --env: name the env they are for")
     given = env_task(args.env, args.env_kwargs) if args.env else None
     agents = [_resolve(name, args, given) for name in names]  # every error before any work
+    for lo, _, env_id, _ in agents:  # (said: the env differs from the one it trained on)
+        recorded = lo.meta.get("env_kwargs")
+        own = args.env_kwargs is not None and recorded and env_id == lo.env_id
+        if own and dict(args.env_kwargs) != dict(recorded):
+            ctx.console.print(
+                f"{lo.name} was trained with env kwargs {json.dumps(recorded)}: "
+                "--env-kwargs replaces them (give them too to keep them)"
+            )
     per_agent = [
         1 + columns(lo.agent.q is not None, attacks) * len(eps_values) for lo, *_ in agents
     ]
@@ -211,9 +219,8 @@ def _resolve(name: str, args: argparse.Namespace, given: Any) -> tuple[Any, Any,
     env_id = args.env or loaded.env_id or ""
     # the kwargs the agent was trained with travel in its metadata: its env, named or not,
     # is made with them unless --env-kwargs says otherwise
-    recorded = loaded.meta.get("env_kwargs")
-    own_env = args.env_kwargs is None and env_id == loaded.env_id
-    env = env_task(env_id, recorded) if given is None or (own_env and recorded) else given
+    kwargs = loaded.env_kwargs_on(env_id, args.env_kwargs)
+    env = env_task(env_id, kwargs) if given is None or kwargs != args.env_kwargs else given
     goal = check_compatible(loaded.agent, env)  # before the progress bar: one line
     return loaded, env, env_id, goal
 
