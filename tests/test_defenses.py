@@ -324,3 +324,23 @@ def test_sareg_makes_the_policy_smoother_than_the_plain_update(reach_agent, reac
             algo.update(sampler.sample(64))
         changes[label] = empirical_change(agent, b.s, b.g, ball, steps=10).mean().item()
     assert changes["sareg"] < 0.7 * changes["plain"], changes
+
+
+def test_train_warns_when_the_budget_leaves_the_sareg_ramp_short(tmp_path, reach_episodes, capsys):
+    """Two updates: the ε ramp (50 % → 75 % of the updates) never turns on, and the
+    agent would carry the defended name without its defence; eight reach full ε."""
+    from robustcheck.cli import main
+    from robustcheck.data.dataset import save_dataset
+
+    data = tmp_path / "d"
+    save_dataset(data, reach_episodes, "FetchReach-v4", recipe={"env_id": "FetchReach-v4"})
+    said = []
+    for batches in ("2", "8"):
+        code = main(["train", "--env", "FetchReach-v4", "--algo", "ddpg+sareg", "--dataset",
+                     str(data), "--out", str(tmp_path / f"a{batches}.safetensors"), "--epochs",
+                     "1", "--cycles", "1", "--batches", batches, "--batch-size", "32",
+                     "--eval-episodes", "1"])  # fmt: skip
+        assert code == 0
+        said.append(" ".join(capsys.readouterr().err.split()))
+    assert "with 2 updates its last one uses 0% of ε, so this agent is barely defended" in said[0]
+    assert "barely defended" not in said[1]
