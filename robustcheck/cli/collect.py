@@ -116,7 +116,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         if int(steps.min()) == eps.horizon
         else f"{int(steps.min())}–{int(steps.max())} steps (mean {float(steps.mean()):.1f})"
     )
+    n_expert = round(args.expert_fraction * args.episodes)  # (collect's own count)
+    made_by = f"{n_expert} by the scripted expert, the rest " if n_expert else ""
+    by = f"{args.agent}'s" if args.agent else "a uniform random policy's"
     ctx.console.print(
-        f"wrote {out}: {args.episodes} episodes × {length}, final success of the data {succ:.3f}"
+        f"wrote {out}: {args.episodes} episodes ({made_by}{by}) × {length}, final success of "
+        f"the data {succ:.3f}"
     )
     return 0

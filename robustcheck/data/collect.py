@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import math
 import shlex
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -70,8 +71,14 @@ def collect(
         raise UsageError("--noise is the noise added to an agent's actions: give --policy agent")
     n_expert = round(expert_fraction * episodes)
     expert = None
-    if n_expert:
+    if expert_fraction > 0:  # (no expert for the env: said whatever the episode count)
         expert = get_expert(task.env_id)
+        if n_expert == 0:  # a dataset named mixed<F> must hold expert episodes
+            raise UsageError(
+                f"--expert-fraction {expert_fraction:g} of {episodes} episodes is no expert "
+                f"episode: collect at least {math.ceil(1 / expert_fraction)} episodes, or "
+                "drop --expert-fraction"
+            )
     agent = None
     if policy is not None:
         agent = LoadedAgent.of(policy).agent
