@@ -8,6 +8,7 @@ import math
 from collections.abc import Sequence
 
 from robustcheck.api import AgentRef, resolve_agent
+from robustcheck.envs import kwargs_text
 from robustcheck.errors import UsageError
 from robustcheck.result import MAX_RETURN, Result
 from robustcheck.scan import STATISTICS, Certification, certify
@@ -39,6 +40,13 @@ def check_threshold(min_return: float, max_return: float = MAX_RETURN, horizon: 
     return value
 
 
+def _env_text(result: Result) -> str:
+    """The env as it was made: its id, the kwargs beyond the registered ones, the horizon
+    and the attainable return (a threshold reads against it)."""
+    made = " ".join(filter(None, [result.env_id, kwargs_text(result.env_kwargs)]))
+    return f"{made}  ({result.horizon} steps, max return {result.max_return:.2f})"
+
+
 def format_table(
     result: Result, min_return: float | None = None, clean: Result | None = None
 ) -> str:
@@ -50,7 +58,7 @@ def format_table(
             f"{result.agent}"
             + (f"  (sha256 {result.agent_sha256[:12]})" if result.agent_sha256 else ""),
         ),
-        ("env", result.env_id),
+        ("env", _env_text(result)),
         ("attack", f"{result.attack}  [{threat_model(result)}]"),
         ("seeds × episodes", f"{result.seeds} × {result.episodes}"),
         ("per-seed returns", ", ".join(f"{m:.2f}" for m in result.per_seed_mean)),

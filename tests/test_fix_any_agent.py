@@ -165,7 +165,7 @@ def test_a_fix_of_an_agent_that_never_succeeds_says_so(tmp_path):
                  episodes=2)], tmp_path / "x.safetensors", cfg, env_id=ENV, rollouts=4,
                  workers=1, say=said.append)  # fmt: skip
     text = "\n".join(said)
-    assert "no clean episode succeeded: Sequential does not solve FetchReach-v4" in text
+    assert "no clean episode succeeded: Sequential does not solve FetchReach-v4: hardening" in text
     assert "was trained outside robustcheck (a plain torch actor)" in text and "None" not in text
 
 

@@ -120,6 +120,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     _report_paths(outcome, ctx.console, args.vecnormalize)
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(outcome.to_dict(), indent=1))
+        ctx.console.print(f"wrote {args.json_path}")
     if args.plot_path and outcome.log:
         from robustcheck.plots import plot_fix
 

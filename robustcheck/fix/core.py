@@ -182,7 +182,7 @@ def fix_agent(
     if resume:
         before = resumed_before(work, parent.sha256, plan)
     else:
-        say(f"evaluating {parent.name} on {env_id} (clean + {len(reqs)} requirement(s))")
+        say(f"evaluating {parent.name} on {task.label} (clean + {len(reqs)} requirement(s))")
         if stats is not None:
             say(f"ε in norm space: statistics of {stats.source}, kept for every evaluation")
         before = evaluator.checks(parent)
@@ -199,8 +199,9 @@ def fix_agent(
 
         hint = vecnormalize_hint(parent.meta)
         say(
-            f"no clean episode succeeded: {parent.name} does not solve {env_id}; train it "
-            "further before hardening it" + (f" ({hint})" if hint else "")
+            f"no clean episode succeeded: {parent.name} does not solve {task.label}: hardening "
+            "it as asked, but train it further first for a hardened agent worth keeping"
+            + (f" ({hint})" if hint else "")
         )
     # 2. Choose the defence and its training attacks; find the agent's data.
     clean_floor = (1.0 - cfg.clean_tolerance) * before[0].mean
