@@ -426,6 +426,10 @@ def test_every_face_makes_the_env_an_agent_records(tmp_path, maze_agent, monkeyp
                           meta={"env_kwargs": kwargs})  # fmt: skip
     own = rc.evaluate(str(path), POINTMAZE, episodes=2)
     assert own.max_return == 1.0 and own.env_kwargs == kwargs
+    from robustcheck.assertions import format_table
+
+    env_row = next(line for line in format_table(own).splitlines() if " env " in line)
+    assert '"continuing_task": false' in env_row and "(300 steps, max return 1.00)" in env_row
     entry = Zoo(root).add(f"{POINTMAZE}/pd", path, seeds=[0], episodes=2)
     assert entry["clean"]["mean"] == own.mean <= 1.0
 
