@@ -75,6 +75,26 @@ def scan_path(name: str, root: Path) -> Path:
     return root / "results" / f"scan-{name.replace('/', '-')}.json"
 
 
+def add_command(
+    name: str, rel: Path | str, seeds: Sequence[int], episodes: int, root: Path
+) -> str:
+    """The ``robustcheck zoo add`` command that re-measures an entry: its seeds, its
+    episodes when not the default 10, and ``--zoo`` for a zoo other than the checkout's.
+
+    Example:
+        >>> add_command("E/a", "E/a.safetensors", [0, 1], 10, CHECKOUT)
+        'robustcheck zoo add E/a E/a.safetensors --seeds 0,1'
+        >>> add_command("E/a", "E/a.safetensors", [0], 2, Path("myzoo"))
+        'robustcheck zoo add E/a E/a.safetensors --seeds 0 --episodes 2 --zoo myzoo'
+    """
+    words = ["robustcheck", "zoo", "add", name, str(rel), "--seeds", ",".join(map(str, seeds))]
+    if episodes != 10:
+        words += ["--episodes", str(episodes)]
+    if Path(root).resolve() != CHECKOUT.resolve():
+        words += ["--zoo", str(root)]
+    return shlex.join(words)
+
+
 def read_manifest(root: Path) -> dict[str, dict[str, Any]]:
     """``root/manifest.json`` as ``{name: entry}`` (empty when the file is absent)."""
     path = root / "manifest.json"
@@ -340,7 +360,10 @@ class Zoo:
         try:
             rel = path.relative_to(root.resolve())
         except ValueError:
-            raise UsageError(f"{checkpoint} is not inside the zoo directory {root}") from None
+            raise UsageError(
+                f"{checkpoint} is not inside the zoo directory {root}: copy it to "
+                f"{root}/ENV/NAME.safetensors, or give your own zoo with --zoo DIR"
+            ) from None
         converted = None
         if agents.is_sb3_zip(path):
             path, converted = self._import_zip(path, rel, env_id, vecnormalize)
@@ -372,9 +395,11 @@ class Zoo:
                 "success_rate": clean.success_rate,
                 "seeds": seeds,
                 "episodes": episodes,
-                "command": f"robustcheck zoo add {name} {rel} --seeds {','.join(map(str, seeds))}",
+                "command": add_command(name, rel, seeds, episodes, root),
             },
         }
+        if meta.get("env_kwargs"):  # (the env it was trained and is evaluated on)
+            entry["env_kwargs"] = meta["env_kwargs"]
         if converted is not None:
             entry["converted_from"] = converted
         if "fix" in meta:  # hardened by `robustcheck fix`: its command, and the parent's recipe

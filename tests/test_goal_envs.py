@@ -431,7 +431,7 @@ def test_every_face_makes_the_env_an_agent_records(tmp_path, maze_agent, monkeyp
     env_row = next(line for line in format_table(own).splitlines() if " env " in line)
     assert '"continuing_task": false' in env_row and "(300 steps, max return 1.00)" in env_row
     entry = Zoo(root).add(f"{POINTMAZE}/pd", path, seeds=[0], episodes=2)
-    assert entry["clean"]["mean"] == own.mean <= 1.0
+    assert entry["clean"]["mean"] == own.mean <= 1.0 and entry["env_kwargs"] == kwargs
 
     monkeypatch.setattr(results, "EPISODES", 1)
     monkeypatch.setattr(results, "SEEDS", [0])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import shutil
 
 import pytest
@@ -70,8 +71,9 @@ def test_the_recorded_add_command_runs_from_outside_the_zoo(tmp_zoo, monkeypatch
     entry = add_to_zoo("FetchReach-v4/ddpg", tmp_zoo / "ddpg.safetensors", tmp_zoo,
                        seeds=[0], episodes=1)  # fmt: skip
     monkeypatch.chdir(tmp_zoo.parent)  # the file is relative to the zoo, not to here
-    argv = entry["clean"]["command"].split()[1:]
-    assert main([*argv, "--episodes", "1", "--zoo", str(tmp_zoo)]) == 0, capsys.readouterr().err
+    argv = shlex.split(entry["clean"]["command"])[1:]  # as recorded: --episodes 1 --zoo DIR
+    assert argv[-4:] == ["--episodes", "1", "--zoo", str(tmp_zoo)]
+    assert main(argv) == 0, capsys.readouterr().err
     assert manifest(tmp_zoo)["FetchReach-v4/ddpg"]["file"] == "ddpg.safetensors"
 
 
