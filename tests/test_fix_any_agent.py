@@ -151,6 +151,23 @@ def test_fix_takes_an_agent_object(tmp_path):
         rc.fix_agent(actor, [req], out, say=lambda _: None)
 
 
+def test_a_fix_finds_the_training_data_from_another_directory(tmp_path, monkeypatch, capsys):
+    """train records the dataset as given (relative to where it ran) and where it was;
+    a fix run from elsewhere takes that data instead of regenerating it."""
+    from robustcheck.data.collect import collect
+    from robustcheck.data.dataset import save_dataset
+
+    monkeypatch.chdir(tmp_path)
+    save_dataset("d", collect(ENV, 4, seed=0), ENV, recipe={"env_id": ENV})
+    assert main(["train", "--env", ENV, "--algo", "ddpg", "--dataset", "d", "--out",
+                 "a.safetensors", "--epochs", "1", "--cycles", "1", "--batches", "2",
+                 "--batch-size", "32", "--eval-episodes", "1"]) == 0  # fmt: skip
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    data = fine_tuning_data(agents.load(tmp_path / "a.safetensors"), ENV, say=lambda _: None)
+    assert data.origin == "recorded" and data.path.resolve() == (tmp_path / "d").resolve()
+
+
 def test_a_fix_of_an_agent_that_never_succeeds_says_so(tmp_path):
     """As scan does: an untrained torch actor (clean return 0) is hardened, but the fix
     says first that there is nothing there for an attack to take away, and names where

@@ -178,6 +178,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     meta = {
         "dataset": {
             "path": str(resolve_dataset(args.dataset)),
+            # (the path as given is relative to where train ran: a fix elsewhere finds it)
+            "resolved": str(Path(resolve_dataset(args.dataset)).resolve()),
             "recipe": dataset_info(args.dataset)["robustcheck_recipe"],
         },
         "command": ctx.command,

@@ -144,6 +144,8 @@ def _recorded(
         candidates = [path] + (
             [d.path.parent / path for d in zoo.dirs] if not path.is_absolute() else []
         )
+        if info.get("resolved"):  # where it was when the agent trained (another cwd)
+            candidates.append(Path(info["resolved"]))
         for c in candidates:
             if c.exists():
                 return FixData(c, "recorded", f"its training data {c}")
