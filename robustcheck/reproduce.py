@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -27,7 +28,7 @@ from robustcheck.checkpoint import load_agent_file
 from robustcheck.data.collect import check_expert_exploration, collect, recipe
 from robustcheck.data.dataset import Transitions, dataset_info, load_dataset, save_dataset
 from robustcheck.defenses.registry import get_algorithm
-from robustcheck.envs import check_env_id
+from robustcheck.envs import EnvLike, check_env_id, check_env_kwargs, goal_task
 from robustcheck.errors import UsageError
 from robustcheck.scan import scan
 from robustcheck.zoo import Zoo
@@ -64,9 +65,14 @@ class Protocol:
     expert_random: float = 0.0
     """Per-step probability of a random action instead of the expert's
     (``collect --expert-random``)."""
+    env_kwargs: dict[str, Any] | None = None
+    """``gym.make`` kwargs of the env beyond the registered ones (``{"continuing_task":
+    false}``): the data, the trainings and the scans all run on the env made with them."""
 
     def __post_init__(self) -> None:
         check_env_id(self.env_id)
+        kwargs = check_env_kwargs(self.env_kwargs) if self.env_kwargs is not None else None
+        object.__setattr__(self, "env_kwargs", kwargs or None)
         if not math.isfinite(self.eps) or self.eps < 0:
             raise UsageError(f"--eps must be a finite number ≥ 0, got {self.eps} (ε)")
         if not self.seeds:
@@ -79,6 +85,11 @@ class Protocol:
         if share is not None and not (math.isfinite(share) and 0.0 <= share <= 1.0):
             raise UsageError(f"--expert-fraction must be in [0, 1], got {share}")
         check_expert_exploration(self.expert_fraction, self.expert_noise, self.expert_random)
+
+    @property
+    def env(self) -> EnvLike:
+        """The env every step runs on: the id, or its task made with :attr:`env_kwargs`."""
+        return goal_task(self.env_id, self.env_kwargs) if self.env_kwargs else self.env_id
 
     @property
     def expert_fraction(self) -> float:
@@ -139,6 +150,7 @@ class Reproduction:
         p = self.protocol
         return {
             "env_id": p.env_id,
+            **({"env_kwargs": p.env_kwargs} if p.env_kwargs else {}),
             "algo": p.algo,
             "seeds": list(p.seeds),
             "eps": p.eps,
@@ -168,9 +180,10 @@ def collect_command(p: Protocol, data_dir: Path) -> str:
         [f" --expert-noise {p.expert_noise:g}" if p.expert_noise else "",
          f" --expert-random {p.expert_random:g}" if p.expert_random else ""]
     )  # fmt: skip
+    kwargs = f" --env-kwargs {shlex.quote(json.dumps(p.env_kwargs))}" if p.env_kwargs else ""
     return (
-        f"robustcheck collect --env {p.env_id} --episodes {p.data_episodes} --expert-fraction "
-        f"{p.expert_fraction:g}{explore} --seed {p.data_seed} --out {data_dir}"
+        f"robustcheck collect --env {p.env_id}{kwargs} --episodes {p.data_episodes} "
+        f"--expert-fraction {p.expert_fraction:g}{explore} --seed {p.data_seed} --out {data_dir}"
     )
 
 
@@ -196,20 +209,21 @@ def shared_dataset(p: Protocol, out_dir: Path) -> tuple[Path, Transitions]:
     share = recipe_suffix(p.env_id, p.expert_fraction, p.expert_noise, p.expert_random)
     data_dir = out_dir / f"data-{p.env_id}{share}-s{p.data_seed}"
     how = recipe(p.env_id, p.data_episodes, p.expert_fraction, p.data_seed,
-                 collect_command(p, data_dir), expert_noise=p.expert_noise,
-                 expert_random=p.expert_random)  # fmt: skip
+                 collect_command(p, data_dir), env_kwargs=p.env_kwargs,
+                 expert_noise=p.expert_noise, expert_random=p.expert_random)  # fmt: skip
     if data_dir.exists():
         had = dataset_info(data_dir).get("robustcheck_recipe") or {}
-        keys = ("episodes", "expert_fraction", "seed", "expert_noise", "expert_random")
+        keys = ("episodes", "expert_fraction", "seed", "expert_noise", "expert_random",
+                "env_kwargs")  # fmt: skip
         if had and any(had.get(k, 0.0) != how.get(k, 0.0) for k in keys):
             raise UsageError(
                 f"{data_dir} holds another dataset ({', '.join(f'{k} {had.get(k)}' for k in keys)})"
                 ": choose another --out-dir, or the settings it was made with"
             )
-        return data_dir, load_dataset(data_dir, p.env_id)
-    eps = collect(p.env_id, p.data_episodes, expert_fraction=p.expert_fraction, seed=p.data_seed,
+        return data_dir, load_dataset(data_dir, p.env)
+    eps = collect(p.env, p.data_episodes, expert_fraction=p.expert_fraction, seed=p.data_seed,
                   expert_noise=p.expert_noise, expert_random=p.expert_random)  # fmt: skip
-    save_dataset(data_dir, eps, p.env_id, recipe=how)
+    save_dataset(data_dir, eps, p.env, recipe=how)
     return data_dir, Transitions.from_episodes(eps)
 
 
@@ -251,16 +265,16 @@ def reproduce(
             train(
                 algo,
                 data,
-                p.env_id,
+                p.env,
                 cfg,
-                callbacks=default_callbacks(p.env_id, cfg, Progress(tick)),
+                callbacks=default_callbacks(p.env, cfg, Progress(tick)),
                 checkpoint=Checkpointer(
                     ckpt, meta=_seed_meta(data_dir, ckpt, command), resume=state.exists()
                 ),
             )
             state.unlink(missing_ok=True)  # finished: the checkpoint is final
         agent, _ = load_agent_file(ckpt)
-        clean, table = scan(agent, p.env_id, [p.eps], episodes=p.episodes, seeds=[0])
+        clean, table = scan(agent, p.env, [p.eps], episodes=p.episodes, seeds=[0])
         per_seed[seed] = {"Nature": clean.mean, **{c: r.mean for c, r in table[p.eps]}}
         if on_seed:
             on_seed(seed, clean.mean)

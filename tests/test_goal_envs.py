@@ -5,6 +5,7 @@ through the env's own reward (real MuJoCo, small budgets)."""
 from __future__ import annotations
 
 import json
+import shlex
 
 import numpy as np
 import pytest
@@ -446,3 +447,31 @@ def test_every_face_makes_the_env_an_agent_records(tmp_path, maze_agent, monkeyp
                  "--episodes", "2", "--out", str(data)]) == 0  # fmt: skip
     assert "env kwargs from pd" in capsys.readouterr().err
     assert dataset_env_kwargs(str(data), POINTMAZE) == kwargs
+
+
+@pytest.mark.slow
+def test_reproduce_runs_the_protocol_on_the_env_made_with_its_kwargs(tmp_path, capsys):
+    """reproduce --env-kwargs: data, trainings and scans on the maze that ends at its goal
+    (every return ≤ 1); each seed records the kwargs, and the recorded collect command
+    makes the very dataset the seeds trained on."""
+    from robustcheck.checkpoint import load_agent_file
+    from robustcheck.cli import main
+    from robustcheck.data.dataset import load_dataset
+
+    kwargs = {**CORRIDOR, "continuing_task": False}
+    out = tmp_path / "rep"
+    code = main(["reproduce", "--env", POINTMAZE, "--env-kwargs", json.dumps(kwargs), "--algo",
+                 "ddpg", "--seeds", "0", "--out-dir", str(out), "--episodes", "1",
+                 "--data-episodes", "4", "--epochs", "1", "--cycles", "1", "--batches", "2",
+                 "--batch-size", "32", "--eval-episodes", "1", "--threads", "1"])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    doc = json.loads((out / "reproduce.json").read_text())
+    assert doc["env_kwargs"] == kwargs and max(doc["per_seed"]["0"].values()) <= 1.0
+    _, meta = load_agent_file(out / "ddpg-seed0.safetensors")
+    assert meta["env_kwargs"] == kwargs
+    collect_cmd = shlex.split(meta["dataset"]["recipe"]["command"])
+    assert "--env-kwargs" in collect_cmd
+    assert main([*collect_cmd[1:-1], str(tmp_path / "again")]) == 0
+    task = goal_task(POINTMAZE, kwargs)
+    a, b = (load_dataset(p, task) for p in (meta["dataset"]["path"], tmp_path / "again"))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))

@@ -16,7 +16,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
     t = TrainConfig()
     rp = sub.add_parser("reproduce", help=HELP, description=HELP)
-    rp.add_argument("--env", required=True, help="goal env id, e.g. FetchReach-v4")
+    common.add_env_options(rp, required=True, help="goal env id, e.g. FetchReach-v4")
     rp.add_argument("--algo", default="ddpg", help="algorithm (default %(default)s)")
     common.add_protocol_seeds(rp, "training seeds, one agent each")
     rp.add_argument("--out-dir", required=True, help="datasets, checkpoints and reproduce.json")
@@ -70,6 +70,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         expert_share=args.expert_fraction,
         expert_noise=args.expert_noise,
         expert_random=args.expert_random,
+        env_kwargs=args.env_kwargs,
     )
     console = ctx.console
     with ctx.progress() as bar:
