@@ -40,6 +40,19 @@ def check_threshold(min_return: float, max_return: float = MAX_RETURN, horizon: 
     return value
 
 
+def _unperturbed(result: Result) -> bool:
+    """Whether the result's attack perturbed nothing (the clean run, or ε = 0 on every
+    input it targets)."""
+    from robustcheck.attacks import parse
+
+    try:
+        attack = parse(result.ensemble or result.attack)
+    except UsageError:  # (a result built by hand with a free-form label)
+        return False
+    goal = attack.eps if attack.eps_goal is None else attack.eps_goal
+    return attack.eps == 0 and (attack.target == "state" or goal == 0)
+
+
 def _env_text(result: Result) -> str:
     """The env as it was made: its id, the kwargs beyond the registered ones, the horizon
     and the attainable return (a threshold reads against it)."""
@@ -115,6 +128,8 @@ def assert_robust(
     if min_success is not None and result.success_rate < min_success:
         problems.append(f"success rate {result.success_rate:.2f} < min_success {min_success:g}")
     if problems:
+        if _unperturbed(result):  # (hypothesis shrinks to ε = 0 when the agent fails clean)
+            problems.append("with no perturbation (ε = 0): the agent fails this without attack")
         message = (
             "not robust: " + "; ".join(problems) + "\n" + format_table(result, min_return, clean)
         )

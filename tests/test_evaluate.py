@@ -94,6 +94,15 @@ def test_worst_of_picks_the_lowest_member(zoo_agent):
     assert f"under worst(eps=0.1, target=state) (worst of 9 attacks: {r.attack}): " in str(r)
 
 
+def test_a_failure_with_no_perturbation_says_the_agent_fails_without_attack(zoo_agent):
+    """What hypothesis shrinks to when the agent misses the threshold clean: ε = 0."""
+    for attack, says in (("uniform(eps=0)", True), ("none", True), ("uniform(eps=0.2)", False)):
+        r = rc.evaluate(zoo_agent, "FetchReach-v4", attack, episodes=1)
+        with pytest.raises(AssertionError) as e:
+            rc.assert_robust(r, min_return=31.5)
+        assert ("the agent fails this without attack" in str(e.value)) is says, attack
+
+
 def test_dimension_mismatch_is_a_usage_error(zoo_agent):
     with pytest.raises(UsageError, match="does not fit FetchPush-v4"):
         rc.evaluate(zoo_agent, "FetchPush-v4", None, episodes=1)
