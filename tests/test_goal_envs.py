@@ -290,6 +290,15 @@ def test_scan_cli_on_pointmaze_with_env_kwargs(tmp_path, capsys, maze_agent, mon
         "continuing_task": False
     }
     assert doc["clean"]["max_return"] == 1.0  # (attainable_return: not max_return(300))
+    # what ran, at the top level too
+    assert (doc["horizon"], doc["max_return"], doc["seeds"], doc["episodes"], doc["eps"]) == (
+        300,
+        1.0,
+        [0],
+        1,
+        [0.1],
+    )
+    assert doc["env_kwargs"] == {"continuing_task": False}
     assert len(doc["attacks"]["0.1"]) == 9  # uniform, SA-FGSM/PGD (it has a critic), 6 SCR
 
 
