@@ -321,7 +321,7 @@ def test_the_table_counts_epochs_as_the_progress_bar_does():
                       epochs=30, selected_epoch=0)  # fmt: skip
     assert "30 epoch(s), kept epoch 1)" in outcome_table(kept).title
     kept.why_nothing_written, kept.selected_epoch = "its clean return fell", 29
-    assert "30 epoch(s), best epoch 30)" in outcome_table(kept).title
+    assert "30 epoch(s), best epoch 30, not kept)" in outcome_table(kept).title
 
 
 def test_epochs_that_keep_the_clean_return_rank_first():

@@ -62,8 +62,9 @@ def outcome_table(o: FixOutcome) -> Any:
         scratch = " trained from scratch" if o.stage == FROM_SCRATCH else ""
         title += f" ({o.defense.upper()}{scratch}, {o.epochs} epoch(s)"
         if o.selected_epoch_number is not None:
-            kept = "best" if o.why_nothing_written else "kept"
-            title += f", {kept} epoch {o.selected_epoch_number}"
+            n = o.selected_epoch_number
+            # (nothing written: its best epoch was no better than the input)
+            title += f", best epoch {n}, not kept" if o.why_nothing_written else f", kept epoch {n}"
         if o.select_seeds:
             title += f" chosen on seeds {seeds_text(o.select_seeds)}"
         title += ")"
