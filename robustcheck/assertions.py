@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 from robustcheck.api import AgentRef, resolve_agent
 from robustcheck.envs import kwargs_text
@@ -288,12 +289,14 @@ def assert_certified(
     episodes: int = 10,
     seeds: Sequence[int] = (0,),
     zoo: Zoo | None = None,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> Certification:
     """Fail unless no observation in the ε-ball of any state of the agent's clean test
     episodes can move its action by more than ``max_action_change`` (ℓ∞, a certified
     bound: :mod:`robustcheck.certify`). ``statistic="mean"`` bounds the mean over the
     states instead. The ball is the attacks' (``target``, ε in ``space``). Returns the
     :class:`~robustcheck.scan.Certification` (with PGD's largest change beside the bound).
+    The env is made with ``env_kwargs``, else (its own env) with the agent's recorded ones.
 
     Example:
         >>> import robustcheck as rc
@@ -308,6 +311,6 @@ def assert_certified(
     loaded = resolve_agent(agent, zoo, env_id)
     cert = certify(
         loaded, env_id, eps, target=target, space=space, eps_goal=eps_goal,
-        episodes=episodes, seeds=seeds, method=method,
+        episodes=episodes, seeds=seeds, method=method, env_kwargs=env_kwargs,
     )  # fmt: skip
     return check_certified(cert, thr, statistic=statistic)

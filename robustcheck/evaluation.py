@@ -83,11 +83,12 @@ def check_compatible(
     return task
 
 
-def check_policy(loaded: LoadedAgent, attack: Attack | None = None) -> None:
-    """Call the policy once on a batch of two zero inputs, before any env is stepped: a
-    :class:`UsageError` names what it returned when that is not ``(batch, action_dim)``
-    finite floats as a torch tensor (a user's module returning numpy, the wrong number of
-    actions, NaN), and when ``attack`` needs ψ the agent's encoder is called too."""
+def check_policy(loaded: LoadedAgent, attacks: Attack | Sequence[Attack] = ()) -> None:
+    """Call the policy once on a batch of two zero inputs, before any env is stepped (the
+    statistics rollouts of ``norm``-space ε included): a :class:`UsageError` names what it
+    returned when that is not ``(batch, action_dim)`` finite floats as a torch tensor (a
+    user's module returning numpy, the wrong number of actions, NaN), and when one of
+    ``attacks`` needs ψ the agent's encoder is called too."""
     agent = loaded.agent
     dev = next(iter(agent.parameters()), torch.empty(0)).device if isinstance(
         agent, torch.nn.Module) else torch.device("cpu")  # fmt: skip
@@ -104,7 +105,8 @@ def check_policy(loaded: LoadedAgent, attack: Attack | None = None) -> None:
                 f"for a batch of 2: return {want}"
             )
         check_finite(a, loaded.name, "on zero inputs")
-        members = attack.members() if isinstance(attack, WorstOf) else [attack]
+        given = [attacks] if isinstance(attacks, Attack) else list(attacks)
+        members = [m for a in given for m in (a.members() if isinstance(a, WorstOf) else [a])]
         if any(getattr(m, "neg", None) for m in members):  # SCR attacks use ψ
             agent.encode(s, g)
 
@@ -254,6 +256,8 @@ def evaluate_many(
     _check_run(device, wave, workers, torch_threads)
     loaded = LoadedAgent.of(agent)
     parsed = [NoAttack() if a is None else parse(a) for a in attacks]
+    check_compatible(loaded.agent, task)
+    check_policy(loaded, parsed)  # (before the statistics rollouts below)
     if any(a.space == "norm" and not isinstance(a, NoAttack) for a in parsed):
         # the statistics behind norm-space ε, measured once for every attack (as scan does;
         # each run's with_input_stats then finds them its own, with the same source)

@@ -7,12 +7,13 @@ it is parsed as JSON only, never unpickled. ``robustcheck fix --from-report`` us
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from robustcheck.errors import UsageError
 from robustcheck.fix import Requirement
+from robustcheck.zoo import Zoo
 
 
 def read_report(path: str | Path, include_xfail: bool = False) -> list[dict[str, Any]]:
@@ -71,10 +72,11 @@ class FailureGroup:
     """The VecNormalize file its SB3 zip was tested with (``None``: none)."""
 
 
-def group_failures(records: list[dict[str, Any]]) -> list[FailureGroup]:
-    """Failing records, grouped per (agent, env, env kwargs), in report order. An agent whose
-    recorded file changed since the report is kept with a ``problem``, not raised, so a
-    mixed report still fixes the others."""
+def group_failures(records: list[dict[str, Any]], zoo: Zoo | None = None) -> list[FailureGroup]:
+    """Failing records, grouped per (agent, env, env kwargs), in report order. An agent that
+    cannot be fixed from the report (its recorded file changed since, or is gone and the
+    name is no agent of ``zoo``, or the tests ran an object with no file) is kept with a
+    ``problem``, not raised, so a mixed report still fixes the others."""
     from robustcheck.checkpoint import file_sha256
 
     groups: dict[tuple[str, str, str, str | None], FailureGroup] = {}
@@ -116,7 +118,21 @@ def group_failures(records: list[dict[str, Any]]) -> list[FailureGroup]:
             why = (f"{test} requires a success rate only (min_success): the fixer hardens for "
                    "a return threshold; add min_return= or max_drop= to the test")  # fmt: skip
             groups[key] = FailureGroup(agent, key[1], key[0], [], why)
-    return list(groups.values())
+    return [_unloadable(g, zoo or Zoo.discover()) for g in groups.values()]
+
+
+def _unloadable(g: FailureGroup, zoo: Zoo) -> FailureGroup:
+    """The group, with its problem said when its agent cannot be loaded: the recorded file
+    is gone and the name is no zoo agent, or the tests ran an object with no file."""
+    if g.problem or g.ref in zoo or Path(g.ref).exists():
+        return g
+    if g.gone:
+        why = (f"{g.gone}, the file the report recorded for {g.agent}, no longer exists, and "
+               "that name is no zoo agent: re-run the tests for a fresh report")  # fmt: skip
+    else:
+        why = (f"{g.agent} was an agent object in memory (the report records no file): save "
+               "it with rc.agents.save and test the checkpoint")  # fmt: skip
+    return replace(g, problem=why)
 
 
 def _vecnormalize_problem(vn: dict[str, Any]) -> str | None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,6 +24,7 @@ from robustcheck.errors import UsageError
 from robustcheck.evaluation import (
     Result,
     check_compatible,
+    check_policy,
     evaluate,
     evaluate_many,
     with_input_stats,
@@ -105,8 +106,6 @@ def scan_agents(
     plans = []
     for agent, env in agents:
         loaded = LoadedAgent.of(agent)
-        if space == "norm":  # the statistics behind ε, measured once for every attack
-            loaded = with_input_stats(loaded, env, stats)
         has_q = loaded.agent.q is not None
         cols = {
             eps: [(str(a), a) for a in attacks]
@@ -114,6 +113,10 @@ def scan_agents(
             else paper_attack_set(eps, target, space, has_q, update=update, columns=columns)
             for eps in eps_values
         }
+        check_compatible(loaded.agent, env)  # the agent's faults, before any rollout
+        check_policy(loaded, [a for eps in eps_values for _, a in cols[eps]])
+        if space == "norm":  # the statistics behind ε, measured once for every attack
+            loaded = with_input_stats(loaded, env, stats)
         plans.append((loaded, env, cols))
     calls = [
         (loaded, env, atk)
@@ -276,6 +279,8 @@ class Certification:
     measured."""
     wall_s: float = 0.0
     """Seconds it took (rollouts, bounds and PGD)."""
+    env_kwargs: dict[str, Any] | None = None
+    """The make kwargs of the env the episodes ran on (``None``: the registered ones)."""
 
     @property
     def ball(self) -> str:
@@ -357,6 +362,7 @@ class Certification:
             "agent_path": self.agent_path,
             "agent_sha256": self.agent_sha256,
             "env_id": self.env_id,
+            "env_kwargs": self.env_kwargs,
             # short: the summary table cuts this column at 52 characters
             "attack": f"certified({self.ball}) {'' if statistic == 'max' else 'mean '}"
             f"≤ {max_action_change:g}",
@@ -418,11 +424,13 @@ def certify_scan(
     method: str = "crown",
     empirical: bool = True,
     stats: InputStats | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
 ) -> list[Certification]:
     """Per ε, the certified bound on ``‖π(x̃) − π(x)‖∞`` over the ε-ball (the attacks'
     ball: ``target``, ε in ``space``) of every state of the agent's clean test episodes
     (``seeds`` × ``episodes``), and with ``empirical`` PGD's largest change there
-    (:mod:`robustcheck.certify`). ``stats``: as :func:`scan`."""
+    (:mod:`robustcheck.certify`). ``stats``: as :func:`scan`. An env id is made with
+    ``env_kwargs``, else (its own env) with the kwargs the agent was trained with."""
     if method not in METHODS:
         raise UsageError(f"unknown bound method {method!r}: choose one of {', '.join(METHODS)}")
     if episodes < 1 or not seeds:
@@ -432,8 +440,13 @@ def certify_scan(
             raise UsageError(f"eps must be a finite number ≥ 0, got {e!r}")
     loaded = LoadedAgent.of(agent)
     # its own env id: made with the kwargs it was trained with (as evaluate does)
-    env = goal_task(env_id, loaded.env_kwargs_on(env_id)) if isinstance(env_id, str) else env_id
+    env = (
+        goal_task(env_id, loaded.env_kwargs_on(env_id, env_kwargs))
+        if isinstance(env_id, str)
+        else env_id
+    )
     task = check_compatible(loaded.agent, env)
+    check_policy(loaded)  # (before the statistics rollouts)
     stats_source = None
     if space == "norm":
         loaded = with_input_stats(loaded, env, stats)
@@ -466,6 +479,7 @@ def certify_scan(
                 bound,
                 pgd,
                 wall_s=t_states + time.perf_counter() - t1,
+                env_kwargs=dict(task.env_kwargs) or None,
             )
         )
     return out

@@ -75,23 +75,21 @@ def scan_path(name: str, root: Path) -> Path:
     return root / "results" / f"scan-{name.replace('/', '-')}.json"
 
 
-def add_command(
-    name: str, rel: Path | str, seeds: Sequence[int], episodes: int, root: Path
-) -> str:
+def add_command(name: str, rel: Path | str, seeds: Sequence[int], episodes: int, root: Path) -> str:
     """The ``robustcheck zoo add`` command that re-measures an entry: its seeds, its
     episodes when not the default 10, and ``--zoo`` for a zoo other than the checkout's.
 
     Example:
         >>> add_command("E/a", "E/a.safetensors", [0, 1], 10, CHECKOUT)
         'robustcheck zoo add E/a E/a.safetensors --seeds 0,1'
-        >>> add_command("E/a", "E/a.safetensors", [0], 2, Path("myzoo"))
-        'robustcheck zoo add E/a E/a.safetensors --seeds 0 --episodes 2 --zoo myzoo'
+        >>> add_command("E/a", "E/a.safetensors", [0], 2, Path("/data/myzoo"))
+        'robustcheck zoo add E/a E/a.safetensors --seeds 0 --episodes 2 --zoo /data/myzoo'
     """
     words = ["robustcheck", "zoo", "add", name, str(rel), "--seeds", ",".join(map(str, seeds))]
     if episodes != 10:
         words += ["--episodes", str(episodes)]
-    if Path(root).resolve() != CHECKOUT.resolve():
-        words += ["--zoo", str(root)]
+    if Path(root).resolve() != CHECKOUT.resolve():  # (absolute: it runs from anywhere)
+        words += ["--zoo", str(Path(root).resolve())]
     return shlex.join(words)
 
 

@@ -39,6 +39,7 @@ from robustcheck.checkpoint import load_agent_file, load_tensors, save_tensors
 from robustcheck.envs import FETCH_ENV_IDS, import_gym
 from robustcheck.errors import CheckpointError, UsageError
 from robustcheck.evaluation import Result, evaluate
+from robustcheck.scan import scan
 from robustcheck.zoo import CHECKOUT, read_manifest
 
 SCR = "scr-pgd(eps=0.1, target=state, neg=-s-g)"
@@ -595,9 +596,30 @@ def test_from_torch_evaluates_one_deterministic_policy_in_eval_mode():
     norm = nn.Sequential(nn.Linear(13, 16), nn.BatchNorm1d(16), nn.ReLU(), nn.Linear(16, 4))
     for net in (drop, norm):
         agent = from_torch(net, obs_dim=10, goal_dim=3)
-        assert not net.training  # dropout off, batch-norm statistics frozen
+        # each call in eval mode (dropout off, batch-norm statistics frozen) ...
         a, b = (evaluate(agent, "FetchReach-v4", None, episodes=2) for _ in range(2))
         assert np.array_equal(a.final_distance, b.final_distance)
+        assert net.training and all(m.training for m in net)  # ... the user's mode kept
+
+    class Branches(nn.Module):  # output layer declared first, s and g in their own branches
+        def __init__(self):
+            super().__init__()
+            self.out = nn.Linear(32, 4)
+            self.s, self.g = nn.Linear(10, 16), nn.Linear(3, 16)
+
+        def forward(self, x):
+            h = torch.cat([self.s(x[:, :10]), self.g(x[:, 10:])], -1)
+            return torch.tanh(self.out(torch.relu(h)))
+
+    class WithValueHead(Branches):  # a value head declared last: not the action count
+        def __init__(self):
+            super().__init__()
+            self.value = nn.Linear(32, 1)
+
+    for cls in (Branches, WithValueHead):
+        agent = from_torch(cls(), obs_dim=10, goal_dim=3)  # its forward says: 4 actions
+        assert agent.action_dim == 4
+        evaluate(agent, "FetchReach-v4", "uniform(eps=0.1)", episodes=1)
     # the action count comes from the last Linear: a 2-action PointMaze actor
     maze = from_torch(nn.Sequential(nn.Linear(6, 8), nn.ReLU(), nn.Linear(8, 2)), 4, 2)
     assert maze.action_dim == 2
@@ -622,6 +644,13 @@ def test_a_policy_that_returns_the_wrong_thing_is_named_before_any_episode(tmp_p
         agent = from_torch(Returns(fn), 10, 3, action_dim=dim, encoder=nn.Identity())
         with pytest.raises(UsageError, match=message):
             evaluate(agent, "FetchReach-v4", None, episodes=1)
+        with pytest.raises(UsageError, match=message):  # a scan: before its statistics
+            scan(agent, "FetchReach-v4", [0.1], episodes=1)
+    ran = []  # no representation layer: refused before any evaluation of the scan
+    bare = from_torch(Returns(lambda x: torch.tanh(x[:, :4])), 10, 3, action_dim=4)
+    with pytest.raises(UsageError, match="pass encoder="):
+        scan(bare, "FetchReach-v4", [0.1], episodes=1, on_result=ran.append)
+    assert ran == []
     # NaN only on real observations (the gripper sits above 0.5 m): stopped at that step
     late = Returns(lambda x: torch.where(x[:, :1] > 0.5, float("nan"), torch.tanh(x[:, :4])))
     with pytest.raises(UsageError, match="NaN or inf actions at step 0"):

@@ -376,6 +376,11 @@ def test_reproduce_data_recipes_other_than_the_papers_and_a_mismatched_dataset(t
                        tmp_path)  # fmt: skip
     with pytest.raises(UsageError, match="--expert-fraction"):
         Protocol("FetchPush-v4", "gofar", expert_share=1.5)
+    # the paper's 10 % of 5 episodes is no expert episode; an env without an expert has none
+    with pytest.raises(UsageError, match="give --data-episodes 10 or more, or --expert-fraction 0"):
+        Protocol("FetchPush-v4", "gofar", data_episodes=5)
+    with pytest.raises(UsageError, match="no scripted expert for PointMaze_UMaze-v3"):
+        Protocol("PointMaze_UMaze-v3", "gcsl", expert_share=0.5)
 
 
 def test_simsr_trains_with_the_bounded_scale_unless_told_the_literal_one(tmp_path, reach_episodes):

@@ -450,6 +450,9 @@ def test_every_face_makes_the_env_an_agent_records(tmp_path, maze_agent, monkeyp
 
     cert = certify(rc.agents.load(path), POINTMAZE, 0.1, episodes=2)  # its own env, its steps
     assert 0 < cert.n_states < 2 * 300  # the episodes ended at their goals
+    assert cert.env_kwargs == kwargs and cert.report_record(1.0, "max")["env_kwargs"] == kwargs
+    registered = certify(rc.agents.load(path), POINTMAZE, 0.1, episodes=2, env_kwargs={})
+    assert registered.n_states == 2 * 300 and registered.env_kwargs is None  # as asked
 
     data = tmp_path / "d"
     assert main(["collect", "--env", POINTMAZE, "--policy", "agent", "--agent", str(path),

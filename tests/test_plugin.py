@@ -202,6 +202,8 @@ def test_the_fixture_takes_the_librarys_requirements(pytester):
     success-only requirement as one the fixer names instead of hardening."""
     pytester.makepyfile(
         f"""
+import pytest
+
 SCR = "scr-pgd(eps=0.3, target=state, neg=s-g)"
 
 def test_drop(robustness):
@@ -215,16 +217,20 @@ def test_uniform_drop_ok(robustness):
 
 def test_none_given(robustness):
     robustness.assert_robust("{ZOO}", "FetchReach-v4", SCR)
+
+@pytest.mark.robustness(min_return=0.0)
+def test_the_markers_threshold(robustness):  # the marker's min_return is a requirement
+    robustness.assert_robust("{ZOO}", "FetchReach-v4", SCR)
 """
     )
     report = pytester.path / "report.json"
     result = pytester.runpytest(
         "-p", "no:xdist", "--robustcheck-episodes", "1", f"--robustcheck-report={report}"
     )
-    result.assert_outcomes(passed=1, failed=3)
+    result.assert_outcomes(passed=2, failed=3)
     out = result.stdout.str()
     assert "more than max_drop 1%" in out and "< min_success 1" in out
-    assert "give a requirement: min_return=, max_drop= or min_success=" in out
+    assert "give a requirement: min_return=, max_drop= or min_success= (or the" in out
     recs = {r["test"].split("::")[1]: r for r in json.loads(report.read_text())["evaluations"]
             if r["attack"] != "none"}  # fmt: skip
     clean = rc.evaluate(ZOO, "FetchReach-v4", None, episodes=1, seeds=[0])  # (the contrast

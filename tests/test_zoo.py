@@ -75,6 +75,10 @@ def test_the_recorded_add_command_runs_from_outside_the_zoo(tmp_zoo, monkeypatch
     assert argv[-4:] == ["--episodes", "1", "--zoo", str(tmp_zoo)]
     assert main(argv) == 0, capsys.readouterr().err
     assert manifest(tmp_zoo)["FetchReach-v4/ddpg"]["file"] == "ddpg.safetensors"
+    # a zoo given by a relative path is recorded absolute: the command runs from anywhere
+    again = add_to_zoo("FetchReach-v4/ddpg", "ddpg.safetensors", tmp_zoo.name, seeds=[0],
+                       episodes=1)  # fmt: skip
+    assert shlex.split(again["clean"]["command"])[-1] == str(tmp_zoo.resolve())
 
 
 def test_add_refuses_files_outside_the_zoo(tmp_zoo, tmp_path_factory):

@@ -247,8 +247,12 @@ class Robustness:
         """``evaluate`` with a requirement (``min_return``, ``max_drop``, ``min_success``:
         :func:`robustcheck.assert_robust`'s): fails the test with the table if not met."""
         __tracebackhide__ = True
-        if min_return is None and max_drop is None and min_success is None:
-            raise pytest.UsageError("give a requirement: min_return=, max_drop= or min_success=")
+        marked = self._marker is not None and self._marker.kwargs.get("min_return") is not None
+        if min_return is None and max_drop is None and min_success is None and not marked:
+            raise pytest.UsageError(
+                "give a requirement: min_return=, max_drop= or min_success= (or the marker's "
+                "min_return)"
+            )
         return self.evaluate(
             agent, env_id, attack, min_return=min_return, max_drop=max_drop,
             min_success=min_success, clean=clean, episodes=episodes, seeds=seeds,
@@ -269,6 +273,7 @@ class Robustness:
         method: str = "crown",
         episodes: int | None = None,
         seeds: list[int] | None = None,
+        env_kwargs: dict[str, Any] | None = None,
     ) -> Any:
         """Fail unless the certified bound on ``‖π(x̃) − π(x)‖∞`` over the ε-ball of the
         agent's clean test states (:func:`robustcheck.assertions.assert_certified`) is at
@@ -290,6 +295,7 @@ class Robustness:
         cert = certify(
             agent, env_id, eps, target=target, space=space, eps_goal=eps_goal,
             episodes=episodes or self.episodes, seeds=seeds or self.seeds, method=method,
+            env_kwargs=env_kwargs,
         )  # fmt: skip
         error: CertificationError | None = None
         try:

@@ -4,6 +4,8 @@ in memory as a :class:`TorchAgent`."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any, ClassVar
 
 import torch
@@ -57,11 +59,13 @@ class TorchAgent(nn.Module):
                 "SCR attacks need the actor's representation layer, and this actor is not an "
                 "nn.Sequential starting with nn.Linear: pass encoder=... to from_torch"
             )
-        return self.encoder(torch.cat([s, g], -1))
+        with evaluating(self.encoder):
+            return self.encoder(torch.cat([s, g], -1))
 
     def act(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
-        """π(s, g) = ``actor(concat(s, g))``."""
-        return self.actor_net(torch.cat([s, g], -1))
+        """π(s, g) = ``actor(concat(s, g))``, in eval mode."""
+        with evaluating(self.actor_net):
+            return self.actor_net(torch.cat([s, g], -1))
 
     @property
     def q(self) -> Any:
@@ -69,12 +73,31 @@ class TorchAgent(nn.Module):
         critic = self.critic_net
         if critic is None:
             return None
-        return lambda s, g, a: critic(torch.cat([s, g], -1), a)
+
+        def q(s: torch.Tensor, g: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+            with evaluating(critic):
+                return critic(torch.cat([s, g], -1), a)
+
+        return q
 
     def input_stats(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Zeros and ones: the wrapped actor has no input normalisation of its own."""
         z_s, z_g = torch.zeros(self.obs_dim), torch.zeros(self.goal_dim)
         return z_s, torch.ones(self.obs_dim), z_g, torch.ones(self.goal_dim)
+
+
+@contextmanager
+def evaluating(module: nn.Module) -> Iterator[None]:
+    """``module`` (and its submodules) in eval mode for the block, then each back in the
+    mode it had: the agent's calls see one deterministic policy, the user's training loop
+    its own modes."""
+    modes = [(m, m.training) for m in module.modules()]
+    module.eval()
+    try:
+        yield
+    finally:
+        for m, mode in modes:
+            m.training = mode
 
 
 def _first_layer(net: nn.Module) -> nn.Module | None:
@@ -102,10 +125,11 @@ def from_torch(
 ) -> MLPAgent | TorchAgent:
     """Wrap a torch actor on raw ``concat(s, g)``.
 
-    The modules are switched to eval mode (dropout off, batch-norm statistics frozen):
-    a test evaluates one deterministic policy. ``action_dim`` defaults to the last
-    ``Linear``'s outputs (else the actor is called once on zeros to see). The actor's
-    first ``Linear`` must take ``obs_dim + goal_dim`` inputs.
+    The agent runs its modules in eval mode (dropout off, batch-norm statistics frozen),
+    restoring their own mode after each call: a test evaluates one deterministic policy,
+    and a module still in training keeps training. ``action_dim`` defaults to the last
+    ``Linear``'s outputs of an ``nn.Sequential`` (else the actor is called once on zeros
+    to see), whose first ``Linear`` must take ``obs_dim + goal_dim`` inputs.
 
     An ``nn.Sequential`` of ``Linear`` layers and activations (a trailing ``Tanh``
     squashes) becomes an :class:`~robustcheck.mlp.MLPAgent`, which
@@ -128,10 +152,9 @@ def from_torch(
             f"from_torch wraps a torch nn.Module, got {type(actor).__name__}: wrap a plain "
             "function in an nn.Module whose forward maps concat(s, g) to actions"
         )
-    for m in (actor, encoder, critic):
-        if m is not None:
-            m.eval()
-    layers = _linears(actor)
+    # (the order of a Sequential's layers is the order they run; another module's
+    # declaration order says nothing about its forward: it is called to see)
+    layers = _linears(actor) if isinstance(actor, nn.Sequential) else []
     if layers and layers[0].in_features != obs_dim + goal_dim:
         raise UsageError(
             f"the actor's first Linear takes {layers[0].in_features} inputs, concat(s, g) has "
@@ -166,9 +189,11 @@ def from_torch(
 
 
 def _probed_actions(actor: nn.Module, obs_dim: int, goal_dim: int) -> int:
-    """The number of actions the actor gives for one zero input."""
-    with torch.no_grad():
-        out = actor(torch.zeros(1, obs_dim + goal_dim))
+    """The number of actions the actor gives for one zero input (on its own device, in
+    eval mode)."""
+    dev = next(iter(actor.parameters()), torch.empty(0)).device
+    with torch.no_grad(), evaluating(actor):
+        out = actor(torch.zeros(1, obs_dim + goal_dim, device=dev))
     if not isinstance(out, torch.Tensor) or out.dim() != 2:
         raise UsageError(
             f"the actor returned {type(out).__name__} of shape {getattr(out, 'shape', '?')} for "
@@ -195,6 +220,11 @@ def to_mlp(agent: Any) -> MLPAgent:
                 "nn.Sequential of Linear layers and activations"
             )
         mods, enc = list(actor), agent.encoder
+        if enc is None:  # (an MLP checkpoint's actor starts with its Linear layers)
+            raise UsageError(
+                "cannot save this agent: its actor does not start with nn.Linear, as an MLP "
+                "checkpoint's does"
+            )
         enc_mods = list(enc) if isinstance(enc, nn.Sequential) else [enc]
         if enc_mods != mods[: len(enc_mods)]:
             raise UsageError(

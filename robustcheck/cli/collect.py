@@ -59,7 +59,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Collect and save the dataset with its recipe (the command that made it)."""
-    from robustcheck.data.collect import collect, recipe
+    from robustcheck.data.collect import collect, expert_episodes, recipe
     from robustcheck.data.dataset import save_dataset
 
     env = env_task(args.env, args.env_kwargs)
@@ -116,7 +116,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         if int(steps.min()) == eps.horizon
         else f"{int(steps.min())}–{int(steps.max())} steps (mean {float(steps.mean()):.1f})"
     )
-    n_expert = round(args.expert_fraction * args.episodes)  # (collect's own count)
+    n_expert = expert_episodes(args.expert_fraction, args.episodes)
     made_by = f"{n_expert} by the scripted expert, the rest " if n_expert else ""
     by = f"{args.agent}'s" if args.agent else "a uniform random policy's"
     ctx.console.print(

@@ -17,9 +17,8 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from robustcheck.algos.rows import EpochRow
 from robustcheck.cli.common import (
@@ -40,10 +39,6 @@ from robustcheck.errors import UsageError
 from robustcheck.fix import FixConfig, FixOutcome, Requirement, fix_agent
 from robustcheck.fix.outcome import FROM_SCRATCH
 from robustcheck.options import ENV_KWARGS_HELP, env_kwargs, int_list, seeds_text
-
-if TYPE_CHECKING:
-    from robustcheck.report import FailureGroup
-    from robustcheck.zoo import Zoo
 
 HELP = "harden an agent that fails robustness requirements (SCAA, SAR, SAReg; re-verified)"
 
@@ -151,7 +146,8 @@ def _one(
             # (a from-scratch run evaluates no epoch before its schedule settles)
             info = "" if row.eval_return is None else f"clean {row.eval_return:.2f}"
             # the margin, not the lowest return: each attack has its own threshold
-            margin = "" if row.margin is None else f"  margin {row.margin:+.2f} (≥ 0 passes)"
+            margin = "" if row.margin is None else f"  margin {row.margin:+.2f}"
+            margin += " (≥ 0: this epoch meets its thresholds)" if margin else ""
             bar.update(task, completed=done, total=total, info=info + margin, visible=True)
 
         def collecting(done: int, total: int) -> None:
@@ -239,20 +235,6 @@ def _report_paths(o: FixOutcome, console: Any, vecnormalize: str | None = None) 
             )
 
 
-def _unloadable(g: FailureGroup, zoo: Zoo) -> FailureGroup:
-    """The group, with its problem said when its agent cannot be loaded: the recorded file
-    is gone and the name is no zoo agent, or the tests ran an object with no file."""
-    if g.problem or g.ref in zoo or Path(g.ref).exists():
-        return g
-    if g.gone:
-        why = (f"{g.gone}, the file the report recorded for {g.agent}, no longer exists, and "
-               "that name is no zoo agent: re-run the tests for a fresh report")  # fmt: skip
-    else:
-        why = (f"{g.agent} was an agent object in memory (the report records no file): save "
-               "it with rc.agents.save and test the checkpoint")  # fmt: skip
-    return replace(g, problem=why)
-
-
 def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     from robustcheck import agents
     from robustcheck.errors import CheckpointError
@@ -290,7 +272,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     made = not out_dir.exists()
     outcomes = []
     zoo = zoo_of(args)
-    groups = [_unloadable(g, zoo) for g in group_failures(failing)]
+    groups = group_failures(failing, zoo)
     ray_done: dict[int, FixOutcome] = {}
     if args.ray is not None:  # the fixes as Ray tasks, one per agent (a shared filesystem)
         from robustcheck.distributed import run_tasks

@@ -155,9 +155,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     given = env_task(args.env, args.env_kwargs) if args.env else None
     agents = [_resolve(name, args, given) for name in names]  # every error before any work
     for lo, _, env_id, _ in agents:  # (said: the env differs from the one it trained on)
-        recorded = lo.meta.get("env_kwargs")
-        own = args.env_kwargs is not None and recorded and env_id == lo.env_id
-        if own and dict(args.env_kwargs) != dict(recorded):
+        recorded = lo.env_kwargs_on(env_id)  # (its own env's, when it records any)
+        if args.env_kwargs is not None and recorded and dict(args.env_kwargs) != recorded:
             ctx.console.print(
                 f"{lo.name} was trained with env kwargs {json.dumps(recorded)}: "
                 "--env-kwargs replaces them (give them too to keep them)"
@@ -272,8 +271,8 @@ def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argpar
     if args.certify:
         from robustcheck.scan import certify_scan, certify_table
 
-        certs = certify_scan(
-            loaded, env, parse_eps_list(args.eps), target=args.target, space=args.space,
+        certs = certify_scan(  # (on the task the scan ran: the very env, kwargs and all)
+            loaded, goal, parse_eps_list(args.eps), target=args.target, space=args.space,
             episodes=args.episodes, seeds=args.seeds, method=args.certify,
         )  # fmt: skip
         print_wide(certify_table(certs), width=200, stderr=False)

@@ -102,25 +102,6 @@ def kept_epoch_note(meta: dict[str, Any], epochs: int) -> str:
     return f" (kept epoch {meta['selected_epoch'] + 1} of {epochs}, early stopping)"
 
 
-def _warn_unramped(algo: Any, cfg: Any, ctx: Context) -> None:
-    """Say so when the budget is too small for a defence's ε ramp to reach its full ε by
-    the last update: the agent would carry the defended name without its defence."""
-    from robustcheck.defenses.sareg import ramp_fraction
-
-    total = max(1, cfg.epochs * cfg.cycles * cfg.batches)
-    for w in algo.wrappers:
-        ramp = getattr(w, "ramp", None)
-        if ramp is None:
-            continue
-        reached = ramp_fraction((total - 1) / total, ramp)
-        if reached < 1:
-            ctx.console.print(
-                f"[yellow]warning[/]: {algo.name}'s ε ramps from {ramp[0]:.0%} to {ramp[1]:.0%} "
-                f"of the updates; with {total} updates its last one uses {reached:.0%} of ε, "
-                "so this agent is barely defended: train more updates"
-            )
-
-
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Train, checkpoint after every epoch, print the kept epoch's clean return."""
     from robustcheck.algos import AlgoName, TrainConfig
@@ -137,6 +118,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         resolve_dataset,
     )
     from robustcheck.defenses.registry import get_algorithm
+    from robustcheck.defenses.sareg import ramp_shortfall
     from robustcheck.evaluation import check_device
 
     check_device(args.device)  # before the dataset is read or anything written
@@ -169,7 +151,9 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     extra = {k: v for k, v in simsr.items() if v is not None and v != 1.0}
     extra |= {"simsr_joint": True} if args.simsr_joint else {}
     cfg = replace(config_from_args(TrainConfig, args), extra=extra)  # validated before the data
-    _warn_unramped(algo, cfg, ctx)
+    short = ramp_shortfall(algo, cfg)
+    if short:
+        ctx.console.print(f"[yellow]warning[/]: {short}")
     recorded = None if args.env_kwargs is not None else dataset_env_kwargs(args.dataset, args.env)
     if recorded:  # the env the data was collected on, not the registered one
         env = env_task(args.env, recorded)

@@ -25,6 +25,19 @@ from robustcheck.envs import EnvLike, Episodes, goal_task, rollout
 from robustcheck.errors import UsageError
 
 POLICIES = ("random", "agent")
+
+
+def expert_episodes(fraction: float, episodes: int) -> int:
+    """How many of ``episodes`` the scripted expert collects at share ``fraction`` (the
+    first ones): ``round(F·N)``.
+
+    Example:
+        >>> expert_episodes(0.1, 2000), expert_episodes(0.1, 4)
+        (200, 0)
+    """
+    return round(fraction * episodes)
+
+
 """What drives the non-expert episodes: a uniform random policy over the action box, or a
 trained agent with Gaussian action noise."""
 
@@ -69,7 +82,7 @@ def collect(
     check_expert_exploration(expert_fraction, expert_noise, expert_random)
     if noise and policy is None:
         raise UsageError("--noise is the noise added to an agent's actions: give --policy agent")
-    n_expert = round(expert_fraction * episodes)
+    n_expert = expert_episodes(expert_fraction, episodes)
     expert = None
     if expert_fraction > 0:  # (no expert for the env: said whatever the episode count)
         expert = get_expert(task.env_id)

@@ -108,6 +108,30 @@ def ramp_fraction(progress: float, ramp: tuple[float, float]) -> float:
     return (progress - lo) / (hi - lo)
 
 
+def updates_of(cfg: TrainConfig) -> int:
+    """The updates a training under ``cfg`` runs (what the ramp's fractions are of)."""
+    return max(1, cfg.epochs * cfg.cycles * cfg.batches)
+
+
+def ramp_shortfall(spec: AlgorithmSpec, cfg: TrainConfig) -> str | None:
+    """Why ``spec`` trained under ``cfg`` would be barely defended, or ``None``: a budget
+    too small for its ε ramp to reach full ε by the last update (the agent would carry
+    the defended name without its defence)."""
+    total = updates_of(cfg)
+    for w in spec.wrappers:
+        ramp = getattr(w, "ramp", None)
+        if ramp is None:
+            continue
+        reached = ramp_fraction((total - 1) / total, ramp)
+        if reached < 1:
+            return (
+                f"{spec.name}'s ε ramps from {ramp[0]:.0%} to {ramp[1]:.0%} of the updates; "
+                f"with {total} updates its last one uses {reached:.0%} of ε, so this agent is "
+                "barely defended: train more updates"
+            )
+    return None
+
+
 class UpdateCount(nn.Module):
     """The number of updates done, as a buffer: saved in the resume state with the other
     modules, so a resumed training continues the ε schedule where it stopped."""
@@ -127,7 +151,7 @@ class WithSAReg(Wrapper):
     def __init__(self, base: Algorithm, agent: GCAgent, cfg: TrainConfig, settings: SAReg):
         super().__init__(base)
         self.agent, self.settings = agent, settings
-        self.total = max(1, cfg.epochs * cfg.cycles * cfg.batches)
+        self.total = updates_of(cfg)
         self.updates = UpdateCount().to(device_of(agent))
         self._last = 0.0
         base.add_actor_term(self.term)

@@ -547,7 +547,8 @@ def _build(
         # envs that move their goal are caught at the step that moves it)
         raise UsageError(
             f"{label} moves its goal once it is reached (reset_target=True): robustcheck "
-            "evaluates fixed-goal episodes; make it with --env-kwargs '{\"reset_target\": false}'"
+            "evaluates fixed-goal episodes; make it with reset_target=False (on the command "
+            "line: --env-kwargs '{\"reset_target\": false}')"
         )
     if steps is None:
         raise UsageError(

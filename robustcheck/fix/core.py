@@ -160,8 +160,8 @@ def fix_agent(
                 finish_work(target, work)
                 return FixOutcome.from_checkpoint(target, time.perf_counter() - t_start)
     env_id = _check_env(parent, env_id)
-    # the make kwargs: the caller's, else those the agent was trained with (its metadata)
-    kwargs = dict(env_kwargs if env_kwargs is not None else parent.meta.get("env_kwargs") or {})
+    # the make kwargs: the caller's, else (on its own env) those the agent was trained with
+    kwargs = dict(parent.env_kwargs_on(env_id, env_kwargs) or {})
     env = goal_task(env_id, kwargs) if kwargs else env_id
     task = check_compatible(parent.agent, env)
     reqs = _check_requirements(parent, given, task.max_return, task.horizon)
