@@ -70,34 +70,12 @@ def _cases() -> list[tuple[list[str], str]]:
         (["scan", ZOO, ZOO, "--plot", "p.png"], "--plot"),
         (["scan", ZOO, "no/such-agent"], "neither a zoo agent nor a file"),
         (["scan", "."], "is a directory, not a checkpoint"),
-        (
-            [
-                "collect",
-                "--env",
-                "FetchReach-v4",
-                "--episodes",
-                "4",
-                "--expert-fraction",
-                "0.1",
-                "--out",
-                "d",
-            ],
-            "is no expert episode",
-        ),
-        (
-            [
-                "collect",
-                "--env",
-                "PointMaze_UMaze-v3",
-                "--episodes",
-                "4",
-                "--expert-fraction",
-                "0.1",
-                "--out",
-                "d",
-            ],
-            "no scripted expert",
-        ),
+    ]
+    # an expert share that rounds to no expert episode, and an env without an expert
+    few = ["--episodes", "4", "--expert-fraction", "0.1", "--out", "d"]
+    cases += [
+        (["collect", "--env", "FetchReach-v4", *few], "is no expert episode"),
+        (["collect", "--env", "PointMaze_UMaze-v3", *few], "no scripted expert"),
         (["scan", ZOO, "--one-pass", "--ray"], "choose --one-pass or --ray"),
     ]
     for a in BAD_ATTACKS:
