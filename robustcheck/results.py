@@ -172,7 +172,7 @@ def write_results(
         "5 evaluation seeds × 10 episodes of one trained agent (seed 0), and in parentheses "
         "the paper's number (mean of 5 trained seeds). State perturbation, ε = 0.1 in the "
         "normalised input space, PGD 10 × 0.01. Reproduce one row with the scan command in "
-        f"its JSON (`{root.name}/results/scan-*.json`).",
+        "its JSON (`results/scan-*.json`, beside this page).",
         "",
         "![clean return and the worst attack of each family, per agent and task]"
         "(results/overview.png)",
