@@ -442,6 +442,9 @@ def test_every_face_makes_the_env_an_agent_records(tmp_path, maze_agent, monkeyp
     assert '"continuing_task": false' in env_row and "(300 steps, max return 1.00)" in env_row
     entry = Zoo(root).add(f"{POINTMAZE}/pd", path, seeds=[0], episodes=2)
     assert entry["clean"]["mean"] == own.mean <= 1.0 and entry["env_kwargs"] == kwargs
+    assert main(["zoo", "list", "--zoo", str(root)]) == 0  # its return is of 1.0, not 31.8
+    row = next(line for line in capsys.readouterr().out.splitlines() if f"{POINTMAZE}/pd" in line)
+    assert "│ 1.0 " in row
 
     monkeypatch.setattr(results, "EPISODES", 1)
     monkeypatch.setattr(results, "SEEDS", [0])

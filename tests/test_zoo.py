@@ -101,6 +101,8 @@ def test_zoo_list_and_show(capsys, tmp_path):
     out = capsys.readouterr().out
     assert "FetchReach-v4/ddpg" in out and "29.92" in out  # the paper's clean return beside
     assert "FetchReach-v4-random-s0" in out  # the data it was trained on
+    row = next(line for line in out.splitlines() if "FetchReach-v4/ddpg " in line)
+    assert "of max" in out and "│ 31.8 " in row  # what its clean return is of
     plain = next(line for line in out.splitlines() if line.startswith("plain: "))
     have = sum(n in ZOO for n in planned(ZOO)["plain"])
     assert plain.startswith(f"plain: {have} of 24")  # how far the zoo is, what is missing

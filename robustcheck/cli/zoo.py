@@ -102,6 +102,18 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     return _list(zoo, entries, args)
 
 
+def _max_return(entry: dict[str, Any]) -> str:
+    """The attainable return of the entry's env (its kwargs): what its clean return is of,
+    since a zoo may mix envs (31.8 on Fetch, 49.9 on PointMaze, 1 on a maze that ends)."""
+    from robustcheck.envs import goal_task
+    from robustcheck.errors import UsageError
+
+    try:
+        return f"{goal_task(str(entry.get('env_id')), entry.get('env_kwargs')).max_return:.1f}"
+    except UsageError:  # (an env this machine cannot make)
+        return "?"
+
+
 def _list(zoo: Any, entries: dict[str, dict[str, Any]], args: argparse.Namespace) -> int:
     from rich.table import Table
 
@@ -113,7 +125,8 @@ def _list(zoo: Any, entries: dict[str, dict[str, Any]], args: argparse.Namespace
         Path(args.json_path).write_text(json.dumps(entries, indent=2))
     paper = paper_nature(zoo)
     table = Table(title="robustcheck agent zoo")
-    for col in ("name", "algo", "clean return", "paper", "success", "trained on", "from"):
+    cols = ("name", "algo", "clean return", "of max", "paper", "success", "trained on", "from")
+    for col in cols:
         table.add_column(col)
     for name, e in entries.items():
         clean = e.get("clean", {})
@@ -121,13 +134,14 @@ def _list(zoo: Any, entries: dict[str, dict[str, Any]], args: argparse.Namespace
             name,
             e.get("algo", ""),
             f"{clean.get('mean', float('nan')):.2f} ± {clean.get('std', float('nan')):.2f}",
+            _max_return(e),
             f"{paper[name]:.2f}" if name in paper else "—",
             f"{clean.get('success_rate', float('nan')):.2f}",
             _dataset_of(e),
             zoo.source_of(name).source,
         )
     # wide enough that names are never cut, whatever the terminal (or pipe) reports
-    print_wide(table, width=150, stderr=False)
+    print_wide(table, width=170, stderr=False)
     lines = []
     for kind, names in planned(zoo).items():
         missing: dict[str, list[str]] = {}
