@@ -89,6 +89,34 @@ def format_table(
     return "\n".join(f"  {k:<{width}} │ {v}" for k, v in rows)
 
 
+def check_max_drop(max_drop: float | None) -> float | None:
+    """``max_drop`` checked: a fraction in [0, 1] (or ``None``)."""
+    if max_drop is not None and not (
+        isinstance(max_drop, (int, float)) and not isinstance(max_drop, bool) and 0 <= max_drop <= 1
+    ):
+        raise UsageError(f"max_drop is a fraction in [0, 1], got {max_drop!r}")
+    return max_drop
+
+
+def return_threshold(
+    min_return: float | None, max_drop: float | None, clean: Result | None
+) -> float | None:
+    """The return threshold the requirements mean: ``min_return``, or ``(1 − max_drop) ×
+    clean`` where that is stricter (what a report records and the fixer hardens for).
+
+    Example:
+        >>> import numpy as np
+        >>> clean = Result("E", "none", "a", [0], 1, np.full((1, 1), 30.0), np.ones((1, 1)),
+        ...                np.zeros((1, 1)), 0.0)
+        >>> return_threshold(25, 0.1, clean), return_threshold(None, 0.2, clean)
+        (27.0, 24.0)
+    """
+    if max_drop is None or clean is None or clean.mean <= 0:
+        return min_return
+    by_drop = (1.0 - max_drop) * clean.mean
+    return by_drop if min_return is None else max(min_return, by_drop)
+
+
 def assert_robust(
     result: Result,
     min_return: float | None = None,
@@ -115,6 +143,7 @@ def assert_robust(
         raise UsageError("give a requirement: min_return=, max_drop= (with clean=) or min_success=")
     if min_return is not None:
         min_return = check_threshold(min_return, result.max_return, result.horizon)
+    check_max_drop(max_drop)
     problems = []
     if min_return is not None and result.mean < min_return:
         problems.append(f"mean return {result.mean:.2f} < min_return {min_return:g}")

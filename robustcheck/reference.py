@@ -11,7 +11,7 @@ import torch
 
 from robustcheck import seeding
 from robustcheck.agent import Agent, InputStats, LoadedAgent, WithInputStats, check_finite
-from robustcheck.envs import EnvLike, goal_task, rollout
+from robustcheck.envs import ActFn, EnvLike, goal_task, rollout
 from robustcheck.errors import UsageError
 
 
@@ -39,6 +39,22 @@ STATS_EPISODES = 10
 """Clean episodes behind :func:`rollout_stats` (500 states)."""
 
 
+def clean_act(agent: Agent | LoadedAgent, where: str) -> ActFn:
+    """The agent's unperturbed actions as a :func:`~robustcheck.envs.rollout` step function
+    (NaN or inf refused at its step; ``where`` says which rollouts in that message)."""
+    loaded = LoadedAgent.of(agent)
+    raw = loaded.agent
+
+    def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            a = raw.act(torch.as_tensor(s, dtype=torch.float32),
+                        torch.as_tensor(g, dtype=torch.float32)).numpy()  # fmt: skip
+        check_finite(a, loaded.name, f"at step {t} {where}")
+        return a
+
+    return act
+
+
 def rollout_stats(
     agent: Agent | LoadedAgent,
     env_id: EnvLike,
@@ -48,18 +64,8 @@ def rollout_stats(
 ) -> InputStats:
     """Per-dimension mean and std of the states and goals the agent sees in its own clean,
     seeded rollouts: the ``norm`` space of an agent without a normaliser (deterministic)."""
-    loaded = LoadedAgent.of(agent)
-    raw = loaded.agent
     ep_seeds = seeding.episode_seeds(seed, episodes)
-
-    def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            a = raw.act(torch.as_tensor(s, dtype=torch.float32),
-                        torch.as_tensor(g, dtype=torch.float32)).numpy()  # fmt: skip
-        check_finite(a, loaded.name, f"at step {t} of its clean rollouts")
-        return a
-
-    eps = rollout(env_id, ep_seeds, act)
+    eps = rollout(env_id, ep_seeds, clean_act(agent, "of its clean rollouts"))
     states, goals = eps.states_and_goals()
     s, g = torch.as_tensor(states), torch.as_tensor(goals)
     source = f"clean rollouts of the agent ({episodes} episodes, seed {seed})"

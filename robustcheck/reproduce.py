@@ -27,12 +27,11 @@ from robustcheck.algos.training import train
 from robustcheck.checkpoint import load_agent_file
 from robustcheck.data.collect import (
     check_expert_exploration,
+    check_expert_share,
     collect,
-    expert_episodes,
     recipe,
 )
 from robustcheck.data.dataset import Transitions, dataset_info, load_dataset, save_dataset
-from robustcheck.data.experts import get_expert
 from robustcheck.defenses.registry import get_algorithm
 from robustcheck.envs import EnvLike, check_env_id, check_env_kwargs, goal_task
 from robustcheck.errors import UsageError
@@ -91,14 +90,8 @@ class Protocol:
         if share is not None and not (math.isfinite(share) and 0.0 <= share <= 1.0):
             raise UsageError(f"--expert-fraction must be in [0, 1], got {share}")
         check_expert_exploration(self.expert_fraction, self.expert_noise, self.expert_random)
-        if self.expert_fraction > 0:  # (refused here, before the out-dir is made)
-            get_expert(self.env_id)
-            if expert_episodes(self.expert_fraction, self.data_episodes) == 0:
-                raise UsageError(
-                    f"an expert share of {self.expert_fraction:g} of {self.data_episodes} data "
-                    f"episodes is no expert episode: give --data-episodes "
-                    f"{math.ceil(1 / self.expert_fraction)} or more, or --expert-fraction 0"
-                )
+        # (refused here, before the out-dir is made)
+        check_expert_share(self.env_id, self.expert_fraction, self.data_episodes, "--data-episodes")
 
     @property
     def env(self) -> EnvLike:

@@ -29,6 +29,7 @@ from robustcheck.evaluation import (
     evaluate_many,
     with_input_stats,
 )
+from robustcheck.reference import clean_act
 
 Table = dict[float, list[tuple[str, Result]]]
 """Per ε, ``(column label, result)`` for each attack, in the paper's column order."""
@@ -398,15 +399,8 @@ def clean_states(
     """The ``(s, g)`` the agent acts on in its clean test episodes (the reset seeds of
     :func:`~robustcheck.evaluation.evaluate`): every state each episode acted on (its own
     length: 50 on Fetch, up to the horizon on an env that ends episodes)."""
-    raw = LoadedAgent.of(agent).agent
     ep_seeds = np.concatenate([seeding.episode_seeds(int(x), episodes) for x in seeds])
-
-    def act(t: int, s: np.ndarray, g: np.ndarray, slots: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return raw.act(torch.as_tensor(s, dtype=torch.float32),
-                           torch.as_tensor(g, dtype=torch.float32)).numpy()  # fmt: skip
-
-    eps = rollout(env_id, ep_seeds, act)
+    eps = rollout(env_id, ep_seeds, clean_act(agent, "of its clean test episodes"))
     s, g = eps.acted_states_and_goals()
     return torch.as_tensor(s, dtype=torch.float32), torch.as_tensor(g, dtype=torch.float32)
 
@@ -440,11 +434,7 @@ def certify_scan(
             raise UsageError(f"eps must be a finite number ≥ 0, got {e!r}")
     loaded = LoadedAgent.of(agent)
     # its own env id: made with the kwargs it was trained with (as evaluate does)
-    env = (
-        goal_task(env_id, loaded.env_kwargs_on(env_id, env_kwargs))
-        if isinstance(env_id, str)
-        else env_id
-    )
+    env = goal_task(env_id, loaded.env_kwargs_on(env_id, env_kwargs))
     task = check_compatible(loaded.agent, env)
     check_policy(loaded)  # (before the statistics rollouts)
     stats_source = None

@@ -172,7 +172,13 @@ class Robustness:
         ``robustcheck fix --from-report`` hardens for."""
         __tracebackhide__ = True
         from robustcheck.agent import LoadedAgent
-        from robustcheck.assertions import RobustnessError, assert_robust, check_threshold
+        from robustcheck.assertions import (
+            RobustnessError,
+            assert_robust,
+            check_max_drop,
+            check_threshold,
+            return_threshold,
+        )
         from robustcheck.evaluation import evaluate
 
         if isinstance(agent, (str, Path)):  # a zoo name, a checkpoint or an SB3 zip (env_id)
@@ -184,8 +190,7 @@ class Robustness:
         env_kwargs = agent.env_kwargs_on(env_id, env_kwargs)  # (its own env: as trained)
         if min_return is None and self._marker is not None:
             min_return = self._marker.kwargs.get("min_return")
-        if max_drop is not None and not (isinstance(max_drop, (int, float)) and 0 <= max_drop <= 1):
-            raise pytest.UsageError(f"max_drop is a fraction in [0, 1], got {max_drop!r}")
+        check_max_drop(max_drop)  # (before any evaluation)
         if min_return is not None:  # checked against this env's attainable maximum
             from robustcheck.envs import goal_task
 
@@ -203,11 +208,7 @@ class Robustness:
         result = evaluate(agent, env_id, attack, **kw)
         if max_drop is not None and clean is None:
             clean = self.clean(agent, env_id, **kw)
-        # the return threshold the test means (max_drop's, when it is the stricter)
-        threshold = min_return
-        if max_drop is not None and clean.mean > 0:
-            by_drop = (1.0 - max_drop) * clean.mean
-            threshold = by_drop if threshold is None else max(threshold, by_drop)
+        threshold = return_threshold(min_return, max_drop, clean)  # (what the report records)
         passed: bool | None = None
         error: RobustnessError | None = None
         if min_return is not None or max_drop is not None or min_success is not None:

@@ -38,6 +38,22 @@ def expert_episodes(fraction: float, episodes: int) -> int:
     return round(fraction * episodes)
 
 
+def check_expert_share(
+    env_id: str, fraction: float, episodes: int, episodes_flag: str = "--episodes"
+) -> None:
+    """Refuse an expert share the data cannot hold: an env without a scripted expert, or a
+    share that rounds to no expert episode (the data would be named ``mixed<F>`` and hold
+    none); ``episodes_flag`` is how the caller's command names the episode count."""
+    if fraction <= 0:
+        return
+    get_expert(env_id)
+    if expert_episodes(fraction, episodes) == 0:
+        raise UsageError(
+            f"an expert share of {fraction:g} of {episodes} episodes is no expert episode: "
+            f"give {episodes_flag} {math.ceil(1 / fraction)} or more, or --expert-fraction 0"
+        )
+
+
 """What drives the non-expert episodes: a uniform random policy over the action box, or a
 trained agent with Gaussian action noise."""
 
@@ -82,16 +98,9 @@ def collect(
     check_expert_exploration(expert_fraction, expert_noise, expert_random)
     if noise and policy is None:
         raise UsageError("--noise is the noise added to an agent's actions: give --policy agent")
+    check_expert_share(task.env_id, expert_fraction, episodes)
     n_expert = expert_episodes(expert_fraction, episodes)
-    expert = None
-    if expert_fraction > 0:  # (no expert for the env: said whatever the episode count)
-        expert = get_expert(task.env_id)
-        if n_expert == 0:  # a dataset named mixed<F> must hold expert episodes
-            raise UsageError(
-                f"--expert-fraction {expert_fraction:g} of {episodes} episodes is no expert "
-                f"episode: collect at least {math.ceil(1 / expert_fraction)} episodes, or "
-                "drop --expert-fraction"
-            )
+    expert = get_expert(task.env_id) if n_expert else None
     agent = None
     if policy is not None:
         agent = LoadedAgent.of(policy).agent

@@ -680,12 +680,8 @@ def fine_tuning_algorithm(
         if len(trainable.critics)
         else ""
     )
-    own = own if own not in ("None", "unknown") else str(getattr(parent.agent, "algo", own))
-    trained = (
-        f"trained by {own}"
-        if own not in ("None", "unknown", "torch")
-        else "trained outside robustcheck (a plain torch actor)"
-    )
+    known = own not in ("None", "unknown") and getattr(trainable, "algo", None) != "torch"
+    trained = f"trained by {own}" if known else "trained outside robustcheck (a plain torch actor)"
     why = (
         f"{parent.name} was {trained}: fine-tuning it with GCSL, supervised on its "
         f"relabelled data{critics} (--algo ddpg fine-tunes actor and critics by DDPG+HER)"
