@@ -24,8 +24,14 @@ DEFENSES=${*:-auto}
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
 recipe_tag() { python -c "import robustcheck.zoo as z, robustcheck.results as r; print(r.recipe_tag(z.Zoo.discover().entries()['$1']))"; }
 threshold() { python -c "import robustcheck.zoo as z; print(round(0.7 * z.Zoo.discover().entries()['$1']['clean']['mean'], 2))"; }
+collect_cmd() { python -c "import robustcheck.zoo as z; print(z.Zoo.discover().entries()['$1'].get('collect_command') or '')"; }
 pairs=""
 for base in $AGENTS; do
+  # the zoo agent's dataset, collected with its recorded command when missing (training
+  # needs it; the fixes below would otherwise regenerate it into robustcheck's cache)
+  cmd=$(collect_cmd "$base")
+  data=$(python -c "import shlex, sys; w = shlex.split(sys.argv[1]); print(w[w.index('--out') + 1] if '--out' in w else '')" "$cmd")
+  [ -z "$data" ] || [ -d "$data" ] || [[ "$cmd" != "robustcheck collect "* ]] || $cmd
   for k in $SEEDS; do
     # named for the zoo agent's data recipe where it is not the paper's
     # (FetchPush-v4/ddpg-e0.3-n0.2-r0.3-seed1: robustcheck.results.recipe_tag)

@@ -105,6 +105,11 @@ def test_unknown_env_id_is_a_usage_error_with_a_hint():
         make_env("CartPole-v1")
     with pytest.raises(UsageError, match="does not take the kwargs"):
         check_env_id("PointMaze_UMaze-v3", {"no_such_kwarg": 1})
+    # a string for a boolean flag would be truthy: the continuing maze under another name
+    with pytest.raises(UsageError, match=r"continuing_task is a boolean.*\"continuing_task\": f"):
+        check_env_id("PointMaze_UMaze-v3", {"continuing_task": "false"})
+    with pytest.raises(UsageError, match="reset_target is a boolean"):
+        check_env_id("PointMaze_UMaze-v3", {"reset_target": 0})
 
 
 @pytest.mark.parametrize("env_id", ["FetchReach-v4", "FetchPush-v4", "FetchReachDense-v4"])

@@ -309,6 +309,7 @@ def test_scan_cli_on_pointmaze_with_env_kwargs(tmp_path, capsys, maze_agent, mon
         (["--env", POINTMAZE, "--env-kwargs", "continuing_task=false"], "JSON object"),
         (["--env", POINTMAZE, "--env-kwargs", "[1]"], "JSON list, not an object"),
         (["--env", POINTMAZE, "--env-kwargs", '{"bogus": 1}'], "does not take the kwargs"),
+        (["--env", POINTMAZE, "--env-kwargs", '{"continuing_task": "no"}'], "is a boolean"),
         (["--env-kwargs", '{"continuing_task": false}'], "--env-kwargs needs --env"),
     ],
 )

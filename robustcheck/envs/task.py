@@ -28,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import difflib
+import inspect
 import io
 import json
 import math
@@ -393,6 +394,7 @@ def _make_registered(gym: Any, env_id: str, kwargs: dict[str, Any]) -> Any:
             f"unknown env id {env_id!r}: no Gymnasium env is registered under it; robustcheck "
             f"runs any goal env, e.g. {_EXAMPLES}.{_hint(env_id, list(gym.registry))}"
         )
+    _check_flags(gym, env_id, kwargs)
     try:
         return gym.make(env_id, **kwargs)
     except TypeError as e:
@@ -413,6 +415,28 @@ def _make_registered(gym: Any, env_id: str, kwargs: dict[str, Any]) -> Any:
             f"cannot make {env_id} with kwargs {kwargs_text(kwargs) or '{}'}: "
             f"{type(e).__name__}: {first}"
         ) from None
+
+
+def _check_flags(gym: Any, env_id: str, kwargs: Mapping[str, Any]) -> None:
+    """Refuse a non-boolean value for a kwarg whose default is a boolean: an env tests it
+    for truth, so ``{"continuing_task": "false"}`` would silently make the continuing
+    maze the user meant to switch off (and every threshold follow that one)."""
+    spec = gym.spec(env_id)
+    try:
+        creator = spec.entry_point
+        if isinstance(creator, str):
+            creator = gym.envs.registration.load_env_creator(creator)
+        defaults = {k: p.default for k, p in inspect.signature(creator).parameters.items()}
+    except (ImportError, AttributeError, TypeError, ValueError):
+        defaults = {}  # an entry point we cannot inspect: its constructor judges alone
+    defaults.update(spec.kwargs)
+    for key, value in kwargs.items():
+        default = defaults.get(key)
+        if isinstance(default, bool) and not isinstance(value, bool):
+            raise UsageError(
+                f"{env_id}'s {key} is a boolean (default {json.dumps(default)}), got "
+                f"{value!r}: write {json.dumps({key: not default})} in --env-kwargs"
+            )
 
 
 def _strip(env: Any) -> Any:
