@@ -111,6 +111,7 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
     and training from scratch when that ran too; epoch 0: the input), thresholds dashed,
     each stage's best epoch marked."""
     from robustcheck.fix.outcome import FROM_SCRATCH  # (the fix's modules: only when plotting one)
+    from robustcheck.options import seeds_text
 
     plt = pyplot()
     # (outcomes written before stages kept their logs: the kept stage's log alone)
@@ -146,6 +147,8 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
         ax.xaxis.get_major_locator().set_params(integer=True)  # (epochs)
         ax.legend(fontsize=7, loc="lower right")
     axes[0][0].set_ylabel(f"discounted return (max {top:.1f})")
-    fig.suptitle(f"robustcheck fix {o.agent}: {o.status} ({o.defense})", fontsize=10)
+    chosen = f"; epochs chosen on seeds {seeds_text(o.select_seeds)}" if o.select_seeds else ""
+    how = f"\nverdict on {o.protocol}{chosen}" if o.protocol else ""
+    fig.suptitle(f"robustcheck fix {o.agent}: {o.status} ({o.defense}){how}", fontsize=10)
     fig.tight_layout()
     save_png(fig, path)

@@ -63,7 +63,7 @@ def outcome_table(o: FixOutcome) -> Any:
         if o.select_seeds:
             title += f" chosen on seeds {seeds_text(o.select_seeds)}"
         title += ")"
-    table = Table(title=title)
+    table = Table(title=title, caption=o.protocol and f"each evaluation: {o.protocol}")
     for col in ("evaluation", "threshold", "before", "after", ""):
         table.add_column(col, justify="left" if col == "evaluation" else "right")
     for i, b in enumerate(o.before):

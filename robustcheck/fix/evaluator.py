@@ -67,14 +67,15 @@ class Evaluator:
         """The clean evaluation, on the largest protocol among the requirements'."""
         seeds, episodes = self.clean_protocol
         res = self._eval(agent, None, seeds, episodes)
-        return Check("none", None, res.mean, res.std, res.success_rate)
+        return Check("none", None, res.mean, res.std, res.success_rate, list(seeds), episodes)
 
     def checks(self, agent: Agent | LoadedAgent) -> list[Check]:
         """The clean check, then one per requirement."""
         out = [self.clean(agent)]
         for r in self.reqs:
             res = self._eval(agent, r.attack, r.seeds, r.episodes)
-            out.append(Check(str(r.attack), r.min_return, res.mean, res.std, res.success_rate))
+            row = (res.mean, res.std, res.success_rate, list(r.seeds), r.episodes)
+            out.append(Check(str(r.attack), r.min_return, *row))
         return out
 
 

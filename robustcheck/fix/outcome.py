@@ -9,6 +9,7 @@ from typing import Any
 
 from robustcheck.algos.rows import EpochRow
 from robustcheck.checkpoint import load_tensors
+from robustcheck.options import seeds_text
 from robustcheck.result import MAX_RETURN
 
 FIXED, NOT_FIXED = 0, 1
@@ -33,6 +34,10 @@ class Check:
     """Its standard deviation over the episodes."""
     success: float
     """Success rate at the final step."""
+    seeds: list[int] = field(default_factory=list)
+    """The evaluation seeds it ran on (empty in outcomes written before checks kept them)."""
+    episodes: int = 0
+    """Episodes per seed (0: not recorded)."""
 
     @property
     def passed(self) -> bool:
@@ -152,6 +157,15 @@ class FixOutcome:
     max_return: float = MAX_RETURN
     """The env's largest attainable discounted return (the scale of every return here;
     :func:`~robustcheck.envs.attainable_return`)."""
+
+    @property
+    def protocol(self) -> str:
+        """The seeds × episodes its checks ran on (``"seeds 0–4 × 10 episodes"``; each
+        check's own, joined by "; " where they differ; ``""`` when none recorded them)."""
+        runs = {(tuple(c.seeds), c.episodes) for c in self.before + self.after if c.episodes}
+        return "; ".join(
+            f"seeds {seeds_text(list(seeds))} × {n} episodes" for seeds, n in sorted(runs)
+        )
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, wall_s: float = 0.0) -> FixOutcome:
