@@ -590,6 +590,18 @@ def test_other_modules_run_every_attack_but_scr_without_an_encoder():
     assert from_torch(Actor(), obs_dim=10, goal_dim=3, encoder=enc).encoder is enc
 
 
+def test_the_inferred_encoder_is_the_whole_first_hidden_layer():
+    """SCR attacks the first hidden layer's output: after its activation, whatever sits
+    between (dropout, normalisation), up to the next Linear."""
+    drop = nn.Sequential(nn.Linear(13, 8), nn.Dropout(0.5), nn.ReLU(), nn.Linear(8, 4), nn.Tanh())
+    enc = from_torch(drop, obs_dim=10, goal_dim=3).encoder
+    assert isinstance(enc, nn.Sequential) and list(enc) == list(drop)[:3]
+    plain = nn.Sequential(nn.Linear(13, 8), nn.ReLU(), nn.Linear(8, 4))
+    assert list(from_torch(plain, obs_dim=10, goal_dim=3).encoder) == list(plain)[:2]
+    single = nn.Sequential(nn.Linear(13, 4))  # one layer: it is its own representation
+    assert from_torch(single, obs_dim=10, goal_dim=3).encoder is single[0]
+
+
 def test_from_torch_evaluates_one_deterministic_policy_in_eval_mode():
     torch.manual_seed(0)
     drop = nn.Sequential(nn.Linear(13, 64), nn.Dropout(0.5), nn.ReLU(), nn.Linear(64, 4), nn.Tanh())

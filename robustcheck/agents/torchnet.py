@@ -20,8 +20,9 @@ class TorchAgent(nn.Module):
     (in memory only: only MLP policies have a checkpoint format).
 
     ``actor`` maps raw ``concat(s, g)`` to actions. The representation ψ for SCR attacks
-    is ``encoder(x)`` if given, else the output of the actor's first ``Linear`` + its
-    activation (the paper's layer 1); an actor without either runs every attack but SCR.
+    is ``encoder(x)`` if given, else the output of an ``nn.Sequential`` actor's first
+    hidden layer (its first ``Linear`` up to the next one: the paper's layer 1); an actor
+    without either runs every attack but SCR.
     ``critic(concat(s, g), a)`` is optional.
 
     Example:
@@ -101,12 +102,17 @@ def evaluating(module: nn.Module) -> Iterator[None]:
 
 
 def _first_layer(net: nn.Module) -> nn.Module | None:
-    """The first ``Linear`` and its activation, or ``None`` when the actor's layers are
-    not visible (then SCR attacks need an explicit encoder)."""
+    """The first hidden layer: the first ``Linear`` and every module after it up to the
+    next ``Linear`` (its activation, and any normalisation or dropout around it: with
+    ``Linear, Dropout, ReLU`` the representation is after the ReLU, not the dropout), or
+    ``None`` when the actor's layers are not visible (then SCR attacks need an explicit
+    encoder)."""
     if isinstance(net, nn.Sequential):
         mods = list(net)
         if mods and isinstance(mods[0], nn.Linear):
-            return nn.Sequential(*mods[:2]) if len(mods) > 1 else mods[0]
+            end = next((i for i, m in enumerate(mods[1:], 1) if isinstance(m, nn.Linear)), None)
+            block = mods[:end]
+            return nn.Sequential(*block) if len(block) > 1 else block[0]
     return None
 
 
