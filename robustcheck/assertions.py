@@ -89,13 +89,32 @@ def format_table(
     return "\n".join(f"  {k:<{width}} │ {v}" for k, v in rows)
 
 
+def clean_note(clean: Result | None, min_return: float | None) -> str | None:
+    """What to say when the agent misses the threshold without attack too: then no
+    defence is the fix (an untrained agent, or an SB3 zip tested without the VecNormalize
+    statistics it was trained behind)."""
+    if clean is None or min_return is None or clean.mean >= min_return:
+        return None
+    return (
+        f"the clean return {clean.mean:.2f} misses it too: the agent fails without attack "
+        "(train it further; an SB3 agent trained behind VecNormalize needs its statistics, "
+        "vecnormalize=)"
+    )
+
+
+def check_fraction(value: float | None, name: str) -> float | None:
+    """``value`` checked: a fraction in [0, 1] (or ``None``); ``name`` says which
+    (``max_drop``, ``min_success``: 0.9, not 90)."""
+    if value is not None and not (
+        isinstance(value, (int, float)) and not isinstance(value, bool) and 0 <= value <= 1
+    ):
+        raise UsageError(f"{name} is a fraction in [0, 1] (e.g. 0.9), got {value!r}")
+    return value
+
+
 def check_max_drop(max_drop: float | None) -> float | None:
     """``max_drop`` checked: a fraction in [0, 1] (or ``None``)."""
-    if max_drop is not None and not (
-        isinstance(max_drop, (int, float)) and not isinstance(max_drop, bool) and 0 <= max_drop <= 1
-    ):
-        raise UsageError(f"max_drop is a fraction in [0, 1], got {max_drop!r}")
-    return max_drop
+    return check_fraction(max_drop, "max_drop")
 
 
 def return_threshold(
@@ -144,6 +163,7 @@ def assert_robust(
     if min_return is not None:
         min_return = check_threshold(min_return, result.max_return, result.horizon)
     check_max_drop(max_drop)
+    check_fraction(min_success, "min_success")
     problems = []
     if min_return is not None and result.mean < min_return:
         problems.append(f"mean return {result.mean:.2f} < min_return {min_return:g}")
@@ -160,6 +180,8 @@ def assert_robust(
     if problems:
         if _unperturbed(result):  # (hypothesis shrinks to ε = 0 when the agent fails clean)
             problems.append("with no perturbation (ε = 0): the agent fails this without attack")
+        elif note := clean_note(clean, min_return):
+            problems.append(note)
         message = (
             "not robust: " + "; ".join(problems) + "\n" + format_table(result, min_return, clean)
         )

@@ -51,19 +51,22 @@ MAX_EPISODES = 100_000
 a typo like ``--episodes 100000000`` is refused before anything runs."""
 
 
-def check_device(device: str) -> torch.device:
-    """``device`` as a torch device this torch can use, or a :class:`UsageError`."""
+def check_device(device: str, flag: str = "--device") -> torch.device:
+    """``device`` as a torch device this torch can use, or a :class:`UsageError` naming
+    ``flag`` (the option it came from)."""
     try:
         dev = torch.device(device)
     except (RuntimeError, TypeError):
-        raise UsageError(f"unknown torch device {device!r}: use cpu, cuda or cuda:N") from None
+        raise UsageError(
+            f"{flag}: unknown torch device {device!r}: use cpu, cuda or cuda:N"
+        ) from None
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise UsageError(
-            f"--device {device}: this torch has no usable CUDA device "
-            f"(torch {torch.__version__}): use --device cpu"
+            f"{flag} {device}: this torch has no usable CUDA device "
+            f"(torch {torch.__version__}): use {flag} cpu"
         )
     if dev.type not in ("cpu", "cuda"):
-        raise UsageError(f"--device {device}: robustcheck runs on cpu or cuda")
+        raise UsageError(f"{flag} {device}: robustcheck runs on cpu or cuda")
     return dev
 
 

@@ -20,6 +20,38 @@ def read_report(path: str | Path, include_xfail: bool = False) -> list[dict[str,
     """The failing evaluations of a ``--robustcheck-report`` JSON file (plain JSON; never
     unpickled), validated. Failures inside xfail tests are known and left out unless
     ``include_xfail``."""
+    return [
+        rec
+        for rec in _evaluations(path)
+        if rec.get("kind") != "certified"  # a bound on the action change, not a return
+        and rec["passed"] is False
+        and (include_xfail or not rec.get("expected_failure"))
+    ]
+
+
+def unfixable_failures(path: str | Path, include_xfail: bool = False) -> list[str]:
+    """One line per failed test of the report that has no failing return or success
+    requirement for the fixer: a test that failed before (or without) an evaluation
+    (a bad agent name, env id or spec; an error in the test), or on a certified bound.
+    The report's ``failed_tests`` name them; reports written before it held them give
+    only the certified ones."""
+    recs = _evaluations(path)
+    doc = json.loads(Path(path).read_text())
+    fixable = {r["test"] for r in read_report(path, include_xfail) if "test" in r}
+    lines = []
+    for rec in recs:
+        certified = rec.get("kind") == "certified" and rec["passed"] is False
+        if certified and rec.get("test") and (include_xfail or not rec.get("expected_failure")):
+            lines.append(f"{rec['test']}: a certified bound (the fixer hardens returns)")
+            fixable.add(rec["test"])
+    for failed in doc.get("failed_tests") or []:
+        if isinstance(failed, dict) and failed.get("test") not in fixable:
+            lines.append(f"{failed.get('test')}: {failed.get('why', 'failed')}")
+    return lines
+
+
+def _evaluations(path: str | Path) -> list[dict[str, Any]]:
+    """A report's evaluation records, validated (plain JSON; never unpickled)."""
     p = Path(path)
     if not p.exists():
         raise UsageError(f"--from-report {p} does not exist: run pytest --robustcheck-report {p}")
@@ -37,15 +69,10 @@ def read_report(path: str | Path, include_xfail: bool = False) -> list[dict[str,
             ", written by pytest --robustcheck-report)"
         )
     need = ("agent", "env_id", "attack", "seeds", "episodes", "min_return", "passed")
-    failing = []
     for i, rec in enumerate(doc["evaluations"]):
         if not isinstance(rec, dict) or any(k not in rec for k in need):
             raise UsageError(f"{p}: evaluation #{i} lacks one of {', '.join(need)}")
-        if rec.get("kind") == "certified":
-            continue  # a bound on the action change, not a return the fixer can harden for
-        if rec["passed"] is False and (include_xfail or not rec.get("expected_failure")):
-            failing.append(rec)
-    return failing
+    return list(doc["evaluations"])
 
 
 @dataclass(frozen=True)
@@ -70,6 +97,9 @@ class FailureGroup:
     instead: a zoo name still loads on another machine)."""
     vecnormalize: str | None = None
     """The VecNormalize file its SB3 zip was tested with (``None``: none)."""
+    skipped: tuple[str, ...] = ()
+    """Its tests whose failing requirement is a success rate alone (``min_success``): the
+    fixer hardens the return thresholds, and says it leaves these."""
 
 
 def group_failures(records: list[dict[str, Any]], zoo: Zoo | None = None) -> list[FailureGroup]:
@@ -80,7 +110,8 @@ def group_failures(records: list[dict[str, Any]], zoo: Zoo | None = None) -> lis
     from robustcheck.checkpoint import file_sha256
 
     groups: dict[tuple[str, str, str, str | None], FailureGroup] = {}
-    success_only: dict[tuple[str, str, str, str | None], tuple[str, str]] = {}
+    success_only: dict[tuple[str, str, str, str | None], list[str]] = {}
+    success_agent: dict[tuple[str, str, str, str | None], str] = {}
     for rec in records:
         ref, problem = rec["agent"], None
         path = rec.get("agent_path")
@@ -97,8 +128,11 @@ def group_failures(records: list[dict[str, Any]], zoo: Zoo | None = None) -> lis
         kwargs = rec.get("env_kwargs") or None
         key = (ref, rec["env_id"], json.dumps(kwargs, sort_keys=True), vn.get("path"))
         if rec["min_return"] is None:  # a success-rate requirement alone (min_success): the
-            # fixer hardens for returns; said only if nothing else of the agent failed
-            success_only.setdefault(key, (rec.get("test", rec["agent"]), rec["agent"]))
+            # fixer hardens for returns (the agent's return failures, if any), and says so
+            test = rec.get("test", rec["agent"])
+            if test not in success_only.setdefault(key, []):
+                success_only[key].append(test)
+            success_agent.setdefault(key, rec["agent"])
             continue
         req = Requirement(
             rec["attack"], float(rec["min_return"]), tuple(rec["seeds"]), int(rec["episodes"])
@@ -113,11 +147,15 @@ def group_failures(records: list[dict[str, Any]], zoo: Zoo | None = None) -> lis
         )
         if req not in group.reqs:
             group.reqs.append(req)
-    for key, (test, agent) in success_only.items():
-        if key not in groups:
-            why = (f"{test} requires a success rate only (min_success): the fixer hardens for "
-                   "a return threshold; add min_return= or max_drop= to the test")  # fmt: skip
-            groups[key] = FailureGroup(agent, key[1], key[0], [], why)
+    for key, tests in success_only.items():
+        why = (
+            f"{', '.join(tests)} require(s) a success rate only (min_success): the fixer "
+            "hardens for a return threshold; add min_return= or max_drop= to it"
+        )
+        if key in groups:  # hardened for its return thresholds; these are said, not dropped
+            groups[key] = replace(groups[key], skipped=tuple(tests))
+        else:
+            groups[key] = FailureGroup(success_agent[key], key[1], key[0], [], why)
     return [_unloadable(g, zoo or Zoo.discover()) for g in groups.values()]
 
 

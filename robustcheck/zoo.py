@@ -162,9 +162,14 @@ class Zoo:
         cls,
         explicit: str | Path | Iterable[str | Path] | None = None,
         environ: Mapping[str, str] | None = None,
+        *,
+        create: bool = False,
     ) -> Zoo:
         """The search path (see the module docstring); ``environ`` defaults to
-        ``os.environ`` and is only read."""
+        ``os.environ`` and is only read. A given directory (``explicit``, or one of
+        ``$ROBUSTCHECK_ZOO``) that does not exist is a :class:`UsageError` (a misspelt
+        zoo would fall through to another zoo's agent of the same name), unless
+        ``create``: a zoo ``add`` is about to make."""
         environ = os.environ if environ is None else environ
         if isinstance(explicit, (str, Path)):
             explicit = [explicit] if str(explicit) else []
@@ -172,6 +177,14 @@ class Zoo:
         for part in environ.get(ENV_VAR, "").split(os.pathsep):
             if part.strip():
                 dirs.append(ZooDir(Path(part), "$" + ENV_VAR))
+        for d in dirs:
+            if not create and not d.path.is_dir():
+                given = "--zoo" if d.source == "explicit" else "$" + ENV_VAR
+                what = "is not a directory" if d.path.exists() else "does not exist"
+                raise UsageError(
+                    f"zoo directory {d.path} ({given}) {what}: give an existing zoo "
+                    "directory (robustcheck zoo add --zoo DIR makes one)"
+                )
         if (CHECKOUT / "manifest.json").exists():
             dirs.append(ZooDir(CHECKOUT, "checkout"))
         dirs.append(ZooDir(PACKAGED, "package"))

@@ -169,6 +169,12 @@ def _cases() -> list[tuple[list[str], str]]:
         (["fix", f"{ZOO}+scaa", *FIX[2:], "--from-scratch"], "made by a fix"),
         ([*FIX, "--attack", "none"], "clean evaluation"),
         (["fix", "--from-report", "missing.json"], "missing.json"),
+        (["fix", "--from-report", "r.json", "--out", "h.safetensors"], "drop --out"),
+        (["scan", ZOO, "--zoo", "no-such-zoo"], "no-such-zoo (--zoo) does not exist"),
+        (
+            ["scan", "--env", "PointMaze_UMaze-v3", "--env-kwargs", '{"continuing_task": "no"}'],
+            "is a boolean",
+        ),
         (["zoo", "remove", ZOO], "embedded default"),
         (["zoo", "show", "FetchReach-v4/nope"], "not in the zoo"),
         (["zoo", "show"], "usage"),

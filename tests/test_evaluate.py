@@ -140,6 +140,11 @@ def test_assertion_helpers(zoo_agent):
     assert rc.assert_robust(clean, min_return=25, min_success=0.9) is clean
     with pytest.raises(RobustnessError, match="success rate"):
         rc.assert_robust(broken, min_return=0, min_success=0.5)
+    with pytest.raises(UsageError, match=r"min_success is a fraction in \[0, 1\] \(e.g. 0.9\)"):
+        rc.assert_robust(broken, min_success=90)
+    # a threshold the clean run misses too: no defence is the fix, and the message says so
+    with pytest.raises(RobustnessError, match=r"the clean return .* misses it too"):
+        rc.assert_robust(broken, min_return=31, clean=clean)
     with pytest.raises(RobustnessError, match="dropped"):
         rc.assert_robust(broken, min_return=0, clean=clean, max_drop=0.5)
     with pytest.raises(RobustnessError, match="dropped"):  # a requirement on its own

@@ -187,12 +187,41 @@ def test_a_bad_agent_name_fails_its_test_with_one_message_not_our_source(pyteste
     pytester.makepyfile(
         "def test_x(robustness):\n"
         "    robustness.evaluate('FetchReach-v4/no-such', 'FetchReach-v4')\n"
+        "def test_env(robustness):\n"
+        f"    robustness.evaluate('{ZOO}', 'FetchReech-v4', 'uniform')\n"
+        "def test_spec(robustness):\n"
+        f"    robustness.evaluate('{ZOO}', 'FetchReach-v4', 'scr-pdg(eps=0.1)')\n"
     )
     result = pytester.runpytest("-p", "no:xdist", "--robustcheck-episodes", "1")
-    result.assert_outcomes(failed=1)
+    result.assert_outcomes(failed=3)
     out = result.stdout.str()
     assert "neither a zoo agent nor a file" in out
-    assert "resolve_agent" not in out and "def _load" not in out  # no robustcheck frames
+    assert "unknown env id 'FetchReech-v4'" in out and "scr-pdg" in out
+    for ours in ("resolve_agent", "def _load", "def goal_task", "def parse", "envs/task.py"):
+        assert ours not in out, ours  # no robustcheck frames: the test's own line
+
+
+def test_the_ini_report_path_is_relative_to_the_ini_file(pytester, monkeypatch):
+    """Where CI's fix step looks for it, from whatever directory pytest was started in."""
+    pytester.makeini("[pytest]\nrobustcheck_report = ini-report.json\n")
+    pytester.makepyfile("def test_x():\n    pass\n")
+    sub = pytester.mkdir("sub")
+    monkeypatch.chdir(sub)
+    pytester.runpytest("-p", "no:xdist", str(pytester.path)).assert_outcomes(passed=1)
+    assert (pytester.path / "ini-report.json").exists() and not (sub / "ini-report.json").exists()
+
+
+def test_report_and_device_options_are_checked_at_start(pytester):
+    pytester.makepyfile("def test_x():\n    pass\n")
+    result = pytester.runpytest("-p", "no:xdist", f"--robustcheck-report={pytester.path}")
+    assert result.ret == pytest.ExitCode.USAGE_ERROR and "is a directory" in result.stderr.str()
+    import torch
+
+    if not torch.cuda.is_available():  # (a CUDA machine takes it)
+        result = pytester.runpytest("-p", "no:xdist", "--robustcheck-device", "cuda")
+        err = result.stderr.str()
+        assert result.ret == pytest.ExitCode.USAGE_ERROR
+        assert "--robustcheck-device cuda: this torch has no usable CUDA device" in err
 
 
 def test_the_fixture_takes_the_librarys_requirements(pytester):
@@ -243,6 +272,85 @@ def test_the_markers_threshold(robustness):  # the marker's min_return is a requ
 
     (group,) = group_failures(read_report(report))  # one agent; the success test adds nothing
     assert [r.min_return for r in group.reqs] == [recs["test_drop"]["min_return"]]
+    assert group.skipped == (recs["test_success"]["test"],)  # ... but is named, not dropped
+    assert recs["test_drop"]["max_drop"] == 0.01  # (the JSON tells max_drop from min_return)
+
+
+@pytest.mark.parametrize(
+    ("marker", "message"),
+    [
+        ("episode=1", "no argument 'episode'"),
+        ("2", "takes keyword arguments only"),
+        ("episodes=2.7", "bad value episodes=2.7"),
+        ("seeds=[0, True]", "bad value seeds=[0, True]"),
+        ("seeds='0-x'", "bad value"),
+        ("workers='two'", "bad value"),
+        ("min_return='25'", "min_return must be a number"),
+    ],
+)
+def test_a_bad_marker_is_one_usage_error_before_any_test_runs(pytester, marker, message):
+    """A typo or a wrong type in the marker would otherwise run the defaults silently."""
+    pytester.makepyfile(
+        f"import pytest\n@pytest.mark.robustness({marker})\ndef test_x(robustness):\n"
+        "    raise AssertionError('the body ran')\n"
+    )
+    result = pytester.runpytest("-p", "no:xdist")
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    err = result.stderr.str()
+    assert "test_x: @pytest.mark.robustness(episodes=None" in err and message in err, err
+    assert "the body ran" not in result.stdout.str() and "Traceback" not in err
+
+
+def test_marker_seeds_read_as_the_options_text(pytester):
+    """``seeds="0-2"`` is a range and ``seeds="10"`` seed 10 (not seeds 1 and 0), as
+    ``--robustcheck-seeds`` reads them; a bare int is one seed."""
+    pytester.makepyfile(
+        """
+import pytest
+
+@pytest.mark.robustness(seeds="0-2", episodes=3)
+def test_range(robustness):
+    assert robustness.seeds == [0, 1, 2] and robustness.episodes == 3
+
+@pytest.mark.robustness(seeds="10")
+def test_text(robustness):
+    assert robustness.seeds == [10]
+
+@pytest.mark.robustness(seeds=3)
+def test_int(robustness):
+    assert robustness.seeds == [3]
+
+@pytest.mark.robustness(seeds=(4, 5))
+def test_tuple(robustness):
+    assert robustness.seeds == [4, 5]
+"""
+    )
+    pytester.runpytest("-p", "no:xdist").assert_outcomes(passed=4)
+
+
+def test_failed_tests_without_a_requirement_are_not_nothing_to_fix(pytester, capsys):
+    """A test that failed before any evaluation (a misspelt agent) leaves no record to
+    harden; the report names it, and the fixer says so with exit 1, not "nothing to fix"
+    with exit 0 (a CI step after a failed run would read as fixed)."""
+    pytester.makepyfile(
+        """
+def test_typo(robustness):
+    robustness.assert_robust("FetchReach-v4/ddgp", "FetchReach-v4", "uniform", min_return=20)
+"""
+    )
+    report = pytester.path / "r.json"
+    pytester.runpytest("-p", "no:xdist", f"--robustcheck-report={report}").assert_outcomes(failed=1)
+    doc = json.loads(report.read_text())
+    assert doc["evaluations"] == []
+    (failed,) = doc["failed_tests"]
+    assert failed["test"].endswith("::test_typo") and "FetchReach-v4/ddgp" in failed["why"]
+    from robustcheck.cli import main
+
+    capsys.readouterr()  # (the inner run's output)
+    assert main(["fix", "--from-report", str(report)]) == 1
+    out = " ".join(capsys.readouterr().err.split())  # (the console's stream; rich wraps)
+    assert "1 test(s) failed, none on a return requirement" in out and "test_typo" in out
+    assert "nothing to fix" not in out
 
 
 @pytest.mark.slow

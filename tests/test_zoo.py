@@ -159,6 +159,13 @@ def test_the_real_zoos_default_agent_cannot_be_removed(capsys):
 
 def test_the_search_path_explicit_then_env_var_then_checkout_then_package(tmp_zoo):
     environ = {"ROBUSTCHECK_ZOO": f"{tmp_zoo / 'a'}{os.pathsep}{tmp_zoo / 'b'}"}
+    # a misspelt zoo would fall through to another zoo's agent of the same name: refused
+    with pytest.raises(UsageError, match=r"zoo directory .*a \(\$ROBUSTCHECK_ZOO\) does not"):
+        Zoo.discover(tmp_zoo, environ=environ)
+    with pytest.raises(UsageError, match=r"\(--zoo\) does not exist"):
+        Zoo.discover(tmp_zoo / "typo")
+    assert Zoo.discover(tmp_zoo / "new", create=True).root == tmp_zoo / "new"  # (zoo add)
+    (tmp_zoo / "a").mkdir(), (tmp_zoo / "b").mkdir()
     zoo = Zoo.discover(tmp_zoo, environ=environ)
     assert [d.source for d in zoo.dirs] == [
         "explicit", "$ROBUSTCHECK_ZOO", "$ROBUSTCHECK_ZOO", "checkout", "package"

@@ -18,6 +18,7 @@ the fixtures import the heavy parts when a test first uses them.
 
 from __future__ import annotations
 
+import functools
 import getpass
 import importlib.util
 import json
@@ -44,6 +45,7 @@ FAST_PROFILE = {"episodes": 2, "seeds": [0]}
 @dataclass
 class _State:
     records: list[dict[str, Any]] = field(default_factory=list)
+    failed: list[dict[str, str]] = field(default_factory=list)
     agents: dict[tuple[str, ...], Any] = field(default_factory=dict)
     clean: dict[tuple, Any] = field(default_factory=dict)
 
@@ -89,18 +91,46 @@ def pytest_configure(config: pytest.Config) -> None:
         register_profiles()
     config.addinivalue_line(
         "markers",
-        "robustness(episodes=None, seeds=None, min_return=None, workers=None): per-test "
-        "defaults for robustcheck evaluations (command line, env vars and ini win)",
+        f"{MARKER}: per-test defaults for robustcheck evaluations (command line, env vars "
+        "and ini win)",
     )
     for opt in EVAL_OPTIONS:  # a bad value is one usage error now, not one per test
         _setting(config, opt, None)
-    report = config.getoption("robustcheck_report") or config.getini("robustcheck_report")
-    if report and (Path(report).is_dir() or not Path(report).parent.is_dir()):
+    device = str(_setting(config, option("device"), None))
+    if device != "cpu":  # (torch is imported here only to check a device asked for)
+        from robustcheck.errors import UsageError
+        from robustcheck.evaluation import check_device
+
+        try:
+            check_device(device, "--robustcheck-device")
+        except UsageError as e:
+            raise pytest.UsageError(f"robustcheck: {e}") from None
+    report = report_path(config)
+    if report and report.is_dir():
+        raise pytest.UsageError(
+            f"robustcheck: the report {report} is a directory: give a file, e.g. "
+            f"{report / 'robustcheck-report.json'}"
+        )
+    if report and not report.parent.is_dir():
         raise pytest.UsageError(  # (before the run, not after it; no directory made)
-            f"robustcheck: cannot write the report {report}: give a file in an existing directory"
+            f"robustcheck: cannot write the report {report}: its directory does not exist"
         )
     config.stash[STATE] = _State()
     config.pluginmanager.register(_Collector(config), "robustcheck-collector")
+
+
+def report_path(config: pytest.Config) -> Path | None:
+    """Where the JSON report goes: ``--robustcheck-report`` as given (from the working
+    directory), or the ini's ``robustcheck_report`` relative to the ini file, as pytest
+    reads ini paths (so ``cd sub && pytest ..`` writes it where CI looks for it)."""
+    given = config.getoption("robustcheck_report")
+    if given:
+        return Path(given)
+    ini = config.getini("robustcheck_report")
+    if not ini:
+        return None
+    base = config.inipath.parent if config.inipath is not None else config.rootpath
+    return base / ini if not Path(ini).is_absolute() else Path(ini)
 
 
 def _setting(config: pytest.Config, opt: Option, marker: pytest.Mark | None) -> Any:
@@ -120,7 +150,7 @@ def _setting(config: pytest.Config, opt: Option, marker: pytest.Mark | None) -> 
         if profile == "fast" and opt.dest in FAST_PROFILE:
             return FAST_PROFILE[opt.dest]
     if raw is None and marker is not None and opt.dest in marker.kwargs:
-        return marker.kwargs[opt.dest]
+        return _marker_value(opt, marker.kwargs[opt.dest])
     if raw is None:
         return opt.default
     try:
@@ -129,6 +159,67 @@ def _setting(config: pytest.Config, opt: Option, marker: pytest.Mark | None) -> 
         raise pytest.UsageError(
             f"robustcheck: bad value {raw!r} for {source}: {opt.help}"
         ) from None
+
+
+MARKER = "robustness(episodes=None, seeds=None, min_return=None, workers=None)"
+"""The marker's signature, as ``--markers`` lists it and its usage errors quote."""
+
+
+def _marker_value(opt: Option, value: Any) -> Any:
+    """A marker argument parsed as the option's text would be (``seeds="0-4"``,
+    ``seeds=[0, 1]`` or ``seeds=3``; ``episodes=2``), or a ``ValueError`` for a value of
+    another type (``episodes=2.7`` is not cut to 2, ``seeds="10"`` not split in two)."""
+    items = list(value) if isinstance(value, (list, tuple)) and opt.dest == "seeds" else [value]
+    if not items or not all(
+        isinstance(v, str) or (isinstance(v, int) and not isinstance(v, bool)) for v in items
+    ):
+        raise ValueError(f"{opt.dest}={value!r}: {opt.help}")
+    return opt.type(",".join(map(str, items)))
+
+
+def check_marker(mark: pytest.Mark, nodeid: str) -> None:
+    """A ``robustness`` marker's arguments, checked before the run (an unknown name, a
+    positional argument or a value of the wrong type would otherwise run the defaults)."""
+    where = f"robustcheck: {nodeid}: @pytest.mark.{MARKER}"
+    if mark.args:
+        raise pytest.UsageError(f"{where} takes keyword arguments only, got {mark.args!r}")
+    known = {o.dest: o for o in EVAL_OPTIONS}
+    for key, value in mark.kwargs.items():
+        if key == "min_return":
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                raise pytest.UsageError(f"{where}: min_return must be a number, got {value!r}")
+        elif key not in known:
+            raise pytest.UsageError(f"{where}: no argument {key!r}")
+        else:
+            try:
+                _marker_value(known[key], value)
+            except (TypeError, ValueError) as e:
+                raise pytest.UsageError(f"{where}: bad value {e}") from None
+
+
+def pytest_collection_modifyitems(
+    session: pytest.Session, config: pytest.Config, items: list[pytest.Item]
+) -> None:
+    for item in items:
+        for mark in item.iter_markers("robustness"):
+            check_marker(mark, item.nodeid)
+
+
+def _user_errors(method: Any) -> Any:
+    """A fixture method whose usage errors (a bad env id, spec, threshold) fail the test at
+    the test's own line with their one-line message, not inside robustcheck's frames."""
+
+    @functools.wraps(method)
+    def wrapped(*args: Any, **kwargs: Any) -> Any:
+        __tracebackhide__ = True
+        from robustcheck.errors import CheckpointError, UsageError
+
+        try:
+            return method(*args, **kwargs)
+        except (UsageError, CheckpointError) as e:
+            raise type(e)(str(e)) from None  # (the message names the problem and the fix)
+
+    return wrapped
 
 
 class Robustness:
@@ -148,6 +239,7 @@ class Robustness:
     def seeds(self) -> list[int]:
         return list(self.settings["seeds"])
 
+    @_user_errors
     def evaluate(
         self,
         agent: Any,
@@ -175,6 +267,7 @@ class Robustness:
         from robustcheck.assertions import (
             RobustnessError,
             assert_robust,
+            check_fraction,
             check_max_drop,
             check_threshold,
             return_threshold,
@@ -191,6 +284,7 @@ class Robustness:
         if min_return is None and self._marker is not None:
             min_return = self._marker.kwargs.get("min_return")
         check_max_drop(max_drop)  # (before any evaluation)
+        check_fraction(min_success, "min_success")
         if min_return is not None:  # checked against this env's attainable maximum
             from robustcheck.envs import goal_task
 
@@ -219,18 +313,23 @@ class Robustness:
             except RobustnessError as e:
                 passed, error = False, e
         _record(self._request.node, result, threshold, passed, time.perf_counter() - t0,
-                min_success)  # fmt: skip
+                min_success, max_drop)  # fmt: skip
         if error is not None:
             clean = clean if clean is not None else self.clean(agent, env_id, **kw)
-            from robustcheck.assertions import format_table
+            from robustcheck.assertions import clean_note, format_table
 
+            head = str(error).split("\n", 1)[0]
+            note = clean_note(clean, threshold)
+            if note and note not in head and "without attack" not in head:
+                head += f"; {note}"
             raise RobustnessError(
-                str(error).split("\n", 1)[0] + "\n" + format_table(result, threshold, clean),
+                head + "\n" + format_table(result, threshold, clean),
                 result,
                 float(threshold or 0),
             )
         return result
 
+    @_user_errors
     def assert_robust(
         self,
         agent: Any,
@@ -260,6 +359,7 @@ class Robustness:
             env_kwargs=env_kwargs,
         )  # fmt: skip
 
+    @_user_errors
     def assert_certified(
         self,
         agent: Any,
@@ -339,6 +439,7 @@ def _record(
     passed: bool | None,
     secs: float,
     min_success: float | None = None,
+    max_drop: float | None = None,
 ) -> None:
     """One evaluation as a report record on the test item (it travels with the test
     report, so the summary and the JSON are the same under xdist)."""
@@ -365,6 +466,7 @@ def _record(
         "ci95": list(result.ci()),
         "min_return": min_return,
         "min_success": min_success,
+        "max_drop": max_drop,  # (min_return is the threshold it means, with the given one)
         "passed": passed,
         "seconds": round(secs, 3),
         "critic": result.critic,
@@ -532,6 +634,14 @@ def _env_factory() -> Any:
         env.close()
 
 
+def _why(report: pytest.TestReport) -> str:
+    """A failed test's one-line reason (its exception's first line)."""
+    crash = getattr(report.longrepr, "reprcrash", None)
+    text = getattr(crash, "message", None) or str(report.longrepr or "failed")
+    line = (text.strip().splitlines() or ["failed"])[0]
+    return line if len(line) <= 200 else line[:199] + "…"
+
+
 def _records(terminalreporter: Any) -> list[dict[str, Any]]:
     return terminalreporter.config.stash[STATE].records
 
@@ -545,9 +655,13 @@ class _Collector:
         self.config = config
 
     def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
+        known = hasattr(report, "wasxfail")  # an xfail test: its failures are expected
+        if report.failed and not known and report.when in ("setup", "call"):
+            # every failed test, so the fixer can tell one that failed before (or without)
+            # an evaluation from one with nothing to fix
+            self.config.stash[STATE].failed.append({"test": report.nodeid, "why": _why(report)})
         if report.when != "call":
             return
-        known = hasattr(report, "wasxfail")  # an xfail test: its failures are expected
         for name, value in report.user_properties:
             if name == PROPERTY:
                 record = json.loads(str(value))
@@ -559,10 +673,12 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
     if hasattr(config, "workerinput"):
         return
     records = sorted(_records(terminalreporter), key=lambda r: (r["test"], r["attack"]))
-    path = config.getoption("robustcheck_report") or config.getini("robustcheck_report")
+    report = report_path(config)
+    path = str(report) if report else None
+    failed_tests = config.stash[STATE].failed
     if not records:
         if path:  # asked for: an empty report says the run evaluated nothing (all errored)
-            _write_report(path, records)
+            _write_report(path, records, failed_tests)
             terminalreporter.write_line(f"robustcheck report: {path} (no evaluations)")
         return
     tr = terminalreporter
@@ -579,7 +695,7 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
         verdict = {True: "ok", False: "FAIL", None: "-"}[r["passed"]]
         known = r["passed"] is False and r.get("expected_failure")
         verdict = "xfail" if known else verdict
-        thr = "" if r["min_return"] is None else f"{r['min_return']:g}"
+        thr = "" if r["min_return"] is None else f"{r['min_return']:.4g}"
         tr.write_line(
             f"{_cut(r['test'], w_test):<{w_test}} {_cut(r['agent'], w_agent):<{w_agent}} "
             f"{_cut(r['attack'], w_attack):<{w_attack}} "
@@ -589,7 +705,7 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
             green=r["passed"] is True,
         )
     if path:
-        _write_report(path, records)
+        _write_report(path, records, failed_tests)
         tr.write_line(f"robustcheck report: {path}")
     # (certified bounds are not returns: `fix --from-report` leaves them out, so the hint does)
     fixable = [r for r in records if r.get("kind") != "certified"]
@@ -604,18 +720,26 @@ def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pyte
         )
         tr.write_line(f"{failed} robustness requirement(s) failed; to harden those agents: {how}")
     if known:
+        how = (
+            f"robustcheck fix --from-report {path} --include-xfail"
+            if path
+            else "with --robustcheck-report report.json, robustcheck fix --from-report "
+            "report.json --include-xfail"
+        )
         tr.write_line(
-            f"{known} known failure(s) in xfail tests (not counted; "
-            "robustcheck fix --from-report --include-xfail hardens them too)"
+            f"{known} known failure(s) in xfail tests (not counted; {how} hardens them too)"
         )
 
 
-def _write_report(path: str, records: list[dict[str, Any]]) -> None:
+def _write_report(
+    path: str, records: list[dict[str, Any]], failed_tests: list[dict[str, str]]
+) -> None:
     """The JSON report, written whole (a reader never sees half of it), with an ordinary
-    file's mode (the umask's, not a temp file's 0600)."""
+    file's mode (the umask's, not a temp file's 0600): every evaluation, and every failed
+    test with its one-line reason (``failed_tests``)."""
     from robustcheck.checkpoint import atomic_write_bytes
 
-    doc = json.dumps({"version": 1, "evaluations": records}, indent=1)
+    doc = json.dumps({"version": 1, "evaluations": records, "failed_tests": failed_tests}, indent=1)
     atomic_write_bytes(Path(path), doc.encode())
 
 

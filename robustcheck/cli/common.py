@@ -371,12 +371,12 @@ def set_threads(n: int) -> None:
         torch.set_num_threads(n)
 
 
-def zoo_of(args: argparse.Namespace) -> Any:
+def zoo_of(args: argparse.Namespace, create: bool = False) -> Any:
     """The :class:`~robustcheck.zoo.Zoo` a command searches: ``--zoo`` first, then the
-    default search path."""
+    default search path (``create``: ``--zoo`` may be a directory not made yet)."""
     from robustcheck.zoo import Zoo
 
-    return Zoo.discover(getattr(args, "zoo", None) or None)
+    return Zoo.discover(getattr(args, "zoo", None) or None, create=create)
 
 
 C = TypeVar("C")

@@ -9,8 +9,11 @@ AGENT is a zoo name, a checkpoint, or a stable-baselines3 zip (with --env; --exp
 hands the hardened agent back as an SB3 zip too). An agent that records no training data
 is fine-tuned on its own noisy rollouts (collected once, cached), or on --dataset.
 
+Each agent's epochs are plotted beside its hardened agent in --out-dir (AGENT.hardened.png).
+
 Exit codes: 0 fixed (or nothing to fix), 1 not fixed within the budget (or, with
---from-report, some agent could not be fixed), 2 bad input.
+--from-report, some agent could not be fixed, or tests failed with no requirement the
+fixer hardens: errors before any evaluation, certified bounds), 2 bad input.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from robustcheck.cli.common import (
 )
 from robustcheck.errors import UsageError
 from robustcheck.fix import FixConfig, FixOutcome, Requirement, fix_agent
-from robustcheck.fix.outcome import FROM_SCRATCH
+from robustcheck.fix.outcome import FROM_SCRATCH, NOT_FIXED
 from robustcheck.options import ENV_KWARGS_HELP, env_kwargs, int_list, seeds_text
 
 HELP = "harden an agent that fails robustness requirements (SCAA, SAR, SAReg; re-verified)"
@@ -146,8 +149,10 @@ def _one(
             # (a from-scratch run evaluates no epoch before its schedule settles)
             info = "" if row.eval_return is None else f"clean {row.eval_return:.2f}"
             # the margin, not the lowest return: each attack has its own threshold
-            margin = "" if row.margin is None else f"  margin {row.margin:+.2f}"
-            margin += " (≥ 0: this epoch meets its thresholds)" if margin else ""
+            margin = ""
+            if row.margin is not None:
+                verdict = "meets its thresholds" if row.margin >= 0 else "short of a threshold"
+                margin = f"  margin {row.margin:+.2f} (this epoch {verdict})"
             bar.update(task, completed=done, total=total, info=info + margin, visible=True)
 
         def collecting(done: int, total: int) -> None:
@@ -240,11 +245,16 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     from robustcheck.errors import CheckpointError
     from robustcheck.fix.outcome import CANNOT_FIX
     from robustcheck.plots import plot_fix
-    from robustcheck.report import fixed_name, group_failures, read_report
+    from robustcheck.report import fixed_name, group_failures, read_report, unfixable_failures
 
     console = ctx.console
     if args.agent or args.attack:
         raise UsageError("--from-report takes the agents and attacks from the report: drop them")
+    if args.out:
+        raise UsageError(
+            "--from-report writes each hardened agent into --out-dir (default hardened/), "
+            "named for its agent: drop --out"
+        )
     if args.vecnormalize:  # (one file for every agent of the report would be wrong for most)
         raise UsageError(
             "--from-report loads each SB3 zip with the VecNormalize file its tests used, as "
@@ -257,6 +267,18 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     if not json_in_out:
         check_output(args.json_path, "--json")
     failing = read_report(args.from_report, include_xfail=args.include_xfail)
+    # failed tests with nothing to harden (errors before any evaluation, certified bounds)
+    unfixable = unfixable_failures(args.from_report, include_xfail=args.include_xfail)
+    if not failing and unfixable:
+        console.print(
+            f"{args.from_report}: {len(unfixable)} test(s) failed, none on a return requirement "
+            "the fixer can harden; fix them first:"
+        )
+        for line in unfixable:
+            console.print(f"  {line}", soft_wrap=True)
+        return NOT_FIXED
+    for line in unfixable:
+        console.print(f"note: not a requirement the fixer hardens: {line}", soft_wrap=True)
     if not failing:
         known = len(read_report(args.from_report, include_xfail=True))
         hint = (
@@ -291,6 +313,11 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         ray_done = dict(zip(todo, run_tasks(fix_task, calls, args.ray), strict=True))
     for i, group in enumerate(groups):
         out = out_dir / fixed_name(group.ref)
+        if group.skipped:
+            console.print(
+                f"note: {group.agent}: {', '.join(group.skipped)} require(s) a success rate "
+                "alone (min_success), which the fixer does not harden for; re-run them after"
+            )
         export = args.export if agents.is_sb3_zip(group.ref) else None
         try:
             if group.problem:

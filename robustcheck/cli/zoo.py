@@ -52,7 +52,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Run one zoo action."""
-    zoo = zoo_of(args)
+    zoo = zoo_of(args, create=args.action == "add")  # (add makes a new --zoo directory)
     console = ctx.console
     if (args.action or "list") == "list" and args.name:  # (`zoo list extra`, `zoo NAME`)
         raise UsageError(

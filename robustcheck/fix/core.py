@@ -33,7 +33,13 @@ from robustcheck.errors import CheckpointError, UsageError
 from robustcheck.evaluation import check_compatible, check_device, rollout_stats
 from robustcheck.fix.callbacks import fix_callbacks, rank
 from robustcheck.fix.config import FixConfig
-from robustcheck.fix.data import ROLLOUT_NOISE, FixData, check_rollout_settings, fine_tuning_data
+from robustcheck.fix.data import (
+    ROLLOUT_NOISE,
+    FixData,
+    check_rollout_settings,
+    find_recorded,
+    fine_tuning_data,
+)
 from robustcheck.fix.defense import (
     Defense,
     attack_label,
@@ -307,11 +313,16 @@ def fix_agent(
     outcome.stages = [s.summary() for s in stages]
     outcome.select_seeds = list(cfg.select_seeds)
     if not fixed and recipe is None:  # the next step: the defence trained from scratch
-        # (its own rollouts are fine-tuning data, not the recipe: the recorded dataset stays)
-        own = None if fdata.origin == "rollouts" else str(data_path)
+        # on the recorded data (its own rollouts are fine-tuning data, not the recipe), by
+        # an absolute path: the recorded one may be relative to the checkout it trained in
+        at = find_recorded(parent, zoo) if fdata.origin == "rollouts" else Path(fdata.path)
         outcome.from_scratch = from_scratch_command(
-            meta.get("command"), defense.spec.name, str(out), own
-        )
+            meta.get("command"), defense.spec.name, str(out),
+            str(at.resolve()) if at is not None else None,
+        )  # fmt: skip
+        collect_first = ((meta.get("dataset") or {}).get("recipe") or {}).get("command")
+        if outcome.from_scratch and at is None and collect_first:  # (made here, then used)
+            outcome.from_scratch = f"{collect_first} && {outcome.from_scratch}"
     if not fixed and not improved(before, after, reqs, clean_floor):
         # A "best attempt" worse than the input would only mislead: keep nothing.
         outcome.why_nothing_written = why_not_improved(before, after, reqs, clean_floor)

@@ -123,6 +123,22 @@ def fine_tuning_data(
     return _rollouts(parent, env_id, env_kwargs, rollouts, noise, seed, say, progress, workers)
 
 
+def find_recorded(parent: LoadedAgent, zoo: Zoo) -> Path | None:
+    """The dataset the checkpoint records, where it is on this machine: its path as
+    recorded, beside each zoo directory (zoo manifests name paths from the repository
+    root), or where it was when the agent trained (another working directory); ``None``
+    when it records none or it is in none of those places."""
+    info = parent.meta.get("dataset") or {}
+    if not info.get("path"):
+        return None
+    path = Path(info["path"])
+    beside = [] if path.is_absolute() else [d.path.parent / path for d in zoo.dirs]
+    candidates = [path, *beside]
+    if info.get("resolved"):
+        candidates.append(Path(info["resolved"]))
+    return next((c for c in candidates if c.exists()), None)
+
+
 def _recorded(
     parent: LoadedAgent,
     zoo: Zoo,
@@ -139,16 +155,9 @@ def _recorded(
     rec = dict(info.get("recipe") or {})
     if not info.get("path") and not rec:
         return None
-    if info.get("path"):
-        path = Path(info["path"])
-        candidates = [path] + (
-            [d.path.parent / path for d in zoo.dirs] if not path.is_absolute() else []
-        )
-        if info.get("resolved"):  # where it was when the agent trained (another cwd)
-            candidates.append(Path(info["resolved"]))
-        for c in candidates:
-            if c.exists():
-                return FixData(c, "recorded", f"its training data {c}")
+    found = find_recorded(parent, zoo)
+    if found is not None:
+        return FixData(found, "recorded", f"its training data {found}")
     if any(k not in rec for k in RECIPE_KEYS) or rec.get("agent"):
         raise UsageError(
             f"{parent.name}'s dataset {info.get('path')} is missing and its metadata has no "
