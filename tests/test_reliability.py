@@ -113,4 +113,11 @@ def test_a_report_is_written_even_when_every_test_errors(pytester):
     report = pytester.path / "r.json"
     result = pytester.runpytest("--robustcheck-report", str(report))
     result.assert_outcomes(failed=1)
-    assert json.loads(report.read_text()) == {"version": 1, "evaluations": []}
+    doc = json.loads(report.read_text())
+    assert doc["version"] == 1 and doc["evaluations"] == []
+    assert [(f["test"], f["why"]) for f in doc["failed_tests"]] == [
+        (
+            "test_a_report_is_written_even_when_every_test_errors.py::test_x",
+            "RuntimeError: setup broke",
+        )
+    ]

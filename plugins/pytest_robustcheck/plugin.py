@@ -155,9 +155,9 @@ def _setting(config: pytest.Config, opt: Option, marker: pytest.Mark | None) -> 
         return opt.default
     try:
         return opt.type(raw) if isinstance(raw, str) else raw
-    except (TypeError, ValueError):
+    except (TypeError, ValueError) as e:
         raise pytest.UsageError(
-            f"robustcheck: bad value {raw!r} for {source}: {opt.help}"
+            f"robustcheck: bad value {raw!r} for {source}: {e} ({opt.help})"
         ) from None
 
 

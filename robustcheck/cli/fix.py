@@ -335,6 +335,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
             console.print(f"[red]cannot fix {group.agent}[/]: {e}")
             outcomes.append(outcome)
             continue
+        outcome.agent = group.agent  # the report's name for it, as a cannot-fix row has
         print_wide(outcome_table(outcome), stderr=False)
         _report_paths(outcome, console, group.vecnormalize)
         if outcome.log:  # its epochs' curve, whether or not an agent was written
