@@ -554,11 +554,14 @@ def zoo_search_path(config: pytest.Config) -> list[str]:
     :meth:`robustcheck.zoo.Zoo.discover` finds them), without importing the zoo."""
     import robustcheck
 
+    def given(path: str, source: str) -> str:  # (a missing one fails the first agent load)
+        return f"{path} [{source}{'' if Path(path).is_dir() else ', missing'}]"
+
     explicit = _setting(config, option("zoo"), None)
-    dirs = [f"{explicit} [explicit]"] if explicit else []
+    dirs = [given(explicit, "explicit")] if explicit else []
     for part in os.environ.get("ROBUSTCHECK_ZOO", "").split(os.pathsep):
         if part.strip():
-            dirs.append(f"{part} [$ROBUSTCHECK_ZOO]")
+            dirs.append(given(part, "$ROBUSTCHECK_ZOO"))
     pkg = Path(robustcheck.__file__).resolve().parent
     if (pkg.parent / "agents" / "manifest.json").exists():
         dirs.append(f"{pkg.parent / 'agents'} [checkout]")
