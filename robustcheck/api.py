@@ -51,6 +51,8 @@ def resolve_agent(
         '5be1…'
     """
     if isinstance(ref, (str, Path)):
+        if agents.is_sb3_zip(ref) and Path(ref).is_file():  # a file: no zoo lookup needed
+            return agents.load(ref, env_id, vecnormalize=vecnormalize, algo=algo)
         z = zoo or Zoo.discover()
         if str(ref) not in z and agents.is_sb3_zip(ref):
             return agents.load(ref, env_id, vecnormalize=vecnormalize, algo=algo)

@@ -206,6 +206,22 @@ def _build_layers(spec: Any, what: str) -> nn.Sequential:
     return nn.Sequential(*mods)
 
 
+def first_hidden_layer(modules: Sequence[nn.Module]) -> int:
+    """How many of an actor's modules are its first hidden layer, the representation ψ
+    SCR attacks: its first ``Linear`` and every module up to the next ``Linear`` (the
+    activation, and any normalisation or dropout around it), all of them when there is
+    no second ``Linear``.
+
+    Example:
+        >>> first_hidden_layer([nn.Linear(3, 4), nn.ReLU(), nn.Linear(4, 2), nn.Tanh()])
+        2
+        >>> first_hidden_layer([nn.Linear(3, 4), nn.Dropout(), nn.ReLU(), nn.Linear(4, 2)])
+        3
+    """
+    nxt = (i for i, m in enumerate(modules) if i > 0 and isinstance(m, nn.Linear))
+    return next(nxt, len(modules))
+
+
 def _linears(net: nn.Sequential) -> list[nn.Linear]:
     return [m for m in net if isinstance(m, nn.Linear)]
 
@@ -415,7 +431,7 @@ class MLPAgent(nn.Module):
         if len(outs) > 1:
             raise UsageError(f"the critics have different output sizes {sorted(outs)}")
         if encoder_layers is None:
-            encoder_layers = 2 if len(actor) > 1 and not isinstance(actor[1], nn.Linear) else 1
+            encoder_layers = first_hidden_layer(list(actor))
         if not 1 <= encoder_layers < len(actor):
             raise UsageError(
                 f"the representation ψ needs a hidden layer: encoder_layers={encoder_layers} "

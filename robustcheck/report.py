@@ -15,43 +15,46 @@ from robustcheck.errors import UsageError
 from robustcheck.fix import Requirement
 from robustcheck.zoo import Zoo
 
+Report = str | Path | dict[str, Any]
+"""A report file, or its document as :func:`load_report` read it (read once, used twice)."""
 
-def read_report(path: str | Path, include_xfail: bool = False) -> list[dict[str, Any]]:
+
+def read_report(report: Report, include_xfail: bool = False) -> list[dict[str, Any]]:
     """The failing evaluations of a ``--robustcheck-report`` JSON file (plain JSON; never
     unpickled), validated. Failures inside xfail tests are known and left out unless
     ``include_xfail``."""
+    doc = report if isinstance(report, dict) else load_report(report)
     return [
         rec
-        for rec in _evaluations(path)
+        for rec in doc["evaluations"]
         if rec.get("kind") != "certified"  # a bound on the action change, not a return
         and rec["passed"] is False
         and (include_xfail or not rec.get("expected_failure"))
     ]
 
 
-def unfixable_failures(path: str | Path, include_xfail: bool = False) -> list[str]:
+def unfixable_failures(report: Report, include_xfail: bool = False) -> list[str]:
     """One line per failed test of the report that has no failing return or success
     requirement for the fixer: a test that failed before (or without) an evaluation
-    (a bad agent name, env id or spec; an error in the test), or on a certified bound.
-    The report's ``failed_tests`` name them; reports written before it held them give
-    only the certified ones."""
-    recs = _evaluations(path)
-    doc = json.loads(Path(path).read_text())
-    fixable = {r["test"] for r in read_report(path, include_xfail) if "test" in r}
+    (a bad agent name, env id or spec; an error in the test; a module that does not
+    import), or on a certified bound. The report's ``failed_tests`` name them; reports
+    written before it held them give only the certified ones."""
+    doc = report if isinstance(report, dict) else load_report(report)
+    fixable = {r["test"] for r in read_report(doc, include_xfail) if "test" in r}
     lines = []
-    for rec in recs:
+    for rec in doc["evaluations"]:
         certified = rec.get("kind") == "certified" and rec["passed"] is False
         if certified and rec.get("test") and (include_xfail or not rec.get("expected_failure")):
             lines.append(f"{rec['test']}: a certified bound (the fixer hardens returns)")
             fixable.add(rec["test"])
     for failed in doc.get("failed_tests") or []:
-        if isinstance(failed, dict) and failed.get("test") not in fixable:
-            lines.append(f"{failed.get('test')}: {failed.get('why', 'failed')}")
+        if isinstance(failed, dict) and failed.get("test") and failed["test"] not in fixable:
+            lines.append(f"{failed['test']}: {failed.get('why', 'failed')}")
     return lines
 
 
-def _evaluations(path: str | Path) -> list[dict[str, Any]]:
-    """A report's evaluation records, validated (plain JSON; never unpickled)."""
+def load_report(path: str | Path) -> dict[str, Any]:
+    """A report's document, validated (plain JSON; never unpickled)."""
     p = Path(path)
     if not p.exists():
         raise UsageError(f"--from-report {p} does not exist: run pytest --robustcheck-report {p}")
@@ -72,7 +75,7 @@ def _evaluations(path: str | Path) -> list[dict[str, Any]]:
     for i, rec in enumerate(doc["evaluations"]):
         if not isinstance(rec, dict) or any(k not in rec for k in need):
             raise UsageError(f"{p}: evaluation #{i} lacks one of {', '.join(need)}")
-    return list(doc["evaluations"])
+    return doc
 
 
 @dataclass(frozen=True)

@@ -156,6 +156,9 @@ class Zoo:
         else:
             dirs = tuple(root)
         self.dirs = dirs
+        self.missing: tuple[ZooDir, ...] = ()
+        """Given directories (``--zoo``, ``$ROBUSTCHECK_ZOO``) that do not exist: reading
+        the zoo is refused while there are any (:meth:`discover`)."""
 
     @classmethod
     def discover(
@@ -167,9 +170,10 @@ class Zoo:
     ) -> Zoo:
         """The search path (see the module docstring); ``environ`` defaults to
         ``os.environ`` and is only read. A given directory (``explicit``, or one of
-        ``$ROBUSTCHECK_ZOO``) that does not exist is a :class:`UsageError` (a misspelt
-        zoo would fall through to another zoo's agent of the same name), unless
-        ``create``: a zoo ``add`` is about to make."""
+        ``$ROBUSTCHECK_ZOO``) that does not exist makes every lookup by name a
+        :class:`UsageError` (a misspelt zoo would fall through to another zoo's agent of
+        the same name; a checkpoint file still loads), unless ``create``: a zoo ``add``
+        is about to make."""
         environ = os.environ if environ is None else environ
         if isinstance(explicit, (str, Path)):
             explicit = [explicit] if str(explicit) else []
@@ -177,21 +181,16 @@ class Zoo:
         for part in environ.get(ENV_VAR, "").split(os.pathsep):
             if part.strip():
                 dirs.append(ZooDir(Path(part), "$" + ENV_VAR))
-        for d in dirs:
-            if not create and not d.path.is_dir():
-                given = "--zoo" if d.source == "explicit" else "$" + ENV_VAR
-                what = "is not a directory" if d.path.exists() else "does not exist"
-                raise UsageError(
-                    f"zoo directory {d.path} ({given}) {what}: give an existing zoo "
-                    "directory (robustcheck zoo add --zoo DIR makes one)"
-                )
+        missing = () if create else tuple(d for d in dirs if not d.path.is_dir())
         if (CHECKOUT / "manifest.json").exists():
             dirs.append(ZooDir(CHECKOUT, "checkout"))
         dirs.append(ZooDir(PACKAGED, "package"))
         unique: dict[Path, ZooDir] = {}
         for d in dirs:
             unique.setdefault(d.path.resolve(), d)
-        return cls(list(unique.values()))
+        zoo = cls(list(unique.values()))
+        zoo.missing = missing
+        return zoo
 
     def __repr__(self) -> str:
         return "Zoo(" + ", ".join(f"{d.path} [{d.source}]" for d in self.dirs) + ")"
@@ -223,6 +222,13 @@ class Zoo:
         return located[name][1]
 
     def _located(self) -> dict[str, tuple[dict[str, Any], ZooDir]]:
+        for d in self.missing:
+            given = "--zoo" if d.source == "explicit" else "$" + ENV_VAR
+            what = "is not a directory" if d.path.exists() else "does not exist"
+            raise UsageError(
+                f"zoo directory {d.path} ({given}) {what}: give an existing zoo directory "
+                "(robustcheck zoo add --zoo DIR makes one)"
+            )
         out: dict[str, tuple[dict[str, Any], ZooDir]] = {}
         for d in self.dirs:
             for name, entry in read_manifest(d.path).items():
@@ -247,11 +253,13 @@ class Zoo:
     def resolve(self, name_or_path: str | Path) -> tuple[Path, str]:
         """A zoo name or a checkpoint path → ``(file, display name)``."""
         ref = str(name_or_path)
+        path = Path(ref)
+        if path.suffix == ".safetensors" and path.is_file():  # (no zoo name is a file name)
+            return path, path.stem
         located = self._located()
         if ref in located:
             entry, d = located[ref]
             return d.path / entry["file"], ref
-        path = Path(ref)
         if path.suffix == ".safetensors" or path.exists():
             return path, path.stem if path.exists() else ref
         known = _some(located)

@@ -47,10 +47,12 @@ def test_hypothesis_profile_option_works_with_nothing_imported(tmp_path):
 
 def test_report_header_names_an_explicit_zoo(pytester):
     pytester.makepyfile("def test_x():\n    pass\n")
-    result = pytester.runpytest("--robustcheck-zoo", "/somewhere/zoo", "-p", "no:xdist")
-    result.stdout.fnmatch_lines(["robustcheck *; zoo: /somewhere/zoo ?explicit, missing?, *"])
     result = pytester.runpytest("--robustcheck-zoo", str(pytester.path), "-p", "no:xdist")
     result.stdout.fnmatch_lines([f"robustcheck *; zoo: {pytester.path} ?explicit?, *"])
+    # a misspelt zoo would fall through to another zoo's agent of the same name
+    result = pytester.runpytest("--robustcheck-zoo", "/somewhere/zoo", "-p", "no:xdist")
+    assert result.ret == pytest.ExitCode.USAGE_ERROR
+    assert "zoo directory /somewhere/zoo (explicit) does not exist" in result.stderr.str()
 
 
 def test_the_agent_load_lock_is_per_user():

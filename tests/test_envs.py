@@ -106,7 +106,7 @@ def test_unknown_env_id_is_a_usage_error_with_a_hint():
     with pytest.raises(UsageError, match="does not take the kwargs"):
         check_env_id("PointMaze_UMaze-v3", {"no_such_kwarg": 1})
     # a string for a boolean flag would be truthy: the continuing maze under another name
-    with pytest.raises(UsageError, match=r"continuing_task is a boolean.*\"continuing_task\": f"):
+    with pytest.raises(UsageError, match=r"continuing_task is a boolean .*got 'false': give true"):
         check_env_id("PointMaze_UMaze-v3", {"continuing_task": "false"})
     with pytest.raises(UsageError, match="reset_target is a boolean"):
         check_env_id("PointMaze_UMaze-v3", {"reset_target": 0})

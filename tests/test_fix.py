@@ -478,6 +478,35 @@ def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, sma
     assert len(outcome.select_thresholds) == 1 and outcome.select_thresholds[0] != 31.0
 
 
+@pytest.mark.parametrize("found", [False, True])
+def test_the_from_scratch_command_runs_from_any_directory(monkeypatch, tmp_path, found):
+    """Fine-tuned on its own rollouts, the agent's from-scratch line still trains on its
+    recorded dataset: by its absolute path when it is here, else collected first by its
+    recorded command (the recorded path is relative to the checkout it was trained in)."""
+    from robustcheck import fix
+    from robustcheck.fix import core
+
+    data = tmp_path / "data"
+    monkeypatch.setattr(core, "find_recorded", lambda parent, zoo: data if found else None)
+    monkeypatch.chdir(tmp_path)
+    cfg = fix.FixConfig(budget=1, cycles=1, batches=2, batch_size=64)
+    req = Requirement(SCR, 31.0, seeds=(0,), episodes=1)
+    outcome = rc.fix_agent(ZOO, [req], tmp_path / "h.safetensors", cfg, rollouts=4,
+                           workers=1, say=lambda _: None)  # fmt: skip
+    assert outcome.status == "not fixed" and outcome.from_scratch
+    collect = Zoo.discover().entries()[ZOO]["collect_command"]
+    line = outcome.from_scratch
+    if found:
+        words = shlex.split(line)
+        assert words[:2] == ["robustcheck", "train"] and "&&" not in words
+        assert words[words.index("--dataset") + 1] == str(data.resolve())
+    else:
+        first, train = line.split(" && ")
+        assert first == collect and train.startswith("robustcheck train ")
+        recorded = shlex.split(collect)[shlex.split(collect).index("--out") + 1]
+        assert shlex.split(train)[shlex.split(train).index("--dataset") + 1] == recorded
+
+
 def test_select_seeds_reach_the_config_from_the_cli():
     from robustcheck.cli import build_parser
     from robustcheck.cli.fix import fix_config

@@ -134,6 +134,8 @@ def test_xdist_gives_the_same_report(run_suite):
         )
 
     assert key(doc1) == key(doc2)
+    # the failed test too (the fixer tells errors from requirements by it)
+    assert doc1["failed_tests"] == doc2["failed_tests"] and len(doc1["failed_tests"]) == 1
 
 
 def test_precedence_cli_over_env_over_ini_over_profile_over_marker(pytester, monkeypatch):
@@ -280,11 +282,12 @@ def test_the_markers_threshold(robustness):  # the marker's min_return is a requ
     ("marker", "message"),
     [
         ("episode=1", "no argument 'episode'"),
+        ("episodes=0", "bad value for episodes: 0 must be ≥ 1"),
         ("2", "takes keyword arguments only"),
-        ("episodes=2.7", "bad value episodes=2.7"),
-        ("seeds=[0, True]", "bad value seeds=[0, True]"),
-        ("seeds='0-x'", "bad value"),
-        ("workers='two'", "bad value"),
+        ("episodes=2.7", "bad value for episodes: 2.7"),
+        ("seeds=[0, True]", "bad value for seeds: [0, True]"),
+        ("seeds='0-x'", "bad value for seeds"),
+        ("workers='two'", "bad value for workers"),
         ("min_return='25'", "min_return must be a number"),
     ],
 )
@@ -320,12 +323,13 @@ def test_text(robustness):
 def test_int(robustness):
     assert robustness.seeds == [3]
 
-@pytest.mark.robustness(seeds=(4, 5))
-def test_tuple(robustness):
+@pytest.mark.robustness(seeds=range(4, 6))
+def test_range_object(robustness):
     assert robustness.seeds == [4, 5]
 """
     )
     pytester.runpytest("-p", "no:xdist").assert_outcomes(passed=4)
+    pytester.runpytest("-n", "2").assert_outcomes(passed=4)  # (validated on the workers)
 
 
 def test_failed_tests_without_a_requirement_are_not_nothing_to_fix(pytester, capsys):

@@ -161,9 +161,12 @@ def test_the_search_path_explicit_then_env_var_then_checkout_then_package(tmp_zo
     environ = {"ROBUSTCHECK_ZOO": f"{tmp_zoo / 'a'}{os.pathsep}{tmp_zoo / 'b'}"}
     # a misspelt zoo would fall through to another zoo's agent of the same name: refused
     with pytest.raises(UsageError, match=r"zoo directory .*a \(\$ROBUSTCHECK_ZOO\) does not"):
-        Zoo.discover(tmp_zoo, environ=environ)
+        Zoo.discover(tmp_zoo, environ=environ).load("FetchReach-v4/ddpg")
+    typo = Zoo.discover(tmp_zoo / "typo")
     with pytest.raises(UsageError, match=r"\(--zoo\) does not exist"):
-        Zoo.discover(tmp_zoo / "typo")
+        "FetchReach-v4/ddpg" in typo  # noqa: B015 (a lookup by name)
+    file = CHECKOUT / "FetchReach-v4" / "ddpg.safetensors"
+    assert typo.load(file).env_id == "FetchReach-v4"  # a checkpoint file needs no zoo
     assert Zoo.discover(tmp_zoo / "new", create=True).root == tmp_zoo / "new"  # (zoo add)
     (tmp_zoo / "a").mkdir(), (tmp_zoo / "b").mkdir()
     zoo = Zoo.discover(tmp_zoo, environ=environ)

@@ -26,7 +26,9 @@ import os
 import re
 import tempfile
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from numbers import Integral
 from pathlib import Path
 from typing import Any
 
@@ -102,9 +104,15 @@ def pytest_configure(config: pytest.Config) -> None:
         from robustcheck.evaluation import check_device
 
         try:
-            check_device(device, "--robustcheck-device")
+            check_device(device, _source(config, option("device")))
         except UsageError as e:
             raise pytest.UsageError(f"robustcheck: {e}") from None
+    for path, source in given_zoos(config):  # (robustcheck.zoo refuses them too, heavier)
+        if not Path(path).is_dir():
+            raise pytest.UsageError(
+                f"robustcheck: zoo directory {path} ({source}) does not exist: give an "
+                "existing zoo directory"
+            )
     report = report_path(config)
     if report and report.is_dir():
         raise pytest.UsageError(
@@ -131,6 +139,15 @@ def report_path(config: pytest.Config) -> Path | None:
         return None
     base = config.inipath.parent if config.inipath is not None else config.rootpath
     return base / ini if not Path(ini).is_absolute() else Path(ini)
+
+
+def _source(config: pytest.Config, opt: Option) -> str:
+    """Where a run's value of ``opt`` comes from, as its messages name it."""
+    if config.getoption(f"robustcheck_{opt.dest}") is not None:
+        return f"--robustcheck-{opt.name}"
+    if os.environ.get(f"ROBUSTCHECK_{opt.dest.upper()}"):
+        return f"ROBUSTCHECK_{opt.dest.upper()}="
+    return f"ini robustcheck_{opt.dest} ="
 
 
 def _setting(config: pytest.Config, opt: Option, marker: pytest.Mark | None) -> Any:
@@ -161,20 +178,24 @@ def _setting(config: pytest.Config, opt: Option, marker: pytest.Mark | None) -> 
         ) from None
 
 
-MARKER = "robustness(episodes=None, seeds=None, min_return=None, workers=None)"
+MARKER = (
+    "robustness(episodes=None, seeds=None, min_return=None, workers=None, device=None, zoo=None)"
+)
 """The marker's signature, as ``--markers`` lists it and its usage errors quote."""
 
 
 def _marker_value(opt: Option, value: Any) -> Any:
     """A marker argument parsed as the option's text would be (``seeds="0-4"``,
-    ``seeds=[0, 1]`` or ``seeds=3``; ``episodes=2``), or a ``ValueError`` for a value of
-    another type (``episodes=2.7`` is not cut to 2, ``seeds="10"`` not split in two)."""
-    items = list(value) if isinstance(value, (list, tuple)) and opt.dest == "seeds" else [value]
+    ``seeds=[0, 1]``, ``range(5)`` or ``3``; ``episodes=2``), or a ``ValueError`` for a
+    value of another type (``episodes=2.7`` is not cut to 2, ``seeds="10"`` not split in
+    two, a boolean is no count)."""
+    many = opt.dest == "seeds" and isinstance(value, Iterable) and not isinstance(value, str)
+    items = list(value) if many else [value]
     if not items or not all(
-        isinstance(v, str) or (isinstance(v, int) and not isinstance(v, bool)) for v in items
+        isinstance(v, str) or (isinstance(v, Integral) and not isinstance(v, bool)) for v in items
     ):
-        raise ValueError(f"{opt.dest}={value!r}: {opt.help}")
-    return opt.type(",".join(map(str, items)))
+        raise ValueError(f"{value!r} ({opt.help})")
+    return opt.type(",".join(str(int(v)) if isinstance(v, Integral) else v for v in items))
 
 
 def check_marker(mark: pytest.Mark, nodeid: str) -> None:
@@ -194,7 +215,7 @@ def check_marker(mark: pytest.Mark, nodeid: str) -> None:
             try:
                 _marker_value(known[key], value)
             except (TypeError, ValueError) as e:
-                raise pytest.UsageError(f"{where}: bad value {e}") from None
+                raise pytest.UsageError(f"{where}: bad value for {key}: {e}") from None
 
 
 def pytest_collection_modifyitems(
@@ -549,19 +570,23 @@ def _version(dist: str) -> str:
         return "not installed"
 
 
+def given_zoos(config: pytest.Config) -> list[tuple[str, str]]:
+    """The zoo directories the run names (``--robustcheck-zoo`` or its env var or ini key,
+    then ``$ROBUSTCHECK_ZOO``'s), with where each came from."""
+    explicit = _setting(config, option("zoo"), None)
+    dirs = [(str(explicit), "explicit")] if explicit else []
+    for part in os.environ.get("ROBUSTCHECK_ZOO", "").split(os.pathsep):
+        if part.strip():
+            dirs.append((part, "$ROBUSTCHECK_ZOO"))
+    return dirs
+
+
 def zoo_search_path(config: pytest.Config) -> list[str]:
     """The zoo directories agents are looked up in, in order (as
     :meth:`robustcheck.zoo.Zoo.discover` finds them), without importing the zoo."""
     import robustcheck
 
-    def given(path: str, source: str) -> str:  # (a missing one fails the first agent load)
-        return f"{path} [{source}{'' if Path(path).is_dir() else ', missing'}]"
-
-    explicit = _setting(config, option("zoo"), None)
-    dirs = [given(explicit, "explicit")] if explicit else []
-    for part in os.environ.get("ROBUSTCHECK_ZOO", "").split(os.pathsep):
-        if part.strip():
-            dirs.append(given(part, "$ROBUSTCHECK_ZOO"))
+    dirs = [f"{path} [{source}]" for path, source in given_zoos(config)]
     pkg = Path(robustcheck.__file__).resolve().parent
     if (pkg.parent / "agents" / "manifest.json").exists():
         dirs.append(f"{pkg.parent / 'agents'} [checkout]")
@@ -637,8 +662,8 @@ def _env_factory() -> Any:
         env.close()
 
 
-def _why(report: pytest.TestReport) -> str:
-    """A failed test's one-line reason (its exception's first line)."""
+def _why(report: pytest.TestReport | pytest.CollectReport) -> str:
+    """A failed test's (or module's) one-line reason: its exception's first line."""
     crash = getattr(report.longrepr, "reprcrash", None)
     text = getattr(crash, "message", None) or str(report.longrepr or "failed")
     line = (text.strip().splitlines() or ["failed"])[0]
@@ -649,7 +674,7 @@ def _records(terminalreporter: Any) -> list[dict[str, Any]]:
     return terminalreporter.config.stash[STATE].records
 
 
-class _Collector:
+class _Collector:  # (the hooks below are pytest's)
     """Gathers evaluation records from test reports — on the xdist controller the reports
     arrive from the workers with their ``user_properties``, so serial and parallel runs
     see the same records."""
@@ -659,9 +684,9 @@ class _Collector:
 
     def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
         known = hasattr(report, "wasxfail")  # an xfail test: its failures are expected
-        if report.failed and not known and report.when in ("setup", "call"):
+        if report.failed and not known:  # (setup, call or teardown)
             # every failed test, so the fixer can tell one that failed before (or without)
-            # an evaluation from one with nothing to fix
+            # an evaluation from a run with nothing to fix
             self.config.stash[STATE].failed.append({"test": report.nodeid, "why": _why(report)})
         if report.when != "call":
             return
@@ -670,6 +695,11 @@ class _Collector:
                 record = json.loads(str(value))
                 record["expected_failure"] = known
                 self.config.stash[STATE].records.append(record)
+
+    def pytest_collectreport(self, report: pytest.CollectReport) -> None:
+        if report.failed:  # a test module that does not import: its tests never ran
+            where = report.nodeid or "collection"
+            self.config.stash[STATE].failed.append({"test": where, "why": _why(report)})
 
 
 def pytest_terminal_summary(terminalreporter: Any, exitstatus: int, config: pytest.Config) -> None:

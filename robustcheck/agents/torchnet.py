@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 from robustcheck.errors import UsageError
-from robustcheck.mlp import MLPAgent
+from robustcheck.mlp import MLPAgent, first_hidden_layer
 
 
 class TorchAgent(nn.Module):
@@ -110,8 +110,7 @@ def _first_layer(net: nn.Module) -> nn.Module | None:
     if isinstance(net, nn.Sequential):
         mods = list(net)
         if mods and isinstance(mods[0], nn.Linear):
-            end = next((i for i, m in enumerate(mods[1:], 1) if isinstance(m, nn.Linear)), None)
-            block = mods[:end]
+            block = mods[: first_hidden_layer(mods)]
             return nn.Sequential(*block) if len(block) > 1 else block[0]
     return None
 

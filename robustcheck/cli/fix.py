@@ -245,7 +245,13 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     from robustcheck.errors import CheckpointError
     from robustcheck.fix.outcome import CANNOT_FIX
     from robustcheck.plots import plot_fix
-    from robustcheck.report import fixed_name, group_failures, read_report, unfixable_failures
+    from robustcheck.report import (
+        fixed_name,
+        group_failures,
+        load_report,
+        read_report,
+        unfixable_failures,
+    )
 
     console = ctx.console
     if args.agent or args.attack:
@@ -254,6 +260,11 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         raise UsageError(
             "--from-report writes each hardened agent into --out-dir (default hardened/), "
             "named for its agent: drop --out"
+        )
+    if args.plot_path:
+        raise UsageError(
+            "--from-report plots each agent's fix beside its hardened agent in --out-dir: "
+            "drop --plot"
         )
     if args.vecnormalize:  # (one file for every agent of the report would be wrong for most)
         raise UsageError(
@@ -266,9 +277,21 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     )
     if not json_in_out:
         check_output(args.json_path, "--json")
-    failing = read_report(args.from_report, include_xfail=args.include_xfail)
-    # failed tests with nothing to harden (errors before any evaluation, certified bounds)
-    unfixable = unfixable_failures(args.from_report, include_xfail=args.include_xfail)
+    report = load_report(args.from_report)
+    failing = read_report(report, include_xfail=args.include_xfail)
+    # failed tests with nothing to harden (errors before any evaluation, certified bounds):
+    # named, and the run ends not fixed (exit 1), so a CI step never reads them as fixed
+    unfixable = unfixable_failures(report, include_xfail=args.include_xfail)
+
+    def write_json(outcomes: list[FixOutcome]) -> None:
+        if args.json_path:
+            doc = {"report": str(args.from_report), "fixes": [o.to_dict() for o in outcomes],
+                   "unfixable": unfixable}  # fmt: skip
+            if json_in_out:
+                Path(args.out_dir).mkdir(parents=True, exist_ok=True)
+            Path(args.json_path).write_text(json.dumps(doc, indent=1))
+            console.print(f"wrote {args.json_path}")
+
     if not failing and unfixable:
         console.print(
             f"{args.from_report}: {len(unfixable)} test(s) failed, none on a return requirement "
@@ -276,17 +299,19 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         )
         for line in unfixable:
             console.print(f"  {line}", soft_wrap=True)
+        write_json([])
         return NOT_FIXED
     for line in unfixable:
         console.print(f"note: not a requirement the fixer hardens: {line}", soft_wrap=True)
     if not failing:
-        known = len(read_report(args.from_report, include_xfail=True))
+        known = len(read_report(report, include_xfail=True))
         hint = (
             f" ({known} known failure(s) in xfail tests: add --include-xfail to harden them)"
             if known
             else ""
         )
         console.print(f"{args.from_report}: no robustness test failed; nothing to fix{hint}")
+        write_json([])
         return 0
     out_dir = Path(args.out_dir)
     if out_dir.exists() and not out_dir.is_dir():
@@ -365,13 +390,10 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         )
     print_wide(summary, stderr=False)
     console.print("(worst: the smallest margin over a threshold; ≥ 0 passes)")
-    if args.json_path:
-        doc = {"report": str(args.from_report), "fixes": [o.to_dict() for o in outcomes]}
-        if json_in_out:
-            out_dir.mkdir(parents=True, exist_ok=True)
-        Path(args.json_path).write_text(json.dumps(doc, indent=1))
-        console.print(f"wrote {args.json_path}")
-    return max(o.exit_code for o in outcomes)
+    write_json(outcomes)
+    # requirements left (unfixable tests, success rates) keep the run from reading fixed
+    left = NOT_FIXED if unfixable or any(g.skipped for g in groups) else 0
+    return max([left, *(o.exit_code for o in outcomes)])
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:

@@ -435,7 +435,7 @@ def _check_flags(gym: Any, env_id: str, kwargs: Mapping[str, Any]) -> None:
         if isinstance(default, bool) and not isinstance(value, bool):
             raise UsageError(
                 f"{env_id}'s {key} is a boolean (default {json.dumps(default)}), got "
-                f"{value!r}: write {json.dumps({key: not default})} in --env-kwargs"
+                f"{value!r}: give true or false (JSON booleans, not strings or numbers)"
             )
 
 

@@ -321,7 +321,8 @@ def fix_agent(
             str(at.resolve()) if at is not None else None,
         )  # fmt: skip
         collect_first = ((meta.get("dataset") or {}).get("recipe") or {}).get("command")
-        if outcome.from_scratch and at is None and collect_first:  # (made here, then used)
+        if outcome.from_scratch and at is None and collect_first:
+            # the recorded path is on no path here: the line remakes it first, so it runs
             outcome.from_scratch = f"{collect_first} && {outcome.from_scratch}"
     if not fixed and not improved(before, after, reqs, clean_floor):
         # A "best attempt" worse than the input would only mislead: keep nothing.

@@ -143,7 +143,9 @@ class FixOutcome:
     from_scratch: str | None = None
     """When not fixed and no training from scratch ran (``FixConfig.from_scratch`` is
     ``never``): the ``robustcheck train`` command that trains the defended
-    algorithm from scratch with the input's recorded recipe, writing ``out``
+    algorithm from scratch with the input's recorded recipe, writing ``out``, on the
+    recorded dataset by its absolute path here (a shell line: ``robustcheck collect …
+    && robustcheck train …`` when that dataset is on no path here and its recipe is known)
     (:func:`~robustcheck.fix.scratch.from_scratch_command`, with ``train``'s settings of
     the defence; ``None`` when the input records no train command: an imported agent, an
     agent of ``robustcheck reproduce``)."""
@@ -160,7 +162,7 @@ class FixOutcome:
 
     @property
     def protocol(self) -> str:
-        """The seeds × episodes its checks ran on (``"seeds 0–4 × 10 episodes"``; each
+        """The seeds × episodes its checks ran on (``"seeds 0-4 × 10 episodes"``; each
         check's own, joined by "; " where they differ; ``""`` when none recorded them)."""
         runs = {(tuple(c.seeds), c.episodes) for c in self.before + self.after if c.episodes}
         return "; ".join(
