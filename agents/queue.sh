@@ -14,3 +14,36 @@ step() { echo "[queue $(date +%T)] $*"; }
 step "multi-seed fix: FetchReach-v4/ddpg seeds 1 2"
 AGENTS="FetchReach-v4/ddpg" SEEDS="1 2" bash agents/make_multiseed_fix.sh auto
 step "done"
+# 2. issue 20 item 3: the plain FetchReach agents over 5 trained seeds, each with its zoo
+#    agent's recipe; one seed per reproduce call, kept in agents/FetchReach-v4/ as it
+#    finishes (and added to the zoo), so a session's end loses one seed at most
+in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
+reach_seeds() {  # ALGO [reproduce options]
+  local algo=$1; shift
+  local out=.runs/reproduce-FetchReach-v4-$algo
+  mkdir -p "$out"
+  for k in 0 1 2 3 4; do
+    local kept=agents/FetchReach-v4/$algo-seed$k.safetensors
+    if [ -f "$kept" ] && [ ! -f "$kept.state" ]; then
+      for f in "$kept" "$kept".log.*; do [ -f "$out/$(basename "$f")" ] || cp "$f" "$out/"; done
+    else
+      step "reproduce FetchReach-v4 $algo seed $k"
+      robustcheck reproduce --env FetchReach-v4 --algo "$algo" --seeds "$k" --threads 2 --out-dir "$out" "$@"
+      for f in "$out/$algo-seed$k.safetensors" "$out/$algo-seed$k.safetensors".log.*; do cp "$f" agents/FetchReach-v4/; done
+    fi
+    in_zoo "FetchReach-v4/$algo-seed$k" || robustcheck zoo add "FetchReach-v4/$algo-seed$k" "$kept"
+  done
+  robustcheck reproduce --env FetchReach-v4 --algo "$algo" --seeds 0-4 --threads 2 --out-dir "$out" "$@"
+  cp "$out/reproduce.json" "agents/results/reproduce-FetchReach-v4-$algo.json"
+  step "reproduce FetchReach-v4 $algo: done"
+}
+# 3. issue 20 item 1 / issue 18: the FetchPush zoo moves to the exploring-expert recipe
+#    (agents/FINDINGS.md: GoFAR 19.03 ± 0.36 over 5 seeds, DDPG 21.53 on seed 0), plain
+#    agents first; each agent replaces its zoo entry as it finishes (make_zoo.sh resumes)
+step "FetchPush zoo on the exploring-expert recipe"
+OBJ_EPISODES=40000 OBJ_EXPERT=0.3 EXPERT_NOISE=0.2 EXPERT_RANDOM=0.3 SIMSR_SCALE= \
+  ALGOS="ddpg gcsl gofar" bash agents/make_zoo.sh FetchPush-v4
+reach_seeds ddpg
+reach_seeds gcsl --lr-actor 0.001
+reach_seeds gofar --patience 10
+step "queue done"
