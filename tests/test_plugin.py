@@ -326,10 +326,14 @@ def test_int(robustness):
 @pytest.mark.robustness(seeds=range(4, 6))
 def test_range_object(robustness):
     assert robustness.seeds == [4, 5]
+
+@pytest.mark.robustness(zoo=__import__("pathlib").Path("."))
+def test_zoo_path(robustness):
+    assert robustness.settings["zoo"] == "."
 """
     )
-    pytester.runpytest("-p", "no:xdist").assert_outcomes(passed=4)
-    pytester.runpytest("-n", "2").assert_outcomes(passed=4)  # (validated on the workers)
+    pytester.runpytest("-p", "no:xdist").assert_outcomes(passed=5)
+    pytester.runpytest("-n", "2").assert_outcomes(passed=5)  # (validated on the workers)
 
 
 def test_failed_tests_without_a_requirement_are_not_nothing_to_fix(pytester, capsys):

@@ -190,7 +190,7 @@ def _marker_value(opt: Option, value: Any) -> Any:
     value of another type (``episodes=2.7`` is not cut to 2, ``seeds="10"`` not split in
     two, a boolean is no count)."""
     many = opt.dest == "seeds" and isinstance(value, Iterable) and not isinstance(value, str)
-    items = list(value) if many else [value]
+    items = list(value) if many else [os.fspath(value) if isinstance(value, os.PathLike) else value]
     if not items or not all(
         isinstance(v, str) or (isinstance(v, Integral) and not isinstance(v, bool)) for v in items
     ):
