@@ -5,19 +5,33 @@
 # the queue again in the next session:
 #
 #   nohup setsid bash agents/pausable.sh .runs/queue.log bash agents/queue.sh > /dev/null 2>&1 &
+#   STEPS="reach-ddpg" nohup setsid bash agents/pausable.sh ...   (some steps, in this order)
+#
+# Steps that need a 40000-episode dataset (push: ~30 min to collect into .data/, which a
+# new checkout does not have) go first in a session, so the data is used before it ends.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="$PWD/.venv/bin:$PATH"
+STEPS=${STEPS:-"multiseed push reach-ddpg reach-gcsl reach-gofar"}
 step() { echo "[queue $(date +%T)] $*"; }
-# 1. issue 18 item 4: the multi-seed auto fix of FetchReach DDPG (seeds 1 and 2 trained
-#    with the zoo agent's recorded command into agents/FetchReach-v4/ddpg-seed<k>)
-step "multi-seed fix: FetchReach-v4/ddpg seeds 1 2"
-AGENTS="FetchReach-v4/ddpg" SEEDS="1 2" bash agents/make_multiseed_fix.sh auto
-step "done"
-# 2. issue 20 item 3: the plain FetchReach agents over 5 trained seeds, each with its zoo
-#    agent's recipe; one seed per reproduce call, kept in agents/FetchReach-v4/ as it
-#    finishes (and added to the zoo), so a session's end loses one seed at most
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
+
+# issue 18 item 4: the multi-seed auto fix of FetchReach DDPG (seeds 1 and 2 trained with
+# the zoo agent's recorded command into agents/FetchReach-v4/ddpg-seed<k>; done in session 18)
+multiseed() { AGENTS="FetchReach-v4/ddpg" SEEDS="1 2" bash agents/make_multiseed_fix.sh auto; }
+
+# issue 20 item 1 / issue 18: the FetchPush zoo moves to the exploring-expert recipe
+# (agents/FINDINGS.md: GoFAR 19.03 ± 0.36 over 5 seeds, DDPG 21.53 on seed 0), plain agents
+# first; each agent replaces its zoo entry as it finishes (make_zoo.sh resumes)
+push() {
+  OBJ_EPISODES=40000 OBJ_EXPERT=0.3 EXPERT_NOISE=0.2 EXPERT_RANDOM=0.3 SIMSR_SCALE= \
+    ALGOS="ddpg gcsl gofar" bash agents/make_zoo.sh FetchPush-v4
+}
+
+# issue 20 item 3: a plain FetchReach agent over 5 trained seeds with its zoo agent's
+# recipe; one seed per reproduce call, kept in agents/FetchReach-v4/ as it finishes (and
+# added to the zoo as FetchReach-v4/<algo>-seed<k>), so a session's end loses one seed at
+# most; seeds 1 and 2 of DDPG are the multi-seed fix's (the same recipe and settings)
 reach_seeds() {  # ALGO [reproduce options]
   local algo=$1; shift
   local out=.runs/reproduce-FetchReach-v4-$algo
@@ -35,15 +49,17 @@ reach_seeds() {  # ALGO [reproduce options]
   done
   robustcheck reproduce --env FetchReach-v4 --algo "$algo" --seeds 0-4 --threads 2 --out-dir "$out" "$@"
   cp "$out/reproduce.json" "agents/results/reproduce-FetchReach-v4-$algo.json"
-  step "reproduce FetchReach-v4 $algo: done"
 }
-# 3. issue 20 item 1 / issue 18: the FetchPush zoo moves to the exploring-expert recipe
-#    (agents/FINDINGS.md: GoFAR 19.03 ± 0.36 over 5 seeds, DDPG 21.53 on seed 0), plain
-#    agents first; each agent replaces its zoo entry as it finishes (make_zoo.sh resumes)
-step "FetchPush zoo on the exploring-expert recipe"
-OBJ_EPISODES=40000 OBJ_EXPERT=0.3 EXPERT_NOISE=0.2 EXPERT_RANDOM=0.3 SIMSR_SCALE= \
-  ALGOS="ddpg gcsl gofar" bash agents/make_zoo.sh FetchPush-v4
-reach_seeds ddpg
-reach_seeds gcsl --lr-actor 0.001
-reach_seeds gofar --patience 10
-step "queue done"
+
+for s in $STEPS; do
+  step "$s"
+  case $s in
+    multiseed) multiseed ;;
+    push) push ;;
+    reach-ddpg) reach_seeds ddpg ;;
+    reach-gcsl) reach_seeds gcsl --lr-actor 0.001 ;;
+    reach-gofar) reach_seeds gofar --patience 10 ;;
+    *) echo "unknown step $s" >&2; exit 2 ;;
+  esac
+  step "$s: done"
+done
