@@ -38,8 +38,10 @@ reach_seeds() {  # ALGO [reproduce options]
   mkdir -p "$out"
   for k in 0 1 2 3 4; do
     local kept=agents/FetchReach-v4/$algo-seed$k.safetensors
-    if [ -f "$kept" ] && [ ! -f "$kept.state" ]; then
-      for f in "$kept" "$kept".log.*; do [ -f "$out/$(basename "$f")" ] || cp "$f" "$out/"; done
+    # finished: in the zoo (`train` keeps its .state after the last epoch), or no .state
+    if in_zoo "FetchReach-v4/$algo-seed$k" || { [ -f "$kept" ] && [ ! -f "$kept.state" ]; }; then
+      rm -f "$out/$(basename "$kept").state"  # (what is kept is final: reproduce reuses it)
+      for f in "$kept" "$kept".log.*; do cp -f "$f" "$out/"; done
     else
       step "reproduce FetchReach-v4 $algo seed $k"
       robustcheck reproduce --env FetchReach-v4 --algo "$algo" --seeds "$k" --threads 2 --out-dir "$out" "$@"
