@@ -351,7 +351,7 @@ def _data_key(entry: dict[str, Any]) -> tuple[str, ...]:
     dataset was collected with may differ)."""
     from robustcheck.data.collect import command_recipe
 
-    r = command_recipe(entry.get("collect_command"))
+    r = command_recipe(entry.get("collect_command"), with_defaults=True)
     keys = ("env_id", "episodes", "expert_fraction", "expert_noise", "expert_random", "agent")
     return tuple(r.get(k, "") for k in keys)
 

@@ -135,7 +135,7 @@ def _data(entry: dict[str, Any]) -> dict[str, str] | None:
     from robustcheck.data.collect import command_recipe
 
     command = entry.get("collect_command")
-    return command_recipe(command) if command else None
+    return command_recipe(command, with_defaults=True) if command else None
 
 
 class Zoo:

@@ -476,3 +476,14 @@ def test_a_recorded_collect_command_is_read_as_argparse_read_it():
     )
     # an ambiguous prefix argparse refuses is not guessed at
     assert command_recipe("robustcheck collect --expert 0.3") == {}
+    # a default written out is the same recipe (reproduce writes --expert-fraction 0, the
+    # zoo's command leaves it out): its seeds group with the zoo agent's
+    from robustcheck.results import _data_key
+
+    base = "robustcheck collect --env FetchReach-v4 --episodes 2000 --seed 0 --out .data/a"
+    assert _data_key({"collect_command": base}) == _data_key(
+        {"collect_command": base.replace("--seed 0 --out .data/a", "--expert-fraction 0 --out b")}
+    )
+    assert _data_key({"collect_command": base}) != _data_key(
+        {"collect_command": base + " --expert-fraction 0.1"}
+    )

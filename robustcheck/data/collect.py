@@ -202,21 +202,30 @@ def _full_flag(word: str) -> str:
     return match[0] if len(match) == 1 else word
 
 
-def command_recipe(command: str | None) -> dict[str, str]:
+_RECIPE_DEFAULTS = {"expert_fraction": "0", "expert_noise": "0", "expert_random": "0"}
+"""What ``collect`` makes when these flags are left out (its argparse defaults)."""
+
+
+def command_recipe(command: str | None, with_defaults: bool = False) -> dict[str, str]:
     """The data-deciding flags of a recorded ``robustcheck collect`` command (a zoo
     entry's ``collect_command``), by :func:`recipe` field; numbers written canonically
     (``0.30`` → ``0.3``). Reads ``--flag value``, ``--flag=value`` and argparse's unique
-    abbreviations (``--expert-f``). Empty for no command.
+    abbreviations (``--expert-f``). Empty for no command. ``with_defaults``: the flags
+    left out as ``collect`` reads them (``--expert-fraction 0`` written or not is one
+    recipe: what two commands are compared by).
 
     Example:
         >>> command_recipe("robustcheck collect --env FetchPush-v4 --expert-f=0.30 "
         ...                "--out /tmp/x")
         {'env_id': 'FetchPush-v4', 'expert_fraction': '0.3'}
+        >>> r = command_recipe("robustcheck collect --env FetchReach-v4", with_defaults=True)
+        >>> r["expert_fraction"], r["expert_noise"], r["env_id"]
+        ('0', '0', 'FetchReach-v4')
     """
     words: list[str] = []
     for w in shlex.split(command or ""):
         words += w.split("=", 1) if w.startswith("--") and "=" in w else [w]
-    out = {}
+    out = dict(_RECIPE_DEFAULTS) if with_defaults and words else {}
     for flag, value in itertools.pairwise(_full_flag(w) for w in words):
         if flag in _RECIPE_FLAGS:
             with contextlib.suppress(ValueError):  # (not a number: kept as written)
