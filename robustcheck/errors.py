@@ -15,3 +15,16 @@ class UsageError(ValueError):
 
 class CheckpointError(UsageError):
     """A checkpoint file is missing, malformed, tampered with, or not a safetensors file."""
+
+
+def missing_zoo(path: object, given: str) -> UsageError:
+    """The error for a zoo directory a user named (``given``: ``--zoo``, ``$ROBUSTCHECK_ZOO``)
+    that is not there: a misspelt zoo would fall through to another zoo's agent of the
+    same name. (Here, import-light, so the pytest plugin refuses it at start too.)"""
+    from pathlib import Path
+
+    what = "is not a directory" if Path(str(path)).exists() else "does not exist"
+    return UsageError(
+        f"zoo directory {path} ({given}) {what}: give an existing zoo directory "
+        "(robustcheck zoo add --zoo DIR makes one)"
+    )

@@ -33,7 +33,7 @@ from filelock import FileLock
 from robustcheck import agents
 from robustcheck.agent import LoadedAgent
 from robustcheck.checkpoint import atomic_write_bytes, load_agent_file
-from robustcheck.errors import UsageError
+from robustcheck.errors import UsageError, missing_zoo
 
 DEFAULT_AGENT = "FetchReach-v4/ddpg"
 """The embedded default: what ``robustcheck scan`` attacks with no arguments."""
@@ -223,12 +223,7 @@ class Zoo:
 
     def _located(self) -> dict[str, tuple[dict[str, Any], ZooDir]]:
         for d in self.missing:
-            given = "--zoo" if d.source == "explicit" else "$" + ENV_VAR
-            what = "is not a directory" if d.path.exists() else "does not exist"
-            raise UsageError(
-                f"zoo directory {d.path} ({given}) {what}: give an existing zoo directory "
-                "(robustcheck zoo add --zoo DIR makes one)"
-            )
+            raise missing_zoo(d.path, "--zoo" if d.source == "explicit" else "$" + ENV_VAR)
         out: dict[str, tuple[dict[str, Any], ZooDir]] = {}
         for d in self.dirs:
             for name, entry in read_manifest(d.path).items():

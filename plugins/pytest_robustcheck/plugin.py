@@ -107,12 +107,11 @@ def pytest_configure(config: pytest.Config) -> None:
             check_device(device, _source(config, option("device")))
         except UsageError as e:
             raise pytest.UsageError(f"robustcheck: {e}") from None
-    for path, source in given_zoos(config):  # (robustcheck.zoo refuses them too, heavier)
+    for path, source in given_zoos(config):  # (at start: robustcheck.zoo is heavier)
         if not Path(path).is_dir():
-            raise pytest.UsageError(
-                f"robustcheck: zoo directory {path} ({source}) does not exist: give an "
-                "existing zoo directory"
-            )
+            from robustcheck.errors import missing_zoo
+
+            raise pytest.UsageError(f"robustcheck: {missing_zoo(path, source)}")
     report = report_path(config)
     if report and report.is_dir():
         raise pytest.UsageError(
