@@ -104,7 +104,7 @@ def pytest_configure(config: pytest.Config) -> None:
         from robustcheck.evaluation import check_device
 
         try:
-            check_device(device, _source(config, option("device")))
+            check_device(device, _given(config, option("device"))[1])
         except UsageError as e:
             raise pytest.UsageError(f"robustcheck: {e}") from None
     for path, source in given_zoos(config):  # (at start: robustcheck.zoo is heavier)
@@ -140,27 +140,22 @@ def report_path(config: pytest.Config) -> Path | None:
     return base / ini if not Path(ini).is_absolute() else Path(ini)
 
 
-def _source(config: pytest.Config, opt: Option) -> str:
-    """Where a run's value of ``opt`` comes from, as its messages name it."""
-    if config.getoption(f"robustcheck_{opt.dest}") is not None:
-        return f"--robustcheck-{opt.name}"
-    if os.environ.get(f"ROBUSTCHECK_{opt.dest.upper()}"):
-        return f"ROBUSTCHECK_{opt.dest.upper()}="
-    return f"ini robustcheck_{opt.dest} ="
+def _given(config: pytest.Config, opt: Option) -> tuple[Any, str]:
+    """The run's own value of ``opt`` (command line > env var > ini; ``None``: not given)
+    and where it came from, as messages name it."""
+    raw = config.getoption(f"robustcheck_{opt.dest}")
+    if raw is not None:
+        return raw, f"--robustcheck-{opt.name}"
+    env = f"ROBUSTCHECK_{opt.dest.upper()}"
+    if os.environ.get(env):
+        return os.environ[env], env
+    return config.getini(f"robustcheck_{opt.dest}") or None, f"ini robustcheck_{opt.dest}"
 
 
 def _setting(config: pytest.Config, opt: Option, marker: pytest.Mark | None) -> Any:
     """CLI > env var > ini > profile > marker > default, parsed with the option's type
     (``--robustcheck-profile fast`` is asked for on this run, so it beats a test's marker)."""
-    raw, source = config.getoption(f"robustcheck_{opt.dest}"), f"--robustcheck-{opt.name}"
-    if raw is None:
-        source = f"ROBUSTCHECK_{opt.dest.upper()}"
-        raw = os.environ.get(source) or None
-    if raw is None:
-        raw, source = (
-            config.getini(f"robustcheck_{opt.dest}") or None,
-            f"ini robustcheck_{opt.dest}",
-        )
+    raw, source = _given(config, opt)
     if raw is None:
         profile = config.getoption("robustcheck_profile") or config.getini("robustcheck_profile")
         if profile == "fast" and opt.dest in FAST_PROFILE:
