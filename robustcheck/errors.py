@@ -8,6 +8,8 @@ prints that message alone and exits with code 2; library callers get an ordinary
 
 from __future__ import annotations
 
+from pathlib import Path
+
 
 class UsageError(ValueError):
     """Bad input from the user: the message names the problem and how to fix it."""
@@ -21,8 +23,6 @@ def missing_zoo(path: object, given: str) -> UsageError:
     """The error for a zoo directory a user named (``given``: ``--zoo``, ``$ROBUSTCHECK_ZOO``)
     that is not there: a misspelt zoo would fall through to another zoo's agent of the
     same name. (Here, import-light, so the pytest plugin refuses it at start too.)"""
-    from pathlib import Path
-
     what = "is not a directory" if Path(str(path)).exists() else "does not exist"
     return UsageError(
         f"zoo directory {path} ({given}) {what}: give an existing zoo directory "
