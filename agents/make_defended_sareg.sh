@@ -28,6 +28,7 @@
 #   robustcheck fix FetchReach-v4/gofar-simsr   $F --min-return 19.25 --defense $D --out agents/FetchReach-v4/gofar-simsr+$D.safetensors
 #   robustcheck fix FetchPush-v4/ddpg           $F --min-return 8.16  --defense $D --out agents/FetchPush-v4/ddpg+$D.safetensors
 #   robustcheck fix FetchPush-v4/gcsl           $F --min-return 10.31 --defense $D --out agents/FetchPush-v4/gcsl+$D.safetensors
+#   robustcheck fix FetchPush-v4/gofar          $F --min-return T     --defense $D --out agents/FetchPush-v4/gofar+$D.safetensors
 #   robustcheck fix FetchPickAndPlace-v4/gcsl   $F --min-return 12.19 --defense $D --out agents/FetchPickAndPlace-v4/gcsl+$D.safetensors
 #   robustcheck fix FetchPickAndPlace-v4/gofar  $F --min-return 13.35 --defense $D --out agents/FetchPickAndPlace-v4/gofar+$D.safetensors
 #   done
@@ -63,7 +64,7 @@ DEFENSES=${*:-"sareg auto scaa"}
 # floor; without a threshold: 0.7 × the agent's clean return in the manifest (seeds 0-4)
 AGENTS=${AGENTS:-"FetchReach-v4/ddpg FetchReach-v4/gcsl FetchReach-v4/gofar
 FetchReach-v4/ddpg-simsr FetchReach-v4/gofar-simsr FetchPush-v4/ddpg FetchPush-v4/gcsl
-FetchPickAndPlace-v4/gcsl FetchPickAndPlace-v4/gofar"}
+FetchPush-v4/gofar FetchPickAndPlace-v4/gcsl FetchPickAndPlace-v4/gofar"}
 entry() { python -c "import json, robustcheck.zoo as z; print(json.dumps(z.Zoo.discover().entries()['$1']))"; }
 threshold() { entry "$1" | python -c "import json, sys; print(round(0.7 * json.load(sys.stdin)['clean']['mean'], 2))"; }
 # whether a fix outcome JSON measured the zoo's agent of that name as it is now (not one

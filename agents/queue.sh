@@ -7,12 +7,14 @@
 #   nohup setsid bash agents/pausable.sh .runs/queue.log bash agents/queue.sh > /dev/null 2>&1 &
 #   STEPS="reach-ddpg" nohup setsid bash agents/pausable.sh ...   (some steps, in this order)
 #
-# Steps that need a 40000-episode dataset (push: ~30 min to collect into .data/, which a
-# new checkout does not have) go first in a session, so the data is used before it ends.
+# Steps that need a 40000-episode dataset (push*, pick: ~45 min to collect into .data/,
+# which a new checkout does not have) go first in a session, so the data is used before
+# it ends. (Edit this file by replacing it, e.g. `git checkout`, never in place: a running
+# bash reads its script as it goes.)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="$PWD/.venv/bin:$PATH"
-STEPS=${STEPS:-"multiseed push reach-ddpg reach-gcsl reach-gofar"}
+STEPS=${STEPS:-"multiseed push push-fix push-multiseed pick push-defences reach-ddpg reach-gcsl reach-gofar"}
 step() { echo "[queue $(date +%T)] $*"; }
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
 
@@ -26,6 +28,22 @@ multiseed() { AGENTS="FetchReach-v4/ddpg" SEEDS="1 2" bash agents/make_multiseed
 push() {
   OBJ_EPISODES=40000 OBJ_EXPERT=0.3 EXPERT_NOISE=0.2 EXPERT_RANDOM=0.3 SIMSR_SCALE= \
     ALGOS="ddpg gcsl gofar" bash agents/make_zoo.sh FetchPush-v4
+}
+
+# issue 18: the Table 3 analogue's object-task rows on the rebuilt FetchPush agents (the
+# attack-matched fix first, the column the README quotes; then SAReg and SCAA alone), and
+# item 4's multi-seed verdict on Push DDPG (seeds 1, 2 trained with its recorded command);
+# all on the push step's dataset (a new checkout collects it again first, ~45 min)
+PUSH_AGENTS="FetchPush-v4/ddpg FetchPush-v4/gcsl FetchPush-v4/gofar"
+push_fix() { AGENTS=$PUSH_AGENTS bash agents/make_defended_sareg.sh auto; }
+push_multiseed() { AGENTS="FetchPush-v4/ddpg" SEEDS="1 2" bash agents/make_multiseed_fix.sh auto; }
+push_defences() { AGENTS=$PUSH_AGENTS bash agents/make_defended_sareg.sh sareg scaa; }
+
+# issue 20 item 1: the FetchPickAndPlace zoo on the same exploring-expert recipe
+# (agents/FINDINGS.md: DDPG 18.27 on seed 0, the paper 14.82)
+pick() {
+  OBJ_EPISODES=40000 OBJ_EXPERT=0.3 EXPERT_NOISE=0.2 EXPERT_RANDOM=0.3 SIMSR_SCALE= \
+    ALGOS="ddpg gcsl gofar" bash agents/make_zoo.sh FetchPickAndPlace-v4
 }
 
 # issue 20 item 3: a plain FetchReach agent over 5 trained seeds with its zoo agent's
@@ -58,6 +76,10 @@ for s in $STEPS; do
   case $s in
     multiseed) multiseed ;;
     push) push ;;
+    push-fix) push_fix ;;
+    push-multiseed) push_multiseed ;;
+    push-defences) push_defences ;;
+    pick) pick ;;
     reach-ddpg) reach_seeds ddpg ;;
     reach-gcsl) reach_seeds gcsl --lr-actor 0.001 ;;
     reach-gofar) reach_seeds gofar --patience 10 ;;
