@@ -109,7 +109,8 @@ def plot_training(
 def plot_fix(path: str | Path, o: FixOutcome) -> None:
     """Clean and attacked returns per epoch, one panel per stage the fix ran (fine-tuning,
     and training from scratch when that ran too; epoch 0: the input), thresholds dashed,
-    each stage's best epoch marked."""
+    each stage's best epoch marked. Where epochs were chosen on held-out seeds, the input's
+    point (measured on the verdict's seeds) stands apart from the epochs' lines."""
     from robustcheck.fix.outcome import FROM_SCRATCH  # (the fix's modules: only when plotting one)
     from robustcheck.options import seeds_text
 
@@ -133,10 +134,26 @@ def plot_fix(path: str | Path, o: FixOutcome) -> None:
             for i, c in enumerate(o.before[1:])
         ]
         for label, start, returns, thr in series:
-            (line,) = ax.plot(x, [start, *returns], marker="o", label=label)
+            if o.select_seeds:
+                # epochs were measured on the selection seeds, the input (epoch 0) on the
+                # verdict's: a hollow point, not joined to them, so no line mixes the two
+                (line,) = ax.plot(x[1:], returns, marker="o", label=label)
+                ax.plot([0], [start], marker="o", mfc="none", ls="", color=line.get_color())
+            else:
+                (line,) = ax.plot(x, [start, *returns], marker="o", label=label)
             if thr is not None:
                 ax.axhline(thr, ls="--", lw=0.8, color=line.get_color())
         ax.plot([], [], ls="--", lw=0.8, color="0.4", label="threshold (clean: its floor)")
+        if o.select_seeds:
+            ax.plot(
+                [],
+                [],
+                marker="o",
+                mfc="none",
+                ls="",
+                color="0.4",
+                label="the input, on the verdict's seeds",
+            )
         if selected is not None:
             kept = stage == o.stage and o.out is not None
             mark = "kept epoch" if kept else "its best epoch (not kept)"
