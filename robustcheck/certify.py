@@ -149,7 +149,8 @@ def empirical_change(
         space=threat.space,
         eps_goal=threat.eps_goal,
         steps=steps,
-        step=2.5 * threat.eps / steps,
+        # (ε = 0 with a goal ball: the step is the goal's, which perturb scales from it)
+        step=2.5 * (threat.eps or threat.eps_goal or 0.0) / steps,
     )
     attacks: list[ActionChange] = [
         ActionChange(coord=i, sign=sign, **common)

@@ -6,11 +6,15 @@ it is parsed as JSON only, never unpickled. ``robustcheck fix --from-report`` us
 
 from __future__ import annotations
 
+import hashlib
 import json
+import re
+from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from robustcheck.attacks import NoAttack
 from robustcheck.errors import UsageError
 from robustcheck.fix import Requirement
 from robustcheck.zoo import Zoo
@@ -75,7 +79,34 @@ def load_report(path: str | Path) -> dict[str, Any]:
     for i, rec in enumerate(doc["evaluations"]):
         if not isinstance(rec, dict) or any(k not in rec for k in need):
             raise UsageError(f"{p}: evaluation #{i} lacks one of {', '.join(need)}")
+        bad = _bad_field(rec)
+        if bad:
+            raise UsageError(
+                f"{p}: evaluation #{i} has a bad {bad}: re-run the tests with "
+                "--robustcheck-report for a fresh report"
+            )
     return doc
+
+
+def _is_int(x: object) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _bad_field(rec: dict[str, Any]) -> str | None:
+    """The first field of a report record whose type is not the plugin's, if any (a hand-
+    edited or foreign file would otherwise fail deep inside the fixer)."""
+    number = (int, float)
+    checks = {
+        "agent": isinstance(rec["agent"], str),
+        "env_id": isinstance(rec["env_id"], str),
+        "attack": isinstance(rec["attack"], str),
+        "seeds": isinstance(rec["seeds"], list) and all(_is_int(x) for x in rec["seeds"]),
+        "episodes": _is_int(rec["episodes"]) and rec["episodes"] >= 1,
+        "min_return": rec["min_return"] is None
+        or (isinstance(rec["min_return"], number) and not isinstance(rec["min_return"], bool)),
+        "passed": rec["passed"] is None or isinstance(rec["passed"], bool),
+    }
+    return next((f"{k} ({rec[k]!r})" for k, ok in checks.items() if not ok), None)
 
 
 @dataclass(frozen=True)
@@ -101,20 +132,22 @@ class FailureGroup:
     vecnormalize: str | None = None
     """The VecNormalize file its SB3 zip was tested with (``None``: none)."""
     skipped: tuple[str, ...] = ()
-    """Its tests whose failing requirement is a success rate alone (``min_success``): the
-    fixer hardens the return thresholds, and says it leaves these."""
+    """Its failing tests the fixer does not harden for, each as ``"test: why"`` (a success
+    rate alone, a clean-return threshold, an attack spec this process does not know): they
+    are said, and keep the run from reading fixed, while its other requirements are fixed."""
 
 
 def group_failures(records: list[dict[str, Any]], zoo: Zoo | None = None) -> list[FailureGroup]:
     """Failing records, grouped per (agent, env, env kwargs), in report order. An agent that
     cannot be fixed from the report (its recorded file changed since, or is gone and the
     name is no agent of ``zoo``, or the tests ran an object with no file) is kept with a
-    ``problem``, not raised, so a mixed report still fixes the others."""
+    ``problem``, not raised, so a mixed report still fixes the others; a record the fixer
+    does not harden for (:func:`_set_aside`) is kept in its group's ``skipped``."""
     from robustcheck.checkpoint import file_sha256
 
-    groups: dict[tuple[str, str, str, str | None], FailureGroup] = {}
-    success_only: dict[tuple[str, str, str, str | None], list[str]] = {}
-    success_agent: dict[tuple[str, str, str, str | None], str] = {}
+    Key = tuple[str, str, str, str | None]
+    groups: dict[Key, FailureGroup] = {}
+    aside: dict[Key, tuple[str, list[str]]] = {}  # (agent name, "test: why" lines)
     for rec in records:
         ref, problem = rec["agent"], None
         path = rec.get("agent_path")
@@ -130,16 +163,12 @@ def group_failures(records: list[dict[str, Any]], zoo: Zoo | None = None) -> lis
         vn = rec.get("vecnormalize") or {}
         kwargs = rec.get("env_kwargs") or None
         key = (ref, rec["env_id"], json.dumps(kwargs, sort_keys=True), vn.get("path"))
-        if rec["min_return"] is None:  # a success-rate requirement alone (min_success): the
-            # fixer hardens for returns (the agent's return failures, if any), and says so
-            test = rec.get("test", rec["agent"])
-            if test not in success_only.setdefault(key, []):
-                success_only[key].append(test)
-            success_agent.setdefault(key, rec["agent"])
+        req, why = _set_aside(rec)
+        if req is None:
+            lines = aside.setdefault(key, (rec["agent"], []))[1]
+            if why not in lines:
+                lines.append(why)
             continue
-        req = Requirement(
-            rec["attack"], float(rec["min_return"]), tuple(rec["seeds"]), int(rec["episodes"])
-        )
         if vn and not problem:  # part of the agent: the zip alone is another agent
             problem = _vecnormalize_problem(vn)
         group = groups.setdefault(
@@ -150,16 +179,66 @@ def group_failures(records: list[dict[str, Any]], zoo: Zoo | None = None) -> lis
         )
         if req not in group.reqs:
             group.reqs.append(req)
-    for key, tests in success_only.items():
-        why = (
-            f"{', '.join(tests)} require(s) a success rate only (min_success): the fixer "
-            "hardens for a return threshold; add min_return= or max_drop= to it"
-        )
+    for key, (agent, lines) in aside.items():
         if key in groups:  # hardened for its return thresholds; these are said, not dropped
-            groups[key] = replace(groups[key], skipped=tuple(tests))
+            groups[key] = replace(groups[key], skipped=tuple(lines))
         else:
-            groups[key] = FailureGroup(success_agent[key], key[1], key[0], [], why)
+            groups[key] = FailureGroup(agent, key[1], key[0], [], "; ".join(lines))
     return [_unloadable(g, zoo or Zoo.discover()) for g in groups.values()]
+
+
+def _set_aside(rec: dict[str, Any]) -> tuple[Requirement | None, str]:
+    """A failing record's requirement, or ``None`` and why the fixer does not harden for
+    it, as ``"test: why"``: a success rate alone (the fixer hardens return thresholds), a
+    clean-return threshold (hardening against attacks cannot raise it), or an attack this
+    process does not know (a custom kind registered in the tests' process only)."""
+    test = rec.get("test", rec["agent"])
+    if rec["min_return"] is None:
+        return None, (
+            f"{test}: requires a success rate alone (min_success), and the fixer hardens for "
+            "a return threshold: add min_return= or max_drop= to it"
+        )
+    try:
+        req = Requirement(
+            rec["attack"], float(rec["min_return"]), tuple(rec["seeds"]), int(rec["episodes"])
+        )
+    except UsageError as e:
+        return None, f"{test}: {e}"
+    if isinstance(req.attack, NoAttack):
+        return None, (
+            f"{test}: the agent misses min_return {req.min_return:g} without any attack; "
+            "hardening against attacks cannot raise its clean return: retrain it (or lower "
+            "the threshold)"
+        )
+    return req, ""
+
+
+def fixed_names(groups: list[FailureGroup]) -> list[str]:
+    """The hardened agents' file names, one per group, all distinct: the report's agent
+    name (``FetchReach-v4/ddpg`` → ``FetchReach-v4__ddpg.hardened.safetensors``), a file
+    agent's stem (``models/sac.zip`` → ``sac.hardened.safetensors``); where two groups
+    would share one (an agent tested on two envs or env kwargs, two files of one stem),
+    each of them gets its env id and a digest of what tells it apart.
+
+    Example:
+        >>> a = FailureGroup("FetchReach-v4/ddpg", "FetchReach-v4", "agents/x/ddpg.safetensors", [])
+        >>> fixed_names([a, replace(a, agent="FetchPush-v4/ddpg")])
+        ['FetchReach-v4__ddpg.hardened.safetensors', 'FetchPush-v4__ddpg.hardened.safetensors']
+    """
+
+    def base(g: FailureGroup) -> str:
+        name = Path(g.agent).stem if g.agent.endswith((".safetensors", ".zip")) else g.agent
+        return re.sub(r"[^\w.+-]", "_", name.replace("/", "__").replace("\\", "__"))
+
+    bases = [base(g) for g in groups]
+    shared = Counter(bases)
+    names = []
+    for g, b in zip(groups, bases, strict=True):
+        if shared[b] > 1:
+            what = json.dumps([g.ref, g.env_id, g.env_kwargs, g.vecnormalize], sort_keys=True)
+            b = f"{b}-{g.env_id}-{hashlib.sha256(what.encode()).hexdigest()[:8]}"
+        names.append(f"{b}.hardened.safetensors")
+    return names
 
 
 def _unloadable(g: FailureGroup, zoo: Zoo) -> FailureGroup:
@@ -192,12 +271,3 @@ def _vecnormalize_problem(vn: dict[str, Any]) -> str | None:
             "differs): re-run the tests to get a fresh report"
         )
     return None
-
-
-def fixed_name(agent_ref: str) -> str:
-    """File name of a hardened agent: ``FetchReach-v4/ddpg`` →
-    ``FetchReach-v4__ddpg.hardened.safetensors``, ``models/sac.zip`` →
-    ``sac.hardened.safetensors``."""
-    is_file = agent_ref.endswith((".safetensors", ".zip"))
-    stem = Path(agent_ref).stem if is_file else agent_ref
-    return stem.replace("/", "__").replace("\\", "__") + ".hardened.safetensors"

@@ -56,6 +56,18 @@ def test_attack_stays_in_its_ball_and_on_its_target(make, target, space, reach_a
         assert torch.equal(ga, g)
 
 
+@pytest.mark.parametrize("spec", ["scr-pgd(eps=0, target=both, eps_goal=0.1)",
+                                  "sa-pgd(eps=0, target=both, eps_goal=0.1)"])  # fmt: skip
+def test_a_goal_ball_alone_is_attacked_not_stepped_by_zero(spec, reach_agent, reach_batch):
+    """ε = 0 with a goal radius: the state stays, the goal moves inside its own ball (its
+    step from ε_goal; an ε-derived step of 0 left the "attacked" return the clean one)."""
+    s, g = reach_batch
+    sa, ga = parse(spec).perturb(reach_agent, s, g)
+    dg = (ga - g).abs()
+    assert torch.equal(sa, s)
+    assert dg.max() > 0 and (dg <= 0.1 * reach_agent.g_norm.std + 1e-5).all()
+
+
 def _scr_loss(atk, agent, s, g, sa, ga):
     return atk.loss(agent, s, g, sa, ga).mean().item()
 

@@ -226,6 +226,16 @@ def test_fix_from_a_real_pytest_report(capsys, tmp_path, small_reach_data):
                      min_return=MIN_RETURN)  # fmt: skip
 
 
+GOOD = {"agent": "a", "env_id": "FetchReach-v4", "attack": SCR, "seeds": [0], "episodes": 2,
+        "min_return": 20.0, "passed": False}  # fmt: skip
+BAD = ({"seeds": 0}, {"seeds": [0, True]}, {"episodes": "ten"}, {"episodes": 0},
+       {"min_return": "x"}, {"passed": "no"}, {"attack": None})  # fmt: skip
+
+
+def _report(*recs: dict) -> bytes:
+    return json.dumps({"version": 1, "evaluations": list(recs)}).encode()
+
+
 @pytest.mark.parametrize(
     "content, msg",
     [
@@ -233,6 +243,8 @@ def test_fix_from_a_real_pytest_report(capsys, tmp_path, small_reach_data):
         (pickle.dumps({"version": 1}), "not a robustcheck report"),
         (json.dumps({"version": 2, "evaluations": []}).encode(), "expected"),
         (json.dumps({"version": 1, "evaluations": [{"agent": "x"}]}).encode(), "lacks"),
+        # (hand-edited or foreign records: one line, not a traceback from inside the fixer)
+        *[(_report(GOOD | bad), f"evaluation #0 has a bad {next(iter(bad))}") for bad in BAD],
     ],
 )
 def test_bad_reports_are_refused(capsys, tmp_path, content, msg):
@@ -703,6 +715,48 @@ def test_a_reports_env_kwargs_group_and_reach_the_fix():
         [rec, {**rec, "env_kwargs": {"continuing_task": False}}, {**rec, "env_kwargs": None}]
     )
     assert [g.env_kwargs for g in groups] == [None, {"continuing_task": False}]
+
+
+def test_a_report_sets_aside_what_the_fixer_cannot_harden_and_fixes_the_rest():
+    """A clean-return threshold, a success rate alone and an attack this process does not
+    know are named in the agent's group; its attack failures are still fixed."""
+    from robustcheck.report import group_failures
+
+    rec = {"agent": ZOO, "env_id": "FetchReach-v4", "attack": SCR, "seeds": [0],
+           "episodes": 2, "min_return": 20.0, "passed": False, "test": "t::scr"}  # fmt: skip
+    (group,) = group_failures(
+        [rec, {**rec, "attack": "none", "min_return": 25.0, "test": "t::clean"},
+         {**rec, "min_return": None, "min_success": 1.0, "test": "t::success"},
+         {**rec, "attack": "mine(eps=0.1)", "test": "t::custom"}]
+    )  # fmt: skip
+    assert [str(r.attack) for r in group.reqs] == [str(Requirement(SCR, 20.0).attack)]
+    assert not group.problem
+    why = dict(line.split(": ", 1) for line in group.skipped)
+    assert list(why) == ["t::clean", "t::success", "t::custom"]
+    assert "without any attack" in why["t::clean"] and "min_success" in why["t::success"]
+    assert "mine" in why["t::custom"]
+    (alone,) = group_failures([{**rec, "attack": "none", "min_return": 25.0}])
+    assert alone.problem and "without any attack" in alone.problem and not alone.reqs
+
+
+def test_hardened_agents_of_a_report_get_distinct_names():
+    """Two zoo agents of one algorithm (whose files share a stem), and one agent on two
+    envs, would otherwise be written to one file, the second over the first."""
+    from robustcheck.report import FailureGroup, fixed_names
+
+    reach = FailureGroup(
+        "FetchReach-v4/ddpg", "FetchReach-v4", "agents/FetchReach-v4/ddpg.safetensors", []
+    )
+    push = FailureGroup(
+        "FetchPush-v4/ddpg", "FetchPush-v4", "agents/FetchPush-v4/ddpg.safetensors", []
+    )
+    zips = [FailureGroup("sac", "E-v0", f"{d}/sac.zip", []) for d in ("a", "b")]
+    kw = FailureGroup("sac", "E-v0", "a/sac.zip", [], env_kwargs={"continuing_task": False})
+    names = fixed_names([reach, push, *zips, kw])
+    assert names[:2] == ["FetchReach-v4__ddpg.hardened.safetensors",
+                         "FetchPush-v4__ddpg.hardened.safetensors"]  # fmt: skip
+    assert len(set(names)) == 5 and all(n.startswith("sac-E-v0-") for n in names[2:])
+    assert fixed_names(zips[:1]) == ["sac.hardened.safetensors"]
 
 
 def test_a_library_fix_config_is_checked_as_the_command_line_is():

@@ -274,7 +274,8 @@ def test_the_markers_threshold(robustness):  # the marker's min_return is a requ
 
     (group,) = group_failures(read_report(report))  # one agent; the success test adds nothing
     assert [r.min_return for r in group.reqs] == [recs["test_drop"]["min_return"]]
-    assert group.skipped == (recs["test_success"]["test"],)  # ... but is named, not dropped
+    (line,) = group.skipped  # ... but is named, not dropped
+    assert line.startswith(recs["test_success"]["test"] + ": ") and "min_success" in line
     assert recs["test_drop"]["max_drop"] == 0.01  # (the JSON tells max_drop from min_return)
 
 

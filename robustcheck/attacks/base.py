@@ -207,11 +207,15 @@ class GradientAttack(Attack):
         r = self.radius(agent).to(x.device)
         s_scale, g_scale = (t.to(x.device) for t in self.scales(agent))
         alpha = self.step if self.step is not None else self.eps / self.steps
+        goal_alpha = alpha
+        if self.target == "both" and self.eps_goal is not None:
+            if self.eps > 0:  # the same step relative to each part's ball
+                goal_alpha = alpha * self.eps_goal / self.eps
+            elif self.step is None:  # (ε = 0: the goal's own ball sets the default step)
+                goal_alpha = self.eps_goal / self.steps
         # Step α in ε's space, on the perturbed dims only (r > 0).
-        scale = torch.cat([s_scale, g_scale])
-        a_vec = scale * alpha * (r > 0)
-        if self.target == "both" and self.eps_goal is not None and self.eps > 0:
-            a_vec[obs_dim:] *= self.eps_goal / self.eps
+        unit = torch.cat([s_scale, g_scale])
+        a_vec = torch.cat([s_scale * alpha, g_scale * goal_alpha]) * (r > 0)
         adv = x.clone()
         if self.random_start:
             if noise is None:
@@ -224,7 +228,7 @@ class GradientAttack(Attack):
                 s_adv, g_adv = split(adv, obs_dim)
                 loss = self.loss(agent, s, g, s_adv, g_adv, ctx).sum()
                 (grad,) = torch.autograd.grad(loss, adv)
-                # the gradient in ε's space is ∂L/∂x · scale (x = centre + scale · z)
-                step = grad.sign() if self.update == "sign" else grad * scale
+                # the gradient in ε's space is ∂L/∂x · unit (x = centre + unit · z)
+                step = grad.sign() if self.update == "sign" else grad * unit
                 adv = x + torch.clamp(adv.detach() - a_vec * step - x, -r, r)
         return split(adv.detach(), obs_dim)

@@ -246,7 +246,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     from robustcheck.fix.outcome import CANNOT_FIX
     from robustcheck.plots import plot_fix
     from robustcheck.report import (
-        fixed_name,
+        fixed_names,
         group_failures,
         load_report,
         read_report,
@@ -320,6 +320,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     outcomes = []
     zoo = zoo_of(args)
     groups = group_failures(failing, zoo)
+    names = fixed_names(groups)
     ray_done: dict[int, FixOutcome] = {}
     if args.ray is not None:  # the fixes as Ray tasks, one per agent (a shared filesystem)
         from robustcheck.distributed import run_tasks
@@ -329,7 +330,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         if todo:
             out_dir.mkdir(parents=True, exist_ok=True)
         calls = (
-            (groups[i].ref, groups[i].reqs, str(out_dir / fixed_name(groups[i].ref)), cfg,
+            (groups[i].ref, groups[i].reqs, str(out_dir / names[i]), cfg,
              _fix_options(args, ctx, groups[i].env_id,
                           args.export if agents.is_sb3_zip(groups[i].ref) else None,
                           groups[i].env_kwargs, groups[i].vecnormalize))
@@ -337,12 +338,9 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         )  # fmt: skip
         ray_done = dict(zip(todo, run_tasks(fix_task, calls, args.ray), strict=True))
     for i, group in enumerate(groups):
-        out = out_dir / fixed_name(group.ref)
-        if group.skipped:
-            console.print(
-                f"note: {group.agent}: {', '.join(group.skipped)} require(s) a success rate "
-                "alone (min_success), which the fixer does not harden for; re-run them after"
-            )
+        out = out_dir / names[i]
+        for line in group.skipped:
+            console.print(f"note: {group.agent}: left as it is: {line}", soft_wrap=True)
         export = args.export if agents.is_sb3_zip(group.ref) else None
         try:
             if group.problem:
