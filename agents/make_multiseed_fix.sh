@@ -22,7 +22,7 @@ SEEDS=${SEEDS:-"1 2"}
 AGENTS=${AGENTS:-"FetchReach-v4/ddpg FetchPush-v4/ddpg FetchPickAndPlace-v4/gofar"}
 DEFENSES=${*:-auto}
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
-recipe_tag() { python -c "import robustcheck.zoo as z, robustcheck.results as r; print(r.recipe_tag(z.Zoo.discover().entries()['$1']))"; }
+recipe_tag() { python -c "import robustcheck.zoo as z, robustcheck.results_fix as r; print(r.recipe_tag(z.Zoo.discover().entries()['$1']))"; }
 threshold() { python -c "import robustcheck.zoo as z; print(round(0.7 * z.Zoo.discover().entries()['$1']['clean']['mean'], 2))"; }
 collect_cmd() { python -c "import robustcheck.zoo as z; print(z.Zoo.discover().entries()['$1'].get('collect_command') or '')"; }
 pairs=""
@@ -34,7 +34,7 @@ for base in $AGENTS; do
   [ -z "$data" ] || [ -d "$data" ] || [[ "$cmd" != "robustcheck collect "* ]] || $cmd
   for k in $SEEDS; do
     # named for the zoo agent's data recipe where it is not the paper's
-    # (FetchPush-v4/ddpg-e0.3-n0.2-r0.3-seed1: robustcheck.results.recipe_tag)
+    # (FetchPush-v4/ddpg-e0.3-n0.2-r0.3-seed1: robustcheck.results_fix.recipe_tag)
     name="$base$(recipe_tag "$base")-seed$k"; file="agents/$name.safetensors"
     if ! in_zoo "$name"; then
       # the zoo agent's recorded training with this seed and output, on both cores

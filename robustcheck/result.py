@@ -16,6 +16,15 @@ MAX_RETURN = max_return(EPISODE_STEPS)
 step): ≈ 31.8. Other horizons: :func:`robustcheck.envs.max_return`, ``Result.max_return``."""
 
 
+def space_note(space: str | None, stats_source: str | None = None) -> str:
+    """What ε's space is, as every table says it: ``"ε in the normalised input space
+    (statistics: …)"`` or ``"ε in the raw observation space"``."""
+    if space == "raw":
+        return "ε in the raw observation space"
+    of_stats = f" (statistics: {stats_source})" if stats_source else ""
+    return f"ε in the normalised input space{of_stats}"
+
+
 @dataclass
 class Result:
     """One evaluation: an agent on an env under one attack, over seeds × episodes.

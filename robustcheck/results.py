@@ -24,7 +24,13 @@ from robustcheck.distributed import run_tasks
 from robustcheck.envs import FETCH_ENV_IDS
 from robustcheck.plots import pyplot, save_png
 from robustcheck.reference import do_nothing_return
-from robustcheck.results_fix import RECIPE_SUFFIX, SEED_NAME, defence_seeds_table, defence_table
+from robustcheck.results_fix import (
+    RECIPE_SUFFIX,
+    SEED_NAME,
+    defence_seeds_table,
+    defence_table,
+    seed_zero,
+)
 from robustcheck.scan import check_one_pass, scan
 from robustcheck.zoo import Zoo, read_manifest, scan_path, stale_defended
 
@@ -211,7 +217,7 @@ def write_results(
     floors = json.loads((root / "results" / "floors.json").read_text())
     lines += ["", "### By defence: one requirement for every attack (`fix --defense`)", ""]
     lines += defence_table(every, floors, root / "results", MIN_MARGIN)
-    if over_seeds := defence_seeds_table(root / "results", every):
+    if over_seeds := defence_seeds_table(root / "results", every, manifest):
         lines += ["", *over_seeds]
     lines += ["", "## The agents: data, training and the critic SA attacks used", ""]
     lines += agents_table(read_manifest(root), every)
@@ -325,27 +331,6 @@ def seed_groups(scans: dict[str, dict]) -> dict[str, list[str]]:
     return {b: ns for b, ns in groups.items() if len(ns) >= 2}
 
 
-def recipe_tag(entry: dict[str, Any]) -> str:
-    """The suffix the seed groups of a manifest entry's data recipe are named with
-    (:func:`~robustcheck.reproduce.recipe_suffix` of its collect command's share and
-    exploration; see :data:`RECIPE_SUFFIX`).
-
-    Example:
-        >>> recipe_tag({"env_id": "FetchPush-v4", "collect_command": "robustcheck collect "
-        ...             "--env FetchPush-v4 --expert-fraction 0.3 --expert-noise 0.2 "
-        ...             "--expert-random 0.3 --seed 0"})
-        '-e0.3-n0.2-r0.3'
-    """
-    from robustcheck.data.collect import command_recipe
-    from robustcheck.reproduce import recipe_suffix
-
-    r = command_recipe(entry.get("collect_command"))
-    share, noise, rand = (
-        float(r.get(k, 0)) for k in ("expert_fraction", "expert_noise", "expert_random")
-    )
-    return recipe_suffix(entry["env_id"], share, noise, rand)
-
-
 def _data_key(entry: dict[str, Any]) -> tuple[str, ...]:
     """What must agree between a plain agent's data and its seed group's (the seed each
     dataset was collected with may differ)."""
@@ -380,12 +365,11 @@ def claims_over_seeds(
     its own in everything but the collection seed, so a group of another recipe tried
     beside it does not stand in for it."""
     chosen, unlike = {}, []
-    for name, entry in manifest.items():
-        if "+" in name or SEED_NAME.match(name) or RECIPE_SUFFIX.search(name):
+    for base in groups:
+        name = seed_zero(base, manifest)
+        if name is None:
             continue
-        base = name + recipe_tag(entry)
-        if base not in groups:
-            continue
+        entry = manifest[name]
         if all(_data_key(manifest.get(n, {})) == _data_key(entry) for n in groups[base]):
             chosen[name] = base
         else:  # named for the recipe, but some seed's data differs (e.g. its episodes)

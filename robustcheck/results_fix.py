@@ -31,6 +31,43 @@ RECIPE_SUFFIX = re.compile(r"-e[0-9.]+(-n[0-9.]+)?(-r[0-9.]+)?$")
 :func:`robustcheck.reproduce.recipe_suffix`)."""
 
 
+def recipe_tag(entry: dict[str, Any]) -> str:
+    """The suffix the seed groups of a manifest entry's data recipe are named with
+    (:func:`~robustcheck.reproduce.recipe_suffix` of its collect command's share and
+    exploration; see :data:`RECIPE_SUFFIX`).
+
+    Example:
+        >>> recipe_tag({"env_id": "FetchPush-v4", "collect_command": "robustcheck collect "
+        ...             "--env FetchPush-v4 --expert-fraction 0.3 --expert-noise 0.2 "
+        ...             "--expert-random 0.3 --seed 0"})
+        '-e0.3-n0.2-r0.3'
+    """
+    from robustcheck.data.collect import command_recipe
+    from robustcheck.reproduce import recipe_suffix
+
+    r = command_recipe(entry.get("collect_command"))
+    share, noise, rand = (
+        float(r.get(k, 0)) for k in ("expert_fraction", "expert_noise", "expert_random")
+    )
+    return recipe_suffix(entry["env_id"], share, noise, rand)
+
+
+def seed_zero(base: str, manifest: dict[str, dict[str, Any]]) -> str | None:
+    """The zoo agent that stands for the seed group ``base`` (``FetchPush-v4/gofar-e0.3``:
+    the names ``<base>-seed<k>``): the plain agent of the name without the recipe suffix,
+    when the group is named for that agent's own data recipe (:func:`recipe_tag`); else
+    ``None``, so a group of another recipe tried beside it is not joined to it.
+
+    Example:
+        >>> reach = {"FetchReach-v4/ddpg": {"env_id": "FetchReach-v4"}}
+        >>> seed_zero("FetchReach-v4/ddpg", reach), seed_zero("FetchReach-v4/ddpg-e0.3", reach)
+        ('FetchReach-v4/ddpg', None)
+    """
+    plain = RECIPE_SUFFIX.sub("", base)
+    entry = manifest.get(plain)
+    return plain if entry is not None and plain + recipe_tag(entry) == base else None
+
+
 def read_fixes(
     results_dir: Path, scans: dict[str, dict] | None = None
 ) -> dict[tuple[str, str], dict[str, Any]]:
@@ -174,10 +211,15 @@ def seeds_cell(docs: list[dict[str, Any]]) -> str:
     return text
 
 
-def defence_seeds_table(results_dir: Path, scans: dict[str, dict] | None = None) -> list[str]:
-    """Markdown lines: the fixes of an agent's training seeds (``<agent>-seed<k>``, with
-    the agent itself as seed 0) aggregated per defence; empty when none were run. With
-    ``scans``, only outcomes measured on the agents the zoo holds now."""
+def defence_seeds_table(
+    results_dir: Path,
+    scans: dict[str, dict] | None = None,
+    manifest: dict[str, dict[str, Any]] | None = None,
+) -> list[str]:
+    """Markdown lines: the fixes of an agent's training seeds (``<agent>-seed<k>``)
+    aggregated per defence, with the zoo agent of ``manifest`` standing for the group
+    (:func:`seed_zero`) as its seed 0 unless the group has its own ``-seed0``; empty when
+    none were run. With ``scans``, only outcomes measured on the agents the zoo holds now."""
     fixes = read_fixes(results_dir, scans)
     groups: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for (agent, column), doc in fixes.items():
@@ -186,10 +228,11 @@ def defence_seeds_table(results_dir: Path, scans: dict[str, dict] | None = None)
             groups.setdefault(m["base"], {}).setdefault(column, []).append(doc)
     if not groups:
         return []
-    for base, columns in groups.items():  # seed 0: the zoo's agent itself
-        plain = RECIPE_SUFFIX.sub("", base)  # (a group named for its recipe: the zoo agent's)
+    for base, columns in groups.items():  # seed 0: the zoo's agent of that recipe
+        plain = seed_zero(base, manifest or {})
         for column, docs in columns.items():
-            if (plain, column) in fixes:
+            own_seed0 = (f"{base}-seed0", column) in fixes
+            if plain and (plain, column) in fixes and not own_seed0:
                 docs.insert(0, fixes[(plain, column)])
     out = [
         "Over training seeds (issue 18, item 4; `agents/make_multiseed_fix.sh`): the same "

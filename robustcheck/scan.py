@@ -30,6 +30,7 @@ from robustcheck.evaluation import (
     with_input_stats,
 )
 from robustcheck.reference import clean_act
+from robustcheck.result import space_note
 
 Table = dict[float, list[tuple[str, Result]]]
 """Per ε, ``(column label, result)`` for each attack, in the paper's column order."""
@@ -497,11 +498,7 @@ def certify_table(certs: Sequence[Certification]) -> Any:
     from rich.table import Table
 
     first = certs[0]
-    note = (
-        f"ε in the normalised input space (statistics: {first.stats_source})"
-        if first.space == "norm"
-        else "ε in the raw observation space"
-    )
+    note = space_note(first.space, first.stats_source)
     t = Table(
         title=f"{first.agent} on {first.env_id}: certified bound ({first.method}) on "
         f"‖π(x̃) − π(x)‖∞ over the ε-ball vs PGD's largest change, target={first.target}, "

@@ -4,6 +4,7 @@ faults (kill, --out = input, impossible thresholds, bad reports)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pickle
@@ -737,6 +738,24 @@ def test_a_report_sets_aside_what_the_fixer_cannot_harden_and_fixes_the_rest():
     assert "mine" in why["t::custom"]
     (alone,) = group_failures([{**rec, "attack": "none", "min_return": 25.0}])
     assert alone.problem and "without any attack" in alone.problem and not alone.reqs
+
+
+def test_a_fix_says_the_threat_model_its_checks_ran():
+    """Each check keeps ε's space, the statistics behind it and the critic of an SA
+    attack, and the outcome table's caption says them (before and after)."""
+    from robustcheck.cli.fix import threat_caption
+    from robustcheck.fix import FixOutcome
+    from robustcheck.fix.evaluator import Evaluator
+
+    reqs = [Requirement("sa-fgsm(eps=0.1)", 20.0, (0,), 1)]
+    before = Evaluator("FetchReach-v4", reqs, 1, "cpu").checks(rc.load_agent(ZOO))
+    clean, sa = before
+    assert clean.space is None and sa.space == "norm" and sa.stats_source and sa.critic
+    after = [clean, dataclasses.replace(sa, critic="its critic, refitted")]
+    caption = threat_caption(FixOutcome(ZOO, "FetchReach-v4", "fixed", before, after=after))
+    assert f"ε in the normalised input space (statistics: {sa.stats_source})" in caption
+    assert f"before: {sa.critic}; after: its critic, refitted" in caption
+    assert "seeds 0 × 1 episodes" in caption
 
 
 def test_hardened_agents_of_a_report_get_distinct_names():

@@ -47,7 +47,8 @@ def test_kept_is_measured_above_the_do_nothing_floor():
 def test_claims_over_trained_seeds_use_the_group_of_the_zoo_agents_own_recipe():
     """Each claim is re-checked on the means over the seeds trained on the zoo agent's
     data recipe; a group of another recipe tried beside it is not used for it."""
-    from robustcheck.results import claims_over_seeds, recipe_tag, seed_groups
+    from robustcheck.results import claims_over_seeds, seed_groups
+    from robustcheck.results_fix import recipe_tag
 
     push = "robustcheck collect --env FetchPush-v4 --episodes 40000 --expert-fraction "
     manifest = {
@@ -349,11 +350,22 @@ def test_fixes_of_training_seeds_are_aggregated_over_the_seeds(tmp_path):
         name = "ddpg" if k == 0 else f"ddpg-seed{k}"
         fix["agent"] = f"FetchReach-v4/{name}"
         (tmp_path / f"fix18-FetchReach-v4-{name}-sareg.json").write_text(json.dumps(fix))
-    rows = defence_seeds_table(tmp_path)
-    assert rows[-1] == (
+    manifest = {"FetchReach-v4/ddpg": {"env_id": "FetchReach-v4"}}
+    rows = defence_seeds_table(tmp_path, manifest=manifest)
+    row = (
         "| FetchReach-v4/ddpg (2) | not run | 1/2 fixed: 9.45 ± 0.00 → 21.03 ± 1.00; "
         "clean -0.4% | not run | not run |"
     )
+    assert rows[-1] == row
+    # a group of another data recipe is not joined to the zoo agent of the plain name,
+    # and a group with its own -seed0 does not count the zoo agent as a second seed 0
+    for name in ("ddpg-e0.3-seed1", "ddpg-seed0"):
+        fix = json.loads((tmp_path / "fix18-FetchReach-v4-ddpg-seed1-sareg.json").read_text())
+        fix["agent"] = f"FetchReach-v4/{name}"
+        (tmp_path / f"fix18-FetchReach-v4-{name}-sareg.json").write_text(json.dumps(fix))
+    rows = defence_seeds_table(tmp_path, manifest=manifest)
+    assert rows[-2].startswith("| FetchReach-v4/ddpg (2) | not run | 2/2 fixed")  # seeds 0, 1
+    assert rows[-1].startswith("| FetchReach-v4/ddpg-e0.3 (1) | not run | 1/1 fixed")
     scans = {"FetchReach-v4/ddpg": {"env_id": "FetchReach-v4", **doc(29.82)}}
     names = [r.split(" ")[1] for r in defence_table(scans, {}, tmp_path, 1.0) if r[:3] == "| F"]
     assert names == ["FetchReach-v4/ddpg"]
@@ -435,7 +447,8 @@ def test_a_fix_that_could_not_run_is_a_cell_not_a_crash(tmp_path):
 
 def test_seed_fixes_named_for_a_recipe_count_the_zoo_agent_as_seed_0(tmp_path):
     """make_multiseed_fix.sh names the seeds of a zoo agent trained on another recipe
-    ``<agent><recipe>-seed<k>``; their row still takes the zoo agent's fix as seed 0."""
+    ``<agent><recipe>-seed<k>``; their row still takes the zoo agent's fix as seed 0, when
+    the zoo agent was trained on that recipe (its collect command says so)."""
     import json
 
     from robustcheck.results_fix import defence_seeds_table
@@ -444,8 +457,13 @@ def test_seed_fixes_named_for_a_recipe_count_the_zoo_agent_as_seed_0(tmp_path):
     for name in ("ddpg", "ddpg-e0.3-n0.2-r0.3-seed1"):
         fix = {**json.loads(json.dumps(real)), "agent": f"FetchPush-v4/{name}"}
         (tmp_path / f"fix18-FetchPush-v4-{name}-sareg.json").write_text(json.dumps(fix))
-    (row,) = [r for r in defence_seeds_table(tmp_path) if r.startswith("| FetchPush")]
-    assert row.startswith("| FetchPush-v4/ddpg-e0.3-n0.2-r0.3 (2) | not run | 0/2 fixed")
+    collect = ("robustcheck collect --env FetchPush-v4 --episodes 40000 --expert-fraction 0.3 "
+               "--expert-noise 0.2 --expert-random 0.3 --seed 0")  # fmt: skip
+    for cmd, n in ((collect, 2), (collect.replace("0.3 --seed", "0.1 --seed"), 1)):
+        manifest = {"FetchPush-v4/ddpg": {"env_id": "FetchPush-v4", "collect_command": cmd}}
+        rows = defence_seeds_table(tmp_path, manifest=manifest)
+        (row,) = [r for r in rows if r.startswith("| FetchPush")]
+        assert row.startswith(f"| FetchPush-v4/ddpg-e0.3-n0.2-r0.3 ({n}) | not run | 0/{n} fixed")
 
 
 def test_a_recorded_collect_command_is_read_as_argparse_read_it():

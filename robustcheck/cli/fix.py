@@ -51,6 +51,25 @@ def fix_config(args: argparse.Namespace) -> FixConfig:
     return config_from_args(FixConfig, args, train_attacks="train_attack", seed="fix_seed")
 
 
+def threat_caption(o: FixOutcome) -> str:
+    """What the outcome's evaluations ran with: seeds × episodes, ε's space and the
+    statistics behind it, and the critic SA attacks used, before and after (a DDPG agent's
+    own, fine-tuned with it; a refitted evaluation critic). Empty for old outcomes."""
+    from robustcheck.result import space_note
+
+    parts = [f"each evaluation: {o.protocol}"] if o.protocol else []
+    spaces = dict.fromkeys((c.space, c.stats_source) for c in o.before + o.after if c.space)
+    parts += [space_note(*s) for s in spaces]
+    critics = [
+        f"{when}: {critic}"
+        for when, checks in (("before", o.before), ("after", o.after))
+        if (critic := next((c.critic for c in checks if c.critic), None))
+    ]
+    if critics:
+        parts.append(f"SA attacks' critic, {'; '.join(critics)}")
+    return "; ".join(parts)
+
+
 def outcome_table(o: FixOutcome) -> Any:
     """A rich table: each check before and after, with its verdict."""
     from rich.table import Table
@@ -66,7 +85,7 @@ def outcome_table(o: FixOutcome) -> Any:
         if o.select_seeds:
             title += f" chosen on seeds {seeds_text(o.select_seeds)}"
         title += ")"
-    table = Table(title=title, caption=o.protocol and f"each evaluation: {o.protocol}")
+    table = Table(title=title, caption=threat_caption(o))
     for col in ("evaluation", "threshold", "before", "after", ""):
         table.add_column(col, justify="left" if col == "evaluation" else "right")
     for i, b in enumerate(o.before):

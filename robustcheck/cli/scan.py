@@ -226,13 +226,13 @@ def _resolve(name: str, args: argparse.Namespace, given: Any) -> tuple[Any, Any,
 
 def _space_note(table: Any, args: argparse.Namespace) -> str:
     """What the title says of ε: the paper set's target and space, or the given specs'."""
+    from robustcheck.result import space_note
+
     stats = next((r.stats_source for row in table.values() for _, r in row if r.stats_source), None)
     of_stats = f" (statistics: {stats})" if stats else ""
     if args.attack:
         return f"each attack's own ε, target and space{of_stats}"
-    if args.space == "norm":
-        return f"target={args.target}, ε in the normalised input space{of_stats}"
-    return f"target={args.target}, ε in the raw observation space"
+    return f"target={args.target}, {space_note(args.space, stats)}"
 
 
 def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argparse.Namespace,

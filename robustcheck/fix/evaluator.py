@@ -75,7 +75,8 @@ class Evaluator:
         for r in self.reqs:
             res = self._eval(agent, r.attack, r.seeds, r.episodes)
             row = (res.mean, res.std, res.success_rate, list(r.seeds), r.episodes)
-            out.append(Check(str(r.attack), r.min_return, *row))
+            threat = (res.space, res.stats_source, res.critic)  # (what the tables say ran)
+            out.append(Check(str(r.attack), r.min_return, *row, *threat))
         return out
 
 

@@ -38,6 +38,13 @@ class Check:
     """The evaluation seeds it ran on (empty in outcomes written before checks kept them)."""
     episodes: int = 0
     """Episodes per seed (0: not recorded)."""
+    space: str | None = None
+    """ε's space (``norm``, ``raw``; ``None``: the clean check, or not recorded)."""
+    stats_source: str | None = None
+    """Where the statistics behind ``norm``-space ε came from (the agent's normaliser, or
+    the parent's, pinned for an agent without one)."""
+    critic: str | None = None
+    """The critic an SA attack ran through (``None``: no critic used)."""
 
     @property
     def passed(self) -> bool:
