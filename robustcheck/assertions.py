@@ -5,6 +5,7 @@ bounds on the action change (:func:`assert_certified`)."""
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from typing import Any
 
@@ -27,10 +28,10 @@ class RobustnessError(AssertionError):
 def check_threshold(min_return: float, max_return: float = MAX_RETURN, horizon: int = 50) -> float:
     """A valid ``min_return``: a number in ``[0, max_return]`` (else :class:`UsageError`);
     ``max_return`` is the env's (:attr:`Result.max_return`, default the 50 Fetch steps')."""
-    try:
-        value = float(min_return)
-    except (TypeError, ValueError):
-        raise UsageError(f"min_return must be a number, got {min_return!r}") from None
+    # a number, not a string: "25" from a config file would read as 25 only by luck
+    if isinstance(min_return, bool) or not isinstance(min_return, numbers.Real):
+        raise UsageError(f"min_return must be a number, got {min_return!r}")
+    value = float(min_return)
     if math.isnan(value) or value < 0:
         raise UsageError(f"min_return must be ≥ 0, got {min_return}")
     if value > max_return:

@@ -19,6 +19,15 @@ if TYPE_CHECKING:
     from robustcheck.result import Result
 
 
+def can_plot() -> bool:
+    """Whether matplotlib is installed (the ``plot`` extra; its pyplot is not imported)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def pyplot() -> Any:
     """matplotlib's pyplot on the file-only Agg backend, or a clear error without it."""
     try:

@@ -482,7 +482,8 @@ def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, sma
     # the verdict's own protocol is recorded with every check, and shown under the table
     assert {(tuple(c.seeds), c.episodes) for c in outcome.before + outcome.after} == {((0,), 2)}
     assert outcome.protocol == "seeds 0 × 2 episodes"
-    assert outcome_table(outcome).caption == "each evaluation: seeds 0 × 2 episodes"
+    caption = outcome_table(outcome).caption
+    assert caption.startswith("each evaluation: seeds 0 × 2 episodes; ε in the normalised input")
     before, input_on_select, epoch, after = seen[0:2], seen[2:4], seen[4:6], seen[6:8]
     assert before == after == [(None, (0,)), (SCR, (0,))]
     # the input on the selection seeds: their clean floor and the thresholds moved there

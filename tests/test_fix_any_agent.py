@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 import zipfile
 from pathlib import Path
 
@@ -269,7 +270,11 @@ def test_a_mixed_report_fixes_what_it_can_and_names_what_it_cannot(capsys, tmp_p
 
 
 @pytest.mark.slow
-def test_a_report_with_an_sb3_agent_hardens_and_exports_it(capsys, tmp_path, sb3_zip):
+def test_a_report_with_an_sb3_agent_hardens_and_exports_it(capsys, tmp_path, sb3_zip, monkeypatch):
+    """An SB3 agent of a report is hardened and exported, also where matplotlib is not
+    installed (the sb3 extra does not bring it): the PNGs alone are left out, said once,
+    and the summary and the exit code are the run's."""
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # (import fails, as uninstalled)
     changed = tmp_path / "a.safetensors"
     changed.write_bytes(rc.Zoo.discover().resolve("FetchReach-v4/ddpg")[0].read_bytes())
     recs = [
@@ -279,12 +284,13 @@ def test_a_report_with_an_sb3_agent_hardens_and_exports_it(capsys, tmp_path, sb3
     report = tmp_path / "r.json"
     report.write_text(json.dumps({"version": 1, "evaluations": recs}))
     out_dir = tmp_path / "hardened"
-    code, _, err = run(capsys, "fix", "--from-report", report, "--out-dir", out_dir,
+    code, out, err = run(capsys, "fix", "--from-report", report, "--out-dir", out_dir,
                        *TINY[:-2], "--export", "sb3")  # fmt: skip
     assert code == 1, err[-2000:]  # one agent could not be fixed
     written = sorted(p.name for p in out_dir.iterdir())
     assert "sac.hardened.safetensors" in written and "sac.hardened.zip" in written
-    assert not any(n.startswith("a.") for n in written)
+    assert not any(n.startswith("a.") for n in written) and not any(".png" in n for n in written)
+    assert err.count("no per-agent plots") == 1 and "robustcheck fix --from-report" in out
 
 
 @pytest.mark.slow

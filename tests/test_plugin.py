@@ -213,6 +213,29 @@ def test_the_ini_report_path_is_relative_to_the_ini_file(pytester, monkeypatch):
     assert (pytester.path / "ini-report.json").exists() and not (sub / "ini-report.json").exists()
 
 
+def test_the_report_records_agent_files_by_absolute_path(pytester, monkeypatch):
+    """A test that names its agent relative to where pytest runs: the report's path still
+    finds it from CI's fix step in another directory."""
+    import shutil
+
+    shutil.copyfile(rc.Zoo.discover().resolve(ZOO)[0], pytester.path / "mine.safetensors")
+    pytester.makepyfile(
+        "def test_x(robustness):\n"
+        "    robustness.evaluate('mine.safetensors', 'FetchReach-v4', None)\n"
+    )
+    result = pytester.runpytest(
+        "-p", "no:xdist", "--robustcheck-episodes", "1", "--robustcheck-report=r.json"
+    )
+    result.assert_outcomes(passed=1)
+    (rec,) = json.loads((pytester.path / "r.json").read_text())["evaluations"]
+    assert rec["agent_path"] == str(pytester.path / "mine.safetensors")
+    monkeypatch.chdir(pytester.mkdir("elsewhere"))
+    from robustcheck.report import group_failures
+
+    (group,) = group_failures([{**rec, "attack": "uniform(eps=0.1)", "min_return": 30.0}])
+    assert not group.problem and group.ref == rec["agent_path"]
+
+
 def test_report_and_device_options_are_checked_at_start(pytester):
     pytester.makepyfile("def test_x():\n    pass\n")
     result = pytester.runpytest("-p", "no:xdist", f"--robustcheck-report={pytester.path}")

@@ -447,6 +447,10 @@ RECORDED = pytest.StashKey[set]()
 """Per test item: ids of the results already in its report records (or left out)."""
 
 
+def _absolute(path: str | None) -> str | None:
+    return os.path.abspath(path) if path else path
+
+
 def _record(
     item: pytest.Item,
     result: Any,
@@ -459,12 +463,15 @@ def _record(
     """One evaluation as a report record on the test item (it travels with the test
     report, so the summary and the JSON are the same under xdist)."""
     item.stash.setdefault(RECORDED, set()).add(id(result))
+    vn = result.vecnormalize
     record = {
         "test": item.nodeid,
         "agent": result.agent,
-        "agent_path": result.agent_path,
+        # absolute: a later CI step runs `fix --from-report` from another directory
+        "agent_path": _absolute(result.agent_path),
         "agent_sha256": result.agent_sha256,
-        "vecnormalize": result.vecnormalize,  # (an SB3 zip's: `fix --from-report` loads it too)
+        # (an SB3 zip's: `fix --from-report` loads it too)
+        "vecnormalize": {**vn, "path": _absolute(vn.get("path"))} if vn else vn,
         "env_id": result.env_id,
         "env_kwargs": result.env_kwargs,  # (what `fix --from-report` re-makes the env with)
         "horizon": result.horizon,

@@ -41,6 +41,7 @@ from robustcheck.cli.common import (
 from robustcheck.errors import UsageError
 from robustcheck.fix import FixConfig, FixOutcome, Requirement, fix_agent
 from robustcheck.fix.outcome import FROM_SCRATCH, NOT_FIXED
+from robustcheck.fix.selection import margin
 from robustcheck.options import ENV_KWARGS_HELP, env_kwargs, int_list, seeds_text
 
 HELP = "harden an agent that fails robustness requirements (SCAA, SAR, SAReg; re-verified)"
@@ -227,12 +228,12 @@ def _report_paths(o: FixOutcome, console: Any, vecnormalize: str | None = None) 
 
     if len(o.stages) > 1:  # fine-tuning did not fix it; training from scratch ran too
         for st in o.stages:
-            worst = min(c.mean - (c.min_return or 0) for c in st.after[1:])
+            worst = margin(st.after, o.clean_floor)
             kept = " (kept)" if st.stage == o.stage and o.out else ""
             console.print(
                 f"{st.stage}: {st.status}{kept}, {st.algo}, {st.epochs} epochs, kept epoch "
                 f"{st.selected_epoch + 1}: clean {st.after[0].mean:.2f}, smallest margin "
-                f"over a threshold {worst:+.2f}"
+                f"over a threshold (the clean floor's included) {worst:+.2f}"
             )
     if o.status == "fixed":
         console.print(f"wrote {o.out} (log in {Path(o.out or '').name}.log.csv)")
@@ -263,7 +264,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     from robustcheck import agents
     from robustcheck.errors import CheckpointError
     from robustcheck.fix.outcome import CANNOT_FIX
-    from robustcheck.plots import plot_fix
+    from robustcheck.plots import can_plot, plot_fix
     from robustcheck.report import (
         fixed_names,
         group_failures,
@@ -298,6 +299,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         check_output(args.json_path, "--json")
     report = load_report(args.from_report)
     failing = read_report(report, include_xfail=args.include_xfail)
+    plots = can_plot()  # (the plot extra is optional here: a missing one costs the PNGs only)
     # failed tests with nothing to harden (errors before any evaluation, certified bounds):
     # named, and the run ends not fixed (exit 1), so a CI step never reads them as fixed
     unfixable = unfixable_failures(report, include_xfail=args.include_xfail)
@@ -340,6 +342,11 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     zoo = zoo_of(args)
     groups = group_failures(failing, zoo)
     names = fixed_names(groups)
+    if not plots:
+        console.print(
+            "note: matplotlib is not installed, so no per-agent plots "
+            "(pip install 'pytest-robustcheck[plot]' for them)"
+        )
     ray_done: dict[int, FixOutcome] = {}
     if args.ray is not None:  # the fixes as Ray tasks, one per agent (a shared filesystem)
         from robustcheck.distributed import run_tasks
@@ -380,7 +387,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         outcome.agent = group.agent  # the report's name for it, as a cannot-fix row has
         print_wide(outcome_table(outcome), stderr=False)
         _report_paths(outcome, console, group.vecnormalize)
-        if outcome.log:  # its epochs' curve, whether or not an agent was written
+        if outcome.log and plots:  # its epochs' curve, whether or not an agent was written
             plot_fix(out.with_suffix(".png"), outcome)
             console.print(f"wrote {out.with_suffix('.png')}")
         outcomes.append(outcome)
@@ -395,8 +402,8 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         if o.status == CANNOT_FIX:
             summary.add_row(o.agent, o.env_id, f"[red]{o.status}[/]", "—", "—", o.error or "")
             continue
-        worst_b = min(c.mean - (c.min_return or 0) for c in o.before[1:])
-        worst_a = min(c.mean - (c.min_return or 0) for c in o.after[1:]) if o.after else None
+        worst_b = margin(o.before, o.clean_floor)
+        worst_a = margin(o.after, o.clean_floor) if o.after else None
         summary.add_row(
             o.agent,
             o.env_id,
@@ -406,7 +413,9 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
             ", ".join(p for p in (o.out, o.exported) if p) or "—",
         )
     print_wide(summary, stderr=False)
-    console.print("(worst: the smallest margin over a threshold; ≥ 0 passes)")
+    console.print(
+        "(worst: the smallest margin over a threshold, the clean floor's included; ≥ 0 passes)"
+    )
     write_json(outcomes)
     # requirements left (unfixable tests, success rates) keep the run from reading fixed
     left = NOT_FIXED if unfixable or any(g.skipped for g in groups) else 0

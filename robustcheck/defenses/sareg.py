@@ -63,7 +63,8 @@ ROWS = 32
 TRAIN_RAMP = (0.5, 0.75)
 """ε ramp of a training from scratch, as fractions of its updates (SA-DDPG's schedule)."""
 FIX_RAMP = (0.0, 0.5)
-"""ε ramp of a fine-tuning: SA-DDPG's robust phase (ramp, then hold), on a trained agent."""
+"""ε ramp of a fine-tuning: SA-DDPG's robust phase (ramp, then hold), on a trained agent
+(``FixConfig.sareg_ramp`` defaults to its end)."""
 
 
 def threat_ball(attack: Attack, steps: int = STEPS) -> ActionChange:

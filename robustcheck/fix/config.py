@@ -8,6 +8,7 @@ from typing import Any
 
 from robustcheck.algos.names import DEFENSES, AlgoName
 from robustcheck.attacks import Attack, parse
+from robustcheck.defenses.sareg import FIX_RAMP
 from robustcheck.defenses.scaa import TWINS
 from robustcheck.errors import UsageError
 from robustcheck.fix.scratch import SCRATCH_MODES
@@ -70,7 +71,7 @@ class FixConfig:
     kappa: float = 3.0
     """SAReg's weight κ in the actor loss (SA-DDPG's default ``actor_reg``; see
     :mod:`robustcheck.defenses.sareg`)."""
-    sareg_ramp: float = 0.5
+    sareg_ramp: float = FIX_RAMP[1]
     """SAReg's ε ramps from 0 to the failing attacks' ε over this fraction of the budget's
     updates, then holds (SA-DDPG's robust phase: a ramp over its first half)."""
     lr: float | None = None
@@ -88,8 +89,9 @@ class FixConfig:
     """Seed of minibatch sampling, the attacks' randomness and any rollout collection."""
     algo: str | None = None
     """The fine-tuning algorithm (``ddpg``, ``gcsl``, ``gofar``, with ``-simsr``);
-    ``None``: the agent's own when robustcheck trained it, else DDPG+HER for an agent with
-    critics and GCSL for one without (:func:`robustcheck.fix.core.fine_tuning_algorithm`)."""
+    ``None``: the agent's own when robustcheck trained it, else GCSL on its relabelled
+    data, its critics (if any) refitted for the SA evaluations
+    (:func:`robustcheck.fix.core.fine_tuning_algorithm` says why not DDPG)."""
     calibrate: bool = True
     """With ``select_seeds``: each threshold on the selection seeds is moved by the input
     agent's own difference between those seeds and the requirements' under its attack

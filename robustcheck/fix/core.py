@@ -25,7 +25,7 @@ from robustcheck.algos.rows import EpochRow
 from robustcheck.algos.training import WarmStart, train
 from robustcheck.api import AgentRef, resolve_agent
 from robustcheck.checkpoint import load_tensors, load_trainer_tensors
-from robustcheck.data.dataset import Transitions, load_dataset, resolve_dataset
+from robustcheck.data.dataset import Transitions, load_dataset
 from robustcheck.defenses.registry import fine_tunable
 from robustcheck.defenses.sareg import TRAIN_RAMP, SAReg
 from robustcheck.envs import EnvLike, check_env_id, goal_task
@@ -37,6 +37,7 @@ from robustcheck.fix.data import (
     ROLLOUT_NOISE,
     FixData,
     check_rollout_settings,
+    check_source,
     find_recorded,
     fine_tuning_data,
 )
@@ -118,10 +119,11 @@ def fix_agent(
     The fine-tuning data (:func:`robustcheck.fix.data.fine_tuning_data`): ``dataset`` (a
     directory or a Minari id), else ``rollouts`` episodes of the agent's own rollouts with
     ``N(0, rollout_noise²)`` action noise, else the data its checkpoint records, else its
-    own rollouts. An agent robustcheck did not train is fine-tuned with DDPG+HER when it
-    has critics (an SB3 TD3/SAC/TQC: its actor and every critic), with GCSL when it has
-    none (``cfg.algo`` chooses). Its ``norm``-space ε is measured throughout in one set of
-    statistics, recorded in the hardened checkpoint.
+    own rollouts. An agent robustcheck did not train is fine-tuned with GCSL on its
+    relabelled data, its critics (an SB3 TD3/SAC/TQC's) refitted to the hardened policy for
+    the SA evaluations (:func:`fine_tuning_algorithm`; ``cfg.algo`` chooses another).
+    Its ``norm``-space ε is measured throughout in one set of statistics, recorded in the
+    hardened checkpoint.
 
     Returns a :class:`FixOutcome`; writes the hardened agent to ``out`` when fixed, the
     best attempt to :func:`best_attempt_path` when the budget ran out, nothing when the
@@ -144,10 +146,7 @@ def fix_agent(
     check_requirements(given, expand=False, max_return=float("inf"))
     check_rollout_settings(rollouts, rollout_noise)
     check_device(device)
-    if dataset and rollouts is not None:
-        raise UsageError("--dataset and --rollouts both name the fine-tuning data: give one")
-    if dataset:
-        resolve_dataset(dataset)  # a missing directory or Minari id: refused before any work
+    check_source(dataset, rollouts)  # a missing directory or Minari id: before any work
     if export not in (None, "sb3"):
         raise UsageError(f"--export {export!r}: the one export format is sb3")
     out = Path(out)
@@ -626,6 +625,8 @@ def hardened_critic(meta: Mapping[str, Any], refreshed: bool, cfg: FixConfig) ->
     """What the hardened agent's critic is, for reports naming the critic an SA attack used."""
     if not meta.get("critic"):
         return None
+    if refreshed and cfg.critic_updates == 0:  # (asked for: then it is the input's, as it was)
+        return f"{meta['critic']}; not refitted to the hardened policy (--critic-updates 0)"
     if refreshed:
         return (
             f"{meta['critic']}; refitted to the hardened policy ({cfg.critic_updates} TD updates)"

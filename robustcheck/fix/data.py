@@ -38,9 +38,9 @@ DATA_FORMAT = 1
 """Bumped when collection changes what a cached entry holds (old entries are then
 never reused)."""
 RECIPE_KEYS = ("env_id", "episodes", "expert_fraction", "seed")
+"""What a recorded recipe must hold to be regenerated."""
 EXPLORE_KEYS = ("expert_noise", "expert_random")
 """Recipe keys present only in datasets whose expert explored (``collect --expert-noise``)."""
-"""What a recorded recipe must hold to be regenerated."""
 
 
 @dataclass(frozen=True)
@@ -84,6 +84,15 @@ def check_rollout_settings(episodes: int | None, noise: float) -> None:
         raise UsageError(f"--rollout-noise must be a finite number ≥ 0, got {noise}")
 
 
+def check_source(dataset: str | None, rollouts: int | None) -> None:
+    """Fine-tuning data named once, and a given dataset that is there (a directory or a
+    Minari id), or a :class:`UsageError`: what a fix checks before any evaluation."""
+    if dataset and rollouts is not None:
+        raise UsageError("--dataset and --rollouts both name the fine-tuning data: give one")
+    if dataset:
+        resolve_dataset(dataset)
+
+
 def fine_tuning_data(
     parent: LoadedAgent,
     env_id: str,
@@ -105,8 +114,7 @@ def fine_tuning_data(
     Raises :class:`~robustcheck.errors.UsageError` for a ``dataset`` that does not exist,
     or ``dataset`` and ``rollouts`` given together."""
     check_rollout_settings(rollouts, noise)
-    if dataset and rollouts is not None:
-        raise UsageError("--dataset and --rollouts both name the fine-tuning data: give one")
+    check_source(dataset, rollouts)
     if dataset:
         path = resolve_dataset(dataset)
         own = dataset_info(path).get("robustcheck_recipe") or {}  # (none: a foreign dataset)

@@ -12,7 +12,7 @@ from robustcheck.algos.names import DEFENSE_ORDER, DEFENSES, AlgoName
 from robustcheck.algos.spec import AlgorithmSpec
 from robustcheck.attacks import SCRFGSM, SCRPGD, Attack, attack_label
 from robustcheck.defenses.registry import defended_algorithm, fine_tunable
-from robustcheck.defenses.sareg import ROWS, STEPS, SAReg, threat_ball
+from robustcheck.defenses.sareg import FIX_RAMP, ROWS, STEPS, SAReg, threat_ball
 from robustcheck.fix.config import FixConfig
 from robustcheck.fix.requirements import training_attacks
 
@@ -123,7 +123,7 @@ def choose_defense(
     parts = set(name.split("+"))
     attacks = tuple(training_attacks(failing, cfg)) if "scaa" in parts else ()
     sareg = (
-        SAReg(sareg_balls(failing), cfg.kappa, ROWS, ramp or (0.0, cfg.sareg_ramp))
+        SAReg(sareg_balls(failing), cfg.kappa, ROWS, ramp or (FIX_RAMP[0], cfg.sareg_ramp))
         if STATE_ADVERSARIAL in parts
         else None
     )

@@ -3,6 +3,7 @@ units (:func:`slack`), clean return first (:func:`score`)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 from robustcheck.algos.rows import EpochRow
@@ -35,6 +36,21 @@ def slack(row: EpochRow, reqs: Sequence[Requirement], clean_floor: float) -> flo
     margins = [_clean(row) - clean_floor]
     margins += [ret - r.min_return for ret, r in zip(row.req_returns, reqs, strict=True)]
     return min(margins)
+
+
+def margin(checks: Sequence[Check], clean_floor: float | None) -> float:
+    """The smallest margin of checks (clean first, then one per requirement) over their
+    thresholds, the clean floor included when there is one: :func:`slack` of an outcome's
+    checks, ``≥ 0`` passes.
+
+    Example:
+        >>> checks = [Check("none", None, 27.0, 0, 1), Check("sa-pgd", 20.0, 21.5, 0, 1)]
+        >>> margin(checks, None), margin(checks, 28.0)
+        (1.5, -1.0)
+    """
+    floor = -math.inf if clean_floor is None else clean_floor
+    rest = [c.mean - c.min_return for c in checks[1:] if c.min_return is not None]
+    return min([checks[0].mean - floor, *rest])
 
 
 def holds_with_margin(
