@@ -302,6 +302,35 @@ def test_scan_cli_on_pointmaze_with_env_kwargs(tmp_path, capsys, maze_agent, mon
     assert len(doc["attacks"]["0.1"]) == 9  # uniform, SA-FGSM/PGD (it has a critic), 6 SCR
 
 
+def test_a_goal_env_of_your_own_reaches_the_cli_as_module_id(tmp_path, capsys, maze_agent,
+                                                             monkeypatch):  # fmt: skip
+    """``MODULE:ID`` (gym.make's syntax): the CLI imports the module that registers the
+    env, and keeps the form in what it records, so a later process (a fix from a report)
+    imports it too; a module that does not import is one line."""
+    from robustcheck.cli import main
+
+    (tmp_path / "my_goal_envs.py").write_text(
+        "import gymnasium as gym, gymnasium_robotics\n"
+        f"maze = gym.spec({POINTMAZE!r})\n"
+        "gym.register('MyMaze-v0', entry_point=maze.entry_point, kwargs=maze.kwargs,\n"
+        "             max_episode_steps=300)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    env_id = "my_goal_envs:MyMaze-v0"
+    ckpt = rc.agents.save(maze_agent, tmp_path / "pd.safetensors", env_id=env_id)
+    out = tmp_path / "scan.json"
+    code = main(["scan", str(ckpt), "--env", env_id, "--attack", "uniform(eps=0.1)",
+                 "--episodes", "1", "--json", str(out)])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    doc = json.loads(out.read_text())
+    assert doc["env_id"] == env_id and doc["horizon"] == 300
+    capsys.readouterr()
+    code = main(["scan", str(ckpt), "--env", "no_such_module_here:MyMaze-v0", "--episodes", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and "cannot import 'no_such_module_here'" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [

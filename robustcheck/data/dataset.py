@@ -30,6 +30,7 @@ from robustcheck.envs import (
     beyond_registered,
     goal_task,
     import_gym,
+    registered_id,
 )
 from robustcheck.errors import UsageError
 
@@ -193,7 +194,7 @@ def save_dataset(
     dataset_id = f"robustcheck/{name}-{policy}-v0"
     env: Any = None
     spaces: dict[str, Any] = {}
-    if task.env_id in gym.registry:
+    if registered_id(task.env_id) in gym.registry:
         env = gym.make(task.env_id, **dict(task.env_kwargs))
     else:  # a factory's or an object's env: no spec to record, only its spaces
         made = task.make()

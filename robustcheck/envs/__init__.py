@@ -35,6 +35,7 @@ from robustcheck.envs.task import (
     kwargs_text,
     make_env,
     max_return,
+    registered_id,
     split_obs,
 )
 from robustcheck.envs.vec import (
@@ -75,6 +76,7 @@ __all__ = [
     "kwargs_text",
     "make_env",
     "max_return",
+    "registered_id",
     "rollout",
     "split_obs",
     "success_reward",

@@ -28,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import difflib
+import importlib
 import inspect
 import io
 import json
@@ -130,6 +131,30 @@ def attainable_return(
     return max_return(horizon)
 
 
+def registered_id(env_id: str) -> str:
+    """The registry id of ``env_id``: itself, or for Gymnasium's ``"module:EnvId"`` (the
+    module that registers a goal env of your own, as ``gym.make`` takes it) ``EnvId``, the
+    module imported first. The ``module:`` form is kept everywhere else (reports, fixes),
+    so a later process imports the module too.
+
+    Example:
+        >>> registered_id("FetchReach-v4"), registered_id("gymnasium_robotics:FetchReach-v4")
+        ('FetchReach-v4', 'FetchReach-v4')
+    """
+    module, sep, name = env_id.rpartition(":")
+    if not sep:
+        return env_id
+    try:
+        importlib.import_module(module)
+    except Exception as e:  # (ImportError, or the module's own error while registering)
+        raise UsageError(
+            f"env id {env_id!r}: cannot import {module!r} ({type(e).__name__}: {e}): make "
+            "the module that registers the env importable (run from its directory, or set "
+            "PYTHONPATH)"
+        ) from None
+    return name
+
+
 def beyond_registered(env_id: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:
     """The make ``kwargs`` of ``env_id`` that differ from its registered ones (all of them
     for an id that is not registered): what a GoalTask, a checkpoint and a report record.
@@ -139,6 +164,7 @@ def beyond_registered(env_id: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:
         {'n_substeps': 10}
     """
     gym = import_gym()
+    env_id = registered_id(env_id)
     registered = gym.spec(env_id).kwargs if env_id in gym.registry else {}
     return {k: v for k, v in kwargs.items() if registered.get(k, object()) != v}
 
@@ -389,12 +415,14 @@ _EXAMPLES = "FetchReach-v4, PointMaze_UMaze-v3, AntMaze_UMaze-v5, HandReach-v3"
 
 
 def _make_registered(gym: Any, env_id: str, kwargs: dict[str, Any]) -> Any:
-    if env_id not in gym.registry:
+    name = registered_id(env_id)
+    if name not in gym.registry:
         raise UsageError(
-            f"unknown env id {env_id!r}: no Gymnasium env is registered under it; robustcheck "
-            f"runs any goal env, e.g. {_EXAMPLES}.{_hint(env_id, list(gym.registry))}"
+            f"unknown env id {name!r}: no Gymnasium env is registered under it; robustcheck "
+            f"runs any goal env, e.g. {_EXAMPLES} (one of your own: MODULE:ID, the module "
+            f"that registers it, as gym.make takes it).{_hint(name, list(gym.registry))}"
         )
-    _check_flags(gym, env_id, kwargs)
+    _check_flags(gym, name, kwargs)
     try:
         return gym.make(env_id, **kwargs)
     except TypeError as e:
