@@ -16,6 +16,12 @@ MAX_RETURN = max_return(EPISODE_STEPS)
 step): ≈ 31.8. Other horizons: :func:`robustcheck.envs.max_return`, ``Result.max_return``."""
 
 
+def spread_note(n_seeds: int) -> str:
+    """What a result's ± is (:attr:`Result.std`), as tables say it: over the seeds' means
+    with several seeds (the paper's), over the episodes with one."""
+    return "± over the seeds' means" if n_seeds >= 2 else "± over the episodes"
+
+
 def space_note(space: str | None, stats_source: str | None = None) -> str:
     """What ε's space is, as every table says it: ``"ε in the normalised input space
     (statistics: …)"`` or ``"ε in the raw observation space"``."""
@@ -77,7 +83,8 @@ class Result:
 
     @property
     def std(self) -> float:
-        """Std of the per-seed means (the paper's ±) with ≥ 2 seeds, else over episodes."""
+        """Std of the per-seed means (the paper's ±) with ≥ 2 seeds, else over episodes
+        (:func:`spread_note` says which)."""
         if len(self.seeds) >= 2:
             return float(self.per_seed_mean.std())
         return float(self.returns.std())

@@ -123,6 +123,8 @@ def test_scan_writes_json_and_plot(capsys, tmp_path):
     words = " ".join(out.split())  # (the title wraps): the specs' own ε, not --eps's
     assert "each attack's own ε, target and space" in words and "as given" in out
     assert "SA attacks used" not in out + err  # no SA attack ran: no critic to name
+    assert "1 seed(s) × 2 episodes (± over the episodes)" in words  # (over seeds' means
+    # with several: Result.std)
 
 
 def test_scan_refuses_unwritable_json_before_evaluating(capsys, tmp_path):

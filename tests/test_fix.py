@@ -483,7 +483,9 @@ def test_select_seeds_choose_epochs_on_held_out_seeds(monkeypatch, tmp_path, sma
     assert {(tuple(c.seeds), c.episodes) for c in outcome.before + outcome.after} == {((0,), 2)}
     assert outcome.protocol == "seeds 0 × 2 episodes"
     caption = outcome_table(outcome).caption
-    assert caption.startswith("each evaluation: seeds 0 × 2 episodes; ε in the normalised input")
+    assert caption.startswith(
+        "each evaluation: seeds 0 × 2 episodes (± over the episodes); ε in the normalised input"
+    )
     before, input_on_select, epoch, after = seen[0:2], seen[2:4], seen[4:6], seen[6:8]
     assert before == after == [(None, (0,)), (SCR, (0,))]
     # the input on the selection seeds: their clean floor and the thresholds moved there
@@ -756,7 +758,7 @@ def test_a_fix_says_the_threat_model_its_checks_ran():
     caption = threat_caption(FixOutcome(ZOO, "FetchReach-v4", "fixed", before, after=after))
     assert f"ε in the normalised input space (statistics: {sa.stats_source})" in caption
     assert f"before: {sa.critic}; after: its critic, refitted" in caption
-    assert "seeds 0 × 1 episodes" in caption
+    assert "seeds 0 × 1 episodes (± over the episodes)" in caption
 
 
 def test_hardened_agents_of_a_report_get_distinct_names():

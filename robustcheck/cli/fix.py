@@ -56,9 +56,11 @@ def threat_caption(o: FixOutcome) -> str:
     """What the outcome's evaluations ran with: seeds × episodes, ε's space and the
     statistics behind it, and the critic SA attacks used, before and after (a DDPG agent's
     own, fine-tuned with it; a refitted evaluation critic). Empty for old outcomes."""
-    from robustcheck.result import space_note
+    from robustcheck.result import space_note, spread_note
 
-    parts = [f"each evaluation: {o.protocol}"] if o.protocol else []
+    seeds = {len(c.seeds) for c in o.before + o.after if c.seeds}
+    spread = f" ({spread_note(min(seeds))})" if len(seeds) == 1 else ""
+    parts = [f"each evaluation: {o.protocol}{spread}"] if o.protocol else []
     spaces = dict.fromkeys((c.space, c.stats_source) for c in o.before + o.after if c.space)
     parts += [space_note(*s) for s in spaces]
     critics = [

@@ -240,6 +240,8 @@ def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argpar
     """Print one agent's table (and its certified bounds with ``--certify``, returned)."""
     from rich.table import Table
 
+    from robustcheck.result import spread_note
+
     variant = "".join(
         [f", update={args.update}" if args.update != "sign" else "",
          ", columns traced to the paper's appendix" if args.columns == "traced" else ""]
@@ -248,7 +250,7 @@ def _show(loaded: Any, env: Any, goal: Any, clean: Any, table: Any, args: argpar
         title=f"{loaded.name} on {goal.label}: discounted return (γ=0.98, {goal.horizon} "
         f"steps, max {goal.max_return:.1f}){variant}, "
         f"{_space_note(table, args)}, {len(args.seeds)} seed(s) × {args.episodes} "
-        "episodes"
+        f"episodes ({spread_note(len(args.seeds))})"
     )
     t.add_column("ε")
     t.add_column("Nature")
