@@ -781,6 +781,27 @@ def test_hardened_agents_of_a_report_get_distinct_names():
     assert fixed_names(zips[:1]) == ["sac.hardened.safetensors"]
 
 
+def test_a_resume_must_name_the_env_and_data_its_before_checks_were_measured_on(tmp_path):
+    """A resumed fix takes its plan's before-checks: with other env kwargs or other data
+    they would be another fix's numbers. Plans from before these were recorded resume."""
+    from robustcheck.fix import FixConfig
+    from robustcheck.fix.workdir import fix_plan, resumed_before, write_plan
+
+    reqs, cfg = [Requirement(SCR, 20.0)], FixConfig()
+    env = {"id": "PointMaze_UMaze-v3", "kwargs": {"continuing_task": False}}
+    data = {"dataset": "d", "rollouts": None, "rollout_noise": 0.2}
+    work = tmp_path / "w.fixing"
+    write_plan(work, None, "ab", fix_plan(reqs, cfg, env, data), [], "robustcheck fix ...")
+    assert resumed_before(work, "ab", fix_plan(reqs, cfg, env, data)) == []
+    for other, word in (({**env, "kwargs": {}}, "env"), (env, "data")):
+        again = fix_plan(reqs, cfg, other, {**data, "dataset": "e"} if word == "data" else data)
+        with pytest.raises(UsageError, match=f"started with other {word} "):
+            resumed_before(work, "ab", again)
+    old = tmp_path / "old.fixing"
+    write_plan(old, None, "ab", fix_plan(reqs, cfg), [], None)
+    assert resumed_before(old, "ab", fix_plan(reqs, cfg, env, data)) == []
+
+
 def test_a_library_fix_config_is_checked_as_the_command_line_is():
     from robustcheck import fix
 

@@ -181,7 +181,16 @@ def fix_agent(
         what = found.source.removeprefix("clean rollouts of the agent")
         stats = replace(found, source=f"clean rollouts of {parent.name} before the fix{what}")
     evaluator = Evaluator(env, reqs, workers, device, stats)
-    plan = fix_plan(reqs, cfg)
+    plan = fix_plan(
+        reqs,
+        cfg,
+        env={"id": env_id, "kwargs": kwargs},
+        data={
+            "dataset": dataset and str(dataset),
+            "rollouts": rollouts,
+            "rollout_noise": rollout_noise,
+        },
+    )
 
     # 1. Evaluate (or take the numbers of the fix being resumed).
     if resume:

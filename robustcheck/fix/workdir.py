@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -88,9 +88,19 @@ def check_paths(src: Path | None, out: Path, resume: bool, overwrite: bool) -> P
     return work
 
 
-def fix_plan(reqs: Sequence[Requirement], cfg: FixConfig) -> dict[str, Any]:
-    """What a resumed fix must match: the requirements and the settings."""
-    return {"requirements": [r.to_dict() for r in reqs], "config": cfg.to_dict()}
+def fix_plan(
+    reqs: Sequence[Requirement],
+    cfg: FixConfig,
+    env: Mapping[str, Any] | None = None,
+    data: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """What a resumed fix must match: the requirements, the settings, the env (id and make
+    kwargs: its before-checks were measured there) and what names the fine-tuning data."""
+    plan = {"requirements": [r.to_dict() for r in reqs], "config": cfg.to_dict()}
+    for key, value in (("env", env), ("data", data)):
+        if value is not None:
+            plan[key] = json.loads(json.dumps(dict(value)))  # (as plan.json reads back)
+    return plan
 
 
 def write_plan(
@@ -126,10 +136,13 @@ def resumed_before(work: Path, parent_sha256: str | None, plan: dict[str, Any]) 
             f"{work} is a fix of another agent (sha256 {str(saved['parent_sha256'])[:12]}): "
             "delete it to start over"
         )
-    if any(saved[k] != v for k, v in plan.items()):
+    # (a plan from before env and data were recorded: those are not compared)
+    other = [k for k, v in plan.items() if k in saved and saved[k] != v]
+    if other:
         raise UsageError(
-            f"{work} was started with other requirements or settings: rerun its command "
-            f"({saved.get('command')}) with --resume, or delete it to start over"
+            f"{work} was started with other {', '.join(other)} (requirements, config: the "
+            f"settings; env: the env or its kwargs; data: --dataset/--rollouts): rerun its "
+            f"command ({saved.get('command')}) with --resume, or delete it to start over"
         )
     return [Check(**c) for c in saved["before"]]
 
