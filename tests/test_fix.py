@@ -781,6 +781,21 @@ def test_hardened_agents_of_a_report_get_distinct_names():
     assert fixed_names(zips[:1]) == ["sac.hardened.safetensors"]
 
 
+def test_recorded_data_that_cannot_be_had_is_refused_before_any_evaluation(tmp_path, monkeypatch):
+    """A dataset that is gone, with no recipe to regenerate it: one line at once, not after
+    minutes of before-checks."""
+    from robustcheck.fix.evaluator import Evaluator
+
+    agent, meta = load_agent_file(_agent_with_missing_dataset(tmp_path))
+    meta["dataset"] = {"path": str(tmp_path / "gone")}  # (no recipe)
+    save_agent(tmp_path / "norecipe.safetensors", agent, meta)
+    monkeypatch.setattr(Evaluator, "_eval", lambda *a: pytest.fail("it evaluated first"))
+    with pytest.raises(UsageError, match="is missing and its metadata has no recipe"):
+        rc.fix_agent(str(tmp_path / "norecipe.safetensors"), [Requirement(SCR, 20.0)],
+                     tmp_path / "h.safetensors", say=lambda _: None)  # fmt: skip
+    assert not (tmp_path / "h.safetensors").exists()
+
+
 def test_a_resume_must_name_the_env_and_data_its_before_checks_were_measured_on(tmp_path):
     """A resumed fix takes its plan's before-checks: with other env kwargs or other data
     they would be another fix's numbers. Plans from before these were recorded resume."""

@@ -36,6 +36,7 @@ from robustcheck.fix.config import FixConfig
 from robustcheck.fix.data import (
     ROLLOUT_NOISE,
     FixData,
+    check_recorded,
     check_rollout_settings,
     check_source,
     find_recorded,
@@ -181,6 +182,8 @@ def fix_agent(
         what = found.source.removeprefix("clean rollouts of the agent")
         stats = replace(found, source=f"clean rollouts of {parent.name} before the fix{what}")
     evaluator = Evaluator(env, reqs, workers, device, stats)
+    if dataset is None and rollouts is None:  # the recorded data: there, or regenerable
+        check_recorded(parent, zoo)
     plan = fix_plan(
         reqs,
         cfg,

@@ -147,6 +147,21 @@ def find_recorded(parent: LoadedAgent, zoo: Zoo) -> Path | None:
     return next((c for c in candidates if c.exists()), None)
 
 
+def check_recorded(parent: LoadedAgent, zoo: Zoo) -> None:
+    """A :class:`UsageError` when the agent's recorded training data (the fine-tuning data
+    when none is given) is not on this machine and no recipe can regenerate it: what a
+    fix checks before its first evaluation, not minutes into it."""
+    info = parent.meta.get("dataset") or {}
+    rec = dict(info.get("recipe") or {})
+    if (not info.get("path") and not rec) or find_recorded(parent, zoo) is not None:
+        return
+    if any(k not in rec for k in RECIPE_KEYS) or rec.get("agent"):
+        raise UsageError(
+            f"{parent.name}'s dataset {info.get('path')} is missing and its metadata has no "
+            "recipe to regenerate it: pass --dataset (or --rollouts N: its own rollouts)"
+        )
+
+
 def _recorded(
     parent: LoadedAgent,
     zoo: Zoo,
@@ -166,11 +181,7 @@ def _recorded(
     found = find_recorded(parent, zoo)
     if found is not None:
         return FixData(found, "recorded", f"its training data {found}")
-    if any(k not in rec for k in RECIPE_KEYS) or rec.get("agent"):
-        raise UsageError(
-            f"{parent.name}'s dataset {info.get('path')} is missing and its metadata has no "
-            "recipe to regenerate it: pass --dataset (or --rollouts N: its own rollouts)"
-        )
+    check_recorded(parent, zoo)
     made = {k: rec.get(k) for k in (*RECIPE_KEYS, "env_kwargs")}
     made |= {k: rec[k] for k in EXPLORE_KEYS if k in rec}  # (older entries' keys unchanged)
     key = {"recipe": made, "v": DATA_FORMAT}
