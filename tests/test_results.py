@@ -505,3 +505,23 @@ def test_a_recorded_collect_command_is_read_as_argparse_read_it():
     assert _data_key({"collect_command": base}) != _data_key(
         {"collect_command": base + " --expert-fraction 0.1"}
     )
+
+
+def test_a_cached_scan_of_another_protocol_is_measured_again():
+    """The page's header says seeds × episodes, ε and PGD's schedule: a cached scan of the
+    same checkpoint under other settings (fewer seeds, another ε, a changed attack
+    default) is not reused; scans cached before settings were recorded are."""
+    from robustcheck.attacks import parse
+    from robustcheck.results import EPISODES, SEEDS, as_measured_now, attack_settings
+
+    spec = "scr-pgd(eps=0.1, target=state, neg=s-g)"
+    cell = {"attack": spec, "returns": [[1.0] * EPISODES] * len(SEEDS)}
+    doc = {"clean": {**cell, "attack": "none"}, "columns": {"SCR-PGD s-g": cell}}
+    assert as_measured_now(doc)  # (no settings recorded: an older scan)
+    assert as_measured_now({**doc, "attack_settings": [attack_settings(parse(spec))]})
+    changed = {**attack_settings(parse(spec)), "steps": 20}
+    assert not as_measured_now({**doc, "attack_settings": [changed]})
+    fewer = {**cell, "returns": cell["returns"][:3]}
+    assert not as_measured_now({**doc, "clean": fewer})
+    other_eps = {**cell, "attack": spec.replace("0.1", "0.2")}
+    assert not as_measured_now({**doc, "columns": {"SCR-PGD s-g": other_eps}})
