@@ -30,6 +30,7 @@ from robustcheck.reference import do_nothing_return
 from robustcheck.results_fix import (
     RECIPE_SUFFIX,
     SEED_NAME,
+    clean_change,
     defence_seeds_table,
     defence_table,
     seed_zero,
@@ -499,7 +500,7 @@ def defended_table(
         d_txt = f"{dv:.2f} ({ref[1]:.2f}) [{dl}]" if ref else f"{dv:.2f} [{dl}]"
         pc, dc = parent["clean"]["mean"], doc["clean"]["mean"]
         # a relative change of a return near 0 (FetchSlide) says nothing
-        change = f"{(dc - pc) / pc:+.1%}" if pc >= MIN_MARGIN else "plain ≈ 0"
+        change = clean_change(pc, dc)
         out.append(f"| {name} | {p_txt} | {d_txt} | {pc:.2f} → {dc:.2f} ({change}) |")
     return out + (["", *note] if stale else [])
 

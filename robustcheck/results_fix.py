@@ -140,13 +140,18 @@ def cell(doc: dict[str, Any] | None) -> str:
     clean_b, clean_a = before[0]["mean"], after[0]["mean"]
     return (
         f"{verdict}{chosen}: {_worst(before):.2f} → {_worst(after):.2f}; "
-        f"clean {clean_b:.2f} → {clean_a:.2f} ({_change(clean_b, clean_a)})"
+        f"clean {clean_b:.2f} → {clean_a:.2f} ({clean_change(clean_b, clean_a)})"
     )
 
 
-def _change(before: float, after: float) -> str:
-    # a relative change of a return near 0 says nothing
-    return f"{(after - before) / before:+.1%}" if abs(before) >= 1.0 else "plain ≈ 0"
+NEAR_ZERO = 1.0
+"""A clean return below this (discounted) has no relative change worth printing."""
+
+
+def clean_change(before: float, after: float) -> str:
+    """The clean return's relative change, ``+0.2%``; ``plain ≈ 0`` where the plain
+    agent's is under :data:`NEAR_ZERO` (a relative change of a return near 0 says nothing)."""
+    return f"{(after - before) / before:+.1%}" if before >= NEAR_ZERO else "plain ≈ 0"
 
 
 def defence_table(
@@ -199,15 +204,17 @@ def seeds_cell(docs: list[dict[str, Any]]) -> str:
     """Several training seeds' fixes with one defence: how many pass after it (fixed, or
     already robust with nothing to fix), the best
     attack's return before → after and the clean change, mean ± std over the seeds."""
-    tuned = [d for d in docs if d["after"] and len(d["before"]) >= 2 and d["before"][0]["mean"]]
-    fixed = sum(d["status"] in ("fixed", "already robust") for d in docs)
-    text = f"{fixed}/{len(docs)} fixed"
+    tuned = [d for d in docs if d["after"] and len(d["before"]) >= 2]
+    fixed = sum(d["status"] == "fixed" for d in docs)
+    robust = sum(d["status"] == "already robust" for d in docs)
+    text = f"{fixed}/{len(docs)} fixed" + (f", {robust} already robust" if robust else "")
     if tuned:
         before = [_worst(d["before"]) for d in tuned]
         after = [_worst(d["after"]) for d in tuned]
-        clean = [(d["after"][0]["mean"] - d["before"][0]["mean"]) / d["before"][0]["mean"]
-                 for d in tuned]  # fmt: skip
-        text += f": {_mean_std(before)} → {_mean_std(after)}; clean {statistics.fmean(clean):+.1%}"
+        base = [(d["before"][0]["mean"], d["after"][0]["mean"]) for d in tuned]
+        rel = [(a - b) / b for b, a in base if b >= NEAR_ZERO]  # (as clean_change)
+        clean = f"{statistics.fmean(rel):+.1%}" if rel else "plain ≈ 0"
+        text += f": {_mean_std(before)} → {_mean_std(after)}; clean {clean}"
     return text
 
 
