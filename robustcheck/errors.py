@@ -8,6 +8,8 @@ prints that message alone and exits with code 2; library callers get an ordinary
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
 from pathlib import Path
 
 
@@ -28,3 +30,16 @@ def missing_zoo(path: object, given: str) -> UsageError:
         f"zoo directory {path} ({given}) {what}: give an existing zoo directory "
         "(robustcheck zoo add --zoo DIR makes one)"
     )
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """``" Did you mean 'x'?"`` for the closest of ``choices`` to a mistyped ``word``
+    (case-insensitive), else ``""``: the end of an unknown-name error.
+
+    Example:
+        >>> did_you_mean("scr-pdg", ["scr-pgd", "sa-pgd", "uniform"])
+        " Did you mean 'scr-pgd'?"
+    """
+    folded = {c.lower(): c for c in choices}
+    close = difflib.get_close_matches(word.lower(), list(folded), n=1, cutoff=0.75)
+    return f" Did you mean {folded[close[0]]!r}?" if close else ""

@@ -33,7 +33,7 @@ from filelock import FileLock
 from robustcheck import agents
 from robustcheck.agent import LoadedAgent
 from robustcheck.checkpoint import atomic_write_bytes, load_agent_file
-from robustcheck.errors import UsageError, missing_zoo
+from robustcheck.errors import UsageError, did_you_mean, missing_zoo
 
 DEFAULT_AGENT = "FetchReach-v4/ddpg"
 """The embedded default: what ``robustcheck scan`` attacks with no arguments."""
@@ -243,6 +243,7 @@ class Zoo:
         return UsageError(
             f"{name!r} is not in the zoo: `robustcheck zoo list` names them ({known})"
             + self._full_zoo_hint()
+            + did_you_mean(name, self.entries())
         )
 
     def resolve(self, name_or_path: str | Path) -> tuple[Path, str]:
@@ -258,9 +259,10 @@ class Zoo:
         if path.suffix == ".safetensors" or path.exists():
             return path, path.stem if path.exists() else ref
         known = _some(located)
+        guess = did_you_mean(ref, located).replace(" Did", "did") + " "  # (mid-sentence)
         raise UsageError(
-            f"{ref!r} is neither a zoo agent nor a file: zoo agents are {known}"
-            + self._full_zoo_hint()
+            f"{ref!r} is neither a zoo agent nor a file: {guess.lstrip()}"
+            f"zoo agents are {known}" + self._full_zoo_hint()
         )
 
     def load(self, name_or_path: str | Path) -> LoadedAgent:

@@ -181,6 +181,11 @@ def test_spec_strings_round_trip(spec):
     assert parse(str(atk)) == atk
 
 
+def test_a_mistyped_attack_kind_gets_the_closest_one():
+    with pytest.raises(UsageError, match=r"unknown attack 'scr-pdg': .* Did you mean 'scr-pgd'\?"):
+        parse("scr-pdg(eps=0.1)")
+
+
 def test_spec_aliases_and_defaults():
     assert str(parse("scr-pgd")) == "scr-pgd(eps=0.1, target=state, neg=-s-g)"
     assert parse("scr-pgd(neg=state)").neg == "-s+g"

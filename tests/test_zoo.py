@@ -187,6 +187,8 @@ def test_the_search_path_explicit_then_env_var_then_checkout_then_package(tmp_zo
         only_package.load("FetchPush-v4/gofar")
     with pytest.raises(UsageError, match=r"nor a file: zoo agents are [^;]*$"):
         zoo.load("no/such-agent")
+    with pytest.raises(UsageError, match=r"nor a file: did you mean 'FetchReach-v4/ddpg'\? zoo"):
+        zoo.load("FetchReach-v4/dpg")  # (a typo: the closest name)
 
 
 def test_the_packaged_agents_are_the_checkouts_own():

@@ -16,7 +16,7 @@ from typing import Any
 
 from robustcheck.attacks.base import Attack
 from robustcheck.attacks.kinds import KINDS
-from robustcheck.errors import UsageError
+from robustcheck.errors import UsageError, did_you_mean
 
 _SPEC = re.compile(r"^\s*([a-z][a-z0-9-]*)\s*(?:\((.*)\))?\s*$", re.IGNORECASE | re.DOTALL)
 _ALIASES = {"clean": "none", "nature": "none", "worst-of": "worst"}
@@ -76,7 +76,10 @@ def parse(spec: str | Attack) -> Attack:
     kind = _ALIASES.get(m.group(1).lower(), m.group(1).lower())
     cls = KINDS.get(kind)
     if cls is None:
-        raise UsageError(f"unknown attack {m.group(1)!r}: choose one of {', '.join(KINDS)}")
+        raise UsageError(
+            f"unknown attack {m.group(1)!r}: choose one of {', '.join(KINDS)}."
+            + did_you_mean(kind, [*KINDS, *_ALIASES])
+        )
     allowed = {f.name: f.default for f in fields(cls)}
     kwargs: dict[str, Any] = {}
     body = (m.group(2) or "").strip()
