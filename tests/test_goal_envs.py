@@ -338,6 +338,7 @@ def test_a_goal_env_of_your_own_reaches_the_cli_as_module_id(tmp_path, capsys, m
         (["--env", POINTMAZE, "--env-kwargs", "continuing_task=false"], "JSON object"),
         (["--env", POINTMAZE, "--env-kwargs", "[1]"], "JSON list, not an object"),
         (["--env", POINTMAZE, "--env-kwargs", '{"bogus": 1}'], "does not take the kwargs"),
+        (["--env", POINTMAZE, "--env-kwargs", '{"max_episode_steps": "50"}'], "values' types"),
         (["--env", POINTMAZE, "--env-kwargs", '{"continuing_task": "no"}'], "is a boolean"),
         (["--env-kwargs", '{"continuing_task": false}'], "--env-kwargs needs --env"),
     ],

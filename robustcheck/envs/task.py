@@ -427,8 +427,15 @@ def _make_registered(gym: Any, env_id: str, kwargs: dict[str, Any]) -> Any:
         return gym.make(env_id, **kwargs)
     except TypeError as e:
         first = str(e).split(" was raised", 1)[0]
-        raise UsageError(
-            f"{env_id} does not take the kwargs {kwargs_text(kwargs)} ({first}): fix --env-kwargs"
+        where = "--env-kwargs on the command line, env_kwargs= in Python"
+        if "keyword argument" in first:  # a name it does not take
+            raise UsageError(
+                f"{env_id} does not take the kwargs {kwargs_text(kwargs)} ({first}): fix their "
+                f"names ({where})"
+            ) from None
+        raise UsageError(  # a value of the wrong type ("50" for a number, ...)
+            f"cannot make {env_id} with the kwargs {kwargs_text(kwargs)} ({first}): check their "
+            f"values' types ({where})"
         ) from None
     except gym.error.DependencyNotInstalled as e:
         first = str(e).split(".", 1)[0]
