@@ -18,6 +18,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import torch
 from torch import nn
 
+from robustcheck.envs import bare_id
 from robustcheck.errors import UsageError
 
 HIDDEN = 256
@@ -238,7 +239,8 @@ class LoadedAgent:
         if given is not None:
             return given
         recorded = self.meta.get("env_kwargs")
-        if recorded and isinstance(env_id, str) and env_id == self.env_id:
+        own = self.env_id
+        if recorded and isinstance(env_id, str) and own and bare_id(env_id) == bare_id(own):
             return dict(recorded)
         return None
 

@@ -100,13 +100,28 @@ def _bad_field(rec: dict[str, Any]) -> str | None:
         "agent": isinstance(rec["agent"], str),
         "env_id": isinstance(rec["env_id"], str),
         "attack": isinstance(rec["attack"], str),
-        "seeds": isinstance(rec["seeds"], list) and all(_is_int(x) for x in rec["seeds"]),
+        "seeds": isinstance(rec["seeds"], list)
+        and bool(rec["seeds"])  # (none: nothing was evaluated)
+        and all(_is_int(x) for x in rec["seeds"]),
         "episodes": _is_int(rec["episodes"]) and rec["episodes"] >= 1,
         "min_return": rec["min_return"] is None
         or (isinstance(rec["min_return"], number) and not isinstance(rec["min_return"], bool)),
         "passed": rec["passed"] is None or isinstance(rec["passed"], bool),
+        "agent_path": _str_or_none(rec.get("agent_path")),
+        "agent_sha256": _str_or_none(rec.get("agent_sha256")),
+        "test": _str_or_none(rec.get("test")),
+        "env_kwargs": rec.get("env_kwargs") is None or isinstance(rec["env_kwargs"], dict),
+        "vecnormalize": rec.get("vecnormalize") is None
+        or (
+            isinstance(rec["vecnormalize"], dict)
+            and isinstance(rec["vecnormalize"].get("path"), str)
+        ),
     }
-    return next((f"{k} ({rec[k]!r})" for k, ok in checks.items() if not ok), None)
+    return next((f"{k} ({rec.get(k)!r})" for k, ok in checks.items() if not ok), None)
+
+
+def _str_or_none(x: object) -> bool:
+    return x is None or isinstance(x, str)
 
 
 @dataclass(frozen=True)
@@ -236,7 +251,8 @@ def fixed_names(groups: list[FailureGroup]) -> list[str]:
     for g, b in zip(groups, bases, strict=True):
         if shared[b] > 1:
             what = json.dumps([g.ref, g.env_id, g.env_kwargs, g.vecnormalize], sort_keys=True)
-            b = f"{b}-{g.env_id}-{hashlib.sha256(what.encode()).hexdigest()[:8]}"
+            env = re.sub(r"[^\w.+-]", "_", g.env_id)  # ("ns/Id-v0", "my_envs:Id-v0")
+            b = f"{b}-{env}-{hashlib.sha256(what.encode()).hexdigest()[:8]}"
         names.append(f"{b}.hardened.safetensors")
     return names
 

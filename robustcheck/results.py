@@ -391,9 +391,9 @@ def claims_over_seeds(
     floors: dict[str, float],
 ) -> list[str]:
     """:func:`claims` on the means over trained seeds: for each plain zoo agent, the seed
-    group named for its data recipe (:func:`recipe_tag`) whose every seed's data matches
-    its own in everything but the collection seed, so a group of another recipe tried
-    beside it does not stand in for it."""
+    group named for its data recipe (:func:`~robustcheck.results_fix.seed_zero`) whose
+    every seed's data matches its own in everything but the collection seed, so a group of
+    another recipe tried beside it does not stand in for it."""
     chosen, unlike = {}, []
     for base in groups:
         name = seed_zero(base, manifest)

@@ -201,9 +201,9 @@ def _mean_std(values: list[float]) -> str:
 
 
 def seeds_cell(docs: list[dict[str, Any]]) -> str:
-    """Several training seeds' fixes with one defence: how many pass after it (fixed, or
-    already robust with nothing to fix), the best
-    attack's return before → after and the clean change, mean ± std over the seeds."""
+    """Several training seeds' fixes with one defence: how many it fixed (and how many
+    were already robust, apart), the best attack's return before → after and the clean
+    change, mean ± std over the seeds."""
     tuned = [d for d in docs if d["after"] and len(d["before"]) >= 2]
     fixed = sum(d["status"] == "fixed" for d in docs)
     robust = sum(d["status"] == "already robust" for d in docs)

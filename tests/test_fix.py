@@ -229,8 +229,9 @@ def test_fix_from_a_real_pytest_report(capsys, tmp_path, small_reach_data):
 
 GOOD = {"agent": "a", "env_id": "FetchReach-v4", "attack": SCR, "seeds": [0], "episodes": 2,
         "min_return": 20.0, "passed": False}  # fmt: skip
-BAD = ({"seeds": 0}, {"seeds": [0, True]}, {"episodes": "ten"}, {"episodes": 0},
-       {"min_return": "x"}, {"passed": "no"}, {"attack": None})  # fmt: skip
+BAD = ({"seeds": 0}, {"seeds": [0, True]}, {"seeds": []}, {"episodes": "ten"}, {"episodes": 0},
+       {"min_return": "x"}, {"passed": "no"}, {"attack": None}, {"agent_path": 5},
+       {"vecnormalize": "x.pkl"}, {"env_kwargs": [1]})  # fmt: skip
 
 
 def _report(*recs: dict) -> bytes:
@@ -808,9 +809,9 @@ def test_a_resume_must_name_the_env_and_data_its_before_checks_were_measured_on(
     work = tmp_path / "w.fixing"
     write_plan(work, None, "ab", fix_plan(reqs, cfg, env, data), [], "robustcheck fix ...")
     assert resumed_before(work, "ab", fix_plan(reqs, cfg, env, data)) == []
-    for other, word in (({**env, "kwargs": {}}, "env"), (env, "data")):
-        again = fix_plan(reqs, cfg, other, {**data, "dataset": "e"} if word == "data" else data)
-        with pytest.raises(UsageError, match=f"started with other {word} "):
+    for other, word in (({**env, "kwargs": {}}, "env"), (env, "fine-tuning data")):
+        again = fix_plan(reqs, cfg, other, {**data, "dataset": "e"} if word != "env" else data)
+        with pytest.raises(UsageError, match=f"started with another {word}"):
             resumed_before(work, "ab", again)
     old = tmp_path / "old.fixing"
     write_plan(old, None, "ab", fix_plan(reqs, cfg), [], None)

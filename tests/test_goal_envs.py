@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import shlex
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -305,9 +306,15 @@ def test_scan_cli_on_pointmaze_with_env_kwargs(tmp_path, capsys, maze_agent, mon
 def test_a_goal_env_of_your_own_reaches_the_cli_as_module_id(tmp_path, capsys, maze_agent,
                                                              monkeypatch):  # fmt: skip
     """``MODULE:ID`` (gym.make's syntax): the CLI imports the module that registers the
-    env, and keeps the form in what it records, so a later process (a fix from a report)
-    imports it too; a module that does not import is one line."""
+    env (from the working directory too, which the console script does not put on
+    sys.path), and keeps the form in what it records: a dataset collected by another
+    process loads on it, and a checkpoint of it scans; a module that does not import, or
+    registers no such id, is one line."""
+    import subprocess
+    import sys
+
     from robustcheck.cli import main
+    from robustcheck.data.dataset import load_dataset
 
     (tmp_path / "my_goal_envs.py").write_text(
         "import gymnasium as gym, gymnasium_robotics\n"
@@ -315,8 +322,14 @@ def test_a_goal_env_of_your_own_reaches_the_cli_as_module_id(tmp_path, capsys, m
         "gym.register('MyMaze-v0', entry_point=maze.entry_point, kwargs=maze.kwargs,\n"
         "             max_episode_steps=300)\n"
     )
-    monkeypatch.syspath_prepend(str(tmp_path))
     env_id = "my_goal_envs:MyMaze-v0"
+    script = str(Path(sys.executable).with_name("robustcheck"))  # (another process, here)
+    data = tmp_path / "data"
+    argv = [script, "collect", "--env", env_id, "--episodes", "2", "--out", str(data)]
+    done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert len(load_dataset(data, env_id).actions) == 2  # (Minari recorded the bare id)
     ckpt = rc.agents.save(maze_agent, tmp_path / "pd.safetensors", env_id=env_id)
     out = tmp_path / "scan.json"
     code = main(["scan", str(ckpt), "--env", env_id, "--attack", "uniform(eps=0.1)",
@@ -325,10 +338,14 @@ def test_a_goal_env_of_your_own_reaches_the_cli_as_module_id(tmp_path, capsys, m
     doc = json.loads(out.read_text())
     assert doc["env_id"] == env_id and doc["horizon"] == 300
     capsys.readouterr()
-    code = main(["scan", str(ckpt), "--env", "no_such_module_here:MyMaze-v0", "--episodes", "1"])
-    err = capsys.readouterr().err
-    assert code == 2 and "cannot import 'no_such_module_here'" in err
-    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    for bad, message in (
+        ("no_such_module_here:MyMaze-v0", "cannot import 'no_such_module_here'"),
+        ("my_goal_envs:Other-v0", "imports, but registers no env 'Other-v0'"),
+    ):
+        code = main(["scan", str(ckpt), "--env", bad, "--episodes", "1"])
+        err = capsys.readouterr().err
+        assert code == 2 and message in err, err
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
 @pytest.mark.parametrize(
@@ -338,7 +355,7 @@ def test_a_goal_env_of_your_own_reaches_the_cli_as_module_id(tmp_path, capsys, m
         (["--env", POINTMAZE, "--env-kwargs", "continuing_task=false"], "JSON object"),
         (["--env", POINTMAZE, "--env-kwargs", "[1]"], "JSON list, not an object"),
         (["--env", POINTMAZE, "--env-kwargs", '{"bogus": 1}'], "does not take the kwargs"),
-        (["--env", POINTMAZE, "--env-kwargs", '{"max_episode_steps": "50"}'], "values' types"),
+        (["--env", POINTMAZE, "--env-kwargs", '{"max_episode_steps": "50"}'], "check them"),
         (["--env", POINTMAZE, "--env-kwargs", '{"continuing_task": "no"}'], "is a boolean"),
         (["--env-kwargs", '{"continuing_task": false}'], "--env-kwargs needs --env"),
     ],

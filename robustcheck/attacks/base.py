@@ -158,7 +158,8 @@ class GradientAttack(Attack):
     steps: int = 10
     """Number of sign-gradient steps."""
     step: float | None = None
-    """Step size α (in ε's space); default ``eps / steps``."""
+    """Step size α (in ε's space); default ``eps / steps``. With ``target=both`` and
+    ``eps_goal``, the goal's step is α × ε_goal / ε (ε_goal / steps at ε = 0)."""
     random_start: bool = False
     """Start from a uniform point of the ball instead of the clean input."""
     update: str = "sign"
@@ -207,15 +208,14 @@ class GradientAttack(Attack):
         r = self.radius(agent).to(x.device)
         s_scale, g_scale = (t.to(x.device) for t in self.scales(agent))
         alpha = self.step if self.step is not None else self.eps / self.steps
-        goal_alpha = alpha
-        if self.target == "both" and self.eps_goal is not None:
-            if self.eps > 0:  # the same step relative to each part's ball
-                goal_alpha = alpha * self.eps_goal / self.eps
-            elif self.step is None:  # (ε = 0: the goal's own ball sets the default step)
-                goal_alpha = self.eps_goal / self.steps
         # Step α in ε's space, on the perturbed dims only (r > 0).
         unit = torch.cat([s_scale, g_scale])
-        a_vec = torch.cat([s_scale * alpha, g_scale * goal_alpha]) * (r > 0)
+        a_vec = unit * alpha * (r > 0)
+        if self.target == "both" and self.eps_goal is not None:
+            if self.eps > 0:  # the same step relative to each part's ball
+                a_vec[obs_dim:] *= self.eps_goal / self.eps
+            elif self.step is None:  # (ε = 0: the goal's own ball sets the default step)
+                a_vec[obs_dim:] = g_scale * (self.eps_goal / self.steps) * (r[obs_dim:] > 0)
         adv = x.clone()
         if self.random_start:
             if noise is None:

@@ -27,6 +27,7 @@ from robustcheck.envs import (
     EnvLike,
     Episodes,
     GoalTask,
+    bare_id,
     beyond_registered,
     goal_task,
     import_gym,
@@ -300,7 +301,8 @@ def dataset_env_kwargs(path: str | os.PathLike[str], env_id: str) -> dict[str, A
     ones (``{"continuing_task": False}``), or ``None``: what ``train`` makes its
     evaluation env with unless told otherwise."""
     spec_env, kwargs = _spec_env(dataset_info(path))
-    return (beyond_registered(env_id, kwargs) or None) if spec_env == env_id else None
+    same = spec_env == bare_id(env_id)  # (Minari records a MODULE:ID env's bare id)
+    return (beyond_registered(env_id, kwargs) or None) if same else None
 
 
 def load_dataset(
@@ -322,9 +324,13 @@ def load_dataset(
     data_dir = _data_dir(path)
     info = dataset_info(path)
     spec_env, spec_kwargs = _spec_env(info)
+    recipe_env = (info.get("robustcheck_recipe") or {}).get("env_id")
+    if spec_env is not None and recipe_env and bare_id(recipe_env) == spec_env:
+        spec_env = recipe_env  # a MODULE:ID env (Minari records the bare id): the module too
     task = goal_task(env_id, env_kwargs) if env_id is not None else None
     want = task.env_id if task is not None else None
-    if want is not None and spec_env is not None and spec_env != want and not want.startswith("<"):
+    known = want is not None and spec_env is not None and not want.startswith("<")
+    if known and bare_id(str(spec_env)) != bare_id(str(want)):
         raise UsageError(
             f"dataset {path} was collected on {spec_env}, not {want}: pass a dataset of "
             f"{want} (robustcheck collect --env {want})"

@@ -27,12 +27,13 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import difflib
 import importlib
 import inspect
 import io
 import json
 import math
+import os
+import sys
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -51,7 +52,7 @@ from robustcheck.envs.fetch import (
     install_fast_step,
     success_reward,
 )
-from robustcheck.errors import UsageError
+from robustcheck.errors import UsageError, did_you_mean
 
 GAMMA = 0.98
 """Discount of the paper's metric (and of training)."""
@@ -131,6 +132,17 @@ def attainable_return(
     return max_return(horizon)
 
 
+def bare_id(env_id: str) -> str:
+    """``env_id`` without a ``module:`` part (``"my_envs:MyGoal-v0"`` → ``"MyGoal-v0"``),
+    nothing imported: how two names of one registered env compare.
+
+    Example:
+        >>> bare_id("my_envs:MyGoal-v0"), bare_id("FetchReach-v4")
+        ('MyGoal-v0', 'FetchReach-v4')
+    """
+    return env_id.rpartition(":")[2]
+
+
 def registered_id(env_id: str) -> str:
     """The registry id of ``env_id``: itself, or for Gymnasium's ``"module:EnvId"`` (the
     module that registers a goal env of your own, as ``gym.make`` takes it) ``EnvId``, the
@@ -145,14 +157,31 @@ def registered_id(env_id: str) -> str:
     if not sep:
         return env_id
     try:
-        importlib.import_module(module)
+        _import_from_here(module)
     except Exception as e:  # (ImportError, or the module's own error while registering)
+        first = (str(e).splitlines() or [""])[0]
         raise UsageError(
-            f"env id {env_id!r}: cannot import {module!r} ({type(e).__name__}: {e}): make "
-            "the module that registers the env importable (run from its directory, or set "
-            "PYTHONPATH)"
+            f"env id {env_id!r}: cannot import {module!r} ({type(e).__name__}: {first}): "
+            "make the module that registers the env importable (run from its directory, "
+            "or set PYTHONPATH)"
         ) from None
     return name
+
+
+def _import_from_here(module: str) -> None:
+    """Import ``module`` as ``python -m`` would find it: from the working directory too,
+    which the ``robustcheck`` console script does not put on ``sys.path`` (only for this
+    import: the path is restored after)."""
+    here = os.getcwd()
+    if here in sys.path or "" in sys.path:
+        importlib.import_module(module)
+        return
+    sys.path.insert(0, here)
+    try:
+        importlib.import_module(module)
+    finally:
+        with contextlib.suppress(ValueError):
+            sys.path.remove(here)
 
 
 def beyond_registered(env_id: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:
@@ -402,10 +431,9 @@ def _hint(env_id: str, ids: list[str]) -> str:
         return f" Did you mean {same[-1]!r}?"
     if env_id in FETCH_ENV_IDS:
         return ""
-    folded = {i.lower(): i for i in ids}
-    close = difflib.get_close_matches(env_id.lower(), list(folded), n=1, cutoff=0.75)
+    close = did_you_mean(env_id, ids)
     if close:
-        return f" Did you mean {folded[close[0]]!r}?"
+        return close
     short = {e.split("-")[0].lower().removeprefix("fetch"): e for e in FETCH_ENV_IDS}
     guess = short.get(env_id.split("-")[0].lower().removeprefix("fetch"))
     return f" Did you mean {guess!r}?" if guess else ""
@@ -416,6 +444,12 @@ _EXAMPLES = "FetchReach-v4, PointMaze_UMaze-v3, AntMaze_UMaze-v5, HandReach-v3"
 
 def _make_registered(gym: Any, env_id: str, kwargs: dict[str, Any]) -> Any:
     name = registered_id(env_id)
+    if name not in gym.registry and name != env_id:  # (its module imported, registering none)
+        raise UsageError(
+            f"env id {env_id!r}: {env_id.rpartition(':')[0]} imports, but registers no env "
+            f"{name!r}: register it there (gym.register({name!r}, entry_point=...))"
+            f"{_hint(name, list(gym.registry))}"
+        )
     if name not in gym.registry:
         raise UsageError(
             f"unknown env id {name!r}: no Gymnasium env is registered under it; robustcheck "
@@ -428,14 +462,14 @@ def _make_registered(gym: Any, env_id: str, kwargs: dict[str, Any]) -> Any:
     except TypeError as e:
         first = str(e).split(" was raised", 1)[0]
         where = "--env-kwargs on the command line, env_kwargs= in Python"
-        if "keyword argument" in first:  # a name it does not take
+        if "unexpected keyword argument" in first:  # a name it does not take
             raise UsageError(
                 f"{env_id} does not take the kwargs {kwargs_text(kwargs)} ({first}): fix their "
                 f"names ({where})"
             ) from None
-        raise UsageError(  # a value of the wrong type ("50" for a number, ...)
-            f"cannot make {env_id} with the kwargs {kwargs_text(kwargs)} ({first}): check their "
-            f"values' types ({where})"
+        raise UsageError(  # a value of the wrong type ("50" for a number), a missing one
+            f"cannot make {env_id} with the kwargs {kwargs_text(kwargs)} ({first}): check "
+            f"them ({where})"
         ) from None
     except gym.error.DependencyNotInstalled as e:
         first = str(e).split(".", 1)[0]

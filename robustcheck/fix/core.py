@@ -28,7 +28,7 @@ from robustcheck.checkpoint import load_tensors, load_trainer_tensors
 from robustcheck.data.dataset import Transitions, load_dataset
 from robustcheck.defenses.registry import fine_tunable
 from robustcheck.defenses.sareg import TRAIN_RAMP, SAReg
-from robustcheck.envs import EnvLike, check_env_id, goal_task
+from robustcheck.envs import EnvLike, bare_id, check_env_id, goal_task
 from robustcheck.errors import CheckpointError, UsageError
 from robustcheck.evaluation import check_compatible, check_device, rollout_stats
 from robustcheck.fix.callbacks import fix_callbacks, rank
@@ -175,6 +175,8 @@ def fix_agent(
     algo, algo_reason = fine_tuning_algorithm(parent, trainable, cfg)
     recipe = _scratch_recipe(parent, trainable, algo, reqs, cfg, rollouts)
     zip_path = _export_source(parent, out, export, overwrite)
+    if dataset is None and rollouts is None:  # the recorded data: there, or regenerable
+        check_recorded(parent, zoo)
     meta = parent.meta
     stats = None
     if InputStats.own(trainable) is None:  # one threat model for before, every epoch, after
@@ -182,8 +184,6 @@ def fix_agent(
         what = found.source.removeprefix("clean rollouts of the agent")
         stats = replace(found, source=f"clean rollouts of {parent.name} before the fix{what}")
     evaluator = Evaluator(env, reqs, workers, device, stats)
-    if dataset is None and rollouts is None:  # the recorded data: there, or regenerable
-        check_recorded(parent, zoo)
     plan = fix_plan(
         reqs,
         cfg,
@@ -651,13 +651,14 @@ def _check_env(parent: LoadedAgent, env_id: str | None) -> str:
     meta = parent.meta
     if not (env_id or meta.get("env_id")):
         raise UsageError(f"{parent.name} records no env: give the env it acts in (--env ENV_ID)")
-    env_id = check_env_id(env_id or meta["env_id"])
-    if env_id != meta["env_id"]:
+    own = meta.get("env_id")
+    env_id = check_env_id(str(env_id or own))
+    if own and bare_id(env_id) != bare_id(own):  # ("my_envs:MyGoal-v0" is MyGoal-v0)
         raise UsageError(
-            f"{parent.name} was trained on {meta['env_id']}, not {env_id}: "
+            f"{parent.name} was trained on {own}, not {env_id}: "
             "drop --env or fix an agent of that env"
         )
-    return env_id
+    return env_id if ":" in env_id or not own else own  # (the form that imports its module)
 
 
 def _check_requirements(

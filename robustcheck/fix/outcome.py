@@ -31,7 +31,8 @@ class Check:
     mean: float
     """Mean discounted return."""
     std: float
-    """Its standard deviation over the episodes."""
+    """Its ± (``Result.std``: over the seeds' means with several seeds, else over the
+    episodes)."""
     success: float
     """Success rate at the final step."""
     seeds: list[int] = field(default_factory=list)

@@ -128,6 +128,15 @@ def write_plan(
     os.replace(tmp, work)
 
 
+_PLAN_PARTS = {
+    "requirements": "set of requirements (--attack, --min-return, seeds, episodes)",
+    "config": "fix setting (the options of `robustcheck fix`)",
+    "env": "env (--env, --env-kwargs)",
+    "data": "fine-tuning data (--dataset, --rollouts)",
+}
+"""What each part of a plan is, as a refused resume names it."""
+
+
 def resumed_before(work: Path, parent_sha256: str | None, plan: dict[str, Any]) -> list[Check]:
     """The before-checks of the unfinished fix in ``work``, if it is this same fix."""
     saved = json.loads((work / "plan.json").read_text())
@@ -137,11 +146,10 @@ def resumed_before(work: Path, parent_sha256: str | None, plan: dict[str, Any]) 
             "delete it to start over"
         )
     # (a plan from before env and data were recorded: those are not compared)
-    other = [k for k, v in plan.items() if k in saved and saved[k] != v]
+    other = [_PLAN_PARTS[k] for k, v in plan.items() if k in saved and saved[k] != v]
     if other:
         raise UsageError(
-            f"{work} was started with other {', '.join(other)} (requirements, config: the "
-            f"settings; env: the env or its kwargs; data: --dataset/--rollouts): rerun its "
+            f"{work} was started with another {' and another '.join(other)}: rerun its "
             f"command ({saved.get('command')}) with --resume, or delete it to start over"
         )
     return [Check(**c) for c in saved["before"]]
