@@ -189,35 +189,34 @@ def _tiny_zoo(root, names=("FetchReach-v4/ddpg", "FetchReach-v4/gcsl")):
 
 
 @pytest.mark.slow
-def test_results_on_a_local_ray_cluster_and_in_one_pass_equal_the_serial_run(tmp_path):
-    """One Ray task per agent (a local Ray, this machine's 2 CPUs), and each agent's table
-    in one lockstep pass: the cached scans and the page are the serial run's, byte for
-    byte."""
+def test_results_on_a_local_ray_cluster_equal_the_serial_run(tmp_path):
+    """One Ray task per agent (a local Ray, this machine's 2 CPUs): the cached scans and
+    the page are the serial run's, byte for byte. (A table in one lockstep pass equals
+    the per-attack one: tests/test_evaluate.py, on the scan itself; not repeated here,
+    where it cost 2.5 of this test's 8 minutes.)"""
     pytest.importorskip("ray")
     import json
 
     from robustcheck.results import write_results
     from robustcheck.zoo import Zoo, scan_path
 
-    serial, fanned, one = tmp_path / "serial", tmp_path / "ray", tmp_path / "one-pass"
-    for d in (serial, fanned, one):
+    serial, fanned = tmp_path / "serial", tmp_path / "ray"
+    for d in (serial, fanned):
         d.mkdir()
     scanned: list[str] = []
     write_results(_tiny_zoo(serial), on_agent=scanned.append)
     seen: list[str] = []
     write_results(_tiny_zoo(fanned), ray_address="", on_agent=seen.append)
-    write_results(_tiny_zoo(one), one_pass=True)
     assert sorted(seen) == sorted(scanned) == ["FetchReach-v4/ddpg", "FetchReach-v4/gcsl"]
     again: list[str] = []
     write_results(Zoo(serial), on_agent=again.append)
     assert again == []  # every scan cached: none is announced
-    for other in (fanned, one):
-        for name in seen:
-            a = json.loads(scan_path(name, serial).read_text())
-            b = json.loads(scan_path(name, other).read_text())
-            assert a == b, (other.name, name)
-            assert a["columns"]["SCR-PGD -s-g"]["returns"]  # every episode's return compared
-        assert (serial / "RESULTS.md").read_text() == (other / "RESULTS.md").read_text()
+    for name in seen:
+        a = json.loads(scan_path(name, serial).read_text())
+        b = json.loads(scan_path(name, fanned).read_text())
+        assert a == b, name
+        assert a["columns"]["SCR-PGD -s-g"]["returns"]  # every episode's return compared
+    assert (serial / "RESULTS.md").read_text() == (fanned / "RESULTS.md").read_text()
 
 
 def test_the_results_command_reuses_cached_scans_and_writes_the_page(tmp_path, capsys):
