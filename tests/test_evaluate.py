@@ -238,6 +238,7 @@ def test_comparing_agents_under_different_threat_models_is_refused(zoo_agent):
         rc.assert_more_robust(a, raw, clean_a=clean_a, clean_b=clean_a)
 
 
+@pytest.mark.slow  # (two full scans: 1.5 min)
 def test_a_scan_in_one_pass_equals_each_attack_evaluated_on_its_own():
     """evaluate_many steps every attack's episodes together but calls each attack on its
     own rows: each result is bit-identical to its own evaluate() (SA through the critic,

@@ -111,6 +111,7 @@ def _untimed(stages):
     return [{**s, "log": [r | {"train_s": 0} for r in s["log"]]} for s in stages]
 
 
+@pytest.mark.slow  # (three fixes from scratch: 2-4 min)
 def test_a_killed_training_from_scratch_resumes_to_the_same_agent(tmp_path, parent):
     """``from_scratch="only"`` with SCAA under an SA requirement: every epoch is judged,
     with a selection critic the GCSL agent borrows (fitted at the first epoch, refitted
