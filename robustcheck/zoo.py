@@ -243,7 +243,7 @@ class Zoo:
         return UsageError(
             f"{name!r} is not in the zoo: `robustcheck zoo list` names them ({known})"
             + self._full_zoo_hint()
-            + did_you_mean(name, self.entries())
+            + (f".{guess}" if (guess := did_you_mean(name, self.entries())) else "")
         )
 
     def resolve(self, name_or_path: str | Path) -> tuple[Path, str]:
