@@ -816,6 +816,19 @@ def test_a_resume_must_name_the_env_and_data_its_before_checks_were_measured_on(
     old = tmp_path / "old.fixing"
     write_plan(old, None, "ab", fix_plan(reqs, cfg), [], None)
     assert resumed_before(old, "ab", fix_plan(reqs, cfg, env, data)) == []
+    # ... and a fix stopped after its final write finishes only on the same env and data
+    from robustcheck.fix.workdir import finished_fix
+
+    agent, meta = load_agent_file(resolve(ZOO)[0])
+    plan = fix_plan(reqs, cfg, env, data)
+    meta = {**meta, "parent": {"sha256": "ab"},
+            "fix": {"requirements": plan["requirements"], "config": plan["config"]}}  # fmt: skip
+    meta = {k: v for k, v in meta.items() if k not in ("path", "sha256")}
+    save_agent(tmp_path / "t.safetensors", agent, meta)
+    target = tmp_path / "t.safetensors"
+    assert finished_fix(work, target, {"env": env, "data": data})
+    assert not finished_fix(work, target, {"env": {**env, "kwargs": {}}, "data": data})
+    assert finished_fix(old, target, {"env": {**env, "kwargs": {}}, "data": data})  # (older)
 
 
 def test_a_library_fix_config_is_checked_as_the_command_line_is():

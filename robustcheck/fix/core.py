@@ -155,9 +155,21 @@ def fix_agent(
     if not parent.env_id and env_id:  # an agent object: the env is the caller's
         parent = LoadedAgent(parent.agent, {**parent.meta, "env_id": env_id})
     work = check_paths(_path_of(parent), out, resume, overwrite)
+    env_id = _check_env(parent, env_id)
+    # the make kwargs: the caller's, else (on its own env) those the agent was trained with
+    kwargs = dict(parent.env_kwargs_on(env_id, env_kwargs) or {})
+    # where the fix measures and what it trains on: a resume must name the same
+    where: dict[str, dict[str, Any]] = {
+        "env": {"id": env_id, "kwargs": kwargs},
+        "data": {
+            "dataset": dataset and str(dataset),
+            "rollouts": rollouts,
+            "rollout_noise": rollout_noise,
+        },
+    }
     if resume:
         for target in (out, best_attempt_path(out)):
-            if target.exists() and finished_fix(work, target):
+            if target.exists() and finished_fix(work, target, where):
                 say(f"{target} was written by this fix, stopped before it tidied up: finishing")
                 zip_path = _export_source(parent, target, export, overwrite=True)
                 if zip_path is not None and not target.with_suffix(".zip").exists():
@@ -165,9 +177,6 @@ def fix_agent(
                     export_sb3(zip_path, written, target.with_suffix(".zip"))
                 finish_work(target, work)
                 return FixOutcome.from_checkpoint(target, time.perf_counter() - t_start)
-    env_id = _check_env(parent, env_id)
-    # the make kwargs: the caller's, else (on its own env) those the agent was trained with
-    kwargs = dict(parent.env_kwargs_on(env_id, env_kwargs) or {})
     env = goal_task(env_id, kwargs) if kwargs else env_id
     task = check_compatible(parent.agent, env)
     reqs = _check_requirements(parent, given, task.max_return, task.horizon)
@@ -184,16 +193,7 @@ def fix_agent(
         what = found.source.removeprefix("clean rollouts of the agent")
         stats = replace(found, source=f"clean rollouts of {parent.name} before the fix{what}")
     evaluator = Evaluator(env, reqs, workers, device, stats)
-    plan = fix_plan(
-        reqs,
-        cfg,
-        env={"id": env_id, "kwargs": kwargs},
-        data={
-            "dataset": dataset and str(dataset),
-            "rollouts": rollouts,
-            "rollout_noise": rollout_noise,
-        },
-    )
+    plan = fix_plan(reqs, cfg, **where)
 
     # 1. Evaluate (or take the numbers of the fix being resumed).
     if resume:

@@ -155,10 +155,11 @@ def resumed_before(work: Path, parent_sha256: str | None, plan: dict[str, Any]) 
     return [Check(**c) for c in saved["before"]]
 
 
-def finished_fix(work: Path, target: Path) -> bool:
+def finished_fix(work: Path, target: Path, where: Mapping[str, Any] | None = None) -> bool:
     """Whether ``target`` is the result of the unfinished fix in ``work`` (same parent,
-    requirements and settings): the fix was stopped after writing it, before removing
-    ``work``."""
+    requirements and settings, and, where its plan records them, the same ``where``: env
+    and data, as :func:`fix_plan` takes them): the fix was stopped after writing it, before
+    removing ``work``."""
     try:
         saved = json.loads((work / "plan.json").read_text())
         meta = load_tensors(target)[1]
@@ -166,10 +167,14 @@ def finished_fix(work: Path, target: Path) -> bool:
         return False
     fix = meta.get("fix") or {}
     parent = meta.get("parent") or {}
+    same_place = all(
+        saved[k] == json.loads(json.dumps(dict(v))) for k, v in (where or {}).items() if k in saved
+    )
     return (
         parent.get("sha256") == saved.get("parent_sha256")
         and fix.get("requirements") == saved.get("requirements")
         and fix.get("config") == saved.get("config")
+        and same_place
     )
 
 
