@@ -323,20 +323,20 @@ class InputStats:
         )
 
 
-class WithInputStats(nn.Module):
-    """An agent whose ``norm``-space ε is measured with ``stats`` (it has none of its own):
-    everything else is the wrapped agent's."""
+class AgentWrapper(nn.Module):
+    """An agent that is ``inner`` but for what a subclass overrides: the one delegation
+    of the :class:`Agent` protocol (the certified bound looks through it to the network)."""
 
-    def __init__(self, agent: Agent, stats: InputStats):
+    def __init__(self, agent: Agent):
         super().__init__()
         self.inner = agent
-        self.stats = stats
         self.obs_dim, self.goal_dim, self.action_dim = (
             agent.obs_dim,
             agent.goal_dim,
             agent.action_dim,
         )
-        self.stats_source = stats.source
+        # (None says "no normaliser of its own"; absent and "" say "look at input_stats")
+        self.stats_source: str | None = getattr(agent, "stats_source", "")
 
     def encode(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
         return self.inner.encode(s, g)
@@ -349,8 +349,72 @@ class WithInputStats(nn.Module):
         return self.inner.q
 
     def input_stats(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        st = self.stats
-        return st.s_mean, st.s_std, st.g_mean, st.g_std
+        return self.inner.input_stats()
 
     def forward(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
         return self.act(s, g)
+
+
+class WithInputStats(AgentWrapper):
+    """An agent whose ``norm``-space ε is measured with ``stats`` (it has none of its own):
+    everything else is the wrapped agent's."""
+
+    def __init__(self, agent: Agent, stats: InputStats):
+        super().__init__(agent)
+        self.stats = stats
+        self.stats_source = stats.source
+
+    def input_stats(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        st = self.stats
+        return st.s_mean, st.s_std, st.g_mean, st.g_std
+
+
+class WithCritic(AgentWrapper):
+    """An agent whose SA attacks go through another agent's critic (a transfer attack):
+    its policy, encoder and statistics are its own. The other agent is held whole, so its
+    critic keeps the normaliser it was trained with (and moves with it to a device)."""
+
+    def __init__(self, agent: Agent, critic_of: Agent):
+        super().__init__(agent)
+        self.critic_of = critic_of
+
+    @property
+    def q(self) -> QFunction | None:
+        return self.critic_of.q
+
+
+def with_critic(agent: Agent | LoadedAgent, critic_of: Agent | LoadedAgent) -> LoadedAgent:
+    """``agent`` with SA attacks crafted through ``critic_of``'s critic instead of its own:
+    the check that a hardened agent's robustness is not its own critic's flat gradients
+    (gradient masking), or an SA attack on an agent without a critic (GCSL, GoFAR) through
+    one trained on the same task. Its reports name the critic used; a
+    :class:`UsageError` if ``critic_of`` has no critic or its sizes or env differ.
+
+    Example:
+        >>> a = LoadedAgent(GCAgent(10, 3, 4, critic=False), {"name": "gcsl"})
+        >>> b = LoadedAgent(GCAgent(10, 3, 4), {"name": "ddpg", "critic": "its TD critic"})
+        >>> t = with_critic(a, b)
+        >>> t.agent.q is b.agent.q, t.name, t.critic
+        (True, 'gcsl', 'critic of ddpg (its TD critic), transferred')
+    """
+    own, other = LoadedAgent.of(agent), LoadedAgent.of(critic_of)
+    if other.agent.q is None:
+        raise UsageError(
+            f"{other.name} has no critic to attack {own.name} through: give an agent with "
+            "one (DDPG, or a GCSL/GoFAR agent trained with an evaluation critic)"
+        )
+    sizes = [(x.agent.obs_dim, x.agent.goal_dim, x.agent.action_dim) for x in (own, other)]
+    if sizes[0] != sizes[1]:
+        raise UsageError(
+            f"{other.name}'s critic takes (obs, goal, action) sizes {sizes[1]} and {own.name} "
+            f"acts on {sizes[0]}: give a critic of an agent of the same env"
+        )
+    envs = [x.env_id for x in (own, other)]
+    if envs[0] and envs[1] and bare_id(envs[0]) != bare_id(envs[1]):
+        raise UsageError(
+            f"{other.name} was trained on {envs[1]} and {own.name} on {envs[0]}: give a "
+            "critic of an agent of the same env"
+        )
+    note = f" ({other.critic})" if other.critic else ""
+    meta = {**own.meta, "critic": f"critic of {other.name}{note}, transferred"}
+    return LoadedAgent(WithCritic(own.agent, other.agent), meta)

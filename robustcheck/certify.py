@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import torch
 from torch import nn
 
-from robustcheck.agent import Agent, GCAgent, LoadedAgent, WithInputStats
+from robustcheck.agent import Agent, AgentWrapper, GCAgent, LoadedAgent
 from robustcheck.attacks import Attack, GradientAttack
 from robustcheck.errors import UsageError
 
@@ -208,8 +208,9 @@ def _batch(x: Batch) -> torch.Tensor:
 
 
 def _unwrap(agent: Agent) -> Agent:
-    """The network behind statistics wrappers (they change ε's units, not the policy)."""
-    while isinstance(agent, WithInputStats):
+    """The network behind wrappers (statistics and critics: they change ε's units and
+    the SA attack's critic, not the policy)."""
+    while isinstance(agent, AgentWrapper):
         agent = agent.inner
     return agent
 

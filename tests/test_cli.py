@@ -37,6 +37,9 @@ def run(capsys, *argv):
         (["scan", ZOO, "--attack", "scr-pgd", "--eps", "0.3", "--space", "raw"], "--eps, --space"),
         (["scan", ZOO, "--attack", "scr-pgd", "--target", "goal"], "--target: the paper's"),
         (["resluts", "--seeds", "0"], "did you mean results?"),
+        (["scan", ZOO, "--critic-from", ZOO, "--attack", "uniform"], "none of the --attack"),
+        (["scan", ZOO, "--critic-from", "FetchPush-v4/ddpg"], "give a critic of an agent of the"),
+        (["scan", ZOO, "--critic-from", "no/such-agent"], "neither a zoo agent nor a file"),
         (["collect", "--env", "FetchFly-v4", "--out", "x"], "unknown env id"),
         (
             [*TRAIN, "--threads", "-1"],

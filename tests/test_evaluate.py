@@ -126,6 +126,33 @@ def test_sa_attack_on_agent_without_critic_is_refused(reach_batch):
         )
 
 
+def test_sa_through_another_agents_critic_is_that_critics_attack_on_this_policy(zoo_agent):
+    """A transfer attack: the agent's own critic passed as "another's" is the plain SA
+    evaluation to the bit; a different critic moves the result and is named in it."""
+    from robustcheck.agent import GCAgent
+
+    spec, kw = "sa-pgd(eps=0.1)", dict(episodes=3, seeds=[0])
+    own = rc.evaluate(zoo_agent, "FetchReach-v4", spec, **kw)
+    same = rc.evaluate(rc.with_critic(zoo_agent, zoo_agent), "FetchReach-v4", spec, **kw)
+    np.testing.assert_array_equal(same.returns, own.returns)
+    assert same.critic == f"critic of {zoo_agent.name} ({zoo_agent.critic}), transferred"
+    torch.manual_seed(0)
+    other = rc.LoadedAgent(GCAgent(10, 3, 4), {"name": "random critic"})
+    moved = rc.evaluate(rc.with_critic(zoo_agent, other), "FetchReach-v4", spec, **kw)
+    assert moved.critic == "critic of random critic, transferred"
+    assert not np.array_equal(moved.returns, own.returns)  # (the attack's target moved)
+    clean = rc.evaluate(rc.with_critic(zoo_agent, other), "FetchReach-v4", None, **kw)
+    base = rc.evaluate(zoo_agent, "FetchReach-v4", None, **kw)
+    np.testing.assert_array_equal(clean.returns, base.returns)  # the policy is its own
+    # an agent without a critic is SA-attacked through one; and refused a critic-less one
+    gcsl = rc.LoadedAgent(GCAgent(10, 3, 4, critic=False), {"name": "no critic"})
+    assert rc.with_critic(gcsl, zoo_agent).agent.q is zoo_agent.agent.q
+    with pytest.raises(UsageError, match="no critic has no critic to attack"):
+        rc.with_critic(zoo_agent, gcsl)
+    with pytest.raises(UsageError, match=r"sizes \(10, 3, 4\).*\(25, 3, 4\)"):
+        rc.with_critic(GCAgent(25, 3, 4), zoo_agent)
+
+
 def test_rc_evaluate_stays_the_function_after_the_module_is_imported():
     import robustcheck.evaluation  # noqa: F401
 

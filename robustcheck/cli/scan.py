@@ -105,6 +105,14 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="also bound ‖π(x̃) − π(x)‖∞ over each ε-ball of the clean test states (crown, "
         "the default, or ibp) and print it beside PGD's largest change",
     )
+    sc.add_argument(
+        "--critic-from",
+        default=None,
+        metavar="AGENT",
+        help="SA attacks go through this agent's critic (a zoo name or checkpoint of the same "
+        "env) instead of each scanned agent's own: a transfer attack, which checks that a "
+        "hardened agent's SA robustness is not its own critic's flat gradients",
+    )
     add_outputs(
         sc,
         'write every number to this JSON file (several agents: {"scans": [...]})',
@@ -153,6 +161,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     if args.env_kwargs is not None and not args.env:
         raise UsageError("--env-kwargs needs --env: name the env they are for")
     given = env_task(args.env, args.env_kwargs) if args.env else None
+    if args.critic_from and attacks and not any(a.needs_critic for a in attacks):
+        raise UsageError(
+            "--critic-from gives SA attacks their critic and none of the --attack specs is "
+            "an SA attack: add one (sa-pgd(eps=0.1)) or drop --critic-from"
+        )
     agents = [_resolve(name, args, given) for name in names]  # every error before any work
     for lo, _, env_id, _ in agents:  # (said: the env differs from the one it trained on)
         recorded = lo.env_kwargs_on(env_id)  # (its own env's, when it records any)
@@ -213,6 +226,11 @@ def _resolve(name: str, args: argparse.Namespace, given: Any) -> tuple[Any, Any,
     from robustcheck.evaluation import check_compatible
 
     loaded = resolve_agent(name, zoo_of(args), given, vecnormalize=args.vecnormalize)
+    if args.critic_from:  # (resolved per agent: a name's load is cached, a file is small)
+        from robustcheck.agent import with_critic
+
+        env_of = given if given is not None else loaded.env_id  # (an SB3 zip needs its env)
+        loaded = with_critic(loaded, resolve_agent(args.critic_from, zoo_of(args), env_of))
     if not (args.env or loaded.env_id):
         raise UsageError(f"{loaded.name} does not record its env: pass --env ENV_ID")
     env_id = args.env or loaded.env_id or ""

@@ -1,0 +1,84 @@
+"""SA attacks on the hardened agents through their input's critic (issue 18: gradient masking).
+
+A fix verifies SA requirements through the hardened agent's own critic, fine-tuned with it
+or refitted to it. If hardening only flattened that critic's gradients, the hardened agent
+would look robust to its own SA attacks and not be: the SA attacks through the critic of
+the agent it was hardened from (a fixed oracle, never trained against) would still break
+it. For every fixed outcome in ``agents/results/fix18-*.json`` this evaluates SA-FGSM and
+SA-PGD at the fix's ε (state, normalised ε) on the verdict seeds 0-4 × 10 episodes, once
+through the hardened agent's own critic and once through the input's: what
+
+    robustcheck scan HARDENED --attack "sa-pgd(eps=0.1)" --seeds 0-4 [--critic-from INPUT]
+
+prints, and whether the fix's threshold still holds under the transferred attacks.
+
+    python agents/transfer_sa.py [--out agents/results/transfer-sa.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+import robustcheck as rc
+from robustcheck.checkpoint import atomic_write_bytes
+from robustcheck.zoo import Zoo
+
+ROOT = Path(__file__).resolve().parent
+ATTACKS = ("sa-fgsm(eps=0.1)", "sa-pgd(eps=0.1)")
+SEEDS = (0, 1, 2, 3, 4)
+
+
+def fixed_outcomes() -> list[dict]:
+    """Every fix18 outcome that ended fixed and whose agent file is here."""
+    out = []
+    for f in sorted((ROOT / "results").glob("fix18-*.json")):
+        d = json.loads(f.read_text())
+        if d.get("status") == "fixed" and d.get("out") and (ROOT.parent / d["out"]).is_file():
+            out.append({**d, "outcome": f.name})
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "transfer-sa.json")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    zoo = Zoo.discover()
+    rows = []
+    for d in fixed_outcomes():
+        hardened = rc.load_agent(str(ROOT.parent / d["out"]))
+        parent = zoo.load(d["agent"])
+        threshold = next(c["min_return"] for c in d["after"] if c["min_return"] is not None)
+        row = {"outcome": d["outcome"], "agent": d["out"], "input": d["agent"],
+               "defense": d["defense"], "threshold": threshold,
+               "own_critic": hardened.critic, "input_critic": parent.critic}  # fmt: skip
+        for label, who in (("own", hardened), ("input", rc.with_critic(hardened, parent))):
+            for spec in ATTACKS:
+                r = rc.evaluate(who, d["env_id"], spec, seeds=SEEDS, episodes=10)
+                row[f"{label} {spec}"] = {"mean": r.mean, "std": r.std}
+        worst = {k: min(row[f"{k} {a}"]["mean"] for a in ATTACKS) for k in ("own", "input")}
+        row["holds_own"], row["holds_input"] = (worst[k] >= threshold for k in ("own", "input"))
+        rows.append(row)
+        print(f"{d['out']:55s} own {worst['own']:6.2f}  input's critic {worst['input']:6.2f}"
+              f"  threshold {threshold:6.2f}", flush=True)  # fmt: skip
+    doc = {
+        "command": "python agents/transfer_sa.py",
+        "protocol": f"{', '.join(ATTACKS)}; seeds 0-4 × 10 episodes; state, normalised ε",
+        "rows": rows,
+    }
+    atomic_write_bytes(args.out, json.dumps(doc, indent=1).encode())
+    print("\n| hardened agent (defence) | threshold | SA-FGSM own / input's "
+          "| SA-PGD own / input's | holds under both |\n|---|---|---|---|---|")  # fmt: skip
+    for r in rows:
+        f, p = (f"{r[f'own {a}']['mean']:.2f} / {r[f'input {a}']['mean']:.2f}" for a in ATTACKS)
+        both = "yes" if r["holds_own"] and r["holds_input"] else "**no**"
+        print(f"| {r['agent'].removeprefix('agents/')} ({r['defense']}) | {r['threshold']:.2f} "
+              f"| {f} | {p} | {both} |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
