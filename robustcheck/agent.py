@@ -323,6 +323,15 @@ class InputStats:
         )
 
 
+TRANSFERRED = ", transferred"
+"""How a critic note ends when the SA attack went through another agent's critic."""
+
+
+def is_transferred(critic: str | None) -> bool:
+    """Whether a report's critic note names another agent's critic (:func:`with_critic`)."""
+    return bool(critic) and str(critic).endswith(TRANSFERRED)
+
+
 class AgentWrapper(nn.Module):
     """An agent that is ``inner`` but for what a subclass overrides: the one delegation
     of the :class:`Agent` protocol (the certified bound looks through it to the network)."""
@@ -416,5 +425,5 @@ def with_critic(agent: Agent | LoadedAgent, critic_of: Agent | LoadedAgent) -> L
             "critic of an agent of the same env"
         )
     note = f" ({other.critic})" if other.critic else ""
-    meta = {**own.meta, "critic": f"critic of {other.name}{note}, transferred"}
+    meta = {**own.meta, "critic": f"critic of {other.name}{note}{TRANSFERRED}"}
     return LoadedAgent(WithCritic(own.agent, other.agent), meta)

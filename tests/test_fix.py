@@ -652,6 +652,11 @@ def test_failing_sa_requirement_is_fixed_by_the_smoothness_regulariser(
     doc = json.loads((tmp_path / "fix.json").read_text())
     assert doc["status"] == "fixed" and doc["defense"] == "sareg" and doc["algo"] == "ddpg+sareg"
     assert doc["before"][1]["mean"] < 29.2 <= doc["after"][1]["mean"] and doc["epochs"] == 1
+    # and again through the input's critic, frozen: on the input the same numbers
+    assert [c["attack"] for c in doc["before"]] == ["none", SA, SA]
+    assert doc["before"][2]["mean"] == doc["before"][1]["mean"]
+    assert doc["after"][2]["critic"].endswith("before the fix (ddpg critic), transferred")
+    assert doc["after"][2]["mean"] >= 29.2
     assert doc["log"][0]["sareg_loss"] > 0
     # the epoch's margin (what the progress line shows): its lowest over threshold and floor
     row = doc["log"][0]
@@ -760,6 +765,43 @@ def test_a_fix_says_the_threat_model_its_checks_ran():
     assert f"ε in the normalised input space (statistics: {sa.stats_source})" in caption
     assert f"before: {sa.critic}; after: its critic, refitted" in caption
     assert "seeds 0 × 1 episodes (± over the episodes)" in caption
+
+
+def test_sa_requirements_are_checked_through_the_inputs_critic_too():
+    """A hardened agent whose own critic went flat passes its own SA attacks (their
+    gradient is zero) but not the same attacks through its input's critic, which the fix
+    keeps frozen: the transferred requirement catches it. On the input itself both are
+    the same evaluation."""
+    import copy
+
+    import torch
+
+    from robustcheck.fix.evaluator import Evaluator
+    from robustcheck.fix.requirements import with_transfer
+
+    reqs = [Requirement("sa-pgd(eps=0.1)", 20.0, (0,), 3), Requirement(SCR, 20.0, (0,), 3)]
+    both = with_transfer(reqs)
+    assert [(str(r.attack), r.via_input_critic) for r in both] == [
+        ("sa-pgd(eps=0.1, target=state)", False), (SCR, False),
+        ("sa-pgd(eps=0.1, target=state)", True),
+    ]  # fmt: skip
+    assert with_transfer(both) == both and both[2].to_dict()["via_input_critic"] is True
+    with pytest.raises(UsageError, match="uses no critic"):
+        Requirement(SCR, 20.0, via_input_critic=True)
+    with pytest.raises(ValueError, match="need input_critic"):
+        Evaluator("FetchReach-v4", both, 1, "cpu")
+    parent = rc.load_agent(ZOO)
+    frozen = rc.LoadedAgent(copy.deepcopy(parent.agent), {"name": "input", "critic": "its"})
+    ev = Evaluator("FetchReach-v4", both, 1, "cpu", input_critic=frozen)
+    clean, own, _, via = ev.checks(parent)
+    assert (via.mean, via.std) == (own.mean, own.std)  # the same critic, the same numbers
+    assert via.critic == "critic of input (its), transferred" and own.critic == parent.critic
+    flat = copy.deepcopy(parent.agent)
+    with torch.no_grad():
+        flat.critic.net[-1].weight.zero_()  # Q constant: no SA gradient through it
+    _, own_flat, _, via_flat = ev.checks(rc.LoadedAgent(flat, {"name": "flat"}))
+    assert own_flat.mean > via_flat.mean  # its own critic says nothing; the input's does
+    assert own_flat.mean >= clean.mean - 1.0 > via_flat.mean  # (random start only)
 
 
 def test_hardened_agents_of_a_report_get_distinct_names():

@@ -23,6 +23,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from robustcheck.agent import is_transferred
 from robustcheck.algos.rows import EpochRow
 from robustcheck.cli.common import (
     Context,
@@ -63,10 +64,10 @@ def threat_caption(o: FixOutcome) -> str:
     parts = [f"each evaluation: {o.protocol}{spread}"] if o.protocol else []
     spaces = dict.fromkeys((c.space, c.stats_source) for c in o.before + o.after if c.space)
     parts += [space_note(*s) for s in spaces]
-    critics = [
-        f"{when}: {critic}"
+    critics = [  # (each one: an SA requirement may also go through the input's critic)
+        f"{when}: {' and '.join(dict.fromkeys(c.critic for c in checks if c.critic))}"
         for when, checks in (("before", o.before), ("after", o.after))
-        if (critic := next((c.critic for c in checks if c.critic), None))
+        if any(c.critic for c in checks)
     ]
     if critics:
         parts.append(f"SA attacks' critic, {'; '.join(critics)}")
@@ -99,6 +100,8 @@ def outcome_table(o: FixOutcome) -> Any:
             label = "clean"
         else:
             thr, ok, label = f"≥ {b.min_return:g}", (a or b).passed, b.attack
+            if is_transferred(b.critic):
+                label += " (input's critic)"
         verdict = "[green]ok[/]" if ok else "[red]FAIL[/]"
         table.add_row(
             label,
@@ -572,6 +575,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         action="store_false",
         help="with --select-seeds: use the thresholds as given there, not moved by the "
         "input's own return under each attack there minus on --seeds",
+    )
+    fx.add_argument(
+        "--no-transfer-check",
+        dest="transfer_check",
+        action="store_false",
+        help="check SA requirements through the hardened agent's own critic only, not also "
+        "through the input's (frozen) critic, which catches a flattened critic",
     )
     fx.add_argument(
         "--select-seeds",

@@ -85,6 +85,10 @@ class FixConfig:
     evaluation critic to the policy being trained (before each SA evaluation; when
     fine-tuning, at the end too: from scratch, the final critic takes the recipe's
     ``eval_critic_updates``, as ``robustcheck train`` fits it)."""
+    transfer_check: bool = True
+    """Every SA requirement is also checked through the critic of the agent before the fix
+    (frozen): hardened agents whose own critic's gradients flattened fail it
+    (:func:`~robustcheck.fix.requirements.with_transfer`)."""
     seed: int = 0
     """Seed of minibatch sampling, the attacks' randomness and any rollout collection."""
     algo: str | None = None
@@ -178,4 +182,6 @@ class FixConfig:
             del d["calibrate"]
         if self.from_scratch == "never":  # and one without it only fine-tuned
             del d["from_scratch"]
+        if not self.transfer_check:  # and one without it used the hardened critic only
+            del d["transfer_check"]
         return dict(json.loads(json.dumps(d)))

@@ -4,6 +4,7 @@ the shared training loop with the fix's callbacks, re-verify and write the resul
 
 from __future__ import annotations
 
+import copy
 import shutil
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -59,7 +60,7 @@ from robustcheck.fix.outcome import (
     FixOutcome,
     StageSummary,
 )
-from robustcheck.fix.requirements import Requirement, check_requirements
+from robustcheck.fix.requirements import Requirement, check_requirements, with_transfer
 from robustcheck.fix.scratch import from_scratch_command, scratch_recipe
 from robustcheck.fix.selection import improved, row_of, score, why_not_improved
 from robustcheck.fix.workdir import (
@@ -180,6 +181,9 @@ def fix_agent(
     env = goal_task(env_id, kwargs) if kwargs else env_id
     task = check_compatible(parent.agent, env)
     reqs = _check_requirements(parent, given, task.max_return, task.horizon)
+    input_critic = None
+    if cfg.transfer_check and any(r.attack.needs_critic for r in reqs):
+        reqs, input_critic = with_transfer(reqs), _frozen_input(parent)
     trainable = _trainable(parent)
     algo, algo_reason = fine_tuning_algorithm(parent, trainable, cfg)
     recipe = _scratch_recipe(parent, trainable, algo, reqs, cfg, rollouts)
@@ -192,7 +196,7 @@ def fix_agent(
         found = rollout_stats(trainable, env)
         what = found.source.removeprefix("clean rollouts of the agent")
         stats = replace(found, source=f"clean rollouts of {parent.name} before the fix{what}")
-    evaluator = Evaluator(env, reqs, workers, device, stats)
+    evaluator = Evaluator(env, reqs, workers, device, stats, input_critic)
     plan = fix_plan(reqs, cfg, **where)
 
     # 1. Evaluate (or take the numbers of the fix being resumed).
@@ -713,6 +717,15 @@ def fine_tuning_algorithm(
         f"relabelled data{critics} (--algo ddpg fine-tunes actor and critics by DDPG+HER)"
     )
     return AlgoName("gcsl"), why
+
+
+def _frozen_input(parent: LoadedAgent) -> LoadedAgent:
+    """A copy of the agent before the fix, whose critic the transferred SA requirements go
+    through (a copy: fine-tuning trains the input's own networks in place)."""
+    note = {"critic": parent.critic} if parent.critic else {}
+    return LoadedAgent(
+        copy.deepcopy(parent.agent), {"name": f"{parent.name} before the fix", **note}
+    )
 
 
 def _trainable(parent: LoadedAgent) -> GCAgent | MLPAgent:

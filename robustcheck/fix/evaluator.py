@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import replace
 
-from robustcheck.agent import Agent, InputStats, LoadedAgent
+from robustcheck.agent import Agent, InputStats, LoadedAgent, with_critic
 from robustcheck.attacks import Attack
 from robustcheck.envs import EnvLike
 from robustcheck.evaluation import Result, evaluate
@@ -23,11 +23,17 @@ class Evaluator:
         workers: int | None,
         device: str,
         stats: InputStats | None = None,
+        input_critic: LoadedAgent | None = None,
     ):
         self.env_id, self.reqs, self.workers, self.device = env_id, list(reqs), workers, device
         self.stats = stats
         """For an agent without a normaliser: the ``norm``-space statistics of every
         evaluation (the parent's), so before, each epoch and after share one threat model."""
+        self.input_critic = input_critic
+        """A frozen copy of the agent before the fix: the critic of the requirements
+        ``via_input_critic``."""
+        if input_critic is None and any(r.via_input_critic for r in reqs):
+            raise ValueError("requirements via the input's critic need input_critic")
         self.clean_protocol = max((r.protocol for r in reqs), key=lambda p: len(p[0]) * p[1])
         """The largest protocol among the requirements': the clean check's."""
 
@@ -61,7 +67,9 @@ class Evaluator:
             replace(r, seeds=tuple(int(s) for s in seeds) or r.seeds, min_return=thr)
             for r, thr in zip(self.reqs, given, strict=True)
         ]
-        return type(self)(self.env_id, reqs, self.workers, self.device, self.stats)
+        return type(self)(
+            self.env_id, reqs, self.workers, self.device, self.stats, self.input_critic
+        )
 
     def clean(self, agent: Agent | LoadedAgent) -> Check:
         """The clean evaluation, on the largest protocol among the requirements'."""
@@ -73,7 +81,12 @@ class Evaluator:
         """The clean check, then one per requirement."""
         out = [self.clean(agent)]
         for r in self.reqs:
-            res = self._eval(agent, r.attack, r.seeds, r.episodes)
+            who = (
+                with_critic(agent, self.input_critic)
+                if self.input_critic and r.via_input_critic
+                else agent
+            )
+            res = self._eval(who, r.attack, r.seeds, r.episodes)
             row = (res.mean, res.std, res.success_rate, list(r.seeds), r.episodes)
             threat = (res.space, res.stats_source, res.critic)  # (what the tables say ran)
             out.append(Check(str(r.attack), r.min_return, *row, *threat))

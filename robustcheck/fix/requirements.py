@@ -36,6 +36,9 @@ class Requirement:
     """Evaluation seeds."""
     episodes: int
     """Episodes per seed."""
+    via_input_critic: bool
+    """An SA attack crafted through the critic of the agent as it was before the fix
+    (frozen), not the hardened agent's own (:func:`with_transfer`)."""
 
     def __init__(
         self,
@@ -43,11 +46,15 @@ class Requirement:
         min_return: float,
         seeds: Sequence[int] = (0,),
         episodes: int = 10,
+        via_input_critic: bool = False,
     ):
         object.__setattr__(self, "attack", parse(attack))
         object.__setattr__(self, "min_return", min_return)
         object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
         object.__setattr__(self, "episodes", episodes)
+        object.__setattr__(self, "via_input_critic", via_input_critic)
+        if via_input_critic and not self.attack.needs_critic:
+            raise UsageError(f"{self.attack} uses no critic: only an SA attack goes through one")
 
     @property
     def protocol(self) -> tuple[tuple[int, ...], int]:
@@ -61,6 +68,7 @@ class Requirement:
             "min_return": self.min_return,
             "seeds": list(self.seeds),
             "episodes": self.episodes,
+            **({"via_input_critic": True} if self.via_input_critic else {}),
         }
 
 
@@ -93,6 +101,30 @@ def check_requirements(
             req = replace(r, attack=a, min_return=thr)
             if req not in out:
                 out.append(req)
+    return out
+
+
+def with_transfer(reqs: Sequence[Requirement]) -> list[Requirement]:
+    """``reqs`` and, after them, each SA requirement again through the input's critic.
+
+    A fix checks SA attacks through the hardened agent's own critic, which trains with it
+    (or is refitted to it): a defence that only flattened that critic's gradients would pass
+    its own SA attacks and not be robust (gradient masking). The same attacks through the
+    critic of the agent before the fix, never trained against, catch that. Measured on the
+    fixed FetchReach agents (``agents/transfer_sa.py``): DDPG(SimSR)+SCAA held SA-PGD at
+    26.34 through its own critic and fell to 7.25 through its input's (threshold 20.83).
+
+    Example:
+        >>> out = with_transfer([Requirement("sa-pgd(eps=0.1)", 20), Requirement("uniform", 20)])
+        >>> [(str(r.attack), r.via_input_critic) for r in out][2]
+        ('sa-pgd(eps=0.1, target=state)', True)
+    """
+    out = list(reqs)
+    for r in reqs:
+        if r.attack.needs_critic and not r.via_input_critic:
+            twin = replace(r, via_input_critic=True)
+            if twin not in out:
+                out.append(twin)
     return out
 
 
