@@ -23,6 +23,9 @@ COLUMNS = ("scaa", "sareg", "auto", "scratch")
 ``scratch``: auto's defence trained from scratch with the agent's recorded recipe,
 ``fix --defense auto --from-scratch-only``, where auto's fine-tuning did not fix the agent)."""
 PATTERN = "fix18-*.json"
+TRANSFER = "transfer-sa.json"
+"""``agents/transfer_sa.py``'s measurements: each fixed agent's SA attacks through its
+input's critic, for the outcomes of fixes that checked its own critic only."""
 SEED_NAME = re.compile(r"^(?P<base>.+)-seed(?P<seed>\d+)$")
 """A zoo name of an extra trained seed: ``<base>-seed<k>`` (``robustcheck reproduce``'s)."""
 RECIPE_SUFFIX = re.compile(r"-e[0-9.]+(-n[0-9.]+)?(-r[0-9.]+)?$")
@@ -68,6 +71,32 @@ def seed_zero(base: str, manifest: dict[str, dict[str, Any]]) -> str | None:
     return plain if entry is not None and plain + recipe_tag(entry) == base else None
 
 
+def checked_transfer(doc: dict[str, Any]) -> bool:
+    """Whether a fix outcome checked its SA attacks through the input's critic too (the
+    fixer does since ``with_transfer``; earlier outcomes checked the agent's own only)."""
+    from robustcheck.agent import is_transferred
+
+    return any(is_transferred(c.get("critic")) for c in doc["before"] + doc["after"])
+
+
+def read_transfer(results_dir: Path) -> dict[str, dict[str, Any]]:
+    """``{outcome file name: row}`` of :data:`TRANSFER` (empty when it is not there)."""
+    path = results_dir / TRANSFER
+    if not path.is_file():
+        return {}
+    return {r["outcome"]: r for r in json.loads(path.read_text())["rows"]}
+
+
+def transfer_cell(doc: dict[str, Any], row: dict[str, Any] | None) -> str:
+    """What a fixed outcome that checked its own critic only did through its input's
+    (``row``: its :data:`TRANSFER` measurement); ``""`` for the others."""
+    if doc["status"] != "fixed" or checked_transfer(doc) or row is None:
+        return ""
+    worst = min(v["mean"] for k, v in row.items() if k.startswith("input "))
+    held = "holds" if row["holds_input"] else "**fails**"
+    return f"; SA through its input's critic {worst:.2f}: {held}"
+
+
 def read_fixes(
     results_dir: Path, scans: dict[str, dict] | None = None
 ) -> dict[tuple[str, str], dict[str, Any]]:
@@ -83,7 +112,7 @@ def read_fixes(
         agent = str(doc["agent"])
         if scans is not None and agent in scans and not measured_on(doc, scans[agent]):
             continue
-        fixes[(agent, path.stem.rsplit("-", 1)[1])] = doc
+        fixes[(agent, path.stem.rsplit("-", 1)[1])] = {**doc, "file": path.name}
     return fixes
 
 
@@ -167,6 +196,9 @@ def defence_table(
     thresholds = {a: d["before"][1]["min_return"] for (a, _), d in fixes.items()
                   if len(d["before"]) > 1}  # fmt: skip
     done = [d for d in fixes.values() if d["status"] == "fixed"]
+    transfer = read_transfer(results_dir)
+    cells = {k: cell(d) + transfer_cell(d, transfer.get(d["file"])) for k, d in fixes.items()}
+    masked = [k for k, c in cells.items() if c.endswith(": **fails**")]
     out = [
         "Requirement of every fix: each attack of the paper at ε = 0.1 on the state "
         "(`worst(eps=0.1)`: Uniform, SA-FGSM/PGD, SCR-FGSM/PGD with every negative tuple) "
@@ -179,16 +211,27 @@ def defence_table(
         "--from-scratch-only`), run where the `auto` fine-tuning did not fix the agent "
         "(`make_defended_sareg.sh scratch`; on Reach GoFAR(SimSR) also where `sareg` did not). "
         "Agents: every "
-        "plain agent with a clean return ≥ 2 × its task's do-nothing floor.",
+        "plain agent with a clean return ≥ 2 × its task's do-nothing floor. The fixer checks "
+        "every SA attack through the hardened agent's own critic and through its input's, "
+        "frozen; fixes run before it did were re-measured through the input's critic "
+        "(`python agents/transfer_sa.py`, `results/transfer-sa.json`) and say so in their "
+        "cell.",
         "",
-        f"Fixes run: {len(fixes)}; fixed: {len(done)}.",
+        f"Fixes run: {len(fixes)}; fixed: {len(done)}"
+        + (
+            f", of which {len(masked)} fail SA through their input's critic ("
+            f"{', '.join(f'{a} {c}' for a, c in sorted(masked))})"
+            if masked
+            else ""
+        )
+        + ".",
         "",
         "| agent (threshold) | " + " | ".join(COLUMNS) + " |",
         "|---" * (len(COLUMNS) + 1) + "|",
     ]
     for name in names:
         thr = f" ({thresholds[name]:.2f})" if name in thresholds else ""
-        row = [cell(fixes.get((name, c))) for c in COLUMNS]
+        row = [cells.get((name, c), "not run") for c in COLUMNS]
         out.append(f"| {name}{thr} | " + " | ".join(row) + " |")
     if stale:
         out += ["", "Not shown: outcomes measured on an earlier agent of the same name (the "

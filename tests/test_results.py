@@ -332,6 +332,36 @@ def test_the_table_by_defence_reads_each_fix_outcome_and_names_what_is_not_run(t
     assert "clean 29.82 → 29.70 (-0.4%) | **fixed** (sareg+scaa): 9.45 → 20.03" in reach
 
 
+def test_fixed_cells_checked_through_their_own_critic_only_say_what_the_inputs_did(tmp_path):
+    """An outcome fixed under its own critic only gets its transfer_sa.py measurement (and
+    the count names it when it fails); one whose checks went through the input's critic
+    too gets none (its verdict includes them)."""
+    import json
+
+    from robustcheck.results_fix import checked_transfer, defence_table
+
+    auto = reach_ddpg_sareg_outcome()
+    auto.update(status="fixed", defense="sareg", defense_reason="SA-PGD failed")
+    (tmp_path / "fix18-FetchReach-v4-ddpg-auto.json").write_text(json.dumps(auto))
+    row = {"outcome": "fix18-FetchReach-v4-ddpg-auto.json", "holds_input": False,
+           "input sa-fgsm(eps=0.1)": {"mean": 18.0}, "input sa-pgd(eps=0.1)": {"mean": 17.21},
+           "own sa-pgd(eps=0.1)": {"mean": 25.0}}  # fmt: skip
+    (tmp_path / "transfer-sa.json").write_text(json.dumps({"rows": [row]}))
+    scans = {"FetchReach-v4/ddpg": {"env_id": "FetchReach-v4", **doc(29.82)}}
+    rows = defence_table(scans, {"FetchReach-v4": 0.0}, tmp_path, 1.0)
+    assert not checked_transfer(auto)
+    (reach,) = [r for r in rows if r.startswith("| FetchReach")]
+    assert "; SA through its input's critic 17.21: **fails** |" in reach
+    assert "of which 1 fail SA through their input's critic (FetchReach-v4/ddpg auto)" in (
+        " ".join(rows)
+    )
+    auto["after"].append({**auto["after"][-1], "critic": "critic of x before the fix, transferred"})
+    (tmp_path / "fix18-FetchReach-v4-ddpg-auto.json").write_text(json.dumps(auto))
+    assert checked_transfer(auto)
+    rows = defence_table(scans, {"FetchReach-v4": 0.0}, tmp_path, 1.0)
+    assert "input's critic 17.21" not in " ".join(rows) and "of which" not in " ".join(rows)
+
+
 def test_fixes_of_training_seeds_are_aggregated_over_the_seeds(tmp_path):
     """``<agent>-seed<k>`` fixes get one row with the agent itself as seed 0: how many
     were fixed and the mean ± std over the seeds; they get no row of their own."""
