@@ -55,6 +55,9 @@
 #   bash agents/make_defended_sareg.sh [DEFENSE ...]        (default: sareg auto scaa; scaa: the paper's defence under the same requirement, the baseline column of RESULTS.md's table by defence; scratch: above)
 #   BUDGET=20 FIX_ARGS="--sareg-ramp 0.25" bash agents/make_defended_sareg.sh sareg
 #   RERUN=1 bash agents/make_defended_sareg.sh sareg   (also re-run fixes that kept nothing)
+#   RECHECK=1 AGENTS=FetchReach-v4/ddpg-simsr bash agents/make_defended_sareg.sh sareg scaa auto
+#     (fixed outcomes checked through the agent's own critic only: fixed again under the
+#     transfer check, agents/FINDINGS.md)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BUDGET=${BUDGET:-30}
@@ -65,6 +68,7 @@ DEFENSES=${*:-"sareg auto scaa"}
 AGENTS=${AGENTS:-"FetchReach-v4/ddpg FetchReach-v4/gcsl FetchReach-v4/gofar
 FetchReach-v4/ddpg-simsr FetchReach-v4/gofar-simsr FetchPush-v4/ddpg FetchPush-v4/gcsl
 FetchPush-v4/gofar FetchPickAndPlace-v4/gcsl FetchPickAndPlace-v4/gofar"}
+in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
 entry() { python -c "import json, robustcheck.zoo as z; print(json.dumps(z.Zoo.discover().entries()['$1']))"; }
 threshold() { entry "$1" | python -c "import json, sys; print(round(0.7 * json.load(sys.stdin)['clean']['mean'], 2))"; }
 # whether a fix outcome JSON measured the zoo's agent of that name as it is now (not one
@@ -104,6 +108,16 @@ for defense in $DEFENSES; do
       echo "re-run $name ($defense): its outcome was measured on an earlier $name"
       mkdir -p ".runs/old/stale/$env"
       mv "$stem".* "$json" "${json%.json}.png" ".runs/old/stale/$env/" 2>/dev/null || true
+    fi
+    # RECHECK=1: a fixed outcome whose SA checks went through the agent's own critic only
+    # (before the fixer's transfer check, agents/transfer_sa.py) is set aside, its agent
+    # with it (a zoo entry of it is removed: `zoo add` again once the new row is accepted),
+    # and fixed again under the check
+    if [ -n "${RECHECK:-}" ] && [ -f "$json" ] && python -c "import json, sys; from robustcheck.results_fix import checked_transfer; d = json.load(open(sys.argv[1])); sys.exit(0 if d['status'] == 'fixed' and not checked_transfer(d) else 1)" "$json"; then
+      echo "re-run $name ($defense): fixed under its own critic only"
+      in_zoo "$env/$algo+$defense" && robustcheck zoo remove "$env/$algo+$defense"
+      mkdir -p ".runs/old/own-critic/$env"
+      mv "$stem".* "$json" "${json%.json}.png" ".runs/old/own-critic/$env/" 2>/dev/null || true
     fi
     [ -f "$out" ] || [ -f "$stem.best-attempt.safetensors" ] && continue
     # a fix whose outcome is recorded but that kept no checkpoint (no epoch beat the

@@ -14,13 +14,18 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="$PWD/.venv/bin:$PATH"
-STEPS=${STEPS:-"multiseed push push-fix push-multiseed pick push-defences reach-ddpg reach-gcsl reach-gofar"}
+STEPS=${STEPS:-"multiseed push reach-recheck push-fix push-multiseed pick push-defences reach-ddpg reach-gcsl reach-gofar"}
 step() { echo "[queue $(date +%T)] $*"; }
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
 
 # issue 18 item 4: the multi-seed auto fix of FetchReach DDPG (seeds 1 and 2 trained with
 # the zoo agent's recorded command into agents/FetchReach-v4/ddpg-seed<k>; done in session 18)
 multiseed() { AGENTS="FetchReach-v4/ddpg" SEEDS="1 2" bash agents/make_multiseed_fix.sh auto; }
+
+# issue 18: the Reach fixes that held SA through their own critic only, fixed again with
+# the fixer's transfer check (agents/FINDINGS.md: DDPG(SimSR)+SCAA 26.34 own, 7.25 through
+# its input's critic; +SAReg 17.21; auto held by 0.19)
+reach_recheck() { RECHECK=1 AGENTS="FetchReach-v4/ddpg-simsr" bash agents/make_defended_sareg.sh sareg scaa auto; }
 
 # issue 20 item 1 / issue 18: the FetchPush zoo moves to the exploring-expert recipe
 # (agents/FINDINGS.md: GoFAR 19.03 ± 0.36 over 5 seeds, DDPG 21.53 on seed 0), plain agents
@@ -76,6 +81,7 @@ for s in $STEPS; do
   case $s in
     multiseed) multiseed ;;
     push) push ;;
+    reach-recheck) reach_recheck ;;
     push-fix) push_fix ;;
     push-multiseed) push_multiseed ;;
     push-defences) push_defences ;;
