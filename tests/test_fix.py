@@ -656,6 +656,9 @@ def test_failing_sa_requirement_is_fixed_by_the_smoothness_regulariser(
     assert [c["attack"] for c in doc["before"]] == ["none", SA, SA]
     assert doc["before"][2]["mean"] == doc["before"][1]["mean"]
     assert doc["after"][2]["critic"].endswith("before the fix (ddpg critic), transferred")
+    # each check names the critic it ran through: the input's, then the hardened agent's
+    assert doc["before"][1]["critic"] == "ddpg critic"
+    assert doc["after"][1]["critic"] == "ddpg critic (fine-tuned with the agent)"
     assert doc["after"][2]["mean"] >= 29.2
     assert doc["log"][0]["sareg_loss"] > 0
     # the epoch's margin (what the progress line shows): its lowest over threshold and floor

@@ -285,6 +285,7 @@ def fix_agent(
                 WORK_CHECKPOINT,
                 refit=cfg.critic_updates if refresh_q and sa_reqs else 0,
                 warm_start=WarmStart(trainable, _trainer_of(parent), cfg.warmup_updates, stats),
+                critic_note=hardened_critic(meta, refresh_q, cfg),
             )
         )
     if recipe is not None and not (stages and stages[0].fixed):
@@ -453,10 +454,12 @@ def _stage(
     refit: int,
     warm_start: WarmStart | None = None,
     normalizer: GCAgent | None = None,
+    critic_note: str | None = None,
 ) -> Stage:
     """Train ``defense.spec`` with the fix's callbacks (selection on ``selector``), its
     checkpoint ``work/checkpoint`` (resumed when it has a state), then re-verify the kept
-    epoch with the requirements' own evaluations."""
+    epoch with the requirements' own evaluations, which name its critic ``critic_note``
+    (default: the one its checkpoint records, a training's own)."""
     callbacks = fix_callbacks(
         selector,
         select_floor,
@@ -486,7 +489,10 @@ def _stage(
     )
     what = "fine-tuned agent" if kind == FINE_TUNING else "agent trained from scratch"
     say(f"re-verifying the {what} with the requirements' evaluations")
-    after = evaluator.checks(LoadedAgent(trained.agent, {"name": f"{name} (hardened)"}))
+    # (the critic its SA checks ran through, as the written checkpoint will name it)
+    note = critic_note if critic_note is not None else load_tensors(path)[1].get("critic")
+    meta = {"name": f"{name} (hardened)", **({"critic": note} if note else {})}
+    after = evaluator.checks(LoadedAgent(trained.agent, meta))
     log = trained.log
     # the epoch the callbacks kept: ranked as they ranked it (the selection's own,
     # possibly calibrated, thresholds), so the reported epoch is the one written
