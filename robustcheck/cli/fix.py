@@ -354,6 +354,8 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         )
     ray_done: dict[int, FixOutcome] = {}
     if args.ray is not None:  # the fixes as Ray tasks, one per agent (a shared filesystem)
+        import torch
+
         from robustcheck.distributed import run_tasks
         from robustcheck.fix.core import fix_task
 
@@ -364,7 +366,8 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
             (groups[i].ref, groups[i].reqs, str(out_dir / names[i]), cfg,
              _fix_options(args, ctx, groups[i].env_id,
                           args.export if agents.is_sb3_zip(groups[i].ref) else None,
-                          groups[i].env_kwargs, groups[i].vecnormalize))
+                          groups[i].env_kwargs, groups[i].vecnormalize),
+             torch.get_num_threads())  # (this process's: the serial run's)
             for i in todo
         )  # fmt: skip
         ray_done = dict(zip(todo, run_tasks(fix_task, calls, args.ray), strict=True))

@@ -13,7 +13,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any, cast
 
-from robustcheck.agent import GCAgent, InputStats, LoadedAgent
+from robustcheck.agent import Agent, GCAgent, InputStats, LoadedAgent
 from robustcheck.agents import export_sb3, to_mlp
 from robustcheck.agents import load as agents_load
 from robustcheck.agents.export import describe_export
@@ -168,16 +168,8 @@ def fix_agent(
             "rollout_noise": rollout_noise,
         },
     }
-    if resume:
-        for target in (out, best_attempt_path(out)):
-            if target.exists() and finished_fix(work, target, where):
-                say(f"{target} was written by this fix, stopped before it tidied up: finishing")
-                zip_path = _export_source(parent, target, export, overwrite=True)
-                if zip_path is not None and not target.with_suffix(".zip").exists():
-                    written = agents_load(target)
-                    export_sb3(zip_path, written, target.with_suffix(".zip"))
-                finish_work(target, work)
-                return FixOutcome.from_checkpoint(target, time.perf_counter() - t_start)
+    if resume and (finished := _finish_stopped(parent, out, work, where, export, say)):
+        return FixOutcome.from_checkpoint(finished, time.perf_counter() - t_start)
     env = goal_task(env_id, kwargs) if kwargs else env_id
     task = check_compatible(parent.agent, env)
     reqs = _check_requirements(parent, given, task.max_return, task.horizon)
@@ -191,11 +183,7 @@ def fix_agent(
     if dataset is None and rollouts is None:  # the recorded data: there, or regenerable
         check_recorded(parent, zoo)
     meta = parent.meta
-    stats = None
-    if InputStats.own(trainable) is None:  # one threat model for before, every epoch, after
-        found = rollout_stats(trainable, env)
-        what = found.source.removeprefix("clean rollouts of the agent")
-        stats = replace(found, source=f"clean rollouts of {parent.name} before the fix{what}")
+    stats = _pinned_stats(parent, trainable, env)
     evaluator = Evaluator(env, reqs, workers, device, stats, input_critic)
     plan = fix_plan(reqs, cfg, **where)
 
@@ -245,21 +233,8 @@ def fix_agent(
     data = load_dataset(data_path, env_id, kwargs or None)
     if not resume:
         write_plan(work, _path_of(parent), parent.sha256, plan, before, command)
-    attacks = defense.train_attacks
     if cfg.from_scratch != "only":
-        say(
-            f"hardening {parent.name} with {defense.name.upper()} ({defense.spec.name}) on "
-            f"{fdata.note}: up to {cfg.budget} epoch{'s' * (cfg.budget != 1)} × "
-            f"{cfg.cycles * cfg.batches} updates, "
-            f"stopping early once every attack is {cfg.stop_margin:.0%} above its threshold"
-            + (f"; augmentation {', '.join(map(str, attacks))}" if attacks else "")
-            + (
-                f"; smoothness regulariser κ = {defense.sareg.kappa:g}, ε ramped over the first "
-                f"{defense.sareg.ramp[1]:.0%} of the updates"
-                if defense.sareg
-                else ""
-            )
-        )
+        say(_hardening_line(parent.name, defense, fdata.note, cfg))
 
     # 3. Harden: fine-tune through the shared training loop, evaluating after each epoch,
     # and (cfg.from_scratch) train the defence from scratch with the recorded recipe.
@@ -329,17 +304,7 @@ def fix_agent(
     outcome.stages = [s.summary() for s in stages]
     outcome.select_seeds = list(cfg.select_seeds)
     if not fixed and recipe is None:  # the next step: the defence trained from scratch
-        # on the recorded data (its own rollouts are fine-tuning data, not the recipe), by
-        # an absolute path: the recorded one may be relative to the checkout it trained in
-        at = find_recorded(parent, zoo) if fdata.origin == "rollouts" else Path(fdata.path)
-        outcome.from_scratch = from_scratch_command(
-            meta.get("command"), defense.spec.name, str(out),
-            str(at.resolve()) if at is not None else None,
-        )  # fmt: skip
-        collect_first = ((meta.get("dataset") or {}).get("recipe") or {}).get("command")
-        if outcome.from_scratch and at is None and collect_first:
-            # the recorded path is on no path here: the line remakes it first, so it runs
-            outcome.from_scratch = f"{collect_first} && {outcome.from_scratch}"
+        outcome.from_scratch = _next_step(parent, zoo, fdata, defense, out)
     if not fixed and not improved(before, after, reqs, clean_floor):
         # A "best attempt" worse than the input would only mislead: keep nothing.
         outcome.why_nothing_written = why_not_improved(before, after, reqs, clean_floor)
@@ -352,43 +317,8 @@ def fix_agent(
         return outcome
     target = out if fixed else best_attempt_path(out)
     provenance = _provenance(parent, fdata, kept.defense, plan, command)
-    critic = (
-        hardened_critic(meta, refresh_q, cfg)
-        if kept.name == FINE_TUNING
-        else load_tensors(work / kept.checkpoint)[1].get("critic")  # train's own record
-    )
-    write_hardened(
-        target,
-        kept.agent,
-        work,
-        {
-            **provenance,
-            "env_id": env_id,
-            **({"env_kwargs": kwargs} if kwargs else {}),
-            "algo": kept.defense.spec.name,
-            "train": asdict(kept.cfg),
-            "critic": critic,
-            "epochs_done": len(log),
-            "selected_epoch": kept.selected,
-            "fix": {
-                **provenance["fix"],
-                "status": outcome.status,
-                "before": [asdict(c) for c in before],
-                "after": [asdict(c) for c in after],
-                "epochs": len(log),
-                "selected_epoch": kept.selected,
-                "from_scratch": outcome.from_scratch,
-                # what the outcome reports, so a resume that only finishes reports it too
-                "clean_floor": clean_floor,
-                "max_return": outcome.max_return,
-                "select_thresholds": outcome.select_thresholds,
-                "fine_tuning_data": fdata.note,
-                "stage": kept.name,
-                "stages": [x.to_dict() for x in outcome.stages],
-            },
-        },
-        checkpoint=kept.checkpoint,
-    )
+    meta_out = _hardened_meta(provenance, outcome, kept, env_id, kwargs)
+    write_hardened(target, kept.agent, work, meta_out, checkpoint=kept.checkpoint)
     outcome.out = str(target)
     if zip_path is not None:  # before the work is removed: a kill here still resumes
         hardened_mlp = cast(MLPAgent, kept.agent)  # an SB3 input trains as its MLP form
@@ -401,6 +331,42 @@ def fix_agent(
     finish_work(target, work, checkpoint=kept.checkpoint)
     outcome.wall_s = time.perf_counter() - t_start
     return outcome
+
+
+def _hardened_meta(
+    provenance: dict[str, Any],
+    outcome: FixOutcome,
+    kept: Stage,
+    env_id: str,
+    kwargs: Mapping[str, Any],
+) -> dict[str, Any]:
+    """The written agent's metadata: its provenance, what it is and how it trained, and
+    what the outcome reports, so a resume that only finishes reports it too."""
+    return {
+        **provenance,
+        "env_id": env_id,
+        **({"env_kwargs": dict(kwargs)} if kwargs else {}),
+        "algo": kept.defense.spec.name,
+        "train": asdict(kept.cfg),
+        "critic": kept.critic,
+        "epochs_done": len(kept.log),
+        "selected_epoch": kept.selected,
+        "fix": {
+            **provenance["fix"],
+            "status": outcome.status,
+            "before": [asdict(c) for c in outcome.before],
+            "after": [asdict(c) for c in kept.after],
+            "epochs": len(kept.log),
+            "selected_epoch": kept.selected,
+            "from_scratch": outcome.from_scratch,
+            "clean_floor": outcome.clean_floor,
+            "max_return": outcome.max_return,
+            "select_thresholds": outcome.select_thresholds,
+            "fine_tuning_data": outcome.fine_tuning_data,
+            "stage": kept.name,
+            "stages": [x.to_dict() for x in outcome.stages],
+        },
+    }
 
 
 @dataclass
@@ -422,6 +388,8 @@ class Stage:
     after: list[Check]
     """The requirements' own evaluations of the kept epoch."""
     fixed: bool
+    critic: str | None
+    """What its critic is (what its SA checks ran through; the written checkpoint's)."""
 
     def summary(self) -> StageSummary:
         """What the outcome reports of it."""
@@ -498,7 +466,7 @@ def _stage(
     # possibly calibrated, thresholds), so the reported epoch is the one written
     selected = max(range(len(log)), key=lambda i: rank(log[i], selector.reqs, select_floor))
     fixed = all(c.passed for c in after) and after[0].mean >= clean_floor
-    return Stage(kind, defense, tcfg, checkpoint, trained.agent, log, selected, after, fixed)
+    return Stage(kind, defense, tcfg, checkpoint, trained.agent, log, selected, after, fixed, note)
 
 
 def fix_task(
@@ -507,10 +475,17 @@ def fix_task(
     out: str,
     cfg: FixConfig,
     options: Mapping[str, Any],
+    threads: int | None = None,
 ) -> FixOutcome:
     """:func:`fix_agent` as one task of a fan-out (``fix --from-report --ray``): its
     messages are dropped, and an agent it cannot fix comes back as a ``cannot fix``
-    outcome with the reason instead of an exception, as in a serial run."""
+    outcome with the reason instead of an exception, as in a serial run. ``threads``:
+    torch's intra-op threads, the caller's (a Ray worker starts with one; the training's
+    sums in another thread count differ in the last bits, and so would its weights)."""
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
     try:
         return fix_agent(agent, reqs, out, cfg, say=lambda _: None, **options)
     except (UsageError, CheckpointError) as e:
@@ -723,6 +698,76 @@ def fine_tuning_algorithm(
         f"relabelled data{critics} (--algo ddpg fine-tunes actor and critics by DDPG+HER)"
     )
     return AlgoName("gcsl"), why
+
+
+def _finish_stopped(
+    parent: LoadedAgent,
+    out: Path,
+    work: Path,
+    where: Mapping[str, Any],
+    export: str | None,
+    say: Callable[[str], None],
+) -> Path | None:
+    """The output this fix wrote before it was stopped, finished (exported, its work
+    removed); ``None`` when it wrote none (:func:`finished_fix`)."""
+    for target in (out, best_attempt_path(out)):
+        if target.exists() and finished_fix(work, target, where):
+            say(f"{target} was written by this fix, stopped before it tidied up: finishing")
+            zip_path = _export_source(parent, target, export, overwrite=True)
+            if zip_path is not None and not target.with_suffix(".zip").exists():
+                export_sb3(zip_path, agents_load(target), target.with_suffix(".zip"))
+            finish_work(target, work)
+            return target
+    return None
+
+
+def _next_step(
+    parent: LoadedAgent, zoo: Zoo, fdata: FixData, defense: Defense, out: Path
+) -> str | None:
+    """The command that trains ``defense`` from scratch with the agent's recorded recipe
+    (``None`` when it records none), on the recorded data (its own rollouts are
+    fine-tuning data, not the recipe), by an absolute path: the recorded one may be
+    relative to the checkout it trained in."""
+    meta = parent.meta
+    at = find_recorded(parent, zoo) if fdata.origin == "rollouts" else Path(fdata.path)
+    line = from_scratch_command(
+        meta.get("command"), defense.spec.name, str(out),
+        str(at.resolve()) if at is not None else None,
+    )  # fmt: skip
+    collect_first = ((meta.get("dataset") or {}).get("recipe") or {}).get("command")
+    if line and at is None and collect_first:
+        # the recorded path is on no path here: the line remakes it first, so it runs
+        line = f"{collect_first} && {line}"
+    return line
+
+
+def _hardening_line(name: str, defense: Defense, data_note: str, cfg: FixConfig) -> str:
+    """What the fine-tuning is about to do, in one line."""
+    attacks, sareg = defense.train_attacks, defense.sareg
+    return (
+        f"hardening {name} with {defense.name.upper()} ({defense.spec.name}) on "
+        f"{data_note}: up to {cfg.budget} epoch{'s' * (cfg.budget != 1)} × "
+        f"{cfg.cycles * cfg.batches} updates, "
+        f"stopping early once every attack is {cfg.stop_margin:.0%} above its threshold"
+        + (f"; augmentation {', '.join(map(str, attacks))}" if attacks else "")
+        + (
+            f"; smoothness regulariser κ = {sareg.kappa:g}, ε ramped over the first "
+            f"{sareg.ramp[1]:.0%} of the updates"
+            if sareg
+            else ""
+        )
+    )
+
+
+def _pinned_stats(parent: LoadedAgent, trainable: Agent, env: EnvLike) -> InputStats | None:
+    """For an agent without a normaliser of its own: the ``norm``-space statistics of its
+    clean rollouts before the fix, kept for the before-checks, every epoch and the
+    after-checks (one threat model); ``None`` for an agent with its own."""
+    if InputStats.own(trainable) is not None:
+        return None
+    found = rollout_stats(trainable, env)
+    what = found.source.removeprefix("clean rollouts of the agent")
+    return replace(found, source=f"clean rollouts of {parent.name} before the fix{what}")
 
 
 def _frozen_input(parent: LoadedAgent) -> LoadedAgent:
