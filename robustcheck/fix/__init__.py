@@ -32,7 +32,9 @@ Modules: :mod:`~robustcheck.fix.requirements` (what must hold),
 defence), :mod:`~robustcheck.fix.callbacks` and :mod:`~robustcheck.fix.selection`
 (judging and ranking epochs), :mod:`~robustcheck.fix.workdir` (files and resume),
 :mod:`~robustcheck.fix.data` (the fine-tuning data), :mod:`~robustcheck.fix.scratch` (the
-recorded recipe), :mod:`~robustcheck.fix.core` (:func:`fix_agent`).
+recorded recipe), :mod:`~robustcheck.fix.evaluator` (the checks),
+:mod:`~robustcheck.fix.stage` (one training, re-verified, and what it writes),
+:mod:`~robustcheck.fix.core` (:func:`fix_agent`).
 
 Example:
     >>> import robustcheck as rc
@@ -47,12 +49,13 @@ Example:
 from __future__ import annotations
 
 from robustcheck.fix.config import FixConfig
-from robustcheck.fix.core import fix_agent, hardened_critic
+from robustcheck.fix.core import fix_agent
 from robustcheck.fix.data import FixData, fine_tuning_data
 from robustcheck.fix.defense import attack_label, auto_defense, choose_defense
 from robustcheck.fix.outcome import FIXED, NOT_FIXED, Check, FixOutcome, StageSummary
 from robustcheck.fix.requirements import Requirement, check_requirements, training_attacks
 from robustcheck.fix.selection import CLEAN_FIRST, improved, score, slack, why_not_improved
+from robustcheck.fix.stage import hardened_critic
 from robustcheck.fix.workdir import best_attempt_path, work_dir
 
 __all__ = [
