@@ -4,9 +4,10 @@ A fix verifies SA requirements through the hardened agent's own critic, fine-tun
 or refitted to it. If hardening only flattened that critic's gradients, the hardened agent
 would look robust to its own SA attacks and not be: the SA attacks through the critic of
 the agent it was hardened from (a fixed oracle, never trained against) would still break
-it. For every fixed outcome in ``agents/results/fix18-*.json`` this evaluates SA-FGSM and
-SA-PGD at the fix's ε (state, normalised ε) on the verdict seeds 0-4 × 10 episodes, once
-through the hardened agent's own critic and once through the input's: what
+it. For every fixed outcome in ``agents/results/fix18-*.json`` (``rows``), and every other
+defended zoo agent with a critic (``zoo``: the paper's SCAA and SAR agents), this evaluates
+SA-FGSM and SA-PGD at ε = 0.1 (state, normalised ε) on the verdict seeds 0-4 × 10
+episodes, once through the hardened agent's own critic and once through the input's: what
 
     robustcheck scan HARDENED --attack "sa-pgd(eps=0.1)" --seeds 0-4 [--critic-from INPUT]
 
@@ -42,33 +43,76 @@ def fixed_outcomes() -> list[dict]:
     return out
 
 
+def measure(hardened: rc.LoadedAgent, parent: rc.LoadedAgent, env_id: str) -> dict:
+    """SA-FGSM and SA-PGD on ``hardened``, through its own critic and ``parent``'s."""
+    out = {}
+    for label, who in (("own", hardened), ("input", rc.with_critic(hardened, parent))):
+        for spec in ATTACKS:
+            r = rc.evaluate(who, env_id, spec, seeds=SEEDS, episodes=10)
+            out[f"{label} {spec}"] = {"mean": r.mean, "std": r.std}
+    return out
+
+
+def worst(row: dict, critic: str) -> float:
+    """The lower of the two SA attacks' returns through ``critic`` (own or input)."""
+    return min(row[f"{critic} {a}"]["mean"] for a in ATTACKS)
+
+
+def zoo_pairs(zoo: Zoo, covered: set[str]) -> list[tuple[str, str]]:
+    """``(plain, defended)`` of the zoo's defended agents (``<plain>+<defence>``), but for
+    those a fix outcome already covers and those whose plain agent's clean return is
+    under 1 (FetchSlide: nothing there for an attack to take away)."""
+    names = zoo.entries()
+    out = []
+    for n in sorted(names):
+        plain = n.split("+")[0]
+        own = "+" in n and plain in names and names[n]["file"] not in covered
+        if own and names[plain]["clean"]["mean"] >= 1.0:
+            out.append((plain, n))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "transfer-sa.json")
     args = ap.parse_args()
     torch.set_num_threads(1)
     zoo = Zoo.discover()
-    rows = []
+    rows, zoo_rows = [], []
     for d in fixed_outcomes():
         hardened = rc.load_agent(str(ROOT.parent / d["out"]))
         parent = zoo.load(d["agent"])
         threshold = next(c["min_return"] for c in d["after"] if c["min_return"] is not None)
         row = {"outcome": d["outcome"], "agent": d["out"], "input": d["agent"],
                "defense": d["defense"], "threshold": threshold,
-               "own_critic": hardened.critic, "input_critic": parent.critic}  # fmt: skip
-        for label, who in (("own", hardened), ("input", rc.with_critic(hardened, parent))):
-            for spec in ATTACKS:
-                r = rc.evaluate(who, d["env_id"], spec, seeds=SEEDS, episodes=10)
-                row[f"{label} {spec}"] = {"mean": r.mean, "std": r.std}
-        worst = {k: min(row[f"{k} {a}"]["mean"] for a in ATTACKS) for k in ("own", "input")}
-        row["holds_own"], row["holds_input"] = (worst[k] >= threshold for k in ("own", "input"))
+               "own_critic": hardened.critic, "input_critic": parent.critic,
+               **measure(hardened, parent, d["env_id"])}  # fmt: skip
+        row["holds_own"], row["holds_input"] = (
+            worst(row, k) >= threshold for k in ("own", "input")
+        )
         rows.append(row)
-        print(f"{d['out']:55s} own {worst['own']:6.2f}  input's critic {worst['input']:6.2f}"
-              f"  threshold {threshold:6.2f}", flush=True)  # fmt: skip
+        print(f"{d['out']:55s} own {worst(row, 'own'):6.2f}  input's critic "
+              f"{worst(row, 'input'):6.2f}  threshold {threshold:6.2f}", flush=True)  # fmt: skip
+    covered = {d["out"].removeprefix("agents/") for d in fixed_outcomes()}
+    for plain, name in zoo_pairs(zoo, covered):
+        hardened, parent = zoo.load(name), zoo.load(plain)
+        if hardened.agent.q is None or parent.agent.q is None:
+            continue
+        row = {
+            "agent": name,
+            "input": plain,
+            "own_critic": hardened.critic,
+            "input_critic": parent.critic,
+            **measure(hardened, parent, hardened.env_id or ""),
+        }
+        zoo_rows.append(row)
+        print(f"{name:55s} own {worst(row, 'own'):6.2f}  input's critic "
+              f"{worst(row, 'input'):6.2f}", flush=True)  # fmt: skip
     doc = {
         "command": "python agents/transfer_sa.py",
         "protocol": f"{', '.join(ATTACKS)}; seeds 0-4 × 10 episodes; state, normalised ε",
         "rows": rows,
+        "zoo": zoo_rows,
     }
     atomic_write_bytes(args.out, json.dumps(doc, indent=1).encode())
     print("\n| hardened agent (defence) | threshold | SA-FGSM own / input's "
@@ -78,6 +122,10 @@ def main() -> None:
         both = "yes" if r["holds_own"] and r["holds_input"] else "**no**"
         print(f"| {r['agent'].removeprefix('agents/')} ({r['defense']}) | {r['threshold']:.2f} "
               f"| {f} | {p} | {both} |")  # fmt: skip
+    print("\n| zoo defended agent | SA-FGSM own / input's | SA-PGD own / input's |\n|---|---|---|")
+    for r in zoo_rows:
+        f, p = (f"{r[f'own {a}']['mean']:.2f} / {r[f'input {a}']['mean']:.2f}" for a in ATTACKS)
+        print(f"| {r['agent']} | {f} | {p} |")
 
 
 if __name__ == "__main__":
