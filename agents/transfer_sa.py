@@ -101,6 +101,7 @@ def main() -> None:
         row = {
             "agent": name,
             "input": plain,
+            "input_sha256": parent.sha256,
             "own_critic": hardened.critic,
             "input_critic": parent.critic,
             **measure(hardened, parent, hardened.env_id or ""),

@@ -34,6 +34,7 @@ from robustcheck.results_fix import (
     defence_seeds_table,
     defence_table,
     seed_zero,
+    transfer_by_agent,
 )
 from robustcheck.scan import check_one_pass, scan
 from robustcheck.zoo import Zoo, read_manifest, scan_path, stale_defended
@@ -241,7 +242,8 @@ def write_results(
         [n for n in scans if n.endswith("-simsr")], scans, paper["table2_columns"], paper["table2"]
     )
     lines += ["", "## Table 3 analogue: defended agents (`robustcheck fix`)", ""]
-    lines += defended_table(scans, paper.get("table3", {}), stale_defended(manifest))
+    transfer = transfer_by_agent(root / "results", manifest)
+    lines += defended_table(scans, paper.get("table3", {}), stale_defended(manifest), transfer)
     # measures any missing floor into floors.json, which the tables below read
     floor_section = floor_lines(sorted({d["env_id"] for d in scans.values()}), root)
     floors = json.loads((root / "results" / "floors.json").read_text())
@@ -469,12 +471,18 @@ def _table(names: list[str], scans: dict, cols: list[str], paper: dict) -> list[
 
 
 def defended_table(
-    scans: dict[str, dict], paper: dict[str, list[float]], stale: dict[str, str] | None = None
+    scans: dict[str, dict],
+    paper: dict[str, list[float]],
+    stale: dict[str, str] | None = None,
+    transfer: dict[str, float] | None = None,
 ) -> list[str]:
     """Best-attack return (lowest over every attack and negative tuple), plain vs defended,
     with both clean returns: the paper's Table 3, one row per defended agent. The
     ``stale`` ones (:func:`~robustcheck.zoo.stale_defended`: made from an earlier agent
-    of their plain name) get no row beside today's plain agent; they are named below."""
+    of their plain name) get no row beside today's plain agent; they are named below.
+    ``transfer``: each defended agent's lower SA return through its plain agent's critic
+    (:func:`~robustcheck.results_fix.transfer_by_agent`), a column of its own."""
+    transfer = transfer or {}
     stale = dict(stale or {})
     for n in scans:  # a defended agent whose plain agent is not in the zoo has no row either
         if "+" in n and n.split("+")[0] not in scans:
@@ -487,10 +495,14 @@ def defended_table(
     out = [
         "Best attack: the lowest return over Uniform, SA-FGSM, SA-PGD and SCR-FGSM/PGD with "
         "every negative tuple (the paper's Table 3 takes the best attack too; its SimSR rows "
-        "use <−s, g> only). In parentheses: the paper's number.",
+        "use <−s, g> only). In parentheses: the paper's number. SA attacks go through each "
+        "agent's own critic; the last column runs them on the defended agent through its "
+        "plain agent's critic, which it was never trained against (`agents/transfer_sa.py`: "
+        "a defence that only flattened its own critic passes the first and not the second).",
         "",
-        "| defended agent | plain: best attack | defended: best attack | clean: plain → defended |",
-        "|---|---|---|---|",
+        "| defended agent | plain: best attack | defended: best attack | clean: plain → defended "
+        "| defended: SA through the plain agent's critic |",
+        "|---|---|---|---|---|",
     ]
     for name in names:
         parent, doc = scans[name.split("+")[0]], scans[name]
@@ -501,7 +513,8 @@ def defended_table(
         pc, dc = parent["clean"]["mean"], doc["clean"]["mean"]
         # a relative change of a return near 0 (FetchSlide) says nothing
         change = clean_change(pc, dc)
-        out.append(f"| {name} | {p_txt} | {d_txt} | {pc:.2f} → {dc:.2f} ({change}) |")
+        via = f"{transfer[name]:.2f}" if name in transfer else "not measured"
+        out.append(f"| {name} | {p_txt} | {d_txt} | {pc:.2f} → {dc:.2f} ({change}) | {via} |")
     return out + (["", *note] if stale else [])
 
 

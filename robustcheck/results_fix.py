@@ -87,6 +87,31 @@ def read_transfer(results_dir: Path) -> dict[str, dict[str, Any]]:
     return {r["outcome"]: r for r in json.loads(path.read_text())["rows"]}
 
 
+def transfer_by_agent(results_dir: Path, manifest: dict[str, dict[str, Any]]) -> dict[str, float]:
+    """``{zoo name: the lower SA return through its input's critic}`` of the defended zoo
+    agents :data:`TRANSFER` measured (its ``zoo`` rows, on the input the zoo holds now, and
+    the fixes' ``rows``, by file), for the defended table's column."""
+    path = results_dir / TRANSFER
+    if not path.is_file():
+        return {}
+    doc = json.loads(path.read_text())
+    by_file = {e["file"]: n for n, e in manifest.items()}
+
+    def lowest(row: dict[str, Any]) -> float:
+        return min(v["mean"] for k, v in row.items() if k.startswith("input "))
+
+    out = {}
+    for r in doc.get("zoo", []):
+        entry = manifest.get(r["input"])
+        if r["agent"] in manifest and entry and entry.get("sha256") == r.get("input_sha256"):
+            out[r["agent"]] = lowest(r)
+    for r in doc.get("rows", []):
+        name = by_file.get(str(r["agent"]).removeprefix("agents/"))
+        if name is not None:
+            out[name] = lowest(r)
+    return out
+
+
 def transfer_cell(doc: dict[str, Any], row: dict[str, Any] | None) -> str:
     """What a fixed outcome that checked its own critic only did through its input's
     (``row``: its :data:`TRANSFER` measurement); ``""`` for the others."""

@@ -126,14 +126,38 @@ def test_defended_table_pairs_each_defended_agent_with_its_parent():
     body = [r for r in rows if r.startswith("| FetchReach")]
     assert body == [
         "| FetchReach-v4/ddpg+scaa | 2.00 (1.86) [SCR PGD] | 27.00 (27.68) [SCR PGD] "
-        "| 30.00 → 29.00 (-3.3%) |"
+        "| 30.00 → 29.00 (-3.3%) | not measured |"
     ]
+    # the transfer column: SA through the plain agent's critic, where measured
+    rows = defended_table(scans, {}, transfer={"FetchReach-v4/ddpg+scaa": 7.97})
+    assert next(r for r in rows if r.startswith("| FetchReach")).endswith("(-3.3%) | 7.97 |")
     slide = {"FetchSlide-v4/ddpg": doc(0.0, Uniform=0.0), "FetchSlide-v4/ddpg+scaa": doc(0.46)}
     slide["FetchSlide-v4/ddpg+scaa"]["columns"] = {"Uniform": {"mean": 0.1}}
-    assert defended_table(slide, {})[-1].endswith("| 0.00 → 0.46 (plain ≈ 0) |")
+    assert defended_table(slide, {})[-1].endswith("| 0.00 → 0.46 (plain ≈ 0) | not measured |")
     assert defended_table({"FetchReach-v4/ddpg": doc(30, Uniform=29)}, {}) == [
         "(no defended agents in the zoo yet)"
     ]
+
+
+def test_the_transfer_column_reads_zoo_rows_of_todays_input_and_fix_rows_by_file(tmp_path):
+    import json
+
+    from robustcheck.results_fix import transfer_by_agent
+
+    sa = {"input sa-fgsm(eps=0.1)": {"mean": 14.67}, "input sa-pgd(eps=0.1)": {"mean": 7.97},
+          "own sa-pgd(eps=0.1)": {"mean": 28.27}}  # fmt: skip
+    rows = [{"agent": "agents/R/ddpg+sareg.safetensors", **sa}]
+    zoo = [{"agent": "R/ddpg+sar", "input": "R/ddpg", "input_sha256": "a", **sa},
+           {"agent": "R/gofar+scaa", "input": "R/gofar", "input_sha256": "old", **sa}]  # fmt: skip
+    (tmp_path / "transfer-sa.json").write_text(json.dumps({"rows": rows, "zoo": zoo}))
+    manifest = {"R/ddpg": {"file": "R/ddpg.safetensors", "sha256": "a"},
+                "R/gofar": {"file": "R/gofar.safetensors", "sha256": "new"},
+                "R/ddpg+sar": {"file": "R/ddpg+sar.safetensors"},
+                "R/gofar+scaa": {"file": "R/gofar+scaa.safetensors"},
+                "R/ddpg+sareg": {"file": "R/ddpg+sareg.safetensors"}}  # fmt: skip
+    # (R/gofar+scaa was measured on an earlier R/gofar: left out)
+    assert transfer_by_agent(tmp_path, manifest) == {"R/ddpg+sar": 7.97, "R/ddpg+sareg": 7.97}
+    assert transfer_by_agent(tmp_path / "none", manifest) == {}
 
 
 def test_claims_ignore_defended_agents():
