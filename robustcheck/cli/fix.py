@@ -279,23 +279,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
     )
 
     console = ctx.console
-    if args.agent or args.attack:
-        raise UsageError("--from-report takes the agents and attacks from the report: drop them")
-    if args.out:
-        raise UsageError(
-            "--from-report writes each hardened agent into --out-dir (default hardened/), "
-            "named for its agent: drop --out"
-        )
-    if args.plot_path:
-        raise UsageError(
-            "--from-report plots each agent's fix beside its hardened agent in --out-dir: "
-            "drop --plot"
-        )
-    if args.vecnormalize:  # (one file for every agent of the report would be wrong for most)
-        raise UsageError(
-            "--from-report loads each SB3 zip with the VecNormalize file its tests used, as "
-            "the report records it: drop --vecnormalize"
-        )
+    _check_report_args(args)
     # the JSON may go into --out-dir, which is made (or kept) for it; elsewhere, checked now
     json_in_out = bool(args.json_path) and (
         Path(args.json_path).resolve().parent == Path(args.out_dir).resolve()
@@ -352,25 +336,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
             "note: matplotlib is not installed, so no per-agent plots "
             "(pip install 'pytest-robustcheck[plot]' for them)"
         )
-    ray_done: dict[int, FixOutcome] = {}
-    if args.ray is not None:  # the fixes as Ray tasks, one per agent (a shared filesystem)
-        import torch
-
-        from robustcheck.distributed import run_tasks
-        from robustcheck.fix.core import fix_task
-
-        todo = [i for i, g in enumerate(groups) if not g.problem]
-        if todo:
-            out_dir.mkdir(parents=True, exist_ok=True)
-        calls = (
-            (groups[i].ref, groups[i].reqs, str(out_dir / names[i]), cfg,
-             _fix_options(args, ctx, groups[i].env_id,
-                          args.export if agents.is_sb3_zip(groups[i].ref) else None,
-                          groups[i].env_kwargs, groups[i].vecnormalize),
-             torch.get_num_threads())  # (this process's: the serial run's)
-            for i in todo
-        )  # fmt: skip
-        ray_done = dict(zip(todo, run_tasks(fix_task, calls, args.ray), strict=True))
+    ray_done = _ray_fixes(groups, names, out_dir, cfg, args, ctx) if args.ray is not None else {}
     for i, group in enumerate(groups):
         out = out_dir / names[i]
         for line in group.skipped:
@@ -401,9 +367,71 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         outcomes.append(outcome)
     if made and out_dir.is_dir() and not any(out_dir.iterdir()) and not json_in_out:
         out_dir.rmdir()  # nothing was written: leave no empty directory behind
+    print_wide(_summary_table(outcomes, args.from_report), stderr=False)
+    console.print(
+        "(worst: the smallest margin over a threshold, the clean floor's included; ≥ 0 passes)"
+    )
+    write_json(outcomes)
+    # requirements left (unfixable tests, success rates) keep the run from reading fixed
+    left = NOT_FIXED if unfixable or any(g.skipped for g in groups) else 0
+    return max([left, *(o.exit_code for o in outcomes)])
+
+
+def _check_report_args(args: argparse.Namespace) -> None:
+    """Refuse what ``--from-report`` takes from the report itself, or writes elsewhere."""
+    if args.agent or args.attack:
+        raise UsageError("--from-report takes the agents and attacks from the report: drop them")
+    if args.out:
+        raise UsageError(
+            "--from-report writes each hardened agent into --out-dir (default hardened/), "
+            "named for its agent: drop --out"
+        )
+    if args.plot_path:
+        raise UsageError(
+            "--from-report plots each agent's fix beside its hardened agent in --out-dir: "
+            "drop --plot"
+        )
+    if args.vecnormalize:  # (one file for every agent of the report would be wrong for most)
+        raise UsageError(
+            "--from-report loads each SB3 zip with the VecNormalize file its tests used, as "
+            "the report records it: drop --vecnormalize"
+        )
+
+
+def _ray_fixes(
+    groups: Any, names: list[str], out_dir: Path, cfg: FixConfig, args: argparse.Namespace,
+    ctx: Context,
+) -> dict[int, FixOutcome]:  # fmt: skip
+    """The fixes of a report's groups (those without a problem) as Ray tasks, one per
+    agent, on a filesystem the workers share; ``{group index: outcome}``."""
+    import torch
+
+    from robustcheck import agents
+    from robustcheck.distributed import run_tasks
+    from robustcheck.fix.core import fix_task
+
+    todo = [i for i, g in enumerate(groups) if not g.problem]
+    if todo:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    calls = (
+        (groups[i].ref, groups[i].reqs, str(out_dir / names[i]), cfg,
+         _fix_options(args, ctx, groups[i].env_id,
+                      args.export if agents.is_sb3_zip(groups[i].ref) else None,
+                      groups[i].env_kwargs, groups[i].vecnormalize),
+         torch.get_num_threads())  # (this process's: the serial run's)
+        for i in todo
+    )  # fmt: skip
+    return dict(zip(todo, run_tasks(fix_task, calls, args.ray), strict=True))
+
+
+def _summary_table(outcomes: list[FixOutcome], report: Any) -> Any:
+    """One row per agent of a report's fixes: status, worst margin before and after, what
+    was written."""
     from rich.table import Table
 
-    summary = Table(title=f"robustcheck fix --from-report {args.from_report}")
+    from robustcheck.fix.outcome import CANNOT_FIX
+
+    summary = Table(title=f"robustcheck fix --from-report {report}")
     for col in ("agent", "env", "status", "worst before", "worst after", "hardened agent"):
         summary.add_column(col)
     for o in outcomes:
@@ -420,14 +448,7 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
             f"{worst_a:+.2f}" if worst_a is not None else "—",
             ", ".join(p for p in (o.out, o.exported) if p) or "—",
         )
-    print_wide(summary, stderr=False)
-    console.print(
-        "(worst: the smallest margin over a threshold, the clean floor's included; ≥ 0 passes)"
-    )
-    write_json(outcomes)
-    # requirements left (unfixable tests, success rates) keep the run from reading fixed
-    left = NOT_FIXED if unfixable or any(g.skipped for g in groups) else 0
-    return max([left, *(o.exit_code for o in outcomes)])
+    return summary
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
