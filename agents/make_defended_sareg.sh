@@ -68,6 +68,9 @@ DEFENSES=${*:-"sareg auto scaa"}
 AGENTS=${AGENTS:-"FetchReach-v4/ddpg FetchReach-v4/gcsl FetchReach-v4/gofar
 FetchReach-v4/ddpg-simsr FetchReach-v4/gofar-simsr FetchPush-v4/ddpg FetchPush-v4/gcsl
 FetchPush-v4/gofar FetchPickAndPlace-v4/gcsl FetchPickAndPlace-v4/gofar"}
+# the files of the fix written to STEM.safetensors (its logs, work dir, best attempt, SB3
+# zip), and no other's: agents/<env>/<algo>+auto.* would also take +auto.scratch's
+own_files() { for f in "$1".safetensors "$1".safetensors.* "$1".best-attempt.* "$1".zip; do [ -e "$f" ] && echo "$f"; done; true; }
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
 entry() { python -c "import json, robustcheck.zoo as z; print(json.dumps(z.Zoo.discover().entries()['$1']))"; }
 threshold() { entry "$1" | python -c "import json, sys; print(round(0.7 * json.load(sys.stdin)['clean']['mean'], 2))"; }
@@ -107,17 +110,20 @@ for defense in $DEFENSES; do
     if [ -f "$json" ] && ! current "$name" "$json"; then
       echo "re-run $name ($defense): its outcome was measured on an earlier $name"
       mkdir -p ".runs/old/stale/$env"
-      mv "$stem".* "$json" "${json%.json}.png" ".runs/old/stale/$env/" 2>/dev/null || true
+      # shellcheck disable=SC2046
+      mv $(own_files "$stem") "$json" "${json%.json}.png" ".runs/old/stale/$env/" 2>/dev/null || true
     fi
     # RECHECK=1: a fixed outcome whose SA checks went through the agent's own critic only
-    # (before the fixer's transfer check, agents/transfer_sa.py) is set aside, its agent
-    # with it (a zoo entry of it is removed: `zoo add` again once the new row is accepted),
-    # and fixed again under the check
+    # (before the fixer's transfer check, agents/transfer_sa.py) is set aside with its agent
+    # (a zoo entry of that agent is removed, its files deleted: they stay in git history;
+    # `zoo add` again once the new row is accepted), and fixed again under the check
     if [ -n "${RECHECK:-}" ] && [ -f "$json" ] && python -c "import json, sys; from robustcheck.results_fix import checked_transfer; d = json.load(open(sys.argv[1])); sys.exit(0 if d['status'] == 'fixed' and not checked_transfer(d) else 1)" "$json"; then
       echo "re-run $name ($defense): fixed under its own critic only"
-      in_zoo "$env/$algo+$defense" && robustcheck zoo remove "$env/$algo+$defense"
+      zname="$env/${stem##*/}"  # (<algo>+scaa.worst, not the paper's <algo>+scaa)
+      if in_zoo "$zname"; then robustcheck zoo remove "$zname"; fi
       mkdir -p ".runs/old/own-critic/$env"
-      mv "$stem".* "$json" "${json%.json}.png" ".runs/old/own-critic/$env/" 2>/dev/null || true
+      # shellcheck disable=SC2046
+      mv $(own_files "$stem") "$json" "${json%.json}.png" ".runs/old/own-critic/$env/" 2>/dev/null || true
     fi
     [ -f "$out" ] || [ -f "$stem.best-attempt.safetensors" ] && continue
     # a fix whose outcome is recorded but that kept no checkpoint (no epoch beat the

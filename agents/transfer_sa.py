@@ -84,7 +84,7 @@ def main() -> None:
         parent = zoo.load(d["agent"])
         threshold = next(c["min_return"] for c in d["after"] if c["min_return"] is not None)
         row = {"outcome": d["outcome"], "agent": d["out"], "input": d["agent"],
-               "defense": d["defense"], "threshold": threshold,
+               "defense": d["defense"], "agent_sha256": hardened.sha256, "threshold": threshold,
                "own_critic": hardened.critic, "input_critic": parent.critic,
                **measure(hardened, parent, d["env_id"])}  # fmt: skip
         row["holds_own"], row["holds_input"] = (
@@ -102,6 +102,7 @@ def main() -> None:
             "agent": name,
             "input": plain,
             "input_sha256": parent.sha256,
+            "agent_sha256": hardened.sha256,
             "own_critic": hardened.critic,
             "input_critic": parent.critic,
             **measure(hardened, parent, hardened.env_id or ""),

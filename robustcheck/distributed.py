@@ -39,12 +39,22 @@ def run_tasks(
     calls: Iterable[tuple[Any, ...]],
     address: str,
     on_done: Callable[[Any], None] | None = None,
+    num_cpus: int = 1,
 ) -> list[Any]:
-    """``fn(*args)`` for each of ``calls`` as Ray tasks (one CPU each); results in order.
-    ``calls`` is consumed once connected (a generator reads its inputs only then).
-    ``on_done`` sees each result as its task finishes (in finishing order: progress)."""
+    """``fn(*args)`` for each of ``calls`` as Ray tasks, each reserving ``num_cpus`` (the
+    threads it runs: a training's); results in order. ``calls`` is consumed once
+    connected (a generator reads its inputs only then). ``on_done`` sees each result as
+    its task finishes (in finishing order: progress). A :class:`UsageError` when no node
+    of the cluster has ``num_cpus`` CPUs (Ray would wait for one for ever)."""
     with ray_session(address) as ray:
-        task = ray.remote(num_cpus=1)(fn)
+        largest = max((n.get("Resources", {}).get("CPU", 0) for n in ray.nodes()
+                       if n.get("Alive", True)), default=0)  # fmt: skip
+        if num_cpus > largest:
+            raise UsageError(
+                f"each task runs {num_cpus} threads and the largest node of the Ray cluster has "
+                f"{largest:g} CPUs: ask for fewer (--threads {int(largest) or 1})"
+            )
+        task = ray.remote(num_cpus=num_cpus)(fn)
         refs = [task.remote(*args) for args in calls]
         if on_done is None:
             return list(ray.get(refs))

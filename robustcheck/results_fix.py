@@ -16,6 +16,7 @@ import statistics
 from pathlib import Path
 from typing import Any
 
+from robustcheck.agent import is_transferred
 from robustcheck.fix.outcome import FROM_SCRATCH
 
 COLUMNS = ("scaa", "sareg", "auto", "scratch")
@@ -74,8 +75,6 @@ def seed_zero(base: str, manifest: dict[str, dict[str, Any]]) -> str | None:
 def checked_transfer(doc: dict[str, Any]) -> bool:
     """Whether a fix outcome checked its SA attacks through the input's critic too (the
     fixer does since ``with_transfer``; earlier outcomes checked the agent's own only)."""
-    from robustcheck.agent import is_transferred
-
     return any(is_transferred(c.get("critic")) for c in doc["before"] + doc["after"])
 
 
@@ -89,8 +88,8 @@ def read_transfer(results_dir: Path) -> dict[str, dict[str, Any]]:
 
 def transfer_by_agent(results_dir: Path, manifest: dict[str, dict[str, Any]]) -> dict[str, float]:
     """``{zoo name: the lower SA return through its input's critic}`` of the defended zoo
-    agents :data:`TRANSFER` measured (its ``zoo`` rows, on the input the zoo holds now, and
-    the fixes' ``rows``, by file), for the defended table's column."""
+    agents :data:`TRANSFER` measured as the zoo holds them now (their sha256; for its
+    ``zoo`` rows, the input's too), for the defended table's column."""
     path = results_dir / TRANSFER
     if not path.is_file():
         return {}
@@ -100,14 +99,17 @@ def transfer_by_agent(results_dir: Path, manifest: dict[str, dict[str, Any]]) ->
     def lowest(row: dict[str, Any]) -> float:
         return min(v["mean"] for k, v in row.items() if k.startswith("input "))
 
+    def current(name: str | None, row: dict[str, Any]) -> bool:  # (the agent measured)
+        return name in manifest and manifest[name].get("sha256") == row.get("agent_sha256")
+
     out = {}
     for r in doc.get("zoo", []):
-        entry = manifest.get(r["input"])
-        if r["agent"] in manifest and entry and entry.get("sha256") == r.get("input_sha256"):
+        entry = manifest.get(r["input"]) or {}
+        if current(r["agent"], r) and entry.get("sha256") == r.get("input_sha256"):
             out[r["agent"]] = lowest(r)
     for r in doc.get("rows", []):
         name = by_file.get(str(r["agent"]).removeprefix("agents/"))
-        if name is not None:
+        if name is not None and current(name, r):
             out[name] = lowest(r)
     return out
 

@@ -130,6 +130,21 @@ def test_scan_writes_json_and_plot(capsys, tmp_path):
     # with several: Result.std)
 
 
+def test_scan_through_another_critic_takes_an_ensemble_with_sa_members(capsys):
+    """worst(...) holds SA attacks: --critic-from applies to them, and the table says so."""
+    code, out, err = run(capsys, "scan", ZOO + "+sareg", "--critic-from", ZOO, "--episodes", "1",
+                         "--attack", "worst(eps=0.1)")  # fmt: skip
+    assert code == 0, err
+    assert "worst(eps=0.1" in out  # (its column: the worst member, whichever it was)
+    import robustcheck as rc
+
+    via = rc.with_critic(rc.load_agent(ZOO + "+sareg"), rc.load_agent(ZOO))
+    members = rc.evaluate(via, "FetchReach-v4", "worst(eps=0.1)", episodes=1).members
+    assert {m.critic for m in members if m.attack.startswith("sa-")} == {
+        f"critic of {ZOO} (ddpg critic), transferred"
+    }
+
+
 def test_scan_refuses_unwritable_json_before_evaluating(capsys, tmp_path):
     code, _, err = run(capsys, "scan", ZOO, "--json", str(tmp_path / "no" / "dir" / "x.json"))
     assert code == 2 and "does not exist" in err

@@ -402,6 +402,26 @@ def test_stop_margin_reaches_the_config_and_old_plans_stay_resumable():
         FixConfig(stop_margin=-0.1)
 
 
+def test_a_plan_from_before_the_transfer_check_resumes_with_no_transfer_check(tmp_path):
+    """--no-transfer-check reaches the config and leaves no trace in its plan, so a fix
+    started before the check resumes with it; without it the refusal says so."""
+    from robustcheck.cli import build_parser
+    from robustcheck.cli.fix import fix_config
+    from robustcheck.fix import FixConfig
+    from robustcheck.fix.requirements import with_transfer
+    from robustcheck.fix.workdir import fix_plan, resumed_before, write_plan
+
+    args = build_parser().parse_args(["fix", ZOO, "--no-transfer-check"])
+    assert fix_config(args).transfer_check is False
+    assert "transfer_check" not in FixConfig(transfer_check=False).to_dict()
+    reqs = [Requirement("sa-pgd(eps=0.1)", 20.0)]
+    old = fix_plan(reqs, FixConfig(transfer_check=False))  # what such a fix recorded
+    write_plan(tmp_path / "w", None, "abc", old, [], "robustcheck fix ...")
+    assert resumed_before(tmp_path / "w", "abc", old) == []
+    with pytest.raises(UsageError, match="resume it as it was with --no-transfer-check"):
+        resumed_before(tmp_path / "w", "abc", fix_plan(with_transfer(reqs), FixConfig()))
+
+
 def test_thresholds_on_the_selection_seeds_move_by_the_inputs_own_returns_there():
     """FetchReach GCSL + SAReg stopped after two epochs whose held-out SA-PGD (17.25) was
     5 % above the threshold, scaled by the clean returns (15.89), and left 13.44 on the

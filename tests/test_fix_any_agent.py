@@ -325,3 +325,7 @@ def test_fix_from_report_on_a_local_ray_equals_the_serial_run(capsys, tmp_path, 
     code, _, err = run(capsys, "fix", "FetchReach-v4/ddpg", "--attack", SCR, "--min-return",
                        "25", "--out", tmp_path / "x.safetensors", "--ray")  # fmt: skip
     assert code == 2 and "--from-report" in err
+    from robustcheck.distributed import run_tasks  # tasks larger than any node: refused
+
+    with pytest.raises(UsageError, match="largest node of the Ray cluster has"):
+        run_tasks(abs, [(-1,)], "", num_cpus=4096)

@@ -146,16 +146,23 @@ def test_the_transfer_column_reads_zoo_rows_of_todays_input_and_fix_rows_by_file
 
     sa = {"input sa-fgsm(eps=0.1)": {"mean": 14.67}, "input sa-pgd(eps=0.1)": {"mean": 7.97},
           "own sa-pgd(eps=0.1)": {"mean": 28.27}}  # fmt: skip
-    rows = [{"agent": "agents/R/ddpg+sareg.safetensors", **sa}]
-    zoo = [{"agent": "R/ddpg+sar", "input": "R/ddpg", "input_sha256": "a", **sa},
-           {"agent": "R/gofar+scaa", "input": "R/gofar", "input_sha256": "old", **sa}]  # fmt: skip
+    rows = [
+        {"agent": "agents/R/ddpg+sareg.safetensors", "agent_sha256": "s", **sa},
+        {"agent": "agents/R/gcsl+sareg.safetensors", "agent_sha256": "before", **sa},
+    ]
+    zoo = [{"agent": "R/ddpg+sar", "input": "R/ddpg", "input_sha256": "a",
+            "agent_sha256": "d", **sa},
+           {"agent": "R/gofar+scaa", "input": "R/gofar", "input_sha256": "old",
+            "agent_sha256": "g", **sa}]  # fmt: skip
     (tmp_path / "transfer-sa.json").write_text(json.dumps({"rows": rows, "zoo": zoo}))
     manifest = {"R/ddpg": {"file": "R/ddpg.safetensors", "sha256": "a"},
                 "R/gofar": {"file": "R/gofar.safetensors", "sha256": "new"},
-                "R/ddpg+sar": {"file": "R/ddpg+sar.safetensors"},
-                "R/gofar+scaa": {"file": "R/gofar+scaa.safetensors"},
-                "R/ddpg+sareg": {"file": "R/ddpg+sareg.safetensors"}}  # fmt: skip
-    # (R/gofar+scaa was measured on an earlier R/gofar: left out)
+                "R/ddpg+sar": {"file": "R/ddpg+sar.safetensors", "sha256": "d"},
+                "R/gofar+scaa": {"file": "R/gofar+scaa.safetensors", "sha256": "g"},
+                "R/ddpg+sareg": {"file": "R/ddpg+sareg.safetensors", "sha256": "s"},
+                "R/gcsl+sareg": {"file": "R/gcsl+sareg.safetensors", "sha256": "now"}}  # fmt: skip
+    # left out: R/gofar+scaa was measured on an earlier R/gofar, and the R/gcsl+sareg the
+    # zoo holds now is not the one measured (fixed again since, at the same path)
     assert transfer_by_agent(tmp_path, manifest) == {"R/ddpg+sar": 7.97, "R/ddpg+sareg": 7.97}
     assert transfer_by_agent(tmp_path / "none", manifest) == {}
 

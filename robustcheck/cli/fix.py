@@ -413,15 +413,19 @@ def _ray_fixes(
     todo = [i for i, g in enumerate(groups) if not g.problem]
     if todo:
         out_dir.mkdir(parents=True, exist_ok=True)
+    # each fix trains in this process's thread count (a worker's differs: so would its
+    # weights), reserving as many of the cluster's CPUs
+    threads = torch.get_num_threads()
     calls = (
         (groups[i].ref, groups[i].reqs, str(out_dir / names[i]), cfg,
          _fix_options(args, ctx, groups[i].env_id,
                       args.export if agents.is_sb3_zip(groups[i].ref) else None,
                       groups[i].env_kwargs, groups[i].vecnormalize),
-         torch.get_num_threads())  # (this process's: the serial run's)
+         threads)
         for i in todo
     )  # fmt: skip
-    return dict(zip(todo, run_tasks(fix_task, calls, args.ray), strict=True))
+    done = run_tasks(fix_task, calls, args.ray, num_cpus=threads)
+    return dict(zip(todo, done, strict=True))
 
 
 def _summary_table(outcomes: list[FixOutcome], report: Any) -> Any:

@@ -126,7 +126,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace, ctx: Context) -> int:
     """Evaluate every agent, print a table each, write JSON/PNG if asked."""
-    from robustcheck.attacks import parse
+    from robustcheck.attacks import WorstOf, parse
     from robustcheck.checkpoint import atomic_write_bytes
     from robustcheck.result import Result
     from robustcheck.scan import check_one_pass, check_variant, columns, scan_agents, scan_doc
@@ -161,7 +161,8 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     if args.env_kwargs is not None and not args.env:
         raise UsageError("--env-kwargs needs --env: name the env they are for")
     given = env_task(args.env, args.env_kwargs) if args.env else None
-    if args.critic_from and attacks and not any(a.needs_critic for a in attacks):
+    sa_in = [m for a in attacks or [] for m in (a.members() if isinstance(a, WorstOf) else [a])]
+    if args.critic_from and attacks and not any(m.needs_critic for m in sa_in):
         raise UsageError(
             "--critic-from gives SA attacks their critic and none of the --attack specs is "
             "an SA attack: add one (sa-pgd(eps=0.1)) or drop --critic-from"

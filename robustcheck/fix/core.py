@@ -608,7 +608,8 @@ def _pinned_stats(parent: LoadedAgent, trainable: Agent, env: EnvLike) -> InputS
 
 def _frozen_input(parent: LoadedAgent) -> LoadedAgent:
     """A copy of the agent before the fix, whose critic the transferred SA requirements go
-    through (a copy: fine-tuning trains the input's own networks in place)."""
+    through (the training works on copies of its networks; this one is held apart from
+    anything the fix hands on, so its critic stays the input's whatever runs after)."""
     note = {"critic": parent.critic} if parent.critic else {}
     return LoadedAgent(
         copy.deepcopy(parent.agent), {"name": f"{parent.name} before the fix", **note}

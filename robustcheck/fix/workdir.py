@@ -147,6 +147,12 @@ def resumed_before(work: Path, parent_sha256: str | None, plan: dict[str, Any]) 
         )
     # (a plan from before env and data were recorded: those are not compared)
     other = [_PLAN_PARTS[k] for k, v in plan.items() if k in saved and saved[k] != v]
+    if other and (plan["config"].get("transfer_check") and "transfer_check" not in
+                  saved.get("config", {})):  # fmt: skip
+        raise UsageError(
+            f"{work} was started before fixes checked SA attacks through the input's critic "
+            "too: resume it as it was with --no-transfer-check, or delete it to start over"
+        )
     if other:
         raise UsageError(
             f"{work} was started with another {' and another '.join(other)}: rerun its "
