@@ -26,6 +26,7 @@ import torch
 
 import robustcheck as rc
 from robustcheck.checkpoint import atomic_write_bytes
+from robustcheck.errors import CheckpointError
 from robustcheck.zoo import Zoo
 
 ROOT = Path(__file__).resolve().parent
@@ -95,7 +96,16 @@ def main() -> None:
               f"{worst(row, 'input'):6.2f}  threshold {threshold:6.2f}", flush=True)  # fmt: skip
     covered = {d["out"].removeprefix("agents/") for d in fixed_outcomes()}
     for plain, name in zoo_pairs(zoo, covered):
-        hardened, parent = zoo.load(name), zoo.load(plain)
+        try:
+            hardened, parent = zoo.load(name), zoo.load(plain)
+        except CheckpointError as e:  # (e.g. a plain agent being trained again)
+            print(f"{name}: not measured: {e}", flush=True)
+            continue
+        recorded = zoo.entries()
+        pair = ((name, hardened), (plain, parent))
+        if any(recorded[n].get("sha256") != a.sha256 for n, a in pair):
+            print(f"{name}: not measured: a file differs from its zoo record", flush=True)
+            continue
         if hardened.agent.q is None or parent.agent.q is None:
             continue
         row = {
