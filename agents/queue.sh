@@ -14,7 +14,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="$PWD/.venv/bin:$PATH"
-STEPS=${STEPS:-"multiseed push reach-recheck push-fix push-multiseed pick push-defences reach-ddpg reach-gcsl reach-gofar"}
+STEPS=${STEPS:-"push push-fix push-multiseed push-defences reach-recheck pick multiseed reach-ddpg reach-gcsl reach-gofar"}
 step() { echo "[queue $(date +%T)] $*"; }
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
 

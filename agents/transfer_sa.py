@@ -27,6 +27,7 @@ import torch
 import robustcheck as rc
 from robustcheck.checkpoint import atomic_write_bytes
 from robustcheck.errors import CheckpointError
+from robustcheck.results_fix import lowest_sa
 from robustcheck.zoo import Zoo
 
 ROOT = Path(__file__).resolve().parent
@@ -52,11 +53,6 @@ def measure(hardened: rc.LoadedAgent, parent: rc.LoadedAgent, env_id: str) -> di
             r = rc.evaluate(who, env_id, spec, seeds=SEEDS, episodes=10)
             out[f"{label} {spec}"] = {"mean": r.mean, "std": r.std}
     return out
-
-
-def worst(row: dict, critic: str) -> float:
-    """The lower of the two SA attacks' returns through ``critic`` (own or input)."""
-    return min(row[f"{critic} {a}"]["mean"] for a in ATTACKS)
 
 
 def zoo_pairs(zoo: Zoo, covered: set[str]) -> list[tuple[str, str]]:
@@ -89,11 +85,12 @@ def main() -> None:
                "own_critic": hardened.critic, "input_critic": parent.critic,
                **measure(hardened, parent, d["env_id"])}  # fmt: skip
         row["holds_own"], row["holds_input"] = (
-            worst(row, k) >= threshold for k in ("own", "input")
+            lowest_sa(row, k) >= threshold for k in ("own", "input")
         )
         rows.append(row)
-        print(f"{d['out']:55s} own {worst(row, 'own'):6.2f}  input's critic "
-              f"{worst(row, 'input'):6.2f}  threshold {threshold:6.2f}", flush=True)  # fmt: skip
+        own, via_input = lowest_sa(row, "own"), lowest_sa(row, "input")
+        print(f"{d['out']:55s} own {own:6.2f}  input's critic {via_input:6.2f}  "
+              f"threshold {threshold:6.2f}", flush=True)  # fmt: skip
     covered = {d["out"].removeprefix("agents/") for d in fixed_outcomes()}
     for plain, name in zoo_pairs(zoo, covered):
         try:
@@ -118,8 +115,8 @@ def main() -> None:
             **measure(hardened, parent, hardened.env_id or ""),
         }
         zoo_rows.append(row)
-        print(f"{name:55s} own {worst(row, 'own'):6.2f}  input's critic "
-              f"{worst(row, 'input'):6.2f}", flush=True)  # fmt: skip
+        print(f"{name:55s} own {lowest_sa(row, 'own'):6.2f}  input's critic "
+              f"{lowest_sa(row, 'input'):6.2f}", flush=True)  # fmt: skip
     doc = {
         "command": "python agents/transfer_sa.py",
         "protocol": f"{', '.join(ATTACKS)}; seeds 0-4 × 10 episodes; state, normalised ε",

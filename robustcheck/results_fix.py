@@ -78,6 +78,12 @@ def checked_transfer(doc: dict[str, Any]) -> bool:
     return any(is_transferred(c.get("critic")) for c in doc["before"] + doc["after"])
 
 
+def lowest_sa(row: dict[str, Any], critic: str = "input") -> float:
+    """The lowest SA return of a :data:`TRANSFER` row through ``critic`` (``"own"``: the
+    hardened agent's; ``"input"``: the agent it was hardened from)."""
+    return min(v["mean"] for k, v in row.items() if k.startswith(f"{critic} "))
+
+
 def read_transfer(results_dir: Path) -> dict[str, dict[str, Any]]:
     """``{outcome file name: row}`` of :data:`TRANSFER` (empty when it is not there)."""
     path = results_dir / TRANSFER
@@ -96,9 +102,6 @@ def transfer_by_agent(results_dir: Path, manifest: dict[str, dict[str, Any]]) ->
     doc = json.loads(path.read_text())
     by_file = {e["file"]: n for n, e in manifest.items()}
 
-    def lowest(row: dict[str, Any]) -> float:
-        return min(v["mean"] for k, v in row.items() if k.startswith("input "))
-
     def current(name: str | None, row: dict[str, Any]) -> bool:  # (the agent measured)
         return name in manifest and manifest[name].get("sha256") == row.get("agent_sha256")
 
@@ -106,11 +109,11 @@ def transfer_by_agent(results_dir: Path, manifest: dict[str, dict[str, Any]]) ->
     for r in doc.get("zoo", []):
         entry = manifest.get(r["input"]) or {}
         if current(r["agent"], r) and entry.get("sha256") == r.get("input_sha256"):
-            out[r["agent"]] = lowest(r)
+            out[r["agent"]] = lowest_sa(r)
     for r in doc.get("rows", []):
         name = by_file.get(str(r["agent"]).removeprefix("agents/"))
         if name is not None and current(name, r):
-            out[name] = lowest(r)
+            out[name] = lowest_sa(r)
     return out
 
 
@@ -119,7 +122,7 @@ def transfer_cell(doc: dict[str, Any], row: dict[str, Any] | None) -> str:
     (``row``: its :data:`TRANSFER` measurement); ``""`` for the others."""
     if doc["status"] != "fixed" or checked_transfer(doc) or row is None:
         return ""
-    worst = min(v["mean"] for k, v in row.items() if k.startswith("input "))
+    worst = lowest_sa(row)
     held = "holds" if row["holds_input"] else "**fails**"
     return f"; SA through its input's critic {worst:.2f}: {held}"
 

@@ -142,7 +142,7 @@ def test_defended_table_pairs_each_defended_agent_with_its_parent():
 def test_the_transfer_column_reads_zoo_rows_of_todays_input_and_fix_rows_by_file(tmp_path):
     import json
 
-    from robustcheck.results_fix import transfer_by_agent
+    from robustcheck.results_fix import lowest_sa, transfer_by_agent
 
     sa = {"input sa-fgsm(eps=0.1)": {"mean": 14.67}, "input sa-pgd(eps=0.1)": {"mean": 7.97},
           "own sa-pgd(eps=0.1)": {"mean": 28.27}}  # fmt: skip
@@ -165,6 +165,7 @@ def test_the_transfer_column_reads_zoo_rows_of_todays_input_and_fix_rows_by_file
     # zoo holds now is not the one measured (fixed again since, at the same path)
     assert transfer_by_agent(tmp_path, manifest) == {"R/ddpg+sar": 7.97, "R/ddpg+sareg": 7.97}
     assert transfer_by_agent(tmp_path / "none", manifest) == {}
+    assert (lowest_sa(sa), lowest_sa(sa, "own")) == (7.97, 28.27)  # (a critic's own keys only)
 
 
 def test_claims_ignore_defended_agents():
