@@ -194,7 +194,8 @@ def write_results(
     manifest = read_manifest(root)
     todo = to_scan(zoo, refresh)
     if ray_address is not None:  # the scans to run fan out, one Ray task per agent
-        files = {n: Zoo(root).resolve(n)[0] for n in todo}
+        # (loaded here first: a file changed since its zoo record is refused, as serially)
+        files = {n: Path(str(Zoo(root).load(n).meta["path"])) for n in todo}
         for name, doc in ray_scans(files, ray_address, on_agent).items():
             atomic_write_bytes(scan_path(name, root), json.dumps(doc, indent=1).encode())
     for name, entry in manifest.items():

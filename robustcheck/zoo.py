@@ -33,7 +33,7 @@ from filelock import FileLock
 from robustcheck import agents
 from robustcheck.agent import LoadedAgent
 from robustcheck.checkpoint import atomic_write_bytes, load_agent_file
-from robustcheck.errors import UsageError, did_you_mean, missing_zoo
+from robustcheck.errors import CheckpointError, UsageError, did_you_mean, missing_zoo
 
 DEFAULT_AGENT = "FetchReach-v4/ddpg"
 """The embedded default: what ``robustcheck scan`` attacks with no arguments."""
@@ -266,9 +266,21 @@ class Zoo:
         )
 
     def load(self, name_or_path: str | Path) -> LoadedAgent:
-        """Load a zoo agent or a checkpoint file with its metadata."""
+        """Load a zoo agent or a checkpoint file with its metadata. A zoo agent's file must
+        be the one its entry records (sha256): one trained again in place, or being
+        trained, would otherwise be reported under the entry's clean return and recipe."""
         path, name = self.resolve(name_or_path)
         agent, meta = load_agent_file(path)
+        # (a file is named by its stem: only a name looks up a record)
+        entry = self._located().get(name, ({}, None))[0] if str(name_or_path) == name else {}
+        recorded = entry.get("sha256")
+        if recorded and meta.get("sha256") != recorded:
+            raise CheckpointError(
+                f"zoo agent {name}: its file {path} is not the one its entry records "
+                f"(sha256 {str(meta.get('sha256'))[:12]}…, recorded {recorded[:12]}…), e.g. "
+                f"trained again in place: record it with `robustcheck zoo add {name} {path}` "
+                "or restore the recorded file"
+            )
         return LoadedAgent(agent, {**meta, "name": name})
 
     def paper_numbers(self) -> dict[str, Any]:

@@ -44,6 +44,22 @@ def test_add_records_commands_and_the_measured_return(tmp_zoo):
     assert manifest(tmp_zoo)["FetchReach-v4/ddpg"] == entry
 
 
+def test_a_zoo_agent_changed_since_zoo_add_is_refused_by_name_until_added_again(tmp_zoo):
+    from robustcheck.errors import CheckpointError
+
+    path = tmp_zoo / "ddpg.safetensors"
+    zoo = Zoo(tmp_zoo)
+    zoo.add("FetchReach-v4/ddpg", path, seeds=[0], episodes=1)
+    agent, meta = load_agent_file(path)
+    next(agent.parameters()).data.mul_(0.5)  # (trained again in place, say)
+    save_agent(path, agent, {k: v for k, v in meta.items() if k not in ("path", "sha256")})
+    with pytest.raises(CheckpointError, match=r"not the one its entry records.*zoo add"):
+        zoo.load("FetchReach-v4/ddpg")
+    assert zoo.load(path).sha256 != zoo.entries()["FetchReach-v4/ddpg"]["sha256"]  # (a path)
+    zoo.add("FetchReach-v4/ddpg", path, seeds=[0], episodes=1)
+    assert zoo.load("FetchReach-v4/ddpg").sha256 == zoo.entries()["FetchReach-v4/ddpg"]["sha256"]
+
+
 def test_hardened_agents_record_the_fix_and_their_parent(tmp_zoo):
     parent = add_to_zoo(
         "FetchReach-v4/ddpg", tmp_zoo / "ddpg.safetensors", tmp_zoo, seeds=[0], episodes=1
