@@ -424,6 +424,11 @@ def with_critic(agent: Agent | LoadedAgent, critic_of: Agent | LoadedAgent) -> L
             f"{other.name} was trained on {envs[1]} and {own.name} on {envs[0]}: give a "
             "critic of an agent of the same env"
         )
-    note = f" ({other.critic})" if other.critic else ""
+    # what the critic's inputs are normalised with, where it is not its own normaliser
+    # (an SB3 zip's VecNormalize file, or nothing: a zip given without its file)
+    src = getattr(other.agent, "stats_source", "")
+    stats = "its inputs not normalised" if src is None else f"its inputs normalised with {src}"
+    said = [n for n in (other.critic, stats if src != OWN_NORMALISER and src != "" else "") if n]
+    note = f" ({'; '.join(said)})" if said else ""
     meta = {**own.meta, "critic": f"critic of {other.name}{note}{TRANSFERRED}"}
     return LoadedAgent(WithCritic(own.agent, other.agent), meta)

@@ -477,3 +477,30 @@ def test_vn(gcrl_agent, robustness):
     seen.clear()
     assert main(["fix", "--from-report", str(report), "--out-dir", str(pytester.path / "h")]) == 1
     assert not seen and "(VecNormalize) has changed since the report" in capsys.readouterr().out
+
+
+def test_scan_critic_from_a_zip_takes_its_vecnormalize_file(sb3, tmp_path, capsys):
+    """A transfer attack through an SB3 critic trained behind VecNormalize: the zip's
+    statistics come with it (--critic-vecnormalize), and are refused without the zip."""
+    _, zip_path = sb3["sac"]
+    _, vn = sb3["venv"]
+    spec = ["--attack", "sa-pgd(eps=0.1)", "--episodes", 1]
+    reports = {}
+    for extra in ([], ["--critic-vecnormalize", vn]):
+        out = tmp_path / f"scan{len(extra)}.json"
+        code, _, err = run(capsys, "scan", "FetchReach-v4/ddpg", "--critic-from", zip_path,
+                           *extra, *spec, "--json", out)  # fmt: skip
+        assert code == 0, err
+        reports[len(extra)] = json.loads(out.read_text())
+    critics = [r["critic"] for d in reports.values() for r in d["attacks"]["0.1"]]
+    assert (
+        critics[0]
+        == "critic of sac (SB3 critic qf0 (of 2); its inputs not normalised), transferred"
+    )
+    with_file = "critic of sac (SB3 critic qf0 (of 2); its inputs normalised with VecNormalize"
+    assert critics[1].startswith(with_file + " file vecnormalize.pkl (sha256 "), critics
+    code, _, err = run(capsys, "scan", "FetchReach-v4/ddpg", "--critic-vecnormalize", vn, *spec)
+    assert code == 2 and "give --critic-from ZIP" in err and len(err.strip().splitlines()) == 1
+    code, _, err = run(capsys, "scan", "FetchReach-v4/ddpg", "--critic-from",
+                       "FetchReach-v4/gcsl", "--critic-vecnormalize", vn, *spec)  # fmt: skip
+    assert code == 2 and "stable-baselines3 zips only" in err, err

@@ -113,6 +113,12 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "env) instead of each scanned agent's own: a transfer attack, which checks that a "
         "hardened agent's SA robustness is not its own critic's flat gradients",
     )
+    sc.add_argument(
+        "--critic-vecnormalize",
+        default=None,
+        metavar="PKL",
+        help="(--critic-from an SB3 zip) the VecNormalize file that zip was trained behind",
+    )
     add_outputs(
         sc,
         'write every number to this JSON file (several agents: {"scans": [...]})',
@@ -166,6 +172,11 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         raise UsageError(
             "--critic-from gives SA attacks their critic and none of the --attack specs is "
             "an SA attack: add one (sa-pgd(eps=0.1)) or drop --critic-from"
+        )
+    if args.critic_vecnormalize and not args.critic_from:
+        raise UsageError(
+            "--critic-vecnormalize is the VecNormalize file of --critic-from's SB3 zip: give "
+            "--critic-from ZIP, or drop --critic-vecnormalize"
         )
     agents = [_resolve(name, args, given) for name in names]  # every error before any work
     for lo, _, env_id, _ in agents:  # (said: the env differs from the one it trained on)
@@ -231,7 +242,10 @@ def _resolve(name: str, args: argparse.Namespace, given: Any) -> tuple[Any, Any,
         from robustcheck.agent import with_critic
 
         env_of = given if given is not None else loaded.env_id  # (an SB3 zip needs its env)
-        loaded = with_critic(loaded, resolve_agent(args.critic_from, zoo_of(args), env_of))
+        critic = resolve_agent(
+            args.critic_from, zoo_of(args), env_of, vecnormalize=args.critic_vecnormalize
+        )
+        loaded = with_critic(loaded, critic)
     if not (args.env or loaded.env_id):
         raise UsageError(f"{loaded.name} does not record its env: pass --env ENV_ID")
     env_id = args.env or loaded.env_id or ""
