@@ -21,31 +21,13 @@ FIX_ARGS=${FIX_ARGS:-}
 SEEDS=${SEEDS:-"1 2"}
 AGENTS=${AGENTS:-"FetchReach-v4/ddpg FetchPush-v4/ddpg FetchPickAndPlace-v4/gofar"}
 DEFENSES=${*:-auto}
-in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
-recipe_tag() { python -c "import robustcheck.zoo as z, robustcheck.results_fix as r; print(r.recipe_tag(z.Zoo.discover().entries()['$1']))"; }
 threshold() { python -c "import robustcheck.zoo as z; print(round(0.7 * z.Zoo.discover().entries()['$1']['clean']['mean'], 2))"; }
-collect_cmd() { python -c "import robustcheck.zoo as z; print(z.Zoo.discover().entries()['$1'].get('collect_command') or '')"; }
 pairs=""
 for base in $AGENTS; do
-  # the zoo agent's dataset, collected with its recorded command when missing (training
-  # needs it; the fixes below would otherwise regenerate it into robustcheck's cache)
-  cmd=$(collect_cmd "$base")
-  data=$(python -c "import shlex, sys; w = shlex.split(sys.argv[1]); print(w[w.index('--out') + 1] if '--out' in w else '')" "$cmd")
-  [ -z "$data" ] || [ -d "$data" ] || [[ "$cmd" != "robustcheck collect "* ]] || $cmd
-  for k in $SEEDS; do
-    # named for the zoo agent's data recipe where it is not the paper's
-    # (FetchPush-v4/ddpg-e0.3-n0.2-r0.3-seed1: robustcheck.results_fix.recipe_tag)
-    name="$base$(recipe_tag "$base")-seed$k"; file="agents/$name.safetensors"
-    if ! in_zoo "$name"; then
-      # the zoo agent's recorded training with this seed and output, on both cores
-      # (plain training uses two threads; benchmarks/bench_train.py)
-      r=""; [ -f "$file.state" ] && r="--resume"
-      [ -f "$file" ] && [ ! -f "$file.state" ] ||
-        eval robustcheck train "$(python agents/recorded_train.py "$base" --seed "$k" --out "$file" --threads 2)" $r
-      robustcheck zoo add "$name" "$file"
-    fi
-    pairs="$pairs $name:$(threshold "$name")"
-  done
+  # seeds trained with the zoo agent's recorded command (agents/train_seeds.sh; an
+  # assignment, so a failed training stops the script)
+  names=$(bash agents/train_seeds.sh "$base" "$SEEDS")
+  for name in $names; do pairs="$pairs $name:$(threshold "$name")"; done
 done
 # the fixes themselves are make_defended_sareg.sh's, with these agents and thresholds
 AGENTS="$pairs" BUDGET=$BUDGET FIX_ARGS=$FIX_ARGS bash agents/make_defended_sareg.sh $DEFENSES

@@ -14,7 +14,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="$PWD/.venv/bin:$PATH"
-STEPS=${STEPS:-"push push-fix push-multiseed push-defences reach-recheck pick multiseed reach-ddpg reach-gcsl reach-gofar"}
+STEPS=${STEPS:-"push push-fix push-multiseed push-seeds push-defences reach-recheck pick pick-seeds multiseed reach-ddpg reach-gcsl reach-gofar"}
 step() { echo "[queue $(date +%T)] $*"; }
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
 
@@ -43,6 +43,12 @@ PUSH_AGENTS="FetchPush-v4/ddpg FetchPush-v4/gcsl FetchPush-v4/gofar"
 push_fix() { AGENTS=$PUSH_AGENTS bash agents/make_defended_sareg.sh auto; }
 push_multiseed() { AGENTS="FetchPush-v4/ddpg" SEEDS="1 2" bash agents/make_multiseed_fix.sh auto; }
 push_defences() { AGENTS=$PUSH_AGENTS bash agents/make_defended_sareg.sh sareg scaa; }
+
+# issue 20 item 3: trained seeds 1-4 of the rebuilt object-task agents, each with its zoo
+# agent's recorded command (seed 0: the zoo agent; FetchPush GoFAR's five are done:
+# FetchPush-v4/gofar-e0.3-n0.2-r0.3-seed0..4); ~12-15 min each on 2 threads
+push_seeds() { for a in ddpg gcsl; do bash agents/train_seeds.sh "FetchPush-v4/$a" "1 2 3 4" > /dev/null; done; }
+pick_seeds() { for a in ddpg gcsl gofar; do bash agents/train_seeds.sh "FetchPickAndPlace-v4/$a" "1 2 3 4" > /dev/null; done; }
 
 # issue 20 item 1: the FetchPickAndPlace zoo on the same exploring-expert recipe
 # (agents/FINDINGS.md: DDPG 18.27 on seed 0, the paper 14.82)
@@ -85,6 +91,8 @@ for s in $STEPS; do
     push-fix) push_fix ;;
     push-multiseed) push_multiseed ;;
     push-defences) push_defences ;;
+    push-seeds) push_seeds ;;
+    pick-seeds) pick_seeds ;;
     pick) pick ;;
     reach-ddpg) reach_seeds ddpg ;;
     reach-gcsl) reach_seeds gcsl --lr-actor 0.001 ;;

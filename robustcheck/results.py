@@ -220,7 +220,7 @@ def write_results(
     ]
     cols = paper["table1_columns"]
     every = scans
-    trained_seeds = seed_groups(every)
+    trained_seeds = seed_groups(every, manifest)
     # the extra trained seeds have their own table; the other tables keep one agent each
     scans = {n: d for n, d in every.items() if not SEED_NAME.match(n)}
     plain = [n for n in scans if "+" not in n and not n.endswith("-simsr")]
@@ -232,7 +232,9 @@ def write_results(
             "",
             "Each cell: mean ± std over the trained agents' means (5 evaluation seeds × 10 "
             "episodes each); the agents are the zoo's `<name>-seed<k>` entries "
-            "(`robustcheck reproduce`, the command in each manifest entry). A name ending in "
+            "(`robustcheck reproduce` or `agents/train_seeds.sh`, the command in each "
+            "manifest entry) and, for a group without its own `-seed0`, the zoo agent "
+            "`<name>` as seed 0 (the same command with seed 0). A name ending in "
             "`-e<share>` is its algorithm trained on data with that scripted-expert share "
             "(the paper's: 0.1), beside the paper's row of the algorithm.",
             "",
@@ -353,14 +355,23 @@ def floor_lines(env_ids: list[str], root: Path) -> list[str]:
     ]
 
 
-def seed_groups(scans: dict[str, dict]) -> dict[str, list[str]]:
+def seed_groups(
+    scans: dict[str, dict], manifest: dict[str, dict[str, Any]] | None = None
+) -> dict[str, list[str]]:
     """``{base name: [its <base>-seed<k> entries]}`` for bases with at least two trained
-    seeds (``FetchPush-v4/gofar`` ← ``FetchPush-v4/gofar-seed0`` … ``seed4``)."""
+    seeds (``FetchPush-v4/gofar`` ← ``FetchPush-v4/gofar-seed0`` … ``seed4``). With the
+    ``manifest``, a group without its own ``-seed0`` takes the zoo agent of its recipe
+    (:func:`~robustcheck.results_fix.seed_zero`, trained with seed 0 by the command its
+    seeds were trained with) as seed 0, first."""
     groups: dict[str, list[str]] = {}
     for name in sorted(scans):
         m = SEED_NAME.match(name)
         if m:
             groups.setdefault(m["base"], []).append(name)
+    for base, names in groups.items():
+        zero = seed_zero(base, manifest or {})
+        if zero in scans and f"{base}-seed0" not in names:
+            names.insert(0, str(zero))
     return {b: ns for b, ns in groups.items() if len(ns) >= 2}
 
 

@@ -306,6 +306,21 @@ def test_trained_seeds_get_one_row_of_means_and_leave_the_other_tables():
              for k in range(2)}  # fmt: skip
     rows = seeds_table(seed_groups(other), other, ["Nature"], {"FetchPush-v4/gofar": [18.38]})
     assert rows[-1] == "| FetchPush-v4/gofar-e0.3-n0.2-r0.3 (2) | 18.50 ± 0.50 (18.38) |"
+    # seeds 1 and 2 beside the zoo agent of their recipe: it is their seed 0 (not the one of
+    # another recipe; not where the group has its own seed 0)
+    recipe = "--expert-fraction 0.3 --expert-noise 0.2 --expert-random 0.3 --seed 0"
+    manifest = {n: {"env_id": "FetchPush-v4"} for n in ("FetchPush-v4/gofar", "FetchPush-v4/ddpg")}
+    manifest["FetchPush-v4/ddpg"]["collect_command"] = "robustcheck collect " + recipe
+    more = {"FetchPush-v4/ddpg": doc(21.0), "FetchPush-v4/ddpg-e0.3-n0.2-r0.3-seed1": doc(19.0),
+            "FetchPush-v4/ddpg-seed1": doc(9.0), **scans}  # fmt: skip
+    assert seed_groups(more, manifest) == {
+        "FetchPush-v4/ddpg-e0.3-n0.2-r0.3": [
+            "FetchPush-v4/ddpg",
+            "FetchPush-v4/ddpg-e0.3-n0.2-r0.3-seed1",
+        ],
+        "FetchPush-v4/gofar": ["FetchPush-v4/gofar-seed0", "FetchPush-v4/gofar-seed1"],
+    }
+    assert seed_groups(more) == groups  # (without the manifest: the -seed<k> names alone)
     # a column one seed lacks: the mean over the others, saying how many
     del scans["FetchPush-v4/gofar-seed1"]["columns"]["Uniform"]
     rows = seeds_table(groups, scans, ["Uniform"], {"FetchPush-v4/gofar": [16.11]})
