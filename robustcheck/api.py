@@ -24,7 +24,7 @@ checkpoint path or a stable-baselines3 zip."""
 
 def resolve_agent(
     ref: AgentRef,
-    zoo: Zoo | None = None,
+    zoo: Zoo | str | Path | None = None,
     env_id: str | None = None,
     *,
     vecnormalize: str | Path | None = None,
@@ -34,7 +34,8 @@ def resolve_agent(
     (CLI, plugin, ``rc.evaluate``, radius, fix) calls.
 
     * an agent object or a :class:`LoadedAgent` passes through;
-    * a zoo name is loaded through ``zoo`` (default :meth:`Zoo.discover`);
+    * a zoo name is loaded through ``zoo`` (a :class:`Zoo`, or a zoo directory searched
+      first; default :meth:`Zoo.discover`);
     * a ``.safetensors`` path loads as a checkpoint of any architecture;
     * a stable-baselines3 ``.zip`` is converted on the fly
       (:func:`robustcheck.agents.from_sb3`): it needs ``env_id`` and takes
@@ -53,7 +54,7 @@ def resolve_agent(
     if isinstance(ref, (str, Path)):
         if agents.is_sb3_zip(ref) and Path(ref).is_file():  # a file: no zoo lookup needed
             return agents.load(ref, env_id, vecnormalize=vecnormalize, algo=algo)
-        z = zoo or Zoo.discover()
+        z = zoo if isinstance(zoo, Zoo) else Zoo.discover(zoo)  # (a path: that zoo first)
         if str(ref) not in z and agents.is_sb3_zip(ref):
             return agents.load(ref, env_id, vecnormalize=vecnormalize, algo=algo)
         if vecnormalize is not None or algo is not None:
@@ -71,7 +72,7 @@ def evaluate(
     env_id: str,
     attack: Attack | str | None = None,
     *,
-    zoo: Zoo | None = None,
+    zoo: Zoo | str | Path | None = None,
     **options: Any,
 ) -> Result:
     """:func:`robustcheck.evaluation.evaluate` (same keyword ``options``: ``episodes``,

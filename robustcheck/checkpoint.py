@@ -137,13 +137,13 @@ def load_tensors(path: str | os.PathLike[str]) -> tuple[dict[str, torch.Tensor],
     # A safetensors file is an 8-byte header length and then a JSON header ("{").
     if data[8:9] != b"{":
         _sniff(path, data[:8])
-    if len(data) < 8:
+    if len(data) <= 8:  # (not even a header after its length)
         raise CheckpointError(f"{path} is truncated ({len(data)} bytes): re-save or re-download it")
     (header_len,) = struct.unpack("<Q", data[:8])
     if header_len > len(data) - 8:
         raise CheckpointError(
-            f"{path} is truncated or not a safetensors file (header says {header_len} bytes, "
-            f"file has {len(data) - 8}): re-save or re-download it"
+            f"{path} is truncated or not a safetensors file (its first 8 bytes announce a "
+            f"{header_len}-byte header; {len(data) - 8} bytes follow): re-save or re-download it"
         )
     try:
         header = json.loads(data[8 : 8 + header_len])

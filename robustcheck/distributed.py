@@ -26,12 +26,28 @@ def ray_session(address: str) -> Iterator[Any]:
         ) from None
     started = not ray.is_initialized()
     if started:
-        ray.init(address=address or None, include_dashboard=False, log_to_driver=False)
+        try:
+            ray.init(address=address or None, include_dashboard=False, log_to_driver=False)
+        except (ValueError, ConnectionError, RuntimeError) as e:  # (Ray's, for a bad address)
+            raise UsageError(_connect_error(address, e)) from None
     try:
         yield ray
     finally:
         if started:
             ray.shutdown()
+
+
+def _connect_error(address: str, e: Exception) -> str:
+    """One line for a Ray cluster that could not be reached at ``address``."""
+    why = (str(e).strip().splitlines() or [type(e).__name__])[0]
+    if address.startswith("ray://") and "ray[client]" in str(e):
+        return (
+            f"--ray {address} is a Ray Client address: pip install 'ray[client]' (or use HEAD:6379)"
+        )
+    return (
+        f"--ray {address}: no Ray cluster there ({why}): give a running cluster's address "
+        "(auto, HEAD:6379 or ray://HEAD:10001), or --ray alone for a local Ray"
+    )
 
 
 def run_tasks(

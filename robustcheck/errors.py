@@ -32,6 +32,14 @@ def missing_zoo(path: object, given: str) -> UsageError:
     )
 
 
+def not_a_file(path: str | Path, what: str, fix: str) -> str:
+    """The message for an input file that is not there: ``"{what} is a directory: {fix}"``
+    or ``"… does not exist: …"`` (a directory named where a file is wanted is not missing).
+    """
+    state = "is a directory" if Path(path).is_dir() else "does not exist"
+    return f"{what} {state}: {fix}"
+
+
 def did_you_mean(word: str, choices: Iterable[str]) -> str:
     """``" Did you mean 'x'?"`` for the closest of ``choices`` to a mistyped ``word``
     (case-insensitive), else ``""``: the end of an unknown-name error.

@@ -28,6 +28,7 @@ from robustcheck.envs import (
     rollout,
 )
 from robustcheck.errors import UsageError
+from robustcheck.options import check_count, check_seeds
 from robustcheck.reference import (
     STATS_EPISODES,
     STATS_SEED,
@@ -160,6 +161,7 @@ def evaluate(
         ((1, 2), 'norm')
     """
     global _depth
+    seeds, episodes = check_seeds(seeds), check_count(episodes, "episodes")
     _depth += 1
     try:
         result = _evaluate(
@@ -255,6 +257,7 @@ def evaluate_many(
         ('none', 'scr-pgd(eps=0.1, target=state, neg=-s-g)')
     """
     global _depth
+    seeds, episodes = check_seeds(seeds), check_count(episodes, "episodes")
     task = goal_task(env_id, env_kwargs)
     _check_run(device, wave, workers, torch_threads)
     loaded = LoadedAgent.of(agent)

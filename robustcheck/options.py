@@ -7,9 +7,12 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Callable, Sequence
+import numbers
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
+
+from robustcheck.errors import UsageError
 
 TARGETS = ("state", "goal", "both")
 """What an attack perturbs: the state, the goal, or both."""
@@ -47,8 +50,10 @@ def int_list(text: str) -> list[int]:
         robustcheck.options.OptionError: the range 5-1 is empty: write LO-HI with LO ≤ HI
     """
     out: list[int] = []
-    for part in str(text).split(","):
-        part = part.strip()
+    parts = [p.strip() for p in str(text).split(",")]
+    if len(parts) > 1 and not all(parts):  # ("0,,1" or "0,": a slip, not seeds 0 and 1)
+        raise OptionError(f"{text!r} has an empty item: write seeds as 0,1,2 or 0-4")
+    for part in parts:
         if not part:
             continue
         lo_text, dash, hi_text = part.partition("-")
@@ -68,6 +73,45 @@ def int_list(text: str) -> list[int]:
     if len(set(out)) != len(out):
         raise OptionError(f"{text!r} names a seed twice: name each seed once")
     return out
+
+
+def check_seeds(seeds: object, what: str = "seeds") -> list[int]:
+    """The library's ``seeds=`` argument as a list of distinct ints ≥ 0, else a
+    :class:`~robustcheck.errors.UsageError` naming the fix: a sequence of whole numbers,
+    one seed (``3``), or the command line's text (``"0-4"``), as the pytest marker takes.
+
+    Example:
+        >>> check_seeds((0, 1)), check_seeds("0-2"), check_seeds(3)
+        ([0, 1], [0, 1, 2], [3])
+    """
+    if isinstance(seeds, str):
+        try:
+            return int_list(seeds)
+        except OptionError as e:
+            raise UsageError(f"{what}: {e}") from None
+    if isinstance(seeds, numbers.Integral) and not isinstance(seeds, bool):
+        seeds = [seeds]
+    if not isinstance(seeds, Iterable):
+        raise UsageError(f"{what} must be a sequence of seeds ≥ 0 (e.g. [0, 1] or '0-4'), "
+                         f"got {seeds!r}")  # fmt: skip
+    out = []
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, numbers.Integral) or int(s) < 0:
+            raise UsageError(f"{what} are whole numbers ≥ 0: {s!r} is not one")
+        out.append(int(s))
+    if not out:
+        raise UsageError(f"give at least one of the {what}")
+    if len(set(out)) != len(out):
+        raise UsageError(f"{what} {out} name a seed twice: name each seed once")
+    return out
+
+
+def check_count(value: object, what: str, low: int = 1) -> int:
+    """A whole-number argument ≥ ``low`` (``episodes=``), else a
+    :class:`~robustcheck.errors.UsageError` (``2.5``, ``"2"`` and ``True`` are not counts)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
+        raise UsageError(f"{what} must be a whole number ≥ {low}, got {value!r}")
+    return int(value)
 
 
 def int_at_least(low: int) -> Callable[[str], int]:

@@ -62,6 +62,8 @@ def load_report(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     if not p.exists():
         raise UsageError(f"--from-report {p} does not exist: run pytest --robustcheck-report {p}")
+    if p.is_dir():
+        raise UsageError(f"--from-report {p} is a directory: give the report's JSON file")
     try:
         doc = json.loads(p.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as e:

@@ -35,6 +35,7 @@ from robustcheck.data.dataset import Transitions, dataset_info, load_dataset, sa
 from robustcheck.defenses.registry import get_algorithm
 from robustcheck.envs import EnvLike, check_env_id, check_env_kwargs, goal_task
 from robustcheck.errors import UsageError
+from robustcheck.paths import check_writable
 from robustcheck.scan import scan
 from robustcheck.zoo import Zoo
 
@@ -248,9 +249,7 @@ def reproduce(
     numbers (default :meth:`Zoo.discover`). ``command`` (the ``robustcheck reproduce``
     line) is recorded in each checkpoint, and the dataset's recipe in each, so ``zoo add``
     of a trained seed names the commands that made it."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out-dir {out} is a file: give a directory")
+    out = check_writable(out_dir, "--out-dir", directory=True)
     algo = get_algorithm(p.algo)
     out.mkdir(parents=True, exist_ok=True)
     extra = with_default_scale(p.algo, p.train.extra, p.train.gamma)

@@ -8,6 +8,7 @@ option joins the probe by adding one row. ``PROBE_SIZE`` is what the README repo
 from __future__ import annotations
 
 import hashlib
+import json
 import pickle
 import shutil
 from pathlib import Path
@@ -25,7 +26,7 @@ ATTACK = "scr-pgd(eps=0.1, neg=s-g)"
 FIX = ["fix", ZOO, "--attack", ATTACK, "--min-return", "25", "--out", "hard.safetensors"]
 TRAIN = ["train", "--env", "FetchReach-v4", "--dataset", "data", "--out", "a.safetensors"]
 
-BAD_SEEDS = ["5-1", "", ",", "0--3", "-1", "a", "1.5", "0-100000000", "0,0", "3-"]
+BAD_SEEDS = ["5-1", "", ",", "0--3", "-1", "a", "1.5", "0-100000000", "0,0", "3-", "0,,1", "0,"]
 BAD_EPISODES = ["0", "-3", "x", "1.5"]
 BAD_EPS = ["nan", "-0.1", "inf", "x", ",", "0.1,nan"]
 BAD_ATTACKS = [
@@ -121,7 +122,7 @@ def _cases() -> list[tuple[list[str], str]]:
             ["collect", "--env", "FetchReach-v4", "--expert-fraction", "2", "--out", "d"],
             "--expert-fraction",
         ),
-        (["collect", "--env", "FetchReach-v4", "--out", "existing"], "already exists"),
+        (["collect", "--env", "FetchReach-v4", "--out", "existing"], "is a file: give a directory"),
         (
             ["collect", "--env", "FetchPush-v4", "--expert-noise", "-1", "--out", "d"],
             "--expert-noise",
@@ -186,7 +187,48 @@ def _cases() -> list[tuple[list[str], str]]:
         ),
         (["reproduce", "--env", "FetchReach-v4", "--out-dir", "existing"], "is a file"),
     ]
+    cases += _unwritable()
     return cases
+
+
+def _unwritable() -> list[tuple[list[str], str]]:
+    """Every output flag given a place no file can be made (a pseudo-filesystem, a file's
+    "directory"): refused before any work, not after it."""
+    cases: list[tuple[list[str], str]] = []
+    report = ["fix", "--from-report", "report.json"]
+    for where in ("/proc/robustcheck-probe", "notes.txt/x"):
+        cases += [
+            (["scan", ZOO, "--json", f"{where}.json"], "cannot write"),
+            (["scan", ZOO, "--plot", f"{where}.png"], "cannot write"),
+            ([*FIX, "--json", f"{where}.json"], "cannot write"),
+            ([*FIX[:7], f"{where}.safetensors"], "cannot write"),
+            ([*report, "--out-dir", where], "cannot write"),
+            ([*report, "--json", f"{where}.json"], "cannot write"),
+            ([*TRAIN[:6], f"{where}.safetensors"], "cannot write"),
+            (["collect", "--env", "FetchReach-v4", "--out", where], "cannot write"),
+            (["import", "m.zip", "--env", "FetchReach-v4", "--out", f"{where}.st"], ".safetensors"),
+            (
+                ["import", "m.zip", "--env", "FetchReach-v4", "--out", f"{where}.safetensors"],
+                "cannot write",
+            ),
+            (["zoo", "list", "--json", f"{where}.json"], "cannot write"),
+            (["results", "--out", f"{where}.md"], "cannot write"),
+            (["reproduce", "--env", "FetchReach-v4", "--out-dir", where], "cannot write"),
+        ]
+    return [
+        *cases,
+        (["scan", ZOO, "--json", "o.json", "--plot", "o.json"], "--json and --plot both name"),
+        ([*FIX, "--json", "hard.safetensors"], "--json and --out both name"),
+        ([*TRAIN[:6], "a.txt"], ".safetensors"),
+        ([*TRAIN, "--patience", "-1"], "--patience"),
+        ([*TRAIN, "--simsr-weight", "1"], "applies to SimSR"),
+        ([*FIX, "--out-dir", "hardened"], "--out-dir applies to --from-report"),
+        ([*FIX, "--include-xfail"], "--include-xfail applies to --from-report"),
+        ([*FIX, "--seeds", "0-4", "--select-seeds", "4-6"], "are also verdict seeds"),
+        (["fix", "--from-report", "."], "is a directory"),
+        (["import", ".", "--env", "FetchReach-v4", "--out", "x.safetensors"], "is a directory"),
+        (["scan", ZOO, "--attack", "sa-pgd(alpha=0.01, step=0.02)"], "(as alpha and step)"),
+    ]
 
 
 CASES = _cases()
@@ -212,6 +254,8 @@ def workdir(tmp_path_factory):
     (root / "agent.pkl.safetensors").write_bytes(pickle.dumps({"weights": [1, 2]}))
     (root / "notes.txt").write_text("not a checkpoint\n")
     (root / "existing").write_text("a file where a directory would be made\n")
+    report = {"version": 1, "evaluations": []}  # (valid and empty: nothing failed)
+    (root / "report.json").write_text(json.dumps(report))
     return root
 
 

@@ -318,3 +318,26 @@ def test_one_pass_measures_the_statistics_of_an_agent_without_a_normaliser_once(
     for spec, r in zip(specs, many, strict=True):
         own = ev.evaluate(actor, "FetchReach-v4", spec, episodes=2)
         assert np.array_equal(r.returns, own.returns) and r.stats_source == own.stats_source
+
+
+@pytest.mark.parametrize(
+    "kw, fragment",
+    [(dict(seeds=[0, 0]), "twice"), (dict(seeds=[0.5]), "whole numbers"),
+     (dict(seeds=[-1]), "whole numbers"), (dict(seeds=[]), "at least one"),
+     (dict(seeds="5-1"), "empty"), (dict(seeds=None), "sequence of seeds"),
+     (dict(episodes=2.5), "whole number"), (dict(episodes="2"), "whole number"),
+     (dict(episodes=True), "whole number"), (dict(episodes=0), "≥ 1")],
+)  # fmt: skip
+def test_the_librarys_seeds_and_episodes_are_checked_as_the_cli_checks_them(kw, fragment):
+    """A seed named twice would count its episodes twice; 0.5 would run seed 0."""
+    with pytest.raises(UsageError, match=fragment):
+        rc.evaluate("FetchReach-v4/ddpg", "FetchReach-v4", **{"episodes": 1, **kw})
+
+
+def test_the_library_takes_the_command_lines_seed_text_and_one_seed():
+    from robustcheck.options import check_seeds
+
+    assert check_seeds("0-2") == [0, 1, 2] and check_seeds(3) == [3]
+    assert check_seeds(np.arange(2)) == [0, 1]  # (numpy ints are seeds too)
+    r = rc.evaluate("FetchReach-v4/ddpg", "FetchReach-v4", episodes=1, seeds="0-1")
+    assert r.returns.shape == (2, 1)

@@ -19,7 +19,7 @@ CORE = {
     "envs", "agent", "checkpoint", "attacks", "evaluation", "data", "algos", "defenses",
     "errors", "seeding", "options", "adapters", "agents", "safepickle", "observe", "mlp",
     "result", "reference",
-    "certify", "cache",
+    "certify", "cache", "paths",
 }  # fmt: skip
 UPPER = {
     "zoo", "api", "scan", "results", "radius", "reproduce", "fix", "assertions",

@@ -162,7 +162,7 @@ def test_precedence_cli_over_env_over_ini_over_profile_over_marker(pytester, mon
     [(["--robustcheck-seeds", "x"], {}, "for --robustcheck-seeds"),
      (["--robustcheck-episodes", "0"], {}, "for --robustcheck-episodes"),
      ([], {"ROBUSTCHECK_EPISODES": "abc"}, "for ROBUSTCHECK_EPISODES"),
-     (["--robustcheck-report", "no/such/dir/r.json"], {}, "cannot write the report")],
+     (["--robustcheck-report", "no/such/dir/r.json"], {}, "cannot write")],
 )  # fmt: skip
 def test_a_bad_option_value_is_one_usage_error_at_start_up(pytester, monkeypatch, args, env, names):
     for k, v in env.items():

@@ -48,3 +48,12 @@ def test_scan_on_a_local_ray_cluster_equals_the_serial_run(tmp_path, make_sb3_zi
     assert _without_timings(serial) == _without_timings(fanned)
     assert serial[1]["stats_source"].startswith("clean rollouts of the agent")  # its own
     assert len(serial[0]["attacks"]["0.1"]) == 9 and serial[0]["attacks"]["0.1"][0]["returns"]
+
+
+def test_a_ray_address_with_no_cluster_is_one_clear_error():
+    pytest.importorskip("ray")
+    from robustcheck.distributed import run_tasks
+    from robustcheck.errors import UsageError
+
+    with pytest.raises(UsageError, match=r"--ray notanaddress: no Ray cluster there \(.*\): give"):
+        run_tasks(print, [], "notanaddress")

@@ -118,10 +118,14 @@ def pytest_configure(config: pytest.Config) -> None:
             f"robustcheck: the report {report} is a directory: give a file, e.g. "
             f"{report / 'robustcheck-report.json'}"
         )
-    if report and not report.parent.is_dir():
-        raise pytest.UsageError(  # (before the run, not after it; no directory made)
-            f"robustcheck: cannot write the report {report}: its directory does not exist"
-        )
+    if report:  # (before the run, not after it; no directory made)
+        from robustcheck.errors import UsageError
+        from robustcheck.paths import check_writable
+
+        try:
+            check_writable(report, "--robustcheck-report")
+        except UsageError as e:
+            raise pytest.UsageError(f"robustcheck: {e}") from None
     config.stash[STATE] = _State()
     config.pluginmanager.register(_Collector(config), "robustcheck-collector")
 

@@ -50,7 +50,7 @@ from robustcheck.agents.sb3 import (
 )
 from robustcheck.agents.torchnet import TorchAgent, from_torch, to_mlp
 from robustcheck.envs import check_env_id, goal_task
-from robustcheck.errors import UsageError
+from robustcheck.errors import UsageError, not_a_file
 from robustcheck.mlp import (
     ACTIVATIONS,
     InputPart,
@@ -58,6 +58,7 @@ from robustcheck.mlp import (
     PartNormalizer,
     default_inputs,
 )
+from robustcheck.paths import check_writable
 
 __all__ = [
     "ACHIEVED_GOAL_START",
@@ -115,16 +116,15 @@ def is_sb3_zip(ref: str | Path) -> bool:
 
 def check_out_path(path: str | Path, *, overwrite: bool = False, flag: str = "path") -> Path:
     """Refuse a checkpoint output path before any work: not ``.safetensors``, a
-    directory, in a missing directory, or an existing file without ``overwrite``."""
+    directory, in a directory that is missing or takes no new file, or an existing file
+    without ``overwrite``."""
     out = Path(path)
     if out.suffix != ".safetensors":
         raise UsageError(f"{flag} {out} must end in .safetensors (robustcheck's checkpoint format)")
-    if out.is_dir():
-        raise UsageError(f"{flag} {out} is a directory: give a file path")
-    if not out.parent.exists():
-        raise UsageError(f"cannot write {out}: directory {out.parent} does not exist")
+    check_writable(out, flag)
+    overwrite_hint = "--overwrite" if flag.startswith("--") else "overwrite=True"  # (CLI or API)
     if out.exists() and not overwrite:
-        raise UsageError(f"{out} already exists: choose another path or pass --overwrite")
+        raise UsageError(f"{out} already exists: choose another path or pass {overwrite_hint}")
     return out
 
 
@@ -203,7 +203,7 @@ def load(
     p = Path(path)
     if is_sb3_zip(p):
         if not p.is_file():
-            raise UsageError(f"{p} does not exist: give the path of a stable-baselines3 zip")
+            raise UsageError(not_a_file(p, str(p), "give the path of a stable-baselines3 zip"))
         if env_id is None:
             raise UsageError(
                 f"{p} is a stable-baselines3 zip: give the env id it was trained on "

@@ -53,6 +53,7 @@ from robustcheck.agents.sb3 import (
 from robustcheck.checkpoint import atomic_write_bytes
 from robustcheck.errors import UsageError
 from robustcheck.mlp import MLPAgent
+from robustcheck.paths import check_writable
 
 POLICY_ENTRY = "policy.pth"
 """The zip entry holding the policy's state dict."""
@@ -109,12 +110,9 @@ def export_sb3(
     same = out.resolve() == src.resolve() or (out.exists() and src.exists() and out.samefile(src))
     if same:
         raise UsageError(f"{out} is the original zip: write the export to another path")
-    if out.is_dir():
-        raise UsageError(f"{out} is a directory: give a file path")
+    check_writable(out, "the export")
     if out.exists() and not overwrite:
         raise UsageError(f"{out} already exists: choose another path or pass overwrite=True")
-    if not out.parent.exists():
-        raise UsageError(f"cannot write {out}: directory {out.parent} does not exist")
     zipped = read_zip(src)
     check_algorithm(zipped.data, str(src))  # a PPO zip: named, not "no actor weights"
     state = zipped.state

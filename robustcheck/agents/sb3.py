@@ -36,7 +36,7 @@ from torch import nn
 
 from robustcheck import safepickle
 from robustcheck.envs import EnvLike, goal_task
-from robustcheck.errors import CheckpointError, UsageError
+from robustcheck.errors import CheckpointError, UsageError, not_a_file
 from robustcheck.mlp import ACTIVATIONS, InputPart, MLPAgent, PartNormalizer
 
 SB3_KEYS = ("achieved_goal", "desired_goal", "observation")
@@ -150,7 +150,7 @@ def read_vecnormalize(path: str | Path) -> VecNormalizeStats:
     path = Path(path)
     what = f"VecNormalize file {path}"
     if not path.is_file():
-        raise CheckpointError(f"{what} does not exist: give the file VecNormalize.save wrote")
+        raise CheckpointError(not_a_file(path, what, "give the file VecNormalize.save wrote"))
     if path.stat().st_size > safepickle.MAX_BYTES:
         raise CheckpointError(f"{what} is {path.stat().st_size} bytes: not a VecNormalize file")
     data = path.read_bytes()

@@ -63,5 +63,8 @@ class TrainConfig:
         for name in ("epochs", "cycles", "batches", "batch_size"):
             if int(getattr(self, name)) < 1:
                 raise UsageError(f"--{name.replace('_', '-')} must be at least 1")
+        for name in ("patience", "min_epochs", "eval_critic_updates"):
+            if int(getattr(self, name)) < 0:
+                raise UsageError(f"--{name.replace('_', '-')} must be ≥ 0 (0: off)")
         if self.relabel is not None and not 0.0 <= self.relabel <= 1.0:
             raise UsageError(f"--relabel must be in [0, 1], got {self.relabel}")

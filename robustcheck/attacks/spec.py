@@ -82,6 +82,7 @@ def parse(spec: str | Attack) -> Attack:
         )
     allowed = {f.name: f.default for f in fields(cls)}
     kwargs: dict[str, Any] = {}
+    spelt: dict[str, str] = {}  # (how each key was written: an alias names it too)
     body = (m.group(2) or "").strip()
     if kind == "none" and body:  # the clean evaluation perturbs nothing: a key means a typo
         raise UsageError(
@@ -100,9 +101,9 @@ def parse(spec: str | Attack) -> Attack:
                 f"attack {kind!r} has no parameter {written!r}: it takes {', '.join(allowed)}{also}"
             )
         if key in kwargs:
-            raise UsageError(
-                f"attack spec {spec!r} sets {key} twice ({written} is {key}): give it once"
-            )
+            how = "" if spelt[key] == written else f" (as {spelt[key]} and {written})"
+            raise UsageError(f"attack spec {spec!r} sets {key} twice{how}: give it once")
+        spelt[key] = written
         if "=" in raw:  # `eps=0.1 neg=s-g`: two keys where a comma is missing
             raise UsageError(f"attack spec {spec!r}: {part!r} holds two keys: separate them by ','")
         if ")" in raw or "(" in raw:

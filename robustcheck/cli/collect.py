@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 from typing import Any
 
 from robustcheck.cli.common import (
@@ -17,6 +16,7 @@ from robustcheck.cli.common import (
 )
 from robustcheck.errors import UsageError
 from robustcheck.options import option
+from robustcheck.paths import check_writable
 
 HELP = "collect an offline dataset (Minari format)"
 
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         raise UsageError("--agent is the acting agent of --policy agent: add --policy agent")
     if args.noise and args.policy != "agent":
         raise UsageError("--noise is added to an agent's actions: add --policy agent --agent NAME")
-    out = Path(args.out)
+    out = check_writable(args.out, "--out", directory=True)
     if out.exists() and not args.overwrite:
         raise UsageError(f"{out} already exists: choose another --out or pass --overwrite")
     agent = None

@@ -17,6 +17,7 @@ from typing import Any, TypeVar
 
 from robustcheck.errors import UsageError
 from robustcheck.options import ENV_KWARGS_HELP, EVAL_OPTIONS, THREADS, env_kwargs, option
+from robustcheck.paths import check_writable
 
 # Flags that change how a run starts, not what it makes: a resumed run equals an
 # uninterrupted one (tested), so the recorded recipe is the from-scratch command.
@@ -328,26 +329,37 @@ _OUTPUT_KINDS = {"--json": "json", "--plot": "png"}
 
 
 def check_output(path: str | Path | None, flag: str) -> None:
-    """Refuse an output path that cannot be written, before any work: a directory, a
-    missing directory, or an existing file that is not an earlier output of the same kind
-    (a ``--json`` never replaces a checkpoint); a ``--plot`` without matplotlib."""
+    """Refuse an output path that cannot be written, before any work
+    (:func:`~robustcheck.paths.check_writable`), or an existing file that is not an
+    earlier output of the same kind (a ``--json`` never replaces a checkpoint); a
+    ``--plot`` without matplotlib."""
     if not path:
         return
     if flag == "--plot":  # (not after an hour of training)
         from robustcheck.plots import pyplot
 
         pyplot()
-    target = Path(path)
-    if target.is_dir():
-        raise UsageError(f"{flag} {path} is a directory: give a file path")
-    if not target.parent.exists():
-        raise UsageError(f"cannot write {path}: directory {target.parent} does not exist")
+    target = check_writable(path, flag)
     kind = _OUTPUT_KINDS.get(flag)
     if target.exists() and kind is not None and not _is_kind(target, kind):
         raise UsageError(
             f"{flag} {path} exists and is not a {kind.upper()} file: robustcheck replaces only "
             "its own earlier outputs; choose another path"
         )
+
+
+def check_outputs(*given: tuple[str | Path | None, str]) -> None:
+    """:func:`check_output` of each ``(path, flag)``, and refuse two flags that name one
+    file (the second write would replace the first: ``--json x --plot x``)."""
+    seen: dict[Path, str] = {}
+    for path, flag in given:
+        if not path:
+            continue
+        key = Path(path).resolve()
+        if key in seen:
+            raise UsageError(f"{seen[key]} and {flag} both name {path}: give each its own file")
+        seen[key] = flag
+        check_output(path, flag)
 
 
 def _is_kind(path: Path, kind: str) -> bool:

@@ -33,6 +33,7 @@ from robustcheck.cli.common import (
     add_schedule_options,
     add_threads,
     check_output,
+    check_outputs,
     config_from_args,
     plain,
     print_wide,
@@ -44,6 +45,7 @@ from robustcheck.fix import FixConfig, FixOutcome, Requirement, fix_agent
 from robustcheck.fix.outcome import FROM_SCRATCH, NOT_FIXED
 from robustcheck.fix.selection import margin
 from robustcheck.options import ENV_KWARGS_HELP, env_kwargs, int_list, seeds_text
+from robustcheck.paths import check_writable
 
 HELP = "harden an agent that fails robustness requirements (SCAA, SAR, SAReg; re-verified)"
 
@@ -124,8 +126,10 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         raise UsageError("--ray fans out the fixes of a report: give --from-report REPORT")
     if args.from_report:  # its outputs go to --out-dir, made when something fails
         return _from_report(args, cfg, ctx)
-    check_output(args.json_path, "--json")
-    check_output(args.plot_path, "--plot")
+    for flag, given in (("--out-dir", args.out_dir), ("--include-xfail", args.include_xfail)):
+        if given:
+            raise UsageError(f"{flag} applies to --from-report: drop it (one agent: --out PATH)")
+    check_outputs((args.json_path, "--json"), (args.plot_path, "--plot"), (args.out, "--out"))
     if not args.agent:
         raise UsageError(
             "give the AGENT to fix (zoo name, checkpoint or SB3 zip), or --from-report"
@@ -324,8 +328,6 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
         write_json([])
         return 0
     out_dir = Path(args.out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise UsageError(f"--out-dir {out_dir} is a file: give a directory")
     made = not out_dir.exists()
     outcomes = []
     zoo = zoo_of(args)
@@ -378,7 +380,10 @@ def _from_report(args: argparse.Namespace, cfg: FixConfig, ctx: Context) -> int:
 
 
 def _check_report_args(args: argparse.Namespace) -> None:
-    """Refuse what ``--from-report`` takes from the report itself, or writes elsewhere."""
+    """Refuse what ``--from-report`` takes from the report itself, or writes elsewhere;
+    ``--out-dir`` defaults to ``hardened/``."""
+    args.out_dir = args.out_dir or "hardened"
+    check_writable(args.out_dir, "--out-dir", directory=True)  # (made only when one fails)
     if args.agent or args.attack:
         raise UsageError("--from-report takes the agents and attacks from the report: drop them")
     if args.out:
@@ -623,7 +628,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     )
     fx.add_argument(
         "--out-dir",
-        default="hardened",
+        default=None,
         help="(--from-report) where hardened agents go (default hardened/)",
     )
     add_ray_option(fx, "(--from-report) fix the agents, on a filesystem the workers share,")

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from robustcheck.cli.common import Context
-from robustcheck.errors import UsageError
+from robustcheck.errors import UsageError, not_a_file
 from robustcheck.options import ENV_KWARGS_HELP, env_kwargs
 
 HELP = "convert a stable-baselines3 TD3/DDPG/SAC/TQC zip into a robustcheck checkpoint"
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     out = agents.check_out_path(args.out, overwrite=args.overwrite, flag="--out")
     model = Path(args.model)
     if not model.is_file():
-        raise UsageError(f"{model} does not exist: give the zip model.save() wrote")
+        raise UsageError(not_a_file(model, str(model), "give the zip model.save() wrote"))
     if out.resolve() == model.resolve() or (
         args.vecnormalize and out.resolve() == Path(args.vecnormalize).resolve()
     ):

@@ -13,7 +13,7 @@ from robustcheck.cli.common import (
     add_one_pass_option,
     add_outputs,
     add_ray_option,
-    check_output,
+    check_outputs,
     env_task,
     print_wide,
     zoo_of,
@@ -162,8 +162,7 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         )
     if len(names) > 1 and args.plot_path:
         raise UsageError("--plot draws one agent's scan: scan one agent, or drop --plot")
-    check_output(args.json_path, "--json")
-    check_output(args.plot_path, "--plot")
+    check_outputs((args.json_path, "--json"), (args.plot_path, "--plot"))
     if args.env_kwargs is not None and not args.env:
         raise UsageError("--env-kwargs needs --env: name the env they are for")
     given = env_task(args.env, args.env_kwargs) if args.env else None

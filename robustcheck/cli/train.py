@@ -15,13 +15,14 @@ from robustcheck.cli.common import (
     add_optimiser_options,
     add_schedule_options,
     add_threads,
-    check_output,
+    check_outputs,
     config_from_args,
     env_task,
     set_threads,
 )
 from robustcheck.errors import UsageError
 from robustcheck.options import option
+from robustcheck.paths import check_writable
 
 HELP = "train an agent offline on a dataset"
 
@@ -53,8 +54,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     tr.add_argument(
         "--simsr-weight",
         type=float,
-        default=1.0,
-        help="weight of the SimSR loss on the encoder (-simsr algorithms; default %(default)s)",
+        default=None,
+        help="weight of the SimSR loss on the encoder (-simsr algorithms; default 1)",
     )
     tr.add_argument(
         "--simsr-scale",
@@ -135,16 +136,19 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         if value is None:
             continue
         flag = "--" + key.replace("_", "-")
-        if value != 1.0 and not name.simsr:
+        if not name.simsr:  # (given at all: the default is None)
             raise UsageError(f"{flag} applies to SimSR algorithms, not {name}: use {with_simsr}")
         if not value > 0:
             raise UsageError(f"{flag} must be > 0, got {value}")
     if args.simsr_joint and not name.simsr:
         raise UsageError(f"--simsr-joint applies to SimSR algorithms, not {name}: use {with_simsr}")
-    algo = get_algorithm(name, simsr_weight=args.simsr_weight)
+    algo = get_algorithm(name, simsr_weight=1.0 if args.simsr_weight is None else args.simsr_weight)
     set_threads(args.threads)
     out = Path(args.out)
-    check_output(args.plot_path, "--plot")
+    if out.suffix != ".safetensors":
+        raise UsageError(f"--out {out} must end in .safetensors (robustcheck's checkpoint format)")
+    check_writable(out, "--out")
+    check_outputs((args.plot_path, "--plot"), (out, "--out"))
     if out.exists() and not (args.resume or args.overwrite):
         raise UsageError(f"{out} already exists: choose another --out, --resume or --overwrite")
     # recorded only when not 1, so the runs before these options existed still resume

@@ -162,6 +162,13 @@ def _list(zoo: Any, entries: dict[str, dict[str, Any]], args: argparse.Namespace
 
 
 def _dataset_of(entry: dict[str, Any]) -> str:
-    """The --dataset of an entry's train command (its parent's, for a hardened agent)."""
+    """The --dataset of an entry's train command (its parent's, for a hardened agent); for
+    one trained inside ``reproduce`` (no such flag), its collect command's recipe."""
+    from robustcheck.data.collect import command_recipe
+
     words = shlex.split(entry.get("train_command") or "")
-    return Path(words[words.index("--dataset") + 1]).name if "--dataset" in words else "?"
+    if "--dataset" in words:
+        return Path(words[words.index("--dataset") + 1]).name
+    recipe = command_recipe(entry.get("collect_command"))
+    recipe.pop("env_id", None)
+    return ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in recipe.items()) or "?"

@@ -80,6 +80,7 @@ from robustcheck.fix.workdir import (
     write_plan,
 )
 from robustcheck.mlp import MLPAgent
+from robustcheck.options import seeds_text
 from robustcheck.zoo import Zoo
 
 __all__ = [  # the defence's names, long importable from here
@@ -150,6 +151,11 @@ def fix_agent(
     given = list(reqs)
     # thresholds first, before anything runs (against the env's maximum once it is known)
     check_requirements(given, expand=False, max_return=float("inf"))
+    if shared := sorted(set(cfg.select_seeds) & {s for r in given for s in r.seeds}):
+        raise UsageError(  # (epochs chosen on the verdict's own episodes: no held-out check)
+            f"--select-seeds {seeds_text(shared)} are also verdict seeds (--seeds): give "
+            "held-out seeds (e.g. --select-seeds 100-104), or drop --select-seeds"
+        )
     check_rollout_settings(rollouts, rollout_noise)
     check_device(device)
     check_source(dataset, rollouts)  # a missing directory or Minari id: before any work

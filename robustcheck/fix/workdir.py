@@ -24,6 +24,7 @@ from robustcheck.fix.config import FixConfig
 from robustcheck.fix.outcome import FROM_SCRATCH, Check
 from robustcheck.fix.requirements import Requirement
 from robustcheck.mlp import MLPAgent
+from robustcheck.paths import check_writable
 
 WORK_CHECKPOINT = "agent.safetensors"
 """The fine-tuning's checkpoint inside the work directory."""
@@ -60,6 +61,7 @@ def check_paths(src: Path | None, out: Path, resume: bool, overwrite: bool) -> P
         )
     if out.suffix != ".safetensors":
         raise UsageError(f"--out {out} must end in .safetensors")
+    check_writable(out, "--out")
     work = work_dir(out)
     for path in (out, best_attempt_path(out)):
         if path.exists() and finished_fix(work, path):
