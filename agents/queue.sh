@@ -14,7 +14,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="$PWD/.venv/bin:$PATH"
-STEPS=${STEPS:-"push push-fix push-multiseed push-seeds push-defences reach-recheck pick pick-seeds multiseed reach-ddpg reach-gcsl reach-gofar"}
+STEPS=${STEPS:-"push push-fix push-scratch push-multiseed push-seeds push-defences reach-recheck pick pick-seeds multiseed reach-ddpg reach-gcsl reach-gofar"}
 step() { echo "[queue $(date +%T)] $*"; }
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
 
@@ -41,6 +41,9 @@ push() {
 # all on the push step's dataset (a new checkout collects it again first, ~45 min)
 PUSH_AGENTS="FetchPush-v4/ddpg FetchPush-v4/gcsl FetchPush-v4/gofar"
 push_fix() { AGENTS=$PUSH_AGENTS bash agents/make_defended_sareg.sh auto; }
+# the fallback where fine-tuning did not fix (auto's defence trained from scratch with the
+# agent's recorded recipe; make_defended_sareg.sh runs it only where auto ended not fixed)
+push_scratch() { AGENTS=$PUSH_AGENTS bash agents/make_defended_sareg.sh scratch; }
 push_multiseed() { AGENTS="FetchPush-v4/ddpg" SEEDS="1 2" bash agents/make_multiseed_fix.sh auto; }
 push_defences() { AGENTS=$PUSH_AGENTS bash agents/make_defended_sareg.sh sareg scaa; }
 
@@ -92,6 +95,7 @@ for s in $STEPS; do
     push-multiseed) push_multiseed ;;
     push-defences) push_defences ;;
     push-seeds) push_seeds ;;
+    push-scratch) push_scratch ;;
     pick-seeds) pick_seeds ;;
     pick) pick ;;
     reach-ddpg) reach_seeds ddpg ;;
