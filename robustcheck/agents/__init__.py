@@ -206,7 +206,7 @@ def load(
             raise UsageError(not_a_file(p, str(p), "give the path of a stable-baselines3 zip"))
         if env_id is None:
             raise UsageError(
-                f"{p} is a stable-baselines3 zip: give the env id it was trained on "
+                f"{p} is read as a stable-baselines3 zip: give the env id it was trained on "
                 "(env_id=..., or --env ENV_ID on the command line) to convert it"
             )
         agent = from_sb3(p, env_id, algo, vecnormalize=vecnormalize)
