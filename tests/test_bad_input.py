@@ -179,6 +179,8 @@ def _cases() -> list[tuple[list[str], str]]:
         (["zoo", "remove", ZOO], "embedded default"),
         (["zoo", "show", "FetchReach-v4/nope"], "not in the zoo"),
         (["zoo", "show"], "usage"),
+        (["zoo", "show", ZOO, "--json", "z.json"], "--json applies to zoo list"),
+        (["zoo", "list", "--env", "FetchReach-v4"], "--env applies to zoo add"),
         (["zoo", "add", "x/y"], "usage"),
         (["reproduce", "--env", "FetchReach-v4", "--out-dir", "r", "--eps", "nan"], "ε"),
         (

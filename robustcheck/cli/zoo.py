@@ -58,6 +58,13 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
         raise UsageError(
             f"zoo list takes no NAME ({args.name!r}): robustcheck zoo show NAME shows one entry"
         )
+    for flag, (action, given) in {
+        "--json": ("list", args.json_path),
+        "--env": ("add", args.env),
+        "--vecnormalize": ("add", args.vecnormalize),
+    }.items():
+        if given and (args.action or "list") != action:  # (not silently ignored)
+            raise UsageError(f"{flag} applies to zoo {action}, not zoo {args.action}: drop it")
     if args.action in ("show", "remove") and args.checkpoint:
         raise UsageError(f"zoo {args.action} takes one NAME: drop {args.checkpoint!r}")
     if args.action == "remove":
