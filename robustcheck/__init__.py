@@ -24,7 +24,7 @@ _LAZY = {
     "load_agent": ("robustcheck.zoo", "load_agent"),
     "Zoo": ("robustcheck.zoo", "Zoo"),
     "LoadedAgent": ("robustcheck.agent", "LoadedAgent"),
-    "with_critic": ("robustcheck.agent", "with_critic"),
+    "with_critic": ("robustcheck.api", "with_critic"),
     "assert_robust": ("robustcheck.assertions", "assert_robust"),
     "assert_more_robust": ("robustcheck.assertions", "assert_more_robust"),
     "assert_certified": ("robustcheck.assertions", "assert_certified"),

@@ -11,6 +11,7 @@ from typing import Any
 
 from robustcheck import agents
 from robustcheck.agent import Agent, LoadedAgent
+from robustcheck.agent import with_critic as transferred
 from robustcheck.attacks import Attack
 from robustcheck.errors import UsageError
 from robustcheck.evaluation import evaluate as evaluate_agent
@@ -57,9 +58,10 @@ def resolve_agent(
         z = zoo if isinstance(zoo, Zoo) else Zoo.discover(zoo)  # (a path: that zoo first)
         if str(ref) not in z and agents.is_sb3_zip(ref):
             return agents.load(ref, env_id, vecnormalize=vecnormalize, algo=algo)
-        if vecnormalize is not None or algo is not None:
+        given = [n for n, v in (("vecnormalize", vecnormalize), ("algo", algo)) if v is not None]
+        if given:
             raise UsageError(
-                f"vecnormalize/algo apply to stable-baselines3 zips only, and {ref} is not one"
+                f"{' and '.join(given)} apply to stable-baselines3 zips only, and {ref} is not one"
             )
         return z.load(ref)
     if vecnormalize is not None or algo is not None:
@@ -89,3 +91,22 @@ def evaluate(
     loaded = resolve_agent(agent, zoo, env_id)
     options["env_kwargs"] = loaded.env_kwargs_on(env_id, options.get("env_kwargs"))
     return evaluate_agent(loaded, env_id, attack, **options)
+
+
+def with_critic(
+    agent: AgentRef,
+    critic_of: AgentRef,
+    *,
+    zoo: Zoo | str | Path | None = None,
+    env_id: str | None = None,
+) -> LoadedAgent:
+    """:func:`robustcheck.agent.with_critic` (SA attacks on ``agent`` through
+    ``critic_of``'s critic), taking zoo names, checkpoint paths and SB3 zips (with
+    ``env_id``) for either, as :func:`evaluate` does.
+
+    Example:
+        >>> import robustcheck as rc
+        >>> rc.with_critic("FetchReach-v4/gcsl", "FetchReach-v4/ddpg").critic[:28]
+        'critic of FetchReach-v4/ddpg'
+    """
+    return transferred(resolve_agent(agent, zoo, env_id), resolve_agent(critic_of, zoo, env_id))

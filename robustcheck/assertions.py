@@ -13,7 +13,7 @@ from robustcheck.api import AgentRef, resolve_agent
 from robustcheck.envs import kwargs_text
 from robustcheck.errors import UsageError
 from robustcheck.result import MAX_RETURN, Result
-from robustcheck.scan import STATISTICS, Certification, certify
+from robustcheck.scan import Certification, certify, check_statistic
 from robustcheck.zoo import Zoo
 
 
@@ -137,6 +137,17 @@ def return_threshold(
     return by_drop if min_return is None else max(min_return, by_drop)
 
 
+def check_results(**given: object) -> None:
+    """Refuse an argument that should be a :class:`Result` (``rc.evaluate``'s) and is not
+    (a number, ``None``): one line naming it, not an ``AttributeError`` inside."""
+    for name, value in given.items():
+        if not isinstance(value, Result):
+            raise UsageError(
+                f"{name} must be a Result (what rc.evaluate returns), got {type(value).__name__}"
+                f" {value!r:.40}"
+            )
+
+
 def assert_robust(
     result: Result,
     min_return: float | None = None,
@@ -159,6 +170,7 @@ def assert_robust(
         >>> rc.assert_robust(r, min_return=25)  # doctest: +SKIP
     """
     __tracebackhide__ = True
+    check_results(result=result, **({} if clean is None else {"clean": clean}))
     if min_return is None and max_drop is None and min_success is None:
         raise UsageError("give a requirement: min_return=, max_drop= (with clean=) or min_success=")
     if min_return is not None:
@@ -215,6 +227,7 @@ def assert_more_robust(a: Result, b: Result, *, clean_a: Result, clean_b: Result
     ``stats=``); otherwise a :class:`UsageError` says what differs.
     """
     __tracebackhide__ = True
+    check_results(a=a, b=b, clean_a=clean_a, clean_b=clean_b)
     attacked = "none" not in (a.attack, b.attack)
     if attacked and threat_model(a) != threat_model(b):
         raise UsageError(
@@ -358,8 +371,7 @@ def assert_certified(
     """
     __tracebackhide__ = True
     thr = check_action_change(max_action_change)
-    if statistic not in STATISTICS:
-        raise UsageError(f"statistic must be one of {', '.join(STATISTICS)}, got {statistic!r}")
+    check_statistic(statistic)
     loaded = resolve_agent(agent, zoo, env_id)
     cert = certify(
         loaded, env_id, eps, target=target, space=space, eps_goal=eps_goal,

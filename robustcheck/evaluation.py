@@ -162,6 +162,14 @@ def evaluate(
     """
     global _depth
     seeds, episodes = check_seeds(seeds), check_count(episodes, "episodes")
+    if progress is not None and not callable(progress):
+        raise UsageError(
+            f"progress must be a callable (told each finished episode), got {progress!r}"
+        )
+    if stats is not None and not isinstance(stats, InputStats):
+        raise UsageError(
+            f"stats must be InputStats (e.g. rollout_stats(...)), got {type(stats).__name__}"
+        )
     _depth += 1
     try:
         result = _evaluate(
@@ -316,14 +324,12 @@ def _shared_act(group: Sequence[_Run], n_ep: int) -> Callable[..., np.ndarray]:
     return act
 
 
-def _check_run(device: str, wave: Any, workers: Any, torch_threads: int) -> None:
+def _check_run(device: str, wave: Any, workers: Any, torch_threads: Any) -> None:
     check_device(device)
-    if not isinstance(wave, int) or wave < 1:
-        raise UsageError(f"wave must be an integer ≥ 1 (episodes stepped at once), got {wave!r}")
-    if workers is not None and workers < 0:
-        raise UsageError(f"workers must be ≥ 0 (0 or None: one per core), got {workers}")
-    if torch_threads < 1:
-        raise UsageError(f"torch_threads must be at least 1, got {torch_threads}")
+    check_count(wave, "wave (episodes stepped at once)")
+    if workers is not None:
+        check_count(workers, "workers (0 or None: one per core)", low=0)
+    check_count(torch_threads, "torch_threads")
 
 
 def _checked(

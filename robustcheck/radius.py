@@ -153,6 +153,7 @@ def robustness_radius(
     episodes: int = 10,
     seeds: Sequence[int] = (0,),
     zoo: Zoo | None = None,
+    env_kwargs: dict[str, Any] | None = None,
     **attack_kwargs: Any,
 ) -> Radius:
     """The smallest ε at which ``attack_kind`` drives the mean return below ``min_return``.
@@ -180,6 +181,8 @@ def robustness_radius(
             ε space.
         episodes, seeds: passed to :func:`robustcheck.evaluate`.
         zoo: where a zoo name is looked up (default :meth:`Zoo.discover`).
+        env_kwargs: the env's make kwargs; default (its own env) the kwargs the agent was
+            trained with, as :func:`robustcheck.evaluate` and ``scan`` make it.
         **attack_kwargs: other attack parameters (``steps``, ``random_start``, …).
 
     Raises:
@@ -195,13 +198,9 @@ def robustness_radius(
         ('found', (0.046875, 0.0625))
     """
     min_return = _check_float("min_return", min_return)
-    task = goal_task(env_id)  # the env's own horizon bounds the threshold
-    if min_return < 0 or min_return > task.max_return:
-        raise UsageError(
-            f"min_return must be between 0 and the maximum attainable return "
-            f"{task.max_return:.1f} ({task.horizon} steps, γ = 0.98), "
-            f"got {min_return:g}"
-        )
+    if min_return < 0:
+        raise UsageError(f"min_return must be between 0 and the maximum attainable return, "
+                         f"got {min_return:g}")  # fmt: skip
     lo, hi, tol = _check_float("lo", lo), _check_float("hi", hi), _check_float("tol", tol)
     if lo < 0:
         raise UsageError(f"lo must be ≥ 0, got {lo:g}")
@@ -231,12 +230,21 @@ def robustness_radius(
 
     build(hi)  # validate the attack parameters before any episode runs
     loaded = resolve_agent(agent, zoo, env_id)
+    # the env every ε is measured on, made once: the agent's own kwargs on its own env;
+    # its horizon bounds the threshold
+    task = goal_task(env_id, loaded.env_kwargs_on(env_id, env_kwargs))
+    if min_return > task.max_return:
+        raise UsageError(
+            f"min_return must be between 0 and the maximum attainable return "
+            f"{task.max_return:.1f} ({task.horizon} steps, γ = 0.98), "
+            f"got {min_return:g}"
+        )
 
     evaluations: list[tuple[float, float]] = []
 
     def mean_at(eps: float) -> float:
         attack = NoAttack() if eps == 0 else build(eps)  # ε = 0 perturbs nothing
-        mean = evaluate(loaded, env_id, attack, episodes=episodes, seeds=seeds).mean
+        mean = evaluate(loaded, task, attack, episodes=episodes, seeds=seeds).mean
         evaluations.append((eps, mean))
         return mean
 

@@ -29,6 +29,7 @@ from robustcheck.evaluation import (
     evaluate_many,
     with_input_stats,
 )
+from robustcheck.options import check_count, check_seeds
 from robustcheck.reference import clean_act
 from robustcheck.result import space_note
 
@@ -326,8 +327,7 @@ class Certification:
 
     def statistic(self, which: str) -> float:
         """``max`` or ``mean`` of the bound (what an assertion compares with its threshold)."""
-        if which not in STATISTICS:
-            raise UsageError(f"statistic must be one of {', '.join(STATISTICS)}, got {which!r}")
+        check_statistic(which)
         return self.bound_max if which == "max" else self.bound_mean
 
     def to_dict(self) -> dict[str, Any]:
@@ -391,6 +391,16 @@ class Certification:
 
 
 STATISTICS = ("max", "mean")
+
+
+def check_statistic(which: object) -> str:
+    """A certified bound's statistic an assertion compares (:data:`STATISTICS`), checked
+    before a certification is computed."""
+    if which not in STATISTICS:
+        raise UsageError(f"statistic must be one of {', '.join(STATISTICS)}, got {which!r}")
+    return str(which)
+
+
 """What a certified assertion bounds: the largest bound over the states, or their mean."""
 
 
@@ -428,8 +438,7 @@ def certify_scan(
     ``env_kwargs``, else (its own env) with the kwargs the agent was trained with."""
     if method not in METHODS:
         raise UsageError(f"unknown bound method {method!r}: choose one of {', '.join(METHODS)}")
-    if episodes < 1 or not seeds:
-        raise UsageError("certify needs at least one seed and one episode")
+    seeds, episodes = check_seeds(seeds), check_count(episodes, "episodes")
     for e in [*eps_values, *([] if eps_goal is None else [eps_goal])]:
         if not (isinstance(e, (int, float)) and math.isfinite(e) and e >= 0):
             raise UsageError(f"eps must be a finite number ≥ 0, got {e!r}")

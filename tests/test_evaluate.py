@@ -326,7 +326,9 @@ def test_one_pass_measures_the_statistics_of_an_agent_without_a_normaliser_once(
      (dict(seeds=[-1]), "whole numbers"), (dict(seeds=[]), "at least one"),
      (dict(seeds="5-1"), "empty"), (dict(seeds=None), "sequence of seeds"),
      (dict(episodes=2.5), "whole number"), (dict(episodes="2"), "whole number"),
-     (dict(episodes=True), "whole number"), (dict(episodes=0), "≥ 1")],
+     (dict(episodes=True), "whole number"), (dict(episodes=0), "≥ 1"),
+     (dict(workers="two"), "workers"), (dict(workers=1.5), "workers"),
+     (dict(stats=5), "stats must be InputStats"), (dict(progress=5), "progress must be")],
 )  # fmt: skip
 def test_the_librarys_seeds_and_episodes_are_checked_as_the_cli_checks_them(kw, fragment):
     """A seed named twice would count its episodes twice; 0.5 would run seed 0."""
@@ -341,3 +343,25 @@ def test_the_library_takes_the_command_lines_seed_text_and_one_seed():
     assert check_seeds(np.arange(2)) == [0, 1]  # (numpy ints are seeds too)
     r = rc.evaluate("FetchReach-v4/ddpg", "FetchReach-v4", episodes=1, seeds="0-1")
     assert r.returns.shape == (2, 1)
+
+
+def test_library_arguments_that_are_not_what_they_should_be_are_one_clear_error(tmp_path):
+    """Not an AttributeError or TypeError from deep inside: a UsageError naming the fix."""
+    r = rc.evaluate("FetchReach-v4/ddpg", "FetchReach-v4", episodes=1)
+    with pytest.raises(UsageError, match="result must be a Result"):
+        rc.assert_robust(5, min_return=1)  # type: ignore[arg-type]
+    with pytest.raises(UsageError, match="clean must be a Result"):
+        rc.assert_robust(r, max_drop=0.1, clean=29.0)  # type: ignore[arg-type]
+    with pytest.raises(UsageError, match="clean_b must be a Result"):
+        rc.assert_more_robust(r, r, clean_a=r, clean_b=None)  # type: ignore[arg-type]
+    for kw, fragment in [(dict(min_return=-3), "≥ 0"), (dict(min_return=5, seeds=[0.7]), "0.7"),
+                         (dict(min_return=5, episodes="10"), "episodes")]:  # fmt: skip
+        with pytest.raises(UsageError, match=fragment):
+            rc.Requirement("scr-pgd(eps=0.1)", **kw)
+    assert rc.Requirement("scr-pgd(eps=0.1)", 5, seeds="0-2").seeds == (0, 1, 2)
+    path = rc.load_agent("FetchReach-v4/ddpg").meta["path"]
+    with pytest.raises(UsageError, match="an agent of FetchReach-v4, not FetchPush-v4"):
+        rc.agents.load(path, env_id="FetchPush-v4")
+    assert rc.agents.load(path, env_id="FetchReach-v4").env_id == "FetchReach-v4"
+    # with_critic takes names, as evaluate does
+    assert rc.with_critic("FetchReach-v4/gcsl", "FetchReach-v4/ddpg").agent.q is not None

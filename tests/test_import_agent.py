@@ -503,4 +503,4 @@ def test_scan_critic_from_a_zip_takes_its_vecnormalize_file(sb3, tmp_path, capsy
     assert code == 2 and "give --critic-from ZIP" in err and len(err.strip().splitlines()) == 1
     code, _, err = run(capsys, "scan", "FetchReach-v4/ddpg", "--critic-from",
                        "FetchReach-v4/gcsl", "--critic-vecnormalize", vn, *spec)  # fmt: skip
-    assert code == 2 and "stable-baselines3 zips only" in err, err
+    assert code == 2 and "--critic-from FetchReach-v4/gcsl is not one" in err, err

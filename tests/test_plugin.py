@@ -470,3 +470,48 @@ def test_fixture_and_direct(robustness):
     assert direct["passed"] is None and direct["ensemble"].startswith("worst")  # one, not 9
     assert all(r["agent_path"] and r["agent_sha256"] for r in records)
     assert all(r["stats_source"] == "own normaliser" for r in records)
+
+
+def test_robustcheck_zoo_is_a_search_path_of_several_directories(pytester, monkeypatch, tmp_path):
+    """$ROBUSTCHECK_ZOO holds directories joined by os.pathsep (the README's search path),
+    each searched once: not one --robustcheck-zoo value (it aborted every run)."""
+    import os
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    monkeypatch.setenv("ROBUSTCHECK_ZOO", f"{a}{os.pathsep}{b}")
+    pytester.makepyfile(
+        "def test_x(robustness):\n"
+        "    r = robustness.evaluate('FetchReach-v4/ddpg', 'FetchReach-v4', episodes=1)\n"
+        "    print('AGENT', r.agent)\n"
+    )
+    result = pytester.runpytest("-s")
+    out = result.stdout.str()
+    assert result.ret == 0 and "AGENT FetchReach-v4/ddpg" in out, out
+    header = next(line for line in out.splitlines() if "zoo:" in line)
+    assert header.count(str(a)) == 1 and header.count(str(b)) == 1, header
+    assert "[explicit]" not in header, header
+
+
+def test_fixture_arguments_are_taken_as_given_and_checked_before_the_work(pytester):
+    """episodes=0 and seeds=[] are refused, not replaced by the run's defaults; a bad
+    certified statistic is refused before the certification runs."""
+    pytester.makepyfile(
+        "import pytest\n"
+        "from robustcheck.errors import UsageError\n"
+        "A, E = 'FetchReach-v4/ddpg', 'FetchReach-v4'\n"
+        "def test_zero(robustness):\n"
+        "    for kw in ({'episodes': 0}, {'seeds': []}):\n"
+        "        with pytest.raises(UsageError):\n"
+        "            robustness.evaluate(A, E, 'uniform(eps=0.05)', **kw)\n"
+        "def test_statistic(robustness, monkeypatch):\n"
+        "    import robustcheck.scan\n"
+        "    def never(*a, **k):\n"
+        "        raise AssertionError('certified before the statistic was checked')\n"
+        "    monkeypatch.setattr(robustcheck.scan, 'certify', never)\n"
+        "    with pytest.raises(UsageError, match='statistic must be one of'):\n"
+        "        robustness.assert_certified(A, E, eps=0.01, max_action_change=1,\n"
+        "                                    statistic='median')\n"
+    )
+    result = pytester.runpytest()
+    assert result.ret == 0, result.stdout.str()

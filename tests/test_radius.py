@@ -154,15 +154,21 @@ class _NeverEvaluated:
         (dict(steps=0), "steps must be an integer ≥ 1"),
     ],
 )
-def test_bad_arguments_raise_a_usage_error_before_any_evaluation(kwargs, match):
+def test_bad_arguments_raise_a_usage_error_before_any_evaluation(kwargs, match, monkeypatch):
+    import robustcheck.radius
+
+    def never(*a, **k):
+        raise AssertionError("evaluated before the arguments were checked")
+
+    monkeypatch.setattr(robustcheck.radius, "evaluate", never)
     kwargs = {"attack_kind": "scr-pgd", **kwargs}
     with pytest.raises(UsageError, match=match):
-        robustness_radius(_NeverEvaluated(), ENV, **kwargs)  # type: ignore[arg-type]
+        robustness_radius("FetchReach-v4/ddpg", ENV, **kwargs)
 
 
 def test_the_min_return_message_names_the_maximum_and_the_maximum_itself_is_allowed():
     with pytest.raises(UsageError) as info:
-        robustness_radius(_NeverEvaluated(), ENV, min_return=40)  # type: ignore[arg-type]
+        robustness_radius("FetchReach-v4/ddpg", ENV, min_return=40)
     msg = str(info.value)
     assert "40" in msg and f"{MAX_RETURN:.1f}" in msg and "maximum" in msg
     for ok in (0.0, MAX_RETURN):  # valid: the threshold passes, the object is then refused
@@ -210,3 +216,18 @@ def test_radius_strings_for_each_status():
     assert hash(found) == hash(found)  # frozen and hashable despite the evaluations list
     with pytest.raises(AttributeError):
         found.eps = 0.1  # type: ignore[misc]
+
+
+def test_the_radius_is_measured_on_the_env_the_agent_was_trained_on():
+    """An agent recording its env's make kwargs (a 10-step FetchReach, say) is measured on
+    that env, as rc.evaluate and scan measure it; env_kwargs= overrides."""
+    from robustcheck.agent import LoadedAgent
+
+    a = rc.load_agent("FetchReach-v4/ddpg")
+    short = LoadedAgent(a.agent, {**a.meta, "env_kwargs": {"max_episode_steps": 10}})
+    kw = dict(min_return=1, hi=0.001, episodes=1)
+    r = rc.robustness_radius(short, "FetchReach-v4", "uniform", **kw)
+    expected = rc.evaluate(short, "FetchReach-v4", "uniform(eps=0.001)", episodes=1).mean
+    assert r.evaluations == [(0.001, expected)] and expected < 10  # (10 steps: < 10)
+    full = rc.robustness_radius(short, "FetchReach-v4", "uniform", env_kwargs={}, **kw)
+    assert full.evaluations[0][1] > 20  # (the registered 50 steps)

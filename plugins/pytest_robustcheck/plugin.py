@@ -151,7 +151,9 @@ def _given(config: pytest.Config, opt: Option) -> tuple[Any, str]:
     if raw is not None:
         return raw, f"--robustcheck-{opt.name}"
     env = f"ROBUSTCHECK_{opt.dest.upper()}"
-    if os.environ.get(env):
+    # ($ROBUSTCHECK_ZOO is the zoo search path, several directories: given_zoos reads it,
+    # as Zoo.discover does, and it is no one --robustcheck-zoo value)
+    if os.environ.get(env) and opt.dest != "zoo":
         return os.environ[env], env
     return config.getini(f"robustcheck_{opt.dest}") or None, f"ini robustcheck_{opt.dest}"
 
@@ -288,11 +290,14 @@ class Robustness:
             assert_robust,
             check_fraction,
             check_max_drop,
+            check_results,
             check_threshold,
             return_threshold,
         )
         from robustcheck.evaluation import evaluate
 
+        if clean is not None:  # (before the evaluation, not after it)
+            check_results(clean=clean)
         if isinstance(agent, (str, Path)):  # a zoo name, a checkpoint or an SB3 zip (env_id)
             agent = _load(self._config, str(agent), self.settings["zoo"], env_id)
         agent = LoadedAgent.of(agent)
@@ -310,8 +315,8 @@ class Robustness:
             task = goal_task(env_id, env_kwargs)
             min_return = check_threshold(min_return, task.max_return, task.horizon)
         kw: dict[str, Any] = dict(
-            episodes=episodes or self.episodes,
-            seeds=seeds or self.seeds,
+            episodes=self.episodes if episodes is None else episodes,
+            seeds=self.seeds if seeds is None else seeds,
             workers=int(self.settings["workers"]) or None,
             device=str(self.settings["device"]),
         )
@@ -402,8 +407,9 @@ class Robustness:
         __tracebackhide__ = True
         from robustcheck.agent import LoadedAgent
         from robustcheck.assertions import CertificationError, check_action_change, check_certified
-        from robustcheck.scan import certify
+        from robustcheck.scan import certify, check_statistic
 
+        check_statistic(statistic)  # (before the certification, not after it)
         if isinstance(agent, (str, Path)):
             agent = _load(self._config, str(agent), self.settings["zoo"], env_id)
         agent = LoadedAgent.of(agent)
@@ -414,7 +420,8 @@ class Robustness:
         t0 = time.perf_counter()
         cert = certify(
             agent, env_id, eps, target=target, space=space, eps_goal=eps_goal,
-            episodes=episodes or self.episodes, seeds=seeds or self.seeds, method=method,
+            episodes=self.episodes if episodes is None else episodes,
+            seeds=self.seeds if seeds is None else seeds, method=method,
             env_kwargs=env_kwargs,
         )  # fmt: skip
         error: CertificationError | None = None

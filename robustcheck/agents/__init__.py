@@ -49,7 +49,7 @@ from robustcheck.agents.sb3 import (
     sb3_policy_tensors,
 )
 from robustcheck.agents.torchnet import TorchAgent, from_torch, to_mlp
-from robustcheck.envs import check_env_id, goal_task
+from robustcheck.envs import bare_id, check_env_id, goal_task
 from robustcheck.errors import UsageError, not_a_file
 from robustcheck.mlp import (
     ACTIVATIONS,
@@ -211,9 +211,15 @@ def load(
             )
         agent = from_sb3(p, env_id, algo, vecnormalize=vecnormalize)
         return LoadedAgent(agent, dict(agent.meta))
-    if vecnormalize is not None or algo is not None:
+    given = [n for n, v in (("vecnormalize", vecnormalize), ("algo", algo)) if v is not None]
+    if given:
         raise UsageError(
-            f"vecnormalize/algo apply to stable-baselines3 zips only, and {p} is not one"
+            f"{' and '.join(given)} apply to stable-baselines3 zips only, and {p} is not one"
         )
     agent, meta = _checkpoint.load_agent_file(p)
+    recorded = meta.get("env_id")
+    if env_id and recorded and bare_id(str(env_id)) != bare_id(str(recorded)):
+        raise UsageError(  # (a checkpoint is not converted for an env: env_id would be unused)
+            f"{p} is an agent of {recorded}, not {env_id}: drop env_id (it converts SB3 zips)"
+        )
     return LoadedAgent(agent, {**meta, "name": p.stem})

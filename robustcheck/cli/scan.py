@@ -177,6 +177,14 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
             "--critic-vecnormalize is the VecNormalize file of --critic-from's SB3 zip: give "
             "--critic-from ZIP, or drop --critic-vecnormalize"
         )
+    if args.critic_vecnormalize:
+        from robustcheck.agents import is_sb3_zip
+
+        if not is_sb3_zip(args.critic_from):
+            raise UsageError(
+                f"--critic-vecnormalize belongs to an SB3 zip, and --critic-from "
+                f"{args.critic_from} is not one: drop --critic-vecnormalize"
+            )
     agents = [_resolve(name, args, given) for name in names]  # every error before any work
     for lo, _, env_id, _ in agents:  # (said: the env differs from the one it trained on)
         recorded = lo.env_kwargs_on(env_id)  # (its own env's, when it records any)

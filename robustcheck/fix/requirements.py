@@ -14,6 +14,7 @@ from robustcheck.attacks.kinds import NEGATIVES
 from robustcheck.envs import EPISODE_STEPS
 from robustcheck.errors import UsageError
 from robustcheck.fix.config import FixConfig
+from robustcheck.options import check_count, check_seeds
 from robustcheck.result import MAX_RETURN
 
 
@@ -49,9 +50,11 @@ class Requirement:
         via_input_critic: bool = False,
     ):
         object.__setattr__(self, "attack", parse(attack))
-        object.__setattr__(self, "min_return", min_return)
-        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
-        object.__setattr__(self, "episodes", episodes)
+        # (checked here, as rc.evaluate checks them; the env's maximum once it is known)
+        thr = check_threshold(min_return, float("inf"), EPISODE_STEPS)
+        object.__setattr__(self, "min_return", thr)
+        object.__setattr__(self, "seeds", tuple(check_seeds(seeds)))
+        object.__setattr__(self, "episodes", check_count(episodes, "episodes"))
         object.__setattr__(self, "via_input_critic", via_input_critic)
         if via_input_critic and not self.attack.needs_critic:
             raise UsageError(f"{self.attack} uses no critic: only an SA attack goes through one")
