@@ -325,7 +325,7 @@ def _shared_act(group: Sequence[_Run], n_ep: int) -> Callable[..., np.ndarray]:
 
 
 def _check_run(device: str, wave: Any, workers: Any, torch_threads: Any) -> None:
-    check_device(device)
+    check_device(device, "device")  # (the CLI checks its --device itself, first)
     check_count(wave, "wave (episodes stepped at once)")
     if workers is not None:
         check_count(workers, "workers (0 or None: one per core)", low=0)

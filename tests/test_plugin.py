@@ -313,6 +313,8 @@ def test_the_markers_threshold(robustness):  # the marker's min_return is a requ
         ("seeds='0-x'", "bad value for seeds"),
         ("workers='two'", "bad value for workers"),
         ("min_return='25'", "min_return must be a number"),
+        ("zoo='no/such/zoo'", "zoo no/such/zoo is not a directory"),
+        ("device='tpu'", "unknown torch device 'tpu'"),
     ],
 )
 def test_a_bad_marker_is_one_usage_error_before_any_test_runs(pytester, marker, message):

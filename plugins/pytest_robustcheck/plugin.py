@@ -213,9 +213,27 @@ def check_marker(mark: pytest.Mark, nodeid: str) -> None:
             raise pytest.UsageError(f"{where}: no argument {key!r}")
         else:
             try:
-                _marker_value(known[key], value)
+                parsed = _marker_value(known[key], value)
             except (TypeError, ValueError) as e:
                 raise pytest.UsageError(f"{where}: bad value for {key}: {e}") from None
+            _check_place(key, parsed, where)
+
+
+def _check_place(key: str, value: Any, where: str) -> None:
+    """A marker's ``zoo`` must be a directory and its ``device`` one this torch can use,
+    at collection as the same options are at start-up (torch is imported only for a
+    device other than the CPU)."""
+    from robustcheck.errors import UsageError
+
+    if key == "zoo" and value and not Path(str(value)).is_dir():
+        raise pytest.UsageError(f"{where}: zoo {value} is not a directory: give a zoo directory")
+    if key == "device" and str(value) != "cpu":
+        from robustcheck.evaluation import check_device
+
+        try:
+            check_device(str(value), "the marker's device")
+        except UsageError as e:
+            raise pytest.UsageError(f"{where}: {e}") from None
 
 
 def pytest_collection_modifyitems(

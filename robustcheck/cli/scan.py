@@ -154,6 +154,9 @@ def run(args: argparse.Namespace, ctx: Context) -> int:
     check_one_pass(args.one_pass, args.ray)
     if args.episodes < 1:
         raise UsageError(f"--episodes must be at least 1, got {args.episodes}")
+    from robustcheck.evaluation import check_device
+
+    check_device(args.device)  # (named as the option, before any agent is loaded)
     names = args.agent or [DEFAULT_AGENT]
     if len(names) > 1 and args.vecnormalize:  # (one file's statistics are one agent's)
         raise UsageError(
