@@ -402,6 +402,33 @@ def test_stop_margin_reaches_the_config_and_old_plans_stay_resumable():
         FixConfig(stop_margin=-0.1)
 
 
+def test_fix_patience_stops_a_fine_tuning_going_nowhere_but_not_inside_the_sareg_ramp():
+    """--patience reaches the fine-tuning's early stopping, which never stops before
+    SAReg's ε ramp has ended; 0 (every plan before the field) runs the whole budget."""
+    from dataclasses import replace
+
+    from robustcheck.attacks import parse
+    from robustcheck.cli import build_parser
+    from robustcheck.cli.fix import fix_config
+    from robustcheck.fix import FixConfig
+    from robustcheck.fix.defense import choose_defense
+    from robustcheck.fix.stage import fine_tuning_config
+
+    args = build_parser().parse_args(["fix", ZOO, "--patience", "4", "--budget", "30"])
+    cfg = fix_config(args)
+    assert cfg.patience == 4 and "patience" not in FixConfig().to_dict()
+    meta = {"algo": "ddpg"}
+    sareg = choose_defense(meta, [parse("sa-pgd(eps=0.1)")], replace(cfg, defense="sareg"))
+    tcfg = fine_tuning_config(cfg, sareg, refresh_q=False)
+    assert (tcfg.patience, tcfg.min_epochs) == (4, 15)  # (ε ramps over half the budget)
+    scaa = choose_defense(meta, [parse(SCR)], replace(cfg, defense="scaa"))
+    assert fine_tuning_config(cfg, scaa, False).min_epochs == 0
+    plain = fine_tuning_config(FixConfig(budget=30), sareg, False)
+    assert (plain.patience, plain.min_epochs) == (0, 0)
+    with pytest.raises(UsageError, match="patience"):
+        FixConfig(patience=-1)
+
+
 def test_a_plan_from_before_the_transfer_check_resumes_with_no_transfer_check(tmp_path):
     """--no-transfer-check reaches the config and leaves no trace in its plan, so a fix
     started before the check resumes with it; without it the refusal says so."""

@@ -529,6 +529,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "zip input: a copy of it with the new policy weights)",
     )
     fx.add_argument("--budget", type=int, default=d.budget, help="most epochs (default 20)")
+    fx.add_argument(
+        "--patience",
+        type=int,
+        default=d.patience,
+        help="also stop fine-tuning after this many epochs without a better selection score, "
+        "never before SAReg's ε ramp ends (default 0: the whole budget)",
+    )
     scratch = fx.add_mutually_exclusive_group()
     scratch.add_argument(
         "--from-scratch",

@@ -15,7 +15,7 @@ from robustcheck.fix.scratch import SCRATCH_MODES
 from robustcheck.options import int_list
 
 _COUNTS = {"budget": 1, "cycles": 1, "batches": 1, "batch_size": 1, "warmup_updates": 0,
-           "critic_updates": 0, "seed": 0}  # fmt: skip
+           "critic_updates": 0, "seed": 0, "patience": 0}  # fmt: skip
 """The integer settings and their least values."""
 
 
@@ -45,6 +45,11 @@ class FixConfig:
     ``sareg``, ``sareg+scaa``, ``sar+sareg``, ``sar+sareg+scaa``)."""
     budget: int = 20
     """Most fine-tuning epochs; the fix stops earlier once every requirement holds."""
+    patience: int = 0
+    """Fine-tuning also stops after this many epochs without a better selection score
+    (the kept epoch is the best either way), never before SAReg's ε ramp has ended (its
+    early epochs train against a smaller ball): a fix going nowhere ends sooner. ``0``:
+    run the whole budget (the behaviour before this field; such plans resume with it)."""
     cycles: int = 20
     """Cycles per epoch (as training: a target update after each)."""
     batches: int = 20
@@ -176,6 +181,8 @@ class FixConfig:
                 del d[name]
         if self.algo is None:  # plans from before the field stay resumable
             del d["algo"]
+        if self.patience == 0:  # likewise: a plan without it ran its whole budget
+            del d["patience"]
         if self.stop_margin == 0.0:  # likewise: a plan without it stopped at the first pass
             del d["stop_margin"]
         if not self.calibrate:  # and one without it used the thresholds as given

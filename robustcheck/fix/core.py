@@ -591,6 +591,7 @@ def _hardening_line(name: str, defense: Defense, data_note: str, cfg: FixConfig)
         f"{data_note}: up to {cfg.budget} epoch{'s' * (cfg.budget != 1)} × "
         f"{cfg.cycles * cfg.batches} updates, "
         f"stopping early once every attack is {cfg.stop_margin:.0%} above its threshold"
+        + (f" or after {cfg.patience} epochs without a better one" if cfg.patience else "")
         + (f"; augmentation {', '.join(map(str, attacks))}" if attacks else "")
         + (
             f"; smoothness regulariser κ = {sareg.kappa:g}, ε ramped over the first "

@@ -5,6 +5,7 @@ written agent records (:func:`hardened_critic`, :func:`hardened_meta`)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -131,9 +132,13 @@ def has_state(checkpoint: Path) -> bool:
 
 
 def fine_tuning_config(cfg: FixConfig, defense: Defense, refresh_q: bool) -> TrainConfig:
-    """The training settings of the fine-tuning (recorded in the hardened agent)."""
+    """The training settings of the fine-tuning (recorded in the hardened agent); with
+    ``cfg.patience``, never stopped before SAReg's ε ramp ends."""
+    ramp_end = defense.sareg.ramp[1] if defense.sareg is not None else 0.0
     return TrainConfig(
         epochs=cfg.budget,
+        patience=cfg.patience,
+        min_epochs=math.ceil(ramp_end * cfg.budget) if cfg.patience else 0,
         cycles=cfg.cycles,
         batches=cfg.batches,
         batch_size=cfg.batch_size,
