@@ -44,8 +44,10 @@ push_fix() { AGENTS=$PUSH_AGENTS bash agents/make_defended_sareg.sh auto; }
 # the fallback where fine-tuning did not fix (auto's defence trained from scratch with the
 # agent's recorded recipe; make_defended_sareg.sh runs it only where auto ended not fixed)
 push_scratch() { AGENTS=$PUSH_AGENTS bash agents/make_defended_sareg.sh scratch; }
-push_multiseed() { AGENTS="FetchPush-v4/ddpg" SEEDS="1 2" bash agents/make_multiseed_fix.sh auto; }
-push_defences() { AGENTS=$PUSH_AGENTS bash agents/make_defended_sareg.sh sareg scaa; }
+# (--patience 10: a fix with no better epoch in 10, past SAReg's ramp, stops; the Push
+# fixes of push-fix ran all 30 epochs after their best came early: agents/FINDINGS.md)
+push_multiseed() { AGENTS="FetchPush-v4/ddpg" SEEDS="1 2" FIX_ARGS="--patience 10" bash agents/make_multiseed_fix.sh auto; }
+push_defences() { AGENTS=$PUSH_AGENTS FIX_ARGS="--patience 10" bash agents/make_defended_sareg.sh sareg scaa; }
 
 # issue 20 item 3: trained seeds 1-4 of the rebuilt object-task agents, each with its zoo
 # agent's recorded command (seed 0: the zoo agent; FetchPush GoFAR's five are done:
