@@ -14,7 +14,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="$PWD/.venv/bin:$PATH"
-STEPS=${STEPS:-"push push-fix push-scratch push-multiseed push-seeds push-defences reach-recheck pick pick-seeds multiseed reach-ddpg reach-gcsl reach-gofar"}
+STEPS=${STEPS:-"push push-fix push-simsr push-scratch push-multiseed push-seeds push-defences reach-recheck pick pick-seeds multiseed reach-ddpg reach-gcsl reach-gofar"}
 step() { echo "[queue $(date +%T)] $*"; }
 in_zoo() { python -c "import sys, robustcheck.zoo as z; sys.exit(0 if '$1' in z.Zoo.discover().entries() else 1)"; }
 
@@ -33,6 +33,14 @@ reach_recheck() { RECHECK=1 AGENTS="FetchReach-v4/ddpg-simsr" bash agents/make_d
 push() {
   OBJ_EPISODES=40000 OBJ_EXPERT=0.3 EXPERT_NOISE=0.2 EXPERT_RANDOM=0.3 SIMSR_SCALE= \
     ALGOS="ddpg gcsl gofar" bash agents/make_zoo.sh FetchPush-v4
+}
+
+# issue 20 item 2: the FetchPush SimSR agents on the same data, with train's bounded SimSR
+# scale (1 − γ; the zoo's were Thm. 1 as written on the noiseless 10 % expert data:
+# 3.4-7.5 against the paper's 12.6-17.4); 60 epochs at least each (make_zoo.sh)
+push_simsr() {
+  OBJ_EPISODES=40000 OBJ_EXPERT=0.3 EXPERT_NOISE=0.2 EXPERT_RANDOM=0.3 SIMSR_SCALE= \
+    ALGOS="ddpg-simsr gcsl-simsr gofar-simsr" bash agents/make_zoo.sh FetchPush-v4
 }
 
 # issue 18: the Table 3 analogue's object-task rows on the rebuilt FetchPush agents (the
@@ -98,6 +106,7 @@ for s in $STEPS; do
     push-defences) push_defences ;;
     push-seeds) push_seeds ;;
     push-scratch) push_scratch ;;
+    push-simsr) push_simsr ;;
     pick-seeds) pick_seeds ;;
     pick) pick ;;
     reach-ddpg) reach_seeds ddpg ;;
