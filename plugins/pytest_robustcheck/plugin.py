@@ -312,6 +312,7 @@ class Robustness:
             check_threshold,
             return_threshold,
         )
+        from robustcheck.errors import UsageError
         from robustcheck.evaluation import evaluate
 
         if clean is not None:  # (before the evaluation, not after it)
@@ -321,7 +322,7 @@ class Robustness:
         agent = LoadedAgent.of(agent)
         env_id = env_id or agent.env_id
         if env_id is None:
-            raise pytest.UsageError("robustness.evaluate: pass env_id for agents without metadata")
+            raise UsageError("robustness.evaluate: pass env_id for agents without metadata")
         env_kwargs = agent.env_kwargs_on(env_id, env_kwargs)  # (its own env: as trained)
         if min_return is None and self._marker is not None:
             min_return = self._marker.kwargs.get("min_return")
@@ -389,9 +390,11 @@ class Robustness:
         """``evaluate`` with a requirement (``min_return``, ``max_drop``, ``min_success``:
         :func:`robustcheck.assert_robust`'s): fails the test with the table if not met."""
         __tracebackhide__ = True
+        from robustcheck.errors import UsageError
+
         marked = self._marker is not None and self._marker.kwargs.get("min_return") is not None
         if min_return is None and max_drop is None and min_success is None and not marked:
-            raise pytest.UsageError(
+            raise UsageError(
                 "give a requirement: min_return=, max_drop= or min_success= (or the marker's "
                 "min_return)"
             )
@@ -425,6 +428,7 @@ class Robustness:
         __tracebackhide__ = True
         from robustcheck.agent import LoadedAgent
         from robustcheck.assertions import CertificationError, check_action_change, check_certified
+        from robustcheck.errors import UsageError
         from robustcheck.scan import certify, check_statistic
 
         check_statistic(statistic)  # (before the certification, not after it)
@@ -433,7 +437,7 @@ class Robustness:
         agent = LoadedAgent.of(agent)
         env_id = env_id or agent.env_id
         if env_id is None:
-            raise pytest.UsageError("robustness.assert_certified: pass env_id for this agent")
+            raise UsageError("robustness.assert_certified: pass env_id for this agent")
         thr = check_action_change(max_action_change)
         t0 = time.perf_counter()
         cert = certify(
