@@ -685,7 +685,9 @@ def _env_factory() -> Any:
 
     def make(env_id: str, seed: int = 0, **env_kwargs: Any) -> Any:
         from robustcheck.envs import make_env
+        from robustcheck.options import check_count
 
+        seed = check_count(seed, "seed", low=0)  # (before the env is made)
         env = make_env(env_id, env_kwargs=env_kwargs or None)
         env.reset(seed=seed)
         made.append(env)
