@@ -343,13 +343,7 @@ def _checked(
     """The agent, its episodes and seeds checked, with its ``norm``-space statistics when
     ``attack`` needs them."""
     loaded = LoadedAgent.of(agent)
-    if episodes < 1:
-        raise UsageError(f"episodes must be at least 1, got {episodes}")
-    seeds = [int(s) for s in seeds]
-    if not seeds:
-        raise UsageError("give at least one evaluation seed")
-    if min(seeds) < 0:
-        raise UsageError(f"evaluation seeds must be ≥ 0, got {min(seeds)}")
+    seeds, episodes = check_seeds(seeds), check_count(episodes, "episodes")
     if episodes * len(seeds) > MAX_EPISODES:
         raise UsageError(
             f"{episodes} episodes × {len(seeds)} seeds is more than {MAX_EPISODES} episodes in "
